@@ -1,0 +1,3 @@
+from embank.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,9 @@
+"""Terrain core: elevation maps on regular grids, survey gridding, hole filling, volumes.
+
+Imports only the standard library, numpy and scipy; file formats live in terrain.io.
+"""
+
+from terrain.elevation_map import ElevationMap
+from terrain.frame import DEFAULT_MAX_CELLS, FrameError, MapFrame
+
+__all__ = ["DEFAULT_MAX_CELLS", "ElevationMap", "FrameError", "MapFrame"]

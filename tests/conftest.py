@@ -1,0 +1,1 @@
+"""Shared test configuration; each area keeps its fixtures in its own conftest.py."""
