@@ -1,0 +1,35 @@
+"""Terrain files: point clouds in, elevation maps in and out.
+
+Each format's library (laspy, plyfile, rasterio, pyproj) is imported only when that format
+is used. Errors are the tree in terrain.io.errors (all ValueError subclasses).
+"""
+
+from terrain.io.errors import (
+    CorruptFileError,
+    EmptyPointCloudError,
+    MissingFileError,
+    TerrainIOError,
+    UnsupportedFormatError,
+)
+from terrain.io.raster import (
+    RASTER_FORMATS,
+    map_from_bytes,
+    map_to_bytes,
+    raster_format,
+    read_map,
+    write_map,
+)
+
+__all__ = [
+    "RASTER_FORMATS",
+    "CorruptFileError",
+    "EmptyPointCloudError",
+    "MissingFileError",
+    "TerrainIOError",
+    "UnsupportedFormatError",
+    "map_from_bytes",
+    "map_to_bytes",
+    "raster_format",
+    "read_map",
+    "write_map",
+]

@@ -1,0 +1,36 @@
+"""Errors of terrain.io: a file that cannot be read or written as the format it claims.
+
+Error tree::
+
+    ValueError
+    └── TerrainIOError              any problem with a terrain file or its bytes
+        ├── UnsupportedFormatError  the extension or format name is not one we know
+        ├── MissingFileError        the path does not exist (also a FileNotFoundError)
+        ├── CorruptFileError        empty, truncated, or not the format it claims
+        └── EmptyPointCloudError    a valid point file that holds zero points
+
+Every message is one sentence naming the file (or format) and what is wrong with it, so
+the CLI prints it as is and the service maps it to a 4xx response.
+"""
+
+from __future__ import annotations
+
+
+class TerrainIOError(ValueError):
+    """A terrain file (points or raster) cannot be read or written."""
+
+
+class UnsupportedFormatError(TerrainIOError):
+    """The file extension or format name is not supported."""
+
+
+class MissingFileError(TerrainIOError, FileNotFoundError):
+    """The input file does not exist."""
+
+
+class CorruptFileError(TerrainIOError):
+    """The file is empty, truncated, or not of the format its name claims."""
+
+
+class EmptyPointCloudError(TerrainIOError):
+    """The point file is valid but holds no points."""

@@ -1,0 +1,91 @@
+"""Lossless NumPy rasters: .npz (heights + frame) and .npy (heights only, frame given apart).
+
+An .npz holds ``z_m`` (float32, row 0 south), ``origin_x_m``, ``origin_y_m``,
+``resolution_m`` (float64) and ``crs`` (a string, empty for none); it loads without pickle.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+
+import numpy as np
+
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+from terrain.io.errors import CorruptFileError
+
+_NPZ_KEYS = ("z_m", "origin_x_m", "origin_y_m", "resolution_m", "crs")
+
+
+def npz_bytes(elevation: ElevationMap) -> bytes:
+    frame = elevation.frame
+    out = io.BytesIO()
+    np.savez_compressed(
+        out,
+        z_m=elevation.z_m,
+        origin_x_m=np.float64(frame.origin_x_m),
+        origin_y_m=np.float64(frame.origin_y_m),
+        resolution_m=np.float64(frame.resolution_m),
+        crs=np.str_(frame.crs or ""),
+    )
+    return out.getvalue()
+
+
+def npz_from_bytes(data: bytes, *, name: str) -> ElevationMap:
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            missing = [key for key in _NPZ_KEYS if key not in npz.files]
+            if missing:
+                raise CorruptFileError(
+                    f"{name} is not an elevation map archive (missing {missing})"
+                )
+            z = np.asarray(npz["z_m"])
+            frame = MapFrame(
+                float(npz["origin_x_m"]),
+                float(npz["origin_y_m"]),
+                float(npz["resolution_m"]),
+                *_shape_2d(z, name),
+                str(npz["crs"]) or None,
+            )
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        if isinstance(exc, CorruptFileError):
+            raise
+        raise CorruptFileError(f"{name} is not a readable .npz elevation map ({exc})") from exc
+    return ElevationMap(frame, _finite_or_nan(z))
+
+
+def npy_bytes(elevation: ElevationMap) -> bytes:
+    out = io.BytesIO()
+    np.save(out, elevation.z_m, allow_pickle=False)
+    return out.getvalue()
+
+
+def npy_from_bytes(data: bytes, *, name: str, frame: MapFrame | None) -> ElevationMap:
+    """Heights from .npy bytes on the given frame (an .npy carries no frame of its own)."""
+    if frame is None:
+        raise CorruptFileError(f"{name} is an .npy array, which carries no frame: pass frame=")
+    try:
+        z = np.load(io.BytesIO(data), allow_pickle=False)
+    except (EOFError, OSError, ValueError) as exc:
+        raise CorruptFileError(f"{name} is not a readable .npy array ({exc})") from exc
+    if z.shape != frame.shape:
+        raise CorruptFileError(f"{name} has shape {z.shape}, the frame needs {frame.shape}")
+    return ElevationMap(frame, _finite_or_nan(z))
+
+
+def _shape_2d(z: np.ndarray, name: str) -> tuple[int, int]:
+    if z.ndim != 2 or z.dtype.kind != "f":
+        raise CorruptFileError(f"{name} must hold a 2-D float array, got {z.dtype} {z.shape}")
+    return z.shape
+
+
+def _finite_or_nan(z: np.ndarray) -> np.ndarray:
+    if z.dtype.kind != "f":
+        raise CorruptFileError(f"heights must be floating point, got {z.dtype}")
+    try:
+        z = z.astype(np.float32)
+    except (TypeError, ValueError) as exc:  # pragma: no cover - numpy refuses odd dtypes
+        raise CorruptFileError(f"heights cannot be read as float32 ({exc})") from exc
+    z[~np.isfinite(z)] = np.nan
+    return z
