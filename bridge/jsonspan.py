@@ -1,0 +1,62 @@
+"""Parse a JSON object once and keep the raw text of chosen fields.
+
+The relay forwards a published ``msg`` to every subscriber. Re-encoding a map of a million
+floats costs more than parsing it; keeping the raw span lets the relay build the outgoing
+frame by string concatenation, byte for byte what the publisher sent (NaN literals too).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from json.decoder import scanstring
+
+_DECODER = json.JSONDecoder()
+_WHITESPACE = re.compile(r"[ \t\n\r]*")
+
+
+class JsonSpanError(ValueError):
+    """The text is not one JSON object."""
+
+
+def _skip(text: str, idx: int) -> int:
+    return _WHITESPACE.match(text, idx).end()
+
+
+def _expect(text: str, idx: int, char: str) -> int:
+    if text[idx : idx + 1] != char:
+        raise JsonSpanError(f"expected {char!r} at character {idx}")
+    return _skip(text, idx + 1)
+
+
+def parse_object_keeping(text: str, keep: frozenset[str]) -> tuple[dict, dict[str, str]]:
+    """(fields, raw) of a JSON object: every field parsed, and the raw text of those in keep."""
+    fields: dict = {}
+    raw: dict[str, str] = {}
+    try:
+        idx = _expect(text, _skip(text, 0), "{")
+        if text[idx : idx + 1] == "}":
+            idx += 1
+        else:
+            while True:
+                if text[idx : idx + 1] != '"':
+                    raise JsonSpanError(f"expected a key at character {idx}")
+                key, idx = scanstring(text, idx + 1)
+                idx = _expect(text, _skip(text, idx), ":")
+                value, end = _DECODER.raw_decode(text, idx)
+                fields[key] = value
+                if key in keep:
+                    raw[key] = text[idx:end]
+                idx = _skip(text, end)
+                if text[idx : idx + 1] == ",":
+                    idx = _skip(text, idx + 1)
+                    continue
+                idx = _expect(text, idx, "}") if text[idx : idx + 1] == "}" else -1
+                if idx < 0:
+                    raise JsonSpanError("expected ',' or '}' after a value")
+                break
+    except json.JSONDecodeError as exc:
+        raise JsonSpanError(str(exc)) from exc
+    if _skip(text, idx) != len(text):
+        raise JsonSpanError(f"extra text after the object at character {idx}")
+    return fields, raw

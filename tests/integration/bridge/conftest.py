@@ -1,0 +1,52 @@
+"""Fixtures: a relay per module on a free port, and roslibpy clients closed after each test.
+
+roslibpy's Twisted reactor runs in a daemon thread and can be started only once per process,
+so every client of every test shares it; each test opens its own Ros connections.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from bridge.relay import RelayThread
+
+
+def wait_until(predicate, *, deadline_s: float = 10.0, poll_s: float = 0.02) -> bool:
+    """Poll predicate until it holds or the deadline passes; returns its last value."""
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return bool(predicate())
+
+
+@pytest.fixture(scope="module")
+def relay():
+    server = RelayThread().start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def connect():
+    """connect(port) -> a connected roslibpy.Ros; all are closed at the end of the test."""
+    import roslibpy
+
+    opened = []
+
+    def _connect(port: int, *, wait: bool = True):
+        ros = roslibpy.Ros("127.0.0.1", port)
+        opened.append(ros)
+        if wait:
+            ros.run(10)
+        else:
+            ros.factory.manager.run()
+        return ros
+
+    yield _connect
+    for ros in opened:
+        if ros.is_connected:
+            ros.close()
