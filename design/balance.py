@@ -1,0 +1,125 @@
+"""Cut/fill balance: solve one free parameter so the soil on site matches what the design needs.
+
+Swell convention (everywhere in this project): placed (fill) volume = swell_factor x bank
+(cut) volume. Per cell, with original terrain T0, current map Tc and design D:
+
+* needed    = max(D - Tc, 0)                         placed volume still to dump (footprint cells)
+* available = max(Tc - max(D, T0), 0)                loose soil above the design (placed earlier)
+            + swell * max(min(Tc, T0) - D, 0)        bank soil still to dig, swollen
+
+plus the loose soil max(Tc - T0, 0) lying outside the design. imbalance = needed - available
+(> 0: soil missing). On a first survey (Tc = T0) this is fill - swell x cut; soil lost during
+the build (cut, but on the map nowhere) raises it, which the free parameter absorbs (Sect. 4.1).
+Balanced when |imbalance| <= max(0.1 % of the needed volume, 0.01 m3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from design.parts import Part
+from design.section import SectionModel
+
+REL_TOL = 1e-3
+ABS_TOL_M3 = 0.01
+
+
+@dataclass(frozen=True, eq=False)
+class SoilState:
+    """Heights of the band cells before the build and now, and the loose soil outside the band."""
+
+    original_z: np.ndarray  # float64 per band cell
+    current_z: np.ndarray  # float64 per band cell, NaN replaced by original
+    loose_outside_m3: float
+    swell_factor: float
+    cell_area_m2: float
+
+
+@dataclass(frozen=True, eq=False)
+class BalanceSolution:
+    free_value: float
+    balanced: bool
+    imbalance_m3: float
+    needed_m3: float
+    available_m3: float
+    z: np.ndarray  # design heights of the band cells
+    part: np.ndarray  # parts of the band cells
+    evaluations: int
+    message: str
+
+
+def soil_budget_m3(design_z: np.ndarray, part: np.ndarray, soil: SoilState) -> tuple[float, float]:
+    """(needed_m3, available_m3) of a design on the band cells, as in the module docstring."""
+    t0, tc = soil.original_z, soil.current_z
+    known = ~np.isnan(design_z) & ~np.isnan(t0)
+    dz = np.where(known, design_z, 0.0)
+    t0k = np.where(known, t0, 0.0)
+    tck = np.where(known, tc, 0.0)
+    in_design = part != Part.OUTSIDE
+    needed = np.where(in_design, np.maximum(dz - tck, 0.0), 0.0).sum()
+    loose = np.maximum(tck - np.maximum(dz, t0k), 0.0).sum()
+    bank = np.maximum(np.minimum(tck, t0k) - dz, 0.0).sum()
+    area = soil.cell_area_m2
+    return float(needed) * area, (
+        float(loose) + soil.swell_factor * float(bank)
+    ) * area + soil.loose_outside_m3
+
+
+def within_tolerance(imbalance_m3: float, needed_m3: float) -> bool:
+    return abs(imbalance_m3) <= max(REL_TOL * abs(needed_m3), ABS_TOL_M3)
+
+
+def solve_balance(
+    model: SectionModel,
+    soil: SoilState,
+    *,
+    bounds: tuple[float, float],
+    initial: float,
+    enabled: bool = True,
+) -> BalanceSolution:
+    """Bracket the free parameter in bounds and solve imbalance = 0 with Brent's method.
+
+    Without a sign change in the bounds, the bound with the smaller |imbalance| is returned
+    with balanced=False and a message saying so.
+    """
+    count = 0
+
+    def evaluate(value: float):
+        nonlocal count
+        count += 1
+        z, part = model.surface(value)
+        needed, available = soil_budget_m3(z, part, soil)
+        return needed - available, needed, available, z, part
+
+    def finish(value: float, message: str) -> BalanceSolution:
+        imb, needed, available, z, part = evaluate(value)
+        ok = within_tolerance(imb, needed)
+        return BalanceSolution(
+            float(value),
+            ok,
+            imb,
+            needed,
+            available,
+            z,
+            part,
+            count,
+            message if not ok else "balanced",
+        )
+
+    if not enabled:
+        return finish(initial, "balance disabled; the spec's value is used as given")
+    low, high = bounds
+    f_low, f_high = evaluate(low)[0], evaluate(high)[0]
+    if f_low == 0.0 or f_high == 0.0 or np.sign(f_low) != np.sign(f_high):
+        root = brentq(lambda v: evaluate(v)[0], low, high, xtol=1e-9, rtol=1e-12, maxiter=200)
+        return finish(root, "no value in the bounds meets the tolerance")
+    closest = low if abs(f_low) <= abs(f_high) else high
+    return finish(
+        closest,
+        f"no value of {model.free_parameter} in [{low:g}, {high:g}] balances cut and fill; "
+        f"the closest ({closest:g}) leaves {min(abs(f_low), abs(f_high)):.3f} m3 "
+        f"{'missing' if (f_low if closest == low else f_high) > 0 else 'in excess'}",
+    )

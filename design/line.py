@@ -1,0 +1,201 @@
+"""The design line: parsing, smoothing, and station s / signed offset d of every cell.
+
+Sign convention (one for the whole design package)::
+
+        swale side        design line (direction of travel ->)       embankment side
+        d < 0  (left)  <------------------|------------------>  d > 0  (right)
+
+s is the arc length [m] of the nearest point of the line from its first vertex. Past the
+ends, e > 0 is the distance beyond the end along the end segment and d is the lateral
+offset from that segment's line; elsewhere e = 0 and |d| is the exact distance to the line.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from design.errors import SpecError
+from terrain.frame import MapFrame
+
+MIN_LINE_LENGTH_M = 1.0
+
+
+def parse_line(value) -> np.ndarray:
+    """A design line from a list of [x, y(, z)], {"points": ..., "smoothing": ...} or COMPAS Polyline JSON.
+
+    Returns a read-only (N, 2) float64 array; raises SpecError("design_line ...").
+    """
+    smoothing = 0
+    if isinstance(value, dict):
+        if "data" in value and isinstance(
+            value["data"], dict
+        ):  # COMPAS: {"dtype", "data": {"points"}}
+            value = value["data"]
+        smoothing = (
+            value.get("smoothing", {}).get("iterations", 0)
+            if isinstance(value.get("smoothing"), dict)
+            else 0
+        )
+        if isinstance(smoothing, bool) or not isinstance(smoothing, int) or not 0 <= smoothing <= 8:
+            raise SpecError(
+                "design_line.smoothing.iterations", f"must be an integer in 0..8, got {smoothing!r}"
+            )
+        value = value.get("points")
+    try:
+        pts = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SpecError("design_line", "must be a list of [x, y] points") from None
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or pts.shape[0] < 2:
+        raise SpecError(
+            "design_line", f"must hold at least 2 points of [x, y], got shape {pts.shape}"
+        )
+    if not np.isfinite(pts).all():
+        raise SpecError("design_line", "holds a non-finite coordinate")
+    pts = pts[:, :2]
+    keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]
+    pts = pts[keep]
+    length_m = line_length_m(pts)
+    if pts.shape[0] < 2 or length_m < MIN_LINE_LENGTH_M:
+        raise SpecError(
+            "design_line", f"is too short: {length_m:.3g} m, needs >= {MIN_LINE_LENGTH_M} m"
+        )
+    from shapely.geometry import LineString
+
+    if not LineString(pts).is_simple:
+        raise SpecError("design_line", "intersects itself")
+    pts = smooth_line(pts, iterations=smoothing)
+    pts.flags.writeable = False
+    return pts
+
+
+def line_length_m(line_xy: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(line_xy, axis=0).T).sum())
+
+
+def smooth_line(line_xy: np.ndarray, *, iterations: int) -> np.ndarray:
+    """Chaikin corner cutting (1/4, 3/4 points), end points kept; a new array."""
+    pts = np.array(line_xy, dtype=np.float64)
+    for _ in range(iterations):
+        a, b = pts[:-1], pts[1:]
+        q = 0.75 * a + 0.25 * b
+        r = 0.25 * a + 0.75 * b
+        mid = np.empty((2 * len(a), 2))
+        mid[0::2], mid[1::2] = q, r
+        pts = np.vstack([pts[:1], mid[1:-1], pts[-1:]]) if len(a) > 1 else pts
+    return pts
+
+
+@dataclass(frozen=True, eq=False)
+class StationField:
+    """s, d, e on the window rows[row0:row1], cols[col0:col1] of a frame (arrays float64)."""
+
+    window: tuple[int, int, int, int]  # row0, row1, col0, col1
+    s_m: np.ndarray
+    d_m: np.ndarray
+    e_m: np.ndarray
+    length_m: float
+
+    @property
+    def slices(self) -> tuple[slice, slice]:
+        r0, r1, c0, c1 = self.window
+        return slice(r0, r1), slice(c0, c1)
+
+
+def station_offset(
+    frame: MapFrame, line_xy: np.ndarray, *, max_offset_m: float | None = None
+) -> StationField:
+    """Station s, signed offset d and overshoot e of the cells within max_offset_m of the line's box.
+
+    The nearest segment comes from a Euclidean feature transform of the rasterised line
+    (candidates: that segment and its neighbours); s and d are then exact to that segment.
+
+    Parameters
+    ----------
+    frame : the grid.
+    line_xy : (N, 2) vertices in site coordinates, N >= 2.
+    max_offset_m : evaluate only the window of the line's bounding box grown by this much;
+        None evaluates the whole frame.
+
+    Returns
+    -------
+    StationField with arrays of the window's shape.
+    """
+    line_xy = np.asarray(line_xy, dtype=np.float64)
+    window = _window(frame, line_xy, max_offset_m)
+    r0, r1, c0, c1 = window
+    res = frame.resolution_m
+    a, b = line_xy[:-1], line_xy[1:]
+    seg = b - a
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.r_[0.0, np.cumsum(seg_len)]
+    nearest_seg = _nearest_segment_raster(frame, window, line_xy, seg_len)
+    x = frame.origin_x_m + (np.arange(c0, c1) + 0.5) * res
+    y = frame.origin_y_m + (np.arange(r0, r1) + 0.5) * res
+    px, py = x[None, :], y[:, None]
+    ux, uy = seg[:, 0] / seg_len, seg[:, 1] / seg_len
+    reach = min(8, int(math.ceil(res / max(seg_len.min(), 1e-9))))
+    n_seg = len(seg_len)
+    best = None
+    for k in range(-reach, reach + 1):
+        j = nearest_seg if k == 0 else np.clip(nearest_seg + k, 0, n_seg - 1)
+        dx, dy = px - a[j, 0], py - a[j, 1]
+        along = dx * ux[j] + dy * uy[j]
+        lateral = dx * uy[j] - dy * ux[j]  # > 0 right of the line (embankment side)
+        beyond = along - np.clip(along, 0.0, seg_len[j])
+        d2 = lateral * lateral + beyond * beyond
+        if best is None:
+            best = [d2, j, along, lateral]
+            continue
+        better = d2 < best[0]
+        for i, value in enumerate((d2, j, along, lateral)):
+            best[i] = np.where(better, value, best[i])
+    d2, j, along, lateral = best
+    before = (j == 0) & (along < 0)
+    after = (j == n_seg - 1) & (along > seg_len[j])
+    overshoot = before | after
+    s_m = cum[j] + np.clip(along, 0.0, seg_len[j])
+    e_m = np.where(before, -along, np.where(after, along - seg_len[j], 0.0))
+    d_m = np.where(overshoot, lateral, np.copysign(np.sqrt(d2), lateral))
+    return StationField(window, s_m, d_m, e_m, float(cum[-1]))
+
+
+def _window(
+    frame: MapFrame, line_xy: np.ndarray, max_offset_m: float | None
+) -> tuple[int, int, int, int]:
+    if max_offset_m is None:
+        return 0, frame.rows, 0, frame.cols
+    res = frame.resolution_m
+    lo = line_xy.min(axis=0) - max_offset_m
+    hi = line_xy.max(axis=0) + max_offset_m
+    c0 = max(0, int(math.floor((lo[0] - frame.origin_x_m) / res)))
+    c1 = min(frame.cols, int(math.ceil((hi[0] - frame.origin_x_m) / res)))
+    r0 = max(0, int(math.floor((lo[1] - frame.origin_y_m) / res)))
+    r1 = min(frame.rows, int(math.ceil((hi[1] - frame.origin_y_m) / res)))
+    return r0, max(r1, r0 + 1), c0, max(c1, c0 + 1)
+
+
+def _nearest_segment_raster(frame, window, line_xy, seg_len) -> np.ndarray:
+    """Index of the segment whose rasterised sample is the nearest marked cell, per window cell."""
+    r0, r1, c0, c1 = window
+    res = frame.resolution_m
+    steps = np.maximum(1, np.ceil(seg_len / (0.5 * res)).astype(np.int64))
+    seg_id = np.repeat(np.arange(len(seg_len)), steps)
+    start = np.r_[0, np.cumsum(steps)[:-1]]
+    frac = (np.arange(steps.sum()) - np.repeat(start, steps)) / np.repeat(steps, steps)
+    a = line_xy[:-1][seg_id]
+    b = line_xy[1:][seg_id]
+    sx = a[:, 0] + frac * (b[:, 0] - a[:, 0])
+    sy = a[:, 1] + frac * (b[:, 1] - a[:, 1])
+    col = np.floor((sx - frame.origin_x_m) / res).astype(np.int64) - c0
+    row = np.floor((sy - frame.origin_y_m) / res).astype(np.int64) - r0
+    inside = (row >= 0) & (row < r1 - r0) & (col >= 0) & (col < c1 - c0)
+    labels = np.full((r1 - r0, c1 - c0), -1, dtype=np.int64)
+    if not inside.any():  # line outside the window: nearest sample by brute force (tiny case)
+        labels[0, 0] = 0
+    labels[row[inside], col[inside]] = seg_id[inside]
+    idx = ndimage.distance_transform_edt(labels < 0, return_distances=False, return_indices=True)
+    return labels[idx[0], idx[1]]

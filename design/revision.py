@@ -1,0 +1,192 @@
+"""compute_revision: the design (first survey) or the re-balanced design (later surveys) on a map.
+
+The same function serves both cases: the design is always built on the original terrain,
+with z0 from it, so the swale and the front face cells below the crest come out bit for bit
+the same whatever the free parameter; the balance counts the soil of the current map
+(design.balance). Lowering the crest truncates the front face, and the back face moves in
+behind it (paper Sect. 4.1, Fig. 17).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+
+from design.balance import SoilState, solve_balance
+from design.errors import SpecError
+from design.line import StationField, station_offset
+from design.parts import Part
+from design.result import RevisionResult
+from design.section import build_section_model
+from design.spec import EmbankmentSpec, MeshPlanSpec, parse_spec
+from terrain.elevation_map import ElevationMap
+from terrain.volumes import cut_fill_by_label_m3, cut_fill_from_arrays
+
+_FIELD_CACHE: OrderedDict = OrderedDict()
+_FIELD_CACHE_SIZE = 4
+
+
+def compute_revision(
+    spec_doc: dict,
+    original: ElevationMap,
+    current: ElevationMap,
+    *,
+    base_dir: str | Path | None = None,
+) -> RevisionResult:
+    """Design on original, balanced against the soil of current (current may be original).
+
+    Raises design.errors.SpecError (a ValueError) naming the field of an invalid spec.
+    """
+    spec = parse_spec(spec_doc, base_dir=base_dir)
+    if not current.frame.same_grid(original.frame):
+        current = current.resampled_to(original.frame)
+    if isinstance(spec, MeshPlanSpec):
+        from design.mesh_plan import plan_revision
+
+        return plan_revision(spec, original, current)
+    return embankment_revision(spec, original, current)
+
+
+def embankment_revision(
+    spec: EmbankmentSpec, original: ElevationMap, current: ElevationMap
+) -> RevisionResult:
+    frame = original.frame
+    _check_line_on_map(spec, original)
+    field = cached_station_field(frame, spec.line_xy, spec.max_offset_m)
+    band_flat, s_m, d_m, e_m = band_cells(frame, field, spec.max_offset_m)
+    z0_line = reference_heights(original, spec.line_xy, smoothing_m=spec.terrain_smoothing_m)
+    z0 = np.interp(s_m, z0_line[0], z0_line[1])
+    t0_all = original.z_m.ravel()
+    t0 = t0_all[band_flat].astype(np.float64)
+    model = build_section_model(spec, t0, band_flat, s_m, d_m, e_m, z0)
+    soil = soil_state(original, current, band_flat, spec.soil.swell_factor)
+    free = spec.balance.free_parameter
+    solution = solve_balance(
+        model,
+        soil,
+        bounds=spec.balance.bounds,
+        initial=spec.parameter(free).base,
+        enabled=spec.balance.enabled,
+    )
+    z = np.array(original.z_m)
+    z.ravel()[band_flat] = solution.z.astype(np.float32)
+    part = np.zeros(frame.shape, dtype=np.uint8)
+    part.ravel()[band_flat] = solution.part
+    desired = original.with_z(z)
+    volumes = volumes_report(original, current, desired, part, spec.soil.swell_factor)
+    volumes.update(
+        imbalance_m3=solution.imbalance_m3,
+        needed_m3=solution.needed_m3,
+        available_m3=solution.available_m3,
+        free_parameter=free,
+        free_value=solution.free_value,
+        balanced=solution.balanced,
+        message=solution.message,
+    )
+    line = np.array(spec.line_xy)
+    return RevisionResult(
+        desired,
+        part,
+        line,
+        volumes,
+        free,
+        solution.free_value,
+        solution.balanced,
+        solution.imbalance_m3,
+        solution.message,
+    )
+
+
+def _check_line_on_map(spec: EmbankmentSpec, original: ElevationMap) -> None:
+    inside = original.frame.contains(spec.line_xy[:, 0], spec.line_xy[:, 1])
+    if not inside.all():
+        i = int(np.flatnonzero(~inside)[0])
+        x, y = spec.line_xy[i]
+        raise SpecError("design_line", f"point {i} ({x:g}, {y:g}) lies outside the map")
+
+
+def cached_station_field(frame, line_xy: np.ndarray, max_offset_m: float) -> StationField:
+    """station_offset, memoised on (frame, line, max_offset) across revisions of one design."""
+    key = (frame, np.asarray(line_xy).tobytes(), max_offset_m)
+    field = _FIELD_CACHE.get(key)
+    if field is None:
+        field = station_offset(frame, line_xy, max_offset_m=max_offset_m)
+        _FIELD_CACHE[key] = field
+        while len(_FIELD_CACHE) > _FIELD_CACHE_SIZE:
+            _FIELD_CACHE.popitem(last=False)
+    else:
+        _FIELD_CACHE.move_to_end(key)
+    return field
+
+
+def band_cells(frame, field: StationField, max_offset_m: float):
+    """Flat indices and (s, d, e) of the window cells within max_offset_m of the line."""
+    inside = (np.abs(field.d_m) <= max_offset_m) & (field.e_m <= max_offset_m)
+    r0, _, c0, _ = field.window
+    rows, cols = np.nonzero(inside)
+    flat = (rows + r0) * frame.cols + (cols + c0)
+    return flat, field.s_m[inside], field.d_m[inside], field.e_m[inside]
+
+
+def reference_heights(original: ElevationMap, line_xy: np.ndarray, *, smoothing_m: float):
+    """(stations, z0): terrain height along the line every half cell, gaps interpolated, smoothed."""
+    from design.line import line_length_m
+
+    res = original.frame.resolution_m
+    seg = np.diff(line_xy, axis=0)
+    cum = np.r_[0.0, np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))]
+    n = max(2, int(np.ceil(line_length_m(line_xy) / (0.5 * res))) + 1)
+    stations = np.linspace(0.0, cum[-1], n)
+    x = np.interp(stations, cum, line_xy[:, 0])
+    y = np.interp(stations, cum, line_xy[:, 1])
+    z = original.sample_bilinear(x, y).astype(np.float64)
+    known = ~np.isnan(z)
+    if not known.any():
+        raise SpecError("design_line", "crosses no known terrain cell of the map")
+    z = np.interp(stations, stations[known], z[known])
+    window = int(round(smoothing_m / (stations[1] - stations[0])))
+    if window > 1:
+        pad = window // 2
+        padded = np.pad(z, pad, mode="edge")
+        kernel = np.ones(2 * pad + 1) / (2 * pad + 1)
+        z = np.convolve(padded, kernel, mode="valid")
+    return stations, z
+
+
+def soil_state(
+    original: ElevationMap, current: ElevationMap, band_flat: np.ndarray, swell: float
+) -> SoilState:
+    t0_all = original.z_m.ravel().astype(np.float64)
+    tc_all = current.z_m.ravel().astype(np.float64)
+    tc_all = np.where(np.isnan(tc_all), t0_all, tc_all)
+    outside = np.ones(t0_all.size, dtype=bool)
+    outside[band_flat] = False
+    loose = np.nan_to_num(np.maximum(tc_all[outside] - t0_all[outside], 0.0)).sum()
+    area = original.frame.cell_area_m2
+    return SoilState(t0_all[band_flat], tc_all[band_flat], float(loose) * area, swell, area)
+
+
+def volumes_report(original, current, desired, part, swell: float) -> dict:
+    """Cut/fill of the design against the original terrain, per part, and the soil lost so far."""
+    area = original.frame.cell_area_m2
+    cut, fill = cut_fill_by_label_m3(
+        original.z_m, desired.z_m, part, cell_area_m2=area, n_labels=len(Part)
+    )
+    cut_done, fill_done = cut_fill_from_arrays(original.z_m, current.z_m, cell_area_m2=area)
+    parts = {
+        p.key: {"cut_m3": float(cut[p]), "fill_m3": float(fill[p])}
+        for p in Part
+        if p is not Part.OUTSIDE
+    }
+    return {
+        "cut_m3": float(cut.sum()),
+        "fill_m3": float(fill.sum()),
+        "net_m3": float(fill.sum() - cut.sum()),
+        "swell_factor": swell,
+        "cut_so_far_m3": cut_done,
+        "fill_so_far_m3": fill_done,
+        "lost_m3": swell * cut_done - fill_done,
+        "parts": parts,
+    }
