@@ -1,0 +1,275 @@
+"""Maps too big for one rosbridge message travel as tiles: the scheme and the reassembly.
+
+Real rosbridge drops incoming frames over 10 MiB and roslibpy cannot reassemble rosbridge's
+fragments, so no message may exceed ``max_message_bytes`` (8 MB of JSON by default). A map
+on topic ``T`` is published as:
+
+* ``T/tiles`` (std_msgs/String, latched): a manifest, JSON in ``data``::
+
+      {"scheme": "embank-gridmap-tiles/1", "stamp_ns": ..., "revision": 7,
+       "layers": ["elevation"], "frame": {"origin_x_m", "origin_y_m", "resolution_m",
+       "rows", "cols", "crs"}, "tiles": [[row0, col0, rows, cols], ...]}
+
+* when ``tiles`` is empty the whole map is one grid_map_msgs/GridMap on ``T`` (latched), so
+  a plain GridMap consumer (rviz) sees it; otherwise tile ``k`` is a GridMap of the block
+  ``z[row0:row0+rows, col0:col0+cols]`` with its own centre pose on ``T/tile_<k>`` (each
+  latched, so a late subscriber gets every tile, not only the last).
+
+Every message of one map carries the same header stamp; stamps grow with every map, and a
+receiver keeps only the newest complete map. Tiles are blocks of whole rows (the full width
+when it fits) sized from a worst-case bound of the JSON length per cell, 26 bytes per layer
+at full precision (the longest float64 repr plus ", "), or from the digits actually needed
+when ``decimals`` rounds the heights. The bound is never exceeded, so no tile is measured.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.errors import TileError
+from bridge.gridmap import ORIGIN_DECIMALS, GridMapLayers, gridmap_from_msg, gridmap_msg
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+
+SCHEME = "embank-gridmap-tiles/1"
+DEFAULT_MAX_MESSAGE_BYTES = 8_000_000
+MESSAGE_OVERHEAD_BYTES = 4096  # header, info, layout and the rosbridge envelope, generously
+FULL_PRECISION_BYTES_PER_VALUE = 26
+
+
+def manifest_topic(topic: str) -> str:
+    return f"{topic}/tiles"
+
+
+def tile_topic(topic: str, index: int) -> str:
+    return f"{topic}/tile_{index}"
+
+
+@dataclass(frozen=True, eq=False)
+class MapMessages:
+    """Everything to publish for one map: the manifest, then the whole map or its tiles."""
+
+    manifest: dict
+    whole: dict | None
+    tiles: tuple[dict, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class ReceivedMap:
+    """A map put back together on the receiving side."""
+
+    maps: GridMapLayers
+    revision: int | None
+    tile_count: int
+
+
+def bytes_per_cell_bound(layers: Mapping[str, ElevationMap], *, decimals: int | None) -> int:
+    """Upper bound of the JSON bytes one cell adds to a GridMap message, over all layers."""
+    if decimals is None:
+        return FULL_PRECISION_BYTES_PER_VALUE * len(layers)
+    total = 0
+    for m in layers.values():
+        finite = np.abs(m.z_m[np.isfinite(m.z_m)])
+        int_digits = len(str(int(finite.max()))) if finite.size else 1
+        total += max(3, 1 + int_digits + 1 + decimals) + 2  # sign, digits, point, ", "; NaN is 3
+    return total
+
+
+def plan_tiles(
+    frame: MapFrame, *, bytes_per_cell: int, max_message_bytes: int
+) -> list[tuple[int, int, int, int]]:
+    """Blocks (row0, col0, rows, cols) covering the frame, each within max_message_bytes."""
+    budget = max_message_bytes - MESSAGE_OVERHEAD_BYTES
+    if budget < bytes_per_cell:
+        raise TileError(f"max_message_bytes = {max_message_bytes} leaves no room for one cell")
+    cells_per_tile = budget // bytes_per_cell
+    if frame.cell_count <= cells_per_tile:
+        return []
+    tile_cols = min(frame.cols, cells_per_tile)
+    tile_rows = max(1, cells_per_tile // tile_cols)
+    return [
+        (r0, c0, min(tile_rows, frame.rows - r0), min(tile_cols, frame.cols - c0))
+        for r0 in range(0, frame.rows, tile_rows)
+        for c0 in range(0, frame.cols, tile_cols)
+    ]
+
+
+def _frame_doc(frame: MapFrame) -> dict:
+    return {
+        "origin_x_m": frame.origin_x_m,
+        "origin_y_m": frame.origin_y_m,
+        "resolution_m": frame.resolution_m,
+        "rows": frame.rows,
+        "cols": frame.cols,
+        "crs": frame.crs,
+    }
+
+
+def map_messages(
+    layers: Mapping[str, ElevationMap],
+    *,
+    stamp_ns: int,
+    revision: int | None = None,
+    ros_version: int = 1,
+    max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
+    decimals: int | None = None,
+) -> MapMessages:
+    """The manifest and the GridMap message(s) of one map under the tiling scheme."""
+    if not layers:
+        raise TileError("layers must hold at least one map")
+    frame = next(iter(layers.values())).frame
+    blocks = plan_tiles(
+        frame,
+        bytes_per_cell=bytes_per_cell_bound(layers, decimals=decimals),
+        max_message_bytes=max_message_bytes,
+    )
+    manifest = {
+        "scheme": SCHEME,
+        "stamp_ns": int(stamp_ns),
+        "revision": revision,
+        "layers": list(layers),
+        "frame": _frame_doc(frame),
+        "tiles": [list(b) for b in blocks],
+    }
+    options = {"ros_version": ros_version, "stamp_ns": stamp_ns, "decimals": decimals}
+    if not blocks:
+        return MapMessages(manifest, gridmap_msg(layers, **options), ())
+    tiles = []
+    for r0, c0, rows, cols in blocks:
+        sub = frame.sub_frame(r0, c0, rows, cols)
+        block = {
+            n: ElevationMap(sub, m.z_m[r0 : r0 + rows, c0 : c0 + cols]) for n, m in layers.items()
+        }
+        tiles.append(gridmap_msg(block, **options))
+    return MapMessages(manifest, None, tuple(tiles))
+
+
+def manifest_msg(manifest: dict) -> dict:
+    """The manifest as a std_msgs/String message."""
+    return {"data": json.dumps(manifest)}
+
+
+def manifest_from_msg(msg: Mapping) -> dict:
+    """Parse and check a manifest std_msgs/String message."""
+    try:
+        manifest = json.loads(msg["data"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise TileError(f"the tile manifest is not JSON in a std_msgs/String: {exc}") from exc
+    if not isinstance(manifest, dict) or manifest.get("scheme") != SCHEME:
+        raise TileError(f"the tile manifest's scheme must be {SCHEME!r}")
+    for key in ("stamp_ns", "layers", "frame", "tiles"):
+        if key not in manifest:
+            raise TileError(f"the tile manifest has no {key!r}")
+    return manifest
+
+
+def _frame_from_doc(doc: Mapping) -> MapFrame:
+    try:
+        return MapFrame(
+            float(doc["origin_x_m"]),
+            float(doc["origin_y_m"]),
+            float(doc["resolution_m"]),
+            int(doc["rows"]),
+            int(doc["cols"]),
+            doc.get("crs"),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise TileError(f"the tile manifest's frame is invalid: {exc}") from exc
+
+
+def assemble(manifest: Mapping, tiles: Mapping[int, GridMapLayers]) -> ReceivedMap:
+    """Put the tiles of one manifest back into one map; every tile must be present and fit."""
+    frame = _frame_from_doc(manifest["frame"])
+    names = list(manifest["layers"])
+    full = {n: np.full(frame.shape, np.nan, dtype=np.float32) for n in names}
+    tol_m = 10.0 ** -(ORIGIN_DECIMALS - 3)
+    for k, (r0, c0, rows, cols) in enumerate(manifest["tiles"]):
+        tile = tiles.get(k)
+        if tile is None:
+            raise TileError(f"tile {k} of the map stamped {manifest['stamp_ns']} is missing")
+        expected = MapFrame(
+            **{**_frame_doc(frame.sub_frame(r0, c0, rows, cols)), "crs": tile.frame.crs}
+        )
+        if not tile.frame.same_grid(expected, tol_m=tol_m) or tile.stamp_ns != manifest["stamp_ns"]:
+            raise TileError(f"tile {k} does not fit block {(r0, c0, rows, cols)} of the manifest")
+        for n in names:
+            full[n][r0 : r0 + rows, c0 : c0 + cols] = tile.layers[n]
+    for z in full.values():
+        z.flags.writeable = False
+    basic = next(iter(tiles.values())).basic_layers if tiles else ()
+    maps = GridMapLayers(
+        frame=frame, layers=full, basic_layers=basic, stamp_ns=int(manifest["stamp_ns"])
+    )
+    return ReceivedMap(maps, manifest.get("revision"), len(manifest["tiles"]))
+
+
+class TileAssembler:
+    """Collects manifests, tiles and whole maps in any order; yields each newer complete map.
+
+    Not thread-safe: call it from one thread (or under a lock).
+    """
+
+    def __init__(self, *, crs: str | None = None, keep_stamps: int = 4) -> None:
+        self.crs = crs
+        self.keep_stamps = keep_stamps
+        self.last_stamp_ns = -1
+        self._manifests: dict[int, dict] = {}
+        self._tiles: dict[int, dict[int, GridMapLayers]] = {}
+
+    def add_manifest(self, manifest: dict) -> ReceivedMap | None:
+        stamp = int(manifest["stamp_ns"])
+        if stamp <= self.last_stamp_ns:
+            return None
+        self._manifests[stamp] = manifest
+        self._prune()
+        return self._try(stamp)
+
+    def add_whole(self, msg: Mapping) -> ReceivedMap | None:
+        maps = gridmap_from_msg(msg, crs=self.crs)
+        if maps.stamp_ns <= self.last_stamp_ns:
+            return None
+        manifest = self._manifests.get(maps.stamp_ns, {})
+        crs = (manifest.get("frame") or {}).get("crs", self.crs)
+        if crs != maps.frame.crs:
+            maps = GridMapLayers(
+                frame=MapFrame(**{**_frame_doc(maps.frame), "crs": crs}),
+                layers=maps.layers,
+                basic_layers=maps.basic_layers,
+                frame_id=maps.frame_id,
+                stamp_ns=maps.stamp_ns,
+            )
+        return self._deliver(ReceivedMap(maps, manifest.get("revision"), 0))
+
+    def add_tile(self, index: int, msg: Mapping) -> ReceivedMap | None:
+        tile = gridmap_from_msg(msg, crs=self.crs)
+        if tile.stamp_ns <= self.last_stamp_ns:
+            return None
+        self._tiles.setdefault(tile.stamp_ns, {})[index] = tile
+        self._prune()
+        return self._try(tile.stamp_ns)
+
+    def _try(self, stamp: int) -> ReceivedMap | None:
+        manifest = self._manifests.get(stamp)
+        if manifest is None or not manifest["tiles"]:
+            return None
+        tiles = self._tiles.get(stamp, {})
+        if any(k not in tiles for k in range(len(manifest["tiles"]))):
+            return None
+        received = assemble(manifest, tiles)
+        return self._deliver(received)
+
+    def _deliver(self, received: ReceivedMap) -> ReceivedMap:
+        self.last_stamp_ns = received.maps.stamp_ns
+        self._prune()
+        return received
+
+    def _prune(self) -> None:
+        for store in (self._manifests, self._tiles):
+            for stamp in [s for s in store if s <= self.last_stamp_ns]:
+                del store[stamp]
+            for stamp in sorted(store)[: max(0, len(store) - self.keep_stamps)]:
+                del store[stamp]
