@@ -1,0 +1,92 @@
+"""Elevation maps on the wire: frame metadata plus base64 little-endian float32 heights.
+
+The JSON form (``MapPayload``) carries ``rows * cols`` float32 values in row-major order,
+row 0 at the south edge (the grid convention of ``terrain/frame.py``), NaN for unknown cells.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+
+
+class FramePayload(BaseModel):
+    """A regular grid: lower-left corner of cell (0, 0), cell size and size in cells."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    origin_x_m: float = Field(
+        allow_inf_nan=False, description="x of the lower-left corner of cell (0, 0) [m]"
+    )
+    origin_y_m: float = Field(
+        allow_inf_nan=False, description="y of the lower-left corner of cell (0, 0) [m]"
+    )
+    resolution_m: float = Field(gt=0, allow_inf_nan=False, description="cell size [m/cell]")
+    rows: int = Field(ge=1, le=100_000, description="cells along y (north)")
+    cols: int = Field(ge=1, le=100_000, description="cells along x (east)")
+    crs: str | None = Field(
+        default=None, max_length=20_000, description="EPSG code or WKT; null = site-local"
+    )
+
+    def to_domain(self) -> MapFrame:
+        return MapFrame(
+            self.origin_x_m, self.origin_y_m, self.resolution_m, self.rows, self.cols, self.crs
+        )
+
+    @classmethod
+    def from_domain(cls, frame: MapFrame) -> FramePayload:
+        return cls(
+            origin_x_m=frame.origin_x_m,
+            origin_y_m=frame.origin_y_m,
+            resolution_m=frame.resolution_m,
+            rows=frame.rows,
+            cols=frame.cols,
+            crs=frame.crs,
+        )
+
+
+class MapDecodeError(ValueError):
+    """The heights of a map document do not decode to the frame's cells."""
+
+
+class MapPayload(BaseModel):
+    """An elevation map: frame plus base64 of rows*cols little-endian float32 (NaN = unknown)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    frame: FramePayload
+    dtype: Literal["float32"] = "float32"
+    byte_order: Literal["little"] = "little"
+    z_b64: str = Field(
+        description="base64 of rows*cols little-endian float32, row-major, row 0 = south"
+    )
+
+    def to_domain(self) -> ElevationMap:
+        """The map as an ElevationMap; raises MapDecodeError or FrameError naming the problem."""
+        frame = self.frame.to_domain()
+        try:
+            raw = base64.b64decode(self.z_b64, validate=True)
+        except (binascii.Error, ValueError) as exc:
+            raise MapDecodeError(f"z_b64 is not valid base64: {exc}") from None
+        expected = frame.cell_count * 4
+        if len(raw) != expected:
+            raise MapDecodeError(
+                f"z_b64 holds {len(raw)} bytes, the frame of {frame.rows} x {frame.cols} cells needs {expected}"
+            )
+        z = np.frombuffer(raw, dtype="<f4").reshape(frame.shape)
+        return ElevationMap(frame, z)
+
+    @classmethod
+    def from_domain(cls, elevation: ElevationMap) -> MapPayload:
+        z = np.ascontiguousarray(elevation.z_m, dtype="<f4")
+        return cls(
+            frame=FramePayload.from_domain(elevation.frame),
+            z_b64=base64.b64encode(z.tobytes()).decode(),
+        )

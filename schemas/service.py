@@ -1,0 +1,146 @@
+"""Wire models of the design service API: ``XCreate`` for what comes in, ``XPublic`` for what goes out."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas.maps import FramePayload
+
+Role = Literal["admin", "designer", "excavator", "viewer"]
+SurveySource = Literal["drone", "excavator", "manual"]
+DesignState = Literal["active", "archived"]
+SITE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details."""
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[dict[str, Any]] | None = None
+
+
+class TokenCreate(_In):
+    role: Role
+    sites: list[str] = Field(
+        min_length=1, max_length=100, description='site names, or ["*"] for all'
+    )
+    label: str = Field(default="", max_length=200)
+
+
+class TokenPublic(BaseModel):
+    id: int
+    role: Role
+    sites: list[str]
+    label: str
+    token: str = Field(description="the secret; shown once, only its sha256 is stored")
+
+
+class SiteCreate(_In):
+    name: str = Field(pattern=SITE_NAME_PATTERN)
+    frame: FramePayload
+    description: str = Field(default="", max_length=2000)
+
+
+class SitePublic(BaseModel):
+    id: int
+    name: str
+    frame: FramePayload
+    description: str
+    created_at: datetime
+    survey_count: int
+    latest_survey_id: int | None
+
+
+class SurveyPublic(BaseModel):
+    id: int
+    site: str
+    source: SurveySource
+    taken_at: datetime
+    created_at: datetime
+    input_format: str
+    valid_share: float = Field(description="share of cells with a known height")
+    reprojected_from: str | None = None
+    jobs: list[int] = Field(default_factory=list, description="revision jobs queued by this survey")
+
+
+class DesignCreate(_In):
+    name: str = Field(min_length=1, max_length=200)
+    spec: dict[str, Any] = Field(
+        description="the design document (schemas/design_spec.schema.json)"
+    )
+
+
+class DesignPatch(_In):
+    state: DesignState | None = None
+    name: str | None = Field(default=None, min_length=1, max_length=200)
+
+
+class DesignPublic(BaseModel):
+    id: int
+    site: str
+    name: str
+    spec: dict[str, Any]
+    kind: str = Field(description="parametric or mesh plans, from the spec")
+    swell_factor: float | None
+    max_slope_deg: float | None
+    locked_parts: list[str]
+    free_parts: list[str]
+    state: DesignState
+    original_survey_id: int | None
+    created_at: datetime
+    latest_revision: int = Field(description="0 before the first revision")
+
+
+class RevisionPublic(BaseModel):
+    design_id: int
+    number: int
+    cause: Literal["design", "survey"]
+    survey_id: int | None
+    created_at: datetime
+    volumes: dict[str, float]
+    free_parameter: str
+    free_value: float
+    balanced: bool
+    imbalance_m3: float
+    mean_error_m: float | None = Field(
+        description="mean |normal error| of the causing survey against the desired map"
+    )
+    moved_share: float | None = Field(description="share of the design's volume already moved")
+    etag: str
+
+
+class ProgressPublic(BaseModel):
+    design_id: int
+    revision: int
+    survey_id: int
+    moved_share: float = Field(
+        description="1 - remaining |desired - current| / total |desired - original|"
+    )
+    mean_error_m: float | None
+    error_cells: int = Field(
+        description="cells where both the survey and the desired map are known"
+    )
+
+
+class JobPublic(BaseModel):
+    id: int
+    design_id: int
+    survey_id: int
+    state: Literal["pending", "done", "failed"]
+    error: str | None
+
+
+class Health(BaseModel):
+    status: str
+    checks: dict[str, Any] = Field(default_factory=dict)

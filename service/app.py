@@ -1,0 +1,191 @@
+"""The composition root: ``create_app(settings)`` picks the real adapters and wires the routes.
+
+Errors become RFC 9457 problem+json here and nowhere else (``_install_problem_handlers``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from service.auth import TokenVerifier, has_admin_token
+from service.context import Context
+from service.engine import load_engine
+from service.errors import PROBLEM_BASE, ServiceError, StartupError
+from service.events import EventHub
+from service.jobs import JobWorker
+from service.logs import RequestContextMiddleware, configure_logging
+from service.metrics import Metrics
+from service.settings import Settings
+from service.storage.db import Database
+
+log = logging.getLogger("embank.service")
+PROBLEM_MEDIA = "application/problem+json"
+HTTP_TITLES = {
+    404: "Not found",
+    405: "Method not allowed",
+    406: "Not acceptable",
+    415: "Unsupported media type",
+}
+
+
+def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
+    """The FastAPI app on settings' database; raises StartupError when it must not start."""
+    settings = settings or Settings()
+    configure_logging(settings.log_level)
+    db = Database(settings.database_url)
+    db.migrate()
+    if not settings.insecure_dev and not has_admin_token(db):
+        db.dispose()
+        raise StartupError(
+            "the database holds no admin token: create one with `embank token create --role admin "
+            "--site '*'` or start with --insecure-dev for a demo"
+        )
+    hub = EventHub(db, poll_interval_s=settings.poll_interval_s)
+    metrics = Metrics()
+    ctx = Context(
+        settings=settings,
+        db=db,
+        engine=engine if engine is not None else load_engine(settings.design_engine),
+        hub=hub,
+        verifier=TokenVerifier(
+            db, insecure_dev=settings.insecure_dev, cache_s=settings.token_cache_s
+        ),
+        metrics=metrics,
+    )
+    worker = JobWorker(
+        db, ctx.engine, hub, metrics=metrics, idle_wait_s=min(1.0, settings.poll_interval_s * 5)
+    )
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        hub.start()
+        worker.start(settings.workers)
+        if settings.rosbridge_url:
+            ctx.ros_link = _start_ros_link(ctx)
+        log.info("service started", extra={"path": settings.database_url.split("@")[-1]})
+        try:
+            yield
+        finally:
+            worker.stop()
+            hub.stop()
+            if ctx.ros_link is not None:
+                ctx.ros_link.stop()
+            db.dispose()
+
+    app = FastAPI(
+        title="embank design service",
+        version="1.0.0",
+        description="Designs that re-balance cut and fill on every uploaded survey (docs/service.md).",
+        lifespan=lifespan,
+    )
+    app.state.ctx = ctx
+    app.state.worker = worker
+    _install_problem_handlers(app)
+    _include_routes(app)
+    app.add_middleware(RequestContextMiddleware, metrics=metrics)
+    return app
+
+
+def _include_routes(app: FastAPI) -> None:
+    from service.routes import designs, events, ops, revisions, sites, surveys
+    from service.web import router as web_router
+
+    for module in (ops, sites, surveys, designs, revisions, events):
+        app.include_router(module.router)
+    app.include_router(web_router)
+
+
+def _start_ros_link(ctx: Context):
+    from bridge.service_link import ServiceRosLink
+
+    from service.ros import survey_submitter
+
+    settings = ctx.settings
+    link = ServiceRosLink(
+        settings.rosbridge_url,
+        site=settings.rosbridge_site,
+        submit_survey=survey_submitter(ctx, settings.rosbridge_site),
+    )
+    link.start()
+    return link
+
+
+def problem(
+    status: int, slug: str, title: str, detail: str, *, headers=None, **extra
+) -> JSONResponse:
+    body = {
+        "type": PROBLEM_BASE + slug,
+        "title": title,
+        "status": status,
+        "detail": detail,
+        **extra,
+    }
+    return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA, headers=headers)
+
+
+def _install_problem_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ServiceError)
+    async def _service_error(request: Request, exc: ServiceError):
+        return problem(
+            exc.status,
+            exc.slug,
+            exc.title,
+            exc.detail,
+            headers=exc.headers,
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(request: Request, exc: RequestValidationError):
+        errors = [
+            {
+                "loc": [str(p) for p in e.get("loc", ())],
+                "msg": str(e.get("msg", "")),
+                "type": str(e.get("type", "")),
+            }
+            for e in exc.errors()
+        ]
+        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        where = ".".join(first["loc"]) or "request"
+        return problem(
+            422,
+            "validation",
+            "Request validation failed",
+            f"{where}: {first['msg']}",
+            errors=errors,
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException):
+        title = HTTP_TITLES.get(exc.status_code, "HTTP error")
+        detail = exc.detail if isinstance(exc.detail, str) else title
+        if exc.status_code == 404 and detail == "Not Found":
+            detail = f"no route {request.url.path!r}"
+        elif exc.status_code == 405:
+            detail = f"method {request.method} is not allowed on {request.url.path!r}"
+        slug = title.lower().replace(" ", "-")
+        return problem(
+            exc.status_code,
+            slug,
+            title,
+            detail,
+            headers=getattr(exc, "headers", None),
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception):
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem(
+            500,
+            "internal",
+            "Internal error",
+            f"{type(exc).__name__}: the server failed on this request",
+        )

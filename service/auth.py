@@ -1,0 +1,135 @@
+"""API tokens: random secrets stored as sha256 hashes, one role each, scoped to site names.
+
+Roles and what they may do (docs/service.md):
+
+==========  ===========================================================
+admin       everything, create tokens
+designer    create sites and designs, archive designs, upload surveys, read
+excavator   upload surveys, read (sites, revisions, desired maps)
+viewer      read only
+==========  ===========================================================
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+
+from sqlalchemy import select
+
+from service.errors import Forbidden, Unauthorized
+from service.storage import models
+from service.storage.db import Database
+
+ROLES = ("admin", "designer", "excavator", "viewer")
+ALL_SITES = "*"
+TOKEN_PREFIX = "emb_"
+
+# action -> roles allowed to do it
+PERMISSIONS: dict[str, frozenset[str]] = {
+    "read": frozenset(ROLES),
+    "upload_survey": frozenset({"admin", "designer", "excavator"}),
+    "create_site": frozenset({"admin", "designer"}),
+    "write_design": frozenset({"admin", "designer"}),
+    "admin": frozenset({"admin"}),
+}
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is calling: the token's id, role and sites (``("*",)`` = all)."""
+
+    token_id: int | None
+    role: str
+    sites: tuple[str, ...]
+
+    def may_see(self, site: str) -> bool:
+        return ALL_SITES in self.sites or site in self.sites
+
+    def require(self, action: str, site: str | None = None) -> None:
+        """Raise Forbidden unless the role allows the action on the site."""
+        if self.role not in PERMISSIONS[action]:
+            raise Forbidden(f"role {self.role!r} may not {action.replace('_', ' ')}")
+        if site is not None and not self.may_see(site):
+            raise Forbidden(f"the token is not scoped to site {site!r}")
+
+
+DEV_PRINCIPAL = Principal(token_id=None, role="admin", sites=(ALL_SITES,))
+
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def new_token_secret() -> str:
+    return TOKEN_PREFIX + secrets.token_urlsafe(32)
+
+
+def create_token(db: Database, *, role: str, sites: list[str], label: str = "") -> tuple[int, str]:
+    """Store a new token (its hash) and return (id, secret); the secret is not kept."""
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
+    if not sites or any(not s for s in sites):
+        raise ValueError(f"sites must name at least one site or '*', got {sites!r}")
+    secret = new_token_secret()
+    with db.write() as session:
+        row = models.Token(
+            token_sha256=hash_token(secret), role=role, sites=list(sites), label=label
+        )
+        session.add(row)
+        session.flush()
+        return row.id, secret
+
+
+def has_admin_token(db: Database) -> bool:
+    with db.read() as session:
+        stmt = select(models.Token.id).where(
+            models.Token.role == "admin", models.Token.revoked.is_(False)
+        )
+        return session.execute(stmt.limit(1)).first() is not None
+
+
+class TokenVerifier:
+    """Bearer token -> Principal, with a short per-process cache of hash lookups."""
+
+    def __init__(self, db: Database, *, insecure_dev: bool, cache_s: float):
+        self._db = db
+        self._insecure_dev = insecure_dev
+        self._cache_s = cache_s
+        self._cache: dict[str, tuple[float, Principal | None]] = {}
+        self._lock = threading.Lock()
+
+    def principal(self, authorization: str | None) -> Principal:
+        if not authorization:
+            if self._insecure_dev:
+                return DEV_PRINCIPAL
+            raise Unauthorized("no Authorization header; send 'Authorization: Bearer <token>'")
+        scheme, _, secret = authorization.partition(" ")
+        if scheme.lower() != "bearer" or not secret.strip():
+            raise Unauthorized("the Authorization header must be 'Bearer <token>'")
+        found = self._lookup(hash_token(secret.strip()))
+        if found is None:
+            raise Unauthorized("the token is unknown or revoked")
+        return found
+
+    def _lookup(self, digest: str) -> Principal | None:
+        now = time.monotonic()
+        with self._lock:
+            hit = self._cache.get(digest)
+        if hit is not None and now - hit[0] < self._cache_s:
+            return hit[1]
+        with self._db.read() as session:
+            row = session.execute(
+                select(models.Token).where(
+                    models.Token.token_sha256 == digest, models.Token.revoked.is_(False)
+                )
+            ).scalar_one_or_none()
+            found = None if row is None else Principal(row.id, row.role, tuple(row.sites))
+        with self._lock:
+            if len(self._cache) > 10_000:
+                self._cache.clear()
+            self._cache[digest] = (now, found)
+        return found

@@ -1,0 +1,93 @@
+"""The service's error tree; ``app.py`` maps it to RFC 9457 problem+json in one handler.
+
+::
+
+    ServiceError (500)
+    +-- BadRequest (400)
+    +-- Unauthorized (401)
+    +-- Forbidden (403)
+    +-- NotFound (404)
+    +-- NotAcceptable (406)
+    +-- Conflict (409)
+    +-- PayloadTooLarge (413)
+    +-- UnsupportedMediaType (415)
+    +-- Unprocessable (422)
+    |   +-- MapRejected       a survey map that cannot be used (limits, NaN, frame, CRS)
+    |   +-- DesignRejected    a design spec that does not parse or cannot balance
+    +-- NotReady (503)
+    StartupError              the service refuses to start (not an HTTP error)
+"""
+
+from __future__ import annotations
+
+PROBLEM_BASE = "https://embank.dev/problems/"
+
+
+class ServiceError(Exception):
+    status = 500
+    slug = "internal"
+    title = "Internal error"
+
+    def __init__(self, detail: str, *, headers: dict[str, str] | None = None):
+        super().__init__(detail)
+        self.detail = detail
+        self.headers = headers or {}
+
+    @property
+    def type_uri(self) -> str:
+        return PROBLEM_BASE + self.slug
+
+
+class BadRequest(ServiceError):
+    status, slug, title = 400, "bad-request", "Bad request"
+
+
+class Unauthorized(ServiceError):
+    status, slug, title = 401, "unauthorized", "Missing or unknown token"
+
+    def __init__(self, detail: str):
+        super().__init__(detail, headers={"WWW-Authenticate": 'Bearer realm="embank"'})
+
+
+class Forbidden(ServiceError):
+    status, slug, title = 403, "forbidden", "Outside the token's role or sites"
+
+
+class NotFound(ServiceError):
+    status, slug, title = 404, "not-found", "Not found"
+
+
+class NotAcceptable(ServiceError):
+    status, slug, title = 406, "not-acceptable", "No acceptable representation"
+
+
+class Conflict(ServiceError):
+    status, slug, title = 409, "conflict", "Conflict"
+
+
+class PayloadTooLarge(ServiceError):
+    status, slug, title = 413, "payload-too-large", "Upload over the size limit"
+
+
+class UnsupportedMediaType(ServiceError):
+    status, slug, title = 415, "unsupported-media-type", "Unsupported upload format"
+
+
+class Unprocessable(ServiceError):
+    status, slug, title = 422, "unprocessable", "Unprocessable input"
+
+
+class MapRejected(Unprocessable):
+    slug, title = "map-rejected", "Survey map rejected"
+
+
+class DesignRejected(Unprocessable):
+    slug, title = "design-rejected", "Design rejected"
+
+
+class NotReady(ServiceError):
+    status, slug, title = 503, "not-ready", "Service not ready"
+
+
+class StartupError(RuntimeError):
+    """The service cannot start with this configuration (e.g. no admin token)."""

@@ -1,0 +1,168 @@
+"""Events (revision, progress, survey, job_failed) as table rows with increasing ids.
+
+Rows are the truth: SSE streams and long-polls read them from the table. A process learns
+that new rows exist from PostgreSQL LISTEN/NOTIFY (channel ``embank_events``; jobs on
+``embank_jobs``) or, on SQLite, from a short poll of ``max(events.id)``; it then wakes its
+waiters, which re-read the table. So several processes against one database cooperate.
+
+Per-site order: an event is inserted while its site row is locked (``FOR UPDATE`` on
+PostgreSQL, the single writer on SQLite), so ids of one site commit in increasing order and
+a reader that has seen id N never misses a later-committed id below N of the same site.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+
+from sqlalchemy import func, select, text
+from sqlalchemy.orm import Session
+
+from service.storage import models
+from service.storage.db import Database
+
+log = logging.getLogger("embank.service.events")
+EVENTS_CHANNEL = "embank_events"
+JOBS_CHANNEL = "embank_jobs"
+
+
+def lock_site(session: Session, site_id: int) -> None:
+    """Take the site's row lock for the rest of the transaction (PostgreSQL; SQLite holds one writer)."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(select(models.Site.id).where(models.Site.id == site_id).with_for_update())
+
+
+def add_event(session: Session, site_id: int, kind: str, payload: dict) -> models.Event:
+    """Insert an event in the caller's transaction (the caller holds the site lock)."""
+    row = models.Event(site_id=site_id, kind=kind, payload=payload)
+    session.add(row)
+    session.flush()
+    notify(session, EVENTS_CHANNEL, str(row.id))
+    return row
+
+
+def notify(session: Session, channel: str, message: str) -> None:
+    """pg_notify, delivered at commit; nothing on SQLite (readers poll)."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text("SELECT pg_notify(:c, :m)"), {"c": channel, "m": message})
+
+
+def events_after(
+    session: Session, site_id: int, after_id: int, *, limit: int = 500
+) -> list[models.Event]:
+    stmt = (
+        select(models.Event)
+        .where(models.Event.site_id == site_id, models.Event.id > after_id)
+        .order_by(models.Event.id)
+        .limit(limit)
+    )
+    return list(session.execute(stmt).scalars())
+
+
+class EventHub:
+    """Wakes this process's waiters (async and the job worker) when events or jobs arrive."""
+
+    def __init__(self, db: Database, *, poll_interval_s: float):
+        self._db = db
+        self._poll_s = poll_interval_s
+        self._version = 0
+        self._lock = threading.Lock()
+        self._waiters: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
+        self.job_wakeup = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.listening = False
+
+    # --- waking -------------------------------------------------------------------------
+    def poke(self) -> None:
+        """Something changed: wake every waiter so it re-reads the table."""
+        with self._lock:
+            self._version += 1
+            waiters = list(self._waiters)
+        for loop, event in waiters:
+            with contextlib.suppress(RuntimeError):  # loop closed
+                loop.call_soon_threadsafe(event.set)
+
+    def poke_jobs(self) -> None:
+        self.job_wakeup.set()
+
+    async def wait(self, timeout_s: float) -> None:
+        """Return at the next poke or after timeout_s, whichever comes first."""
+        event = asyncio.Event()
+        entry = (asyncio.get_running_loop(), event)
+        with self._lock:
+            self._waiters.add(entry)
+        try:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(event.wait(), timeout=max(timeout_s, 0.0))
+        finally:
+            with self._lock:
+                self._waiters.discard(entry)
+
+    # --- the listener thread ------------------------------------------------------------
+    def start(self) -> None:
+        target = self._listen_postgres if self._db.is_postgres else self._poll_sqlite
+        self._thread = threading.Thread(target=target, name="embank-events", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def _max_event_id(self) -> int:
+        with self._db.read() as session:
+            return int(
+                session.execute(select(func.coalesce(func.max(models.Event.id), 0))).scalar_one()
+            )
+
+    def _poll_sqlite(self) -> None:
+        seen = -1
+        while not self._stop.wait(self._poll_s):
+            try:
+                latest = self._max_event_id()
+                pending = self._pending_jobs()
+            except Exception as exc:  # keep polling through a transient database error
+                log.warning("event poll failed: %s", exc)
+                continue
+            self.listening = True
+            if latest != seen:
+                seen = latest
+                self.poke()
+            if pending:
+                self.job_wakeup.set()
+
+    def _pending_jobs(self) -> bool:
+        with self._db.read() as session:
+            stmt = select(models.Job.id).where(models.Job.state == "pending").limit(1)
+            return session.execute(stmt).first() is not None
+
+    def _listen_postgres(self) -> None:
+        import psycopg
+        from sqlalchemy.engine import make_url
+
+        dsn = (
+            make_url(self._db.url)
+            .set(drivername="postgresql")
+            .render_as_string(hide_password=False)
+        )
+        while not self._stop.is_set():
+            try:
+                with psycopg.connect(dsn, autocommit=True) as conn:
+                    conn.execute(f"LISTEN {EVENTS_CHANNEL}")
+                    conn.execute(f"LISTEN {JOBS_CHANNEL}")
+                    self.listening = True
+                    self.poke()  # catch up on anything missed while not listening
+                    self.job_wakeup.set()
+                    while not self._stop.is_set():
+                        for note in conn.notifies(timeout=1.0):
+                            if note.channel == JOBS_CHANNEL:
+                                self.job_wakeup.set()
+                            else:
+                                self.poke()
+            except Exception as exc:
+                self.listening = False
+                log.warning("LISTEN connection lost: %s; reconnecting", exc)
+                self._stop.wait(1.0)

@@ -1,0 +1,73 @@
+"""Downloads by content negotiation: ``?format=`` wins, else the Accept header, else JSON."""
+
+from __future__ import annotations
+
+from service.errors import NotAcceptable
+from terrain.elevation_map import ElevationMap
+
+MEDIA = {
+    "json": "application/json",
+    "tif": "image/tiff",
+    "npy": "application/x-npy",
+    "landxml": "application/vnd.landxml+xml",
+    "obj": "model/obj",
+    "stl": "model/stl",
+    "glb": "model/gltf-binary",
+    "png": "image/png",
+}
+ALIASES = {"tiff": "tif", "geotiff": "tif", "xml": "landxml", "gltf": "glb"}
+BY_MEDIA = {media: fmt for fmt, media in MEDIA.items()} | {
+    "image/geotiff": "tif",
+    "application/xml": "landxml",
+    "text/xml": "landxml",
+    "application/sla": "stl",
+    "model/gltf+binary": "glb",
+}
+MAP_FORMATS = ("json", "tif", "npy", "png")
+DESIRED_FORMATS = ("json", "tif", "npy", "landxml", "obj", "stl", "glb", "png")
+
+
+def negotiate(format_param: str | None, accept: str | None, offered: tuple[str, ...]) -> str:
+    """The format to send: one of offered, or NotAcceptable naming what is offered."""
+    if format_param:
+        fmt = ALIASES.get(format_param.lower(), format_param.lower())
+        if fmt not in offered:
+            raise NotAcceptable(
+                f"format {format_param!r} is not offered here; use one of {', '.join(offered)}"
+            )
+        return fmt
+    if not accept:
+        return offered[0]
+    choices = []
+    for position, part in enumerate(accept.split(",")):
+        media, *params = (p.strip() for p in part.split(";"))
+        quality = 1.0
+        for param in params:
+            if param.startswith("q="):
+                try:
+                    quality = float(param[2:])
+                except ValueError:
+                    quality = 0.0
+        choices.append((-quality, position, media.lower()))
+    for negative_q, _, media in sorted(choices):
+        if negative_q >= 0:
+            continue
+        if media in ("*/*", "application/*"):
+            return offered[0]
+        fmt = BY_MEDIA.get(media)
+        if fmt in offered:
+            return fmt
+    raise NotAcceptable(
+        f"none of Accept {accept!r} is offered here; offered: {', '.join(MEDIA[f] for f in offered)}"
+    )
+
+
+def encode_map(elevation: ElevationMap, fmt: str) -> bytes:
+    """A map as JSON, GeoTIFF or NPY bytes."""
+    if fmt == "json":
+        from schemas.maps import MapPayload
+
+        return MapPayload.from_domain(elevation).model_dump_json().encode()
+    from terrain.io import map_to_bytes
+
+    return map_to_bytes(elevation, fmt)

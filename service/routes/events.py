@@ -1,0 +1,88 @@
+"""Server-Sent Events of a site: revision, progress, survey and job_failed events from the table."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from fastapi import APIRouter, Depends, Header, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+from sqlalchemy import func, select
+
+from service import store
+from service.auth import Principal
+from service.context import Context, get_context, get_principal
+from service.events import events_after
+from service.storage import models
+
+router = APIRouter(prefix="/v1/sites/{site}", tags=["events"])
+HEARTBEAT_S = 15.0
+
+
+@router.get(
+    "/events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}, "description": "an SSE stream"}},
+)
+async def stream_events(
+    site: str,
+    request: Request,
+    after: int | None = Query(default=None, ge=0, description="resume after this event id"),
+    max_events: int | None = Query(
+        default=None, ge=1, le=100_000, description="close after this many events"
+    ),
+    last_event_id: str | None = Header(default=None),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> StreamingResponse:
+    """SSE: every event of the site after ``after`` (or Last-Event-ID; default: from now on)."""
+    who.require("read", site)
+    site_id, latest = await run_in_threadpool(_site_and_latest, ctx, site)
+    start = after
+    if start is None and last_event_id and last_event_id.strip().isdigit():
+        start = int(last_event_id.strip())
+    if start is None:
+        start = latest
+    return StreamingResponse(
+        _stream(ctx, request, site_id, start, max_events),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )
+
+
+def _site_and_latest(ctx: Context, site: str) -> tuple[int, int]:
+    with ctx.db.read() as session:
+        row = store.get_site(session, site)
+        latest = session.execute(
+            select(func.coalesce(func.max(models.Event.id), 0)).where(
+                models.Event.site_id == row.id
+            )
+        ).scalar_one()
+        return row.id, int(latest)
+
+
+async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_events: int | None):
+    sent = 0
+    last_beat = time.monotonic()
+    yield "retry: 2000\n\n"
+    while True:
+        rows = await run_in_threadpool(_read, ctx, site_id, after)
+        for event_id, kind, payload in rows:
+            after = event_id
+            yield f"id: {event_id}\nevent: {kind}\ndata: {json.dumps(payload)}\n\n"
+            sent += 1
+            if max_events is not None and sent >= max_events:
+                return
+        if await request.is_disconnected():
+            return
+        if time.monotonic() - last_beat > HEARTBEAT_S:
+            last_beat = time.monotonic()
+            yield ": keep-alive\n\n"
+        if not rows:
+            await ctx.hub.wait(1.0)
+
+
+def _read(ctx: Context, site_id: int, after: int) -> list[tuple[int, str, dict]]:
+    with ctx.db.read() as session:
+        return [(e.id, e.kind, e.payload) for e in events_after(session, site_id, after)]

@@ -1,0 +1,266 @@
+"""Revisions: list with long-poll, latest with ETag/304, one revision, desired map, pictures, progress."""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy import select
+
+from schemas.service import ProgressPublic, RevisionPublic
+from service import store
+from service.auth import Principal
+from service.context import Context, get_context, get_principal
+from service.errors import NotAcceptable, NotFound
+from service.maps_out import DESIRED_FORMATS, MAP_FORMATS, MEDIA, encode_map, negotiate
+from service.progress import error_map_m, progress_of
+from service.storage import models
+from service.views import etag_of, revision_public
+from terrain.elevation_map import ElevationMap
+
+router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisions"])
+MAX_LONG_POLL_S = 60.0
+
+
+@router.get("/revisions", response_model=list[RevisionPublic])
+async def list_revisions(
+    site: str,
+    design_id: int,
+    after: int = Query(default=0, ge=0, description="only revisions with a number above this"),
+    timeout: float = Query(
+        default=0.0, ge=0.0, le=MAX_LONG_POLL_S, description="long-poll: wait up to this many s"
+    ),
+    limit: int = Query(default=100, ge=1, le=1000),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> list[RevisionPublic]:
+    """Revisions after number N; with timeout > 0 waits until one exists (long-poll)."""
+    who.require("read", site)
+    deadline = time.monotonic() + timeout
+    while True:
+        found = await run_in_threadpool(_revisions_after, ctx, site, design_id, after, limit)
+        remaining = deadline - time.monotonic()
+        if found or remaining <= 0:
+            return found
+        await ctx.hub.wait(min(remaining, 1.0))
+
+
+def _revisions_after(
+    ctx: Context, site: str, design_id: int, after: int, limit: int
+) -> list[RevisionPublic]:
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        if design.last_number <= after:
+            return []
+        stmt = (
+            select(models.Revision)
+            .where(models.Revision.design_id == design.id, models.Revision.number > after)
+            .order_by(models.Revision.number)
+            .limit(limit)
+        )
+        return [revision_public(r) for r in session.execute(stmt).scalars()]
+
+
+@router.get(
+    "/revisions/latest",
+    response_model=RevisionPublic,
+    responses={304: {"description": "unchanged since the ETag in If-None-Match"}},
+)
+def latest_revision(
+    site: str,
+    design_id: int,
+    if_none_match: str | None = Header(default=None),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+):
+    """The newest revision; 304 when If-None-Match holds its ETag."""
+    who.require("read", site)
+    with ctx.db.read() as session:
+        row = session.execute(
+            select(models.Design.id, models.Design.last_number)
+            .join(models.Site, models.Site.id == models.Design.site_id)
+            .where(models.Design.id == design_id, models.Site.name == site)
+        ).first()
+        if row is None:
+            store.get_design(
+                session, store.get_site(session, site), design_id
+            )  # raises the right 404
+        if row.last_number == 0:
+            raise NotFound(f"design {design_id} has no revision yet")
+        etag = etag_of(row.id, row.last_number)
+        if if_none_match and (
+            if_none_match.strip() == "*" or etag in [t.strip() for t in if_none_match.split(",")]
+        ):
+            return Response(status_code=304, headers={"ETag": etag})
+        revision = session.execute(
+            select(models.Revision).where(
+                models.Revision.design_id == row.id, models.Revision.number == row.last_number
+            )
+        ).scalar_one()
+        public = revision_public(revision)
+    return Response(public.model_dump_json(), media_type="application/json", headers={"ETag": etag})
+
+
+@router.get("/revisions/{number}", response_model=RevisionPublic)
+def get_revision(
+    site: str,
+    design_id: int,
+    number: int,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> RevisionPublic:
+    who.require("read", site)
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        return revision_public(store.get_revision(session, design, number))
+
+
+@router.get(
+    "/revisions/{number}/desired",
+    response_class=Response,
+    responses={200: {"content": {MEDIA[f]: {} for f in DESIRED_FORMATS}}},
+)
+def get_desired(
+    site: str,
+    design_id: int,
+    number: int,
+    request: Request,
+    format: Literal["json", "tif", "tiff", "npy", "landxml", "obj", "stl", "glb", "png"]
+    | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """The desired map of a revision: JSON, GeoTIFF, NPY, LandXML, OBJ/STL/GLB mesh or a PNG."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), DESIRED_FORMATS)
+    maps = _revision_maps(ctx, site, design_id, number)
+    if fmt in MAP_FORMATS and fmt != "png":
+        data = encode_map(maps["desired"], fmt)
+    elif fmt == "png":
+        data = _picture(ctx, "cutfill", maps)
+    else:
+        data = _engine_call(
+            ctx.engine.export, fmt, maps["desired"], maps["part"], maps["design_line_xy"]
+        )
+    return Response(data, media_type=MEDIA[fmt], headers={"ETag": etag_of(design_id, number)})
+
+
+@router.get(
+    "/revisions/{number}/pictures/{kind}",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def get_picture(
+    site: str,
+    design_id: int,
+    number: int,
+    kind: Literal["cutfill", "error", "section"],
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """A PNG picture of the revision: cut/fill, error map or a section."""
+    who.require("read", site)
+    return Response(
+        _picture(ctx, kind, _revision_maps(ctx, site, design_id, number)), media_type="image/png"
+    )
+
+
+def _revision_maps(ctx: Context, site: str, design_id: int, number: int) -> dict:
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = store.get_design(session, site_row, design_id)
+        revision = store.get_revision(session, design, number)
+        frame = store.site_frame(site_row)
+        survey = session.get(models.Survey, revision.survey_id)
+        original_row = (
+            session.get(models.Survey, design.original_survey_id)
+            if design.original_survey_id
+            else survey
+        )
+        return {
+            "desired": store.desired_map(revision, frame),
+            "part": store.part_array(revision, frame),
+            "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
+            "current": store.survey_map(survey, frame),
+            "original": store.survey_map(original_row, frame),
+        }
+
+
+def _picture(ctx: Context, kind: str, maps: dict) -> bytes:
+    return _engine_call(ctx.engine.picture, kind, **maps)
+
+
+def _engine_call(fn, *args, **kwargs) -> bytes:
+    try:
+        return fn(*args, **kwargs)
+    except (ImportError, AttributeError, NotImplementedError) as exc:
+        raise NotAcceptable(
+            f"this representation is not available in this installation: {exc}"
+        ) from None
+
+
+@router.get("/progress", response_model=ProgressPublic)
+def get_progress(
+    site: str,
+    design_id: int,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> ProgressPublic:
+    """Progress of the latest revision against the site's latest survey."""
+    who.require("read", site)
+    revision, survey_id, maps = _latest_maps(ctx, site, design_id)
+    progress = progress_of(maps["original"], maps["current"], maps["desired"])
+    return ProgressPublic(
+        design_id=design_id,
+        revision=revision,
+        survey_id=survey_id,
+        moved_share=progress.moved_share if progress.moved_share is not None else 0.0,
+        mean_error_m=progress.mean_error_m,
+        error_cells=progress.error_cells,
+    )
+
+
+@router.get(
+    "/progress/error-map",
+    response_class=Response,
+    responses={200: {"content": {MEDIA[f]: {} for f in MAP_FORMATS}}},
+)
+def get_error_map(
+    site: str,
+    design_id: int,
+    request: Request,
+    format: Literal["json", "tif", "tiff", "npy", "png"] | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """Signed error of the latest survey against the latest desired map, along its normal [m]."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), MAP_FORMATS)
+    _, _, maps = _latest_maps(ctx, site, design_id)
+    if fmt == "png":
+        return Response(_picture(ctx, "error", maps), media_type="image/png")
+    error = ElevationMap(maps["desired"].frame, error_map_m(maps["current"], maps["desired"]))
+    return Response(encode_map(error, fmt), media_type=MEDIA[fmt])
+
+
+def _latest_maps(ctx: Context, site: str, design_id: int) -> tuple[int, int, dict]:
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = store.get_design(session, site_row, design_id)
+        if design.last_number == 0:
+            raise NotFound(f"design {design_id} has no revision yet")
+        revision = store.get_revision(session, design, design.last_number)
+        survey = store.latest_survey(session, site_row.id)
+        frame = store.site_frame(site_row)
+        original = session.get(models.Survey, design.original_survey_id)
+        maps = {
+            "desired": store.desired_map(revision, frame),
+            "part": store.part_array(revision, frame),
+            "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
+            "current": store.survey_map(survey, frame),
+            "original": store.survey_map(original, frame),
+        }
+        return revision.number, survey.id, maps

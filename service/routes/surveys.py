@@ -1,0 +1,214 @@
+"""Survey uploads (maps and point clouds) and their downloads."""
+
+from __future__ import annotations
+
+import hashlib
+from datetime import UTC, datetime
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+
+from schemas.service import SurveyPublic, SurveySource
+from service import store
+from service.auth import Principal
+from service.context import Context, get_context, get_principal
+from service.errors import PayloadTooLarge, Unprocessable
+from service.maps_in import decode_survey, upload_format
+from service.maps_out import MAP_FORMATS, MEDIA, encode_map, negotiate
+from service.storage import models
+from service.views import survey_public
+
+router = APIRouter(prefix="/v1/sites/{site}/surveys", tags=["surveys"])
+
+UPLOAD_BODY = {
+    "required": True,
+    "content": {
+        media: {"schema": {"$ref": "#/components/schemas/MapPayload"}}
+        if media == "application/json"
+        else {"schema": {"type": "string", "format": "binary"}}
+        for media in (
+            "application/json",
+            "image/tiff",
+            "application/x-npy",
+            "application/vnd.las",
+            "application/vnd.laszip",
+            "application/x-ply",
+        )
+    },
+}
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=SurveyPublic,
+    openapi_extra={"requestBody": UPLOAD_BODY},
+    responses={
+        200: {
+            "model": SurveyPublic,
+            "description": "a replay of an earlier upload with the same Idempotency-Key",
+        }
+    },
+)
+async def post_survey(
+    site: str,
+    request: Request,
+    response: Response,
+    source: SurveySource = "manual",
+    taken_at: datetime | None = None,
+    format: Literal["json", "tif", "tiff", "npy", "las", "laz", "ply"] | None = Query(
+        default=None, description="overrides the Content-Type"
+    ),
+    idempotency_key: str | None = Header(default=None, max_length=200),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> SurveyPublic:
+    """Upload a survey; every active design of the site gets a new revision from it."""
+    who.require("upload_survey", site)
+    fmt = upload_format(request.headers.get("content-type"), format)
+    body = await _read_limited(request, ctx.settings.max_upload_bytes)
+    taken = taken_at or datetime.now(UTC)
+    if taken.tzinfo is None:
+        taken = taken.replace(tzinfo=UTC)
+    survey, replayed = await run_in_threadpool(
+        _accept, ctx, site, body, fmt, source=source, taken_at=taken, key=idempotency_key
+    )
+    if replayed:
+        response.status_code = 200
+        response.headers["Idempotent-Replayed"] = "true"
+    response.headers["Location"] = f"/v1/sites/{site}/surveys/{survey.id}"
+    ctx.hub.poke_jobs()
+    ctx.hub.poke()
+    return survey
+
+
+async def _read_limited(request: Request, limit: int) -> bytes:
+    declared = request.headers.get("content-length")
+    if declared and declared.isdigit() and int(declared) > limit:
+        raise PayloadTooLarge(
+            f"the upload of {int(declared):,} bytes exceeds the limit of {limit:,} bytes"
+        )
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise PayloadTooLarge(f"the upload exceeds the limit of {limit:,} bytes")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _accept(
+    ctx: Context, site_name: str, body: bytes, fmt: str, *, source, taken_at, key
+) -> tuple[SurveyPublic, bool]:
+    request_hash = hashlib.sha256(b"|".join([fmt.encode(), source.encode(), body])).hexdigest()
+    with ctx.db.read() as session:
+        site = store.get_site(session, site_name)
+        frame = store.site_frame(site)
+        if key is not None:
+            replay = _replay(session, site, key, request_hash)
+            if replay is not None:
+                return replay, True
+    decoded = decode_survey(body, fmt, frame, max_cells=ctx.settings.max_cells)
+    try:
+        with ctx.db.write() as session:
+            survey, jobs = store.add_survey(
+                session,
+                site,
+                decoded.elevation,
+                source=source,
+                taken_at=taken_at,
+                input_format=decoded.input_format,
+                reprojected_from=decoded.reprojected_from,
+            )
+            if key is not None:
+                session.add(
+                    models.IdempotencyKey(
+                        site_id=site.id, key=key, request_sha256=request_hash, survey_id=survey.id
+                    )
+                )
+                session.flush()
+            return survey_public(survey, site, jobs), False
+    except IntegrityError:
+        if key is None:
+            raise
+    with ctx.db.read() as session:  # a concurrent upload with the same key won
+        replay = _replay(session, site, key, request_hash)
+        if replay is None:
+            raise Unprocessable(f"Idempotency-Key {key!r} could not be stored")
+        return replay, True
+
+
+def _replay(session, site: models.Site, key: str, request_hash: str) -> SurveyPublic | None:
+    row = session.execute(
+        select(models.IdempotencyKey).where(
+            models.IdempotencyKey.site_id == site.id, models.IdempotencyKey.key == key
+        )
+    ).scalar_one_or_none()
+    if row is None:
+        return None
+    if row.request_sha256 != request_hash:
+        raise Unprocessable(f"Idempotency-Key {key!r} was used before for a different upload")
+    survey = session.get(models.Survey, row.survey_id)
+    jobs = session.execute(
+        select(models.Job.id).where(models.Job.survey_id == survey.id).order_by(models.Job.id)
+    ).scalars()
+    return survey_public(survey, site, list(jobs))
+
+
+@router.get("", response_model=list[SurveyPublic])
+def list_surveys(
+    site: str,
+    limit: int = Query(default=100, ge=1, le=1000),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> list[SurveyPublic]:
+    who.require("read", site)
+    with ctx.db.read() as session:
+        row = store.get_site(session, site)
+        stmt = (
+            select(models.Survey)
+            .where(models.Survey.site_id == row.id)
+            .order_by(models.Survey.id.desc())
+            .limit(limit)
+        )
+        return [survey_public(s, row) for s in reversed(list(session.execute(stmt).scalars()))]
+
+
+@router.get("/{survey_id}", response_model=SurveyPublic)
+def get_survey(
+    site: str,
+    survey_id: int,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> SurveyPublic:
+    who.require("read", site)
+    with ctx.db.read() as session:
+        row = store.get_site(session, site)
+        return survey_public(store.get_survey(session, row, survey_id), row)
+
+
+@router.get(
+    "/{survey_id}/map",
+    response_class=Response,
+    responses={200: {"content": {MEDIA[f]: {} for f in MAP_FORMATS if f != "png"}}},
+)
+def get_survey_map(
+    site: str,
+    survey_id: int,
+    request: Request,
+    format: Literal["json", "tif", "tiff", "npy"] | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """The survey's map on the site grid, as JSON, GeoTIFF or NPY."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), ("json", "tif", "npy"))
+    with ctx.db.read() as session:
+        row = store.get_site(session, site)
+        elevation = store.survey_map(
+            store.get_survey(session, row, survey_id), store.site_frame(row)
+        )
+    return Response(encode_map(elevation, fmt), media_type=MEDIA[fmt])

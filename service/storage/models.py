@@ -1,0 +1,142 @@
+"""ORM tables: sites, surveys, designs, revisions, jobs, events, tokens, idempotency keys.
+
+The schema itself is created by the Alembic migrations in ``service/migrations``; these
+classes map the same tables (a test checks that both agree).
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+# BigInteger ids that are still INTEGER PRIMARY KEY (rowid) on SQLite.
+Id = BigInteger().with_variant(Integer(), "sqlite")
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {datetime: DateTime(timezone=True)}
+
+
+class Token(Base):
+    __tablename__ = "tokens"
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    sites: Mapped[list] = mapped_column(JSON)
+    label: Mapped[str] = mapped_column(String(200), default="")
+    revoked: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Site(Base):
+    __tablename__ = "sites"
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    origin_x_m: Mapped[float] = mapped_column(Float)
+    origin_y_m: Mapped[float] = mapped_column(Float)
+    resolution_m: Mapped[float] = mapped_column(Float)
+    rows: Mapped[int] = mapped_column(Integer)
+    cols: Mapped[int] = mapped_column(Integer)
+    crs: Mapped[str | None] = mapped_column(Text, nullable=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Survey(Base):
+    __tablename__ = "surveys"
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    site_id: Mapped[int] = mapped_column(ForeignKey("sites.id"), index=True)
+    source: Mapped[str] = mapped_column(String(16))
+    taken_at: Mapped[datetime] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    input_format: Mapped[str] = mapped_column(String(16))
+    reprojected_from: Mapped[str | None] = mapped_column(Text, nullable=True)
+    valid_share: Mapped[float] = mapped_column(Float)
+    z_zlib: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    z_sha256: Mapped[str] = mapped_column(String(64))
+
+
+class Design(Base):
+    __tablename__ = "designs"
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    site_id: Mapped[int] = mapped_column(ForeignKey("sites.id"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    spec: Mapped[dict] = mapped_column(JSON)
+    state: Mapped[str] = mapped_column(String(16), default="active")
+    original_survey_id: Mapped[int | None] = mapped_column(ForeignKey("surveys.id"), nullable=True)
+    last_number: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Revision(Base):
+    __tablename__ = "revisions"
+    __table_args__ = (UniqueConstraint("design_id", "number", name="uq_revisions_design_number"),)
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    design_id: Mapped[int] = mapped_column(ForeignKey("designs.id"), index=True)
+    number: Mapped[int] = mapped_column(Integer)
+    cause: Mapped[str] = mapped_column(String(16))
+    survey_id: Mapped[int | None] = mapped_column(ForeignKey("surveys.id"), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    desired_zlib: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    desired_sha256: Mapped[str] = mapped_column(String(64))
+    part_zlib: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    part_sha256: Mapped[str] = mapped_column(String(64))
+    design_line: Mapped[list] = mapped_column(JSON)
+    volumes: Mapped[dict] = mapped_column(JSON)
+    free_parameter: Mapped[str] = mapped_column(String(100))
+    free_value: Mapped[float] = mapped_column(Float)
+    balanced: Mapped[bool] = mapped_column(Boolean)
+    imbalance_m3: Mapped[float] = mapped_column(Float)
+    mean_error_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    moved_share: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class Job(Base):
+    __tablename__ = "jobs"
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    site_id: Mapped[int] = mapped_column(ForeignKey("sites.id"))
+    design_id: Mapped[int] = mapped_column(ForeignKey("designs.id"), index=True)
+    survey_id: Mapped[int] = mapped_column(ForeignKey("surveys.id"))
+    state: Mapped[str] = mapped_column(String(16), default="pending", index=True)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(nullable=True)
+
+
+class Event(Base):
+    __tablename__ = "events"
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    site_id: Mapped[int] = mapped_column(ForeignKey("sites.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(32))
+    payload: Mapped[dict] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class IdempotencyKey(Base):
+    __tablename__ = "idempotency_keys"
+    __table_args__ = (UniqueConstraint("site_id", "key", name="uq_idempotency_site_key"),)
+    id: Mapped[int] = mapped_column(Id, primary_key=True)
+    site_id: Mapped[int] = mapped_column(ForeignKey("sites.id"))
+    key: Mapped[str] = mapped_column(String(200))
+    request_sha256: Mapped[str] = mapped_column(String(64))
+    survey_id: Mapped[int] = mapped_column(ForeignKey("surveys.id"))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -1,0 +1,92 @@
+"""A stand-in design engine with analytic results, for service tests (not a design model).
+
+Spec: ``{"pad": {"min_x_m", "min_y_m", "max_x_m", "max_y_m"}, "swell_factor": s}``. The
+desired map levels the pad at the height h where fill = s * cut (bisection), leaving the
+terrain outside it as surveyed; ``{"impossible": true}`` never balances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PAD_KEYS = ("min_x_m", "min_y_m", "max_x_m", "max_y_m")
+
+
+@dataclass(frozen=True)
+class StandinResult:
+    desired: object
+    part: np.ndarray
+    design_line_xy: np.ndarray
+    volumes: dict
+    free_parameter: str
+    free_value: float
+    balanced: bool
+    imbalance_m3: float
+
+
+class StandinEngine:
+    def parse(self, spec_doc: dict) -> dict:
+        pad = spec_doc.get("pad")
+        if not isinstance(pad, dict):
+            raise ValueError("pad must be an object with min_x_m, min_y_m, max_x_m, max_y_m")
+        for key in PAD_KEYS:
+            if not isinstance(pad.get(key), int | float):
+                raise ValueError(f"pad.{key} must be a number")
+        if pad["max_x_m"] <= pad["min_x_m"] or pad["max_y_m"] <= pad["min_y_m"]:
+            raise ValueError("pad.max_x_m and pad.max_y_m must exceed the minimum corner")
+        return {"kind": "pad"}
+
+    def compute(self, spec_doc, original, current) -> StandinResult:
+        self.parse(spec_doc)
+        pad = spec_doc["pad"]
+        swell = float(spec_doc.get("swell_factor", 1.0))
+        x, y = current.frame.cell_centers()
+        inside = (
+            (x >= pad["min_x_m"])
+            & (x <= pad["max_x_m"])
+            & (y >= pad["min_y_m"])
+            & (y <= pad["max_y_m"])
+        )
+        inside &= ~np.isnan(current.z_m)
+        if not inside.any():
+            raise ValueError("pad covers no known cell of the survey")
+        z = current.z_m.astype(np.float64)
+        area = current.frame.cell_area_m2
+        level = _balanced_level(z[inside], swell)
+        desired = np.where(inside, level, z)
+        cut = float(np.clip(z - desired, 0, None)[inside].sum() * area)
+        fill = float(np.clip(desired - z, 0, None)[inside].sum() * area)
+        imbalance = fill - swell * cut
+        impossible = bool(spec_doc.get("impossible"))
+        return StandinResult(
+            desired=current.with_z(desired),
+            part=inside.astype(np.uint8) * 3,
+            design_line_xy=np.array(
+                [[pad["min_x_m"], pad["min_y_m"]], [pad["max_x_m"], pad["max_y_m"]]]
+            ),
+            volumes={"cut_m3": cut, "fill_m3": fill},
+            free_parameter="pad_height_m",
+            free_value=float(level),
+            balanced=not impossible and abs(imbalance) < 1e-3 * max(1.0, cut),
+            imbalance_m3=5.0 if impossible else imbalance,
+        )
+
+    def export(self, kind, desired, part, design_line_xy) -> bytes:
+        raise NotImplementedError(f"the stand-in engine exports no {kind}")
+
+    def picture(self, kind, **maps) -> bytes:
+        raise NotImplementedError(f"the stand-in engine draws no {kind} picture")
+
+
+def _balanced_level(z: np.ndarray, swell: float) -> float:
+    """h with sum(max(h - z, 0)) = swell * sum(max(z - h, 0)), by bisection."""
+    lo, hi = float(z.min()), float(z.max())
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if np.clip(mid - z, 0, None).sum() > swell * np.clip(z - mid, 0, None).sum():
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
