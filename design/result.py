@@ -16,7 +16,7 @@ class RevisionResult:
     part : (rows, cols) uint8 design.parts.Part labels (the excavator works SWALE and FRONT_FACE).
     design_line_xy : (N, 2) site coordinates of the design line.
     volumes : JSON-ready dict: cut_m3, fill_m3, net_m3, swell_factor, imbalance_m3, needed_m3,
-        available_m3, lost_m3, free_parameter, free_value, balanced, message, parts.
+        available_m3, cut_so_far_m3, fill_so_far_m3, unplaced_m3, free_parameter, free_value, balanced, message, parts.
     imbalance_m3 : needed - available placed volume (> 0: soil missing), see design.balance.
     """
 

@@ -169,7 +169,7 @@ def soil_state(
 
 
 def volumes_report(original, current, desired, part, swell: float) -> dict:
-    """Cut/fill of the design against the original terrain, per part, and the soil lost so far."""
+    """Cut/fill of the design against the original terrain, per part; unplaced_m3 = swell x cut so far - fill so far (dug, not on the map yet: in transit or lost)."""
     area = original.frame.cell_area_m2
     cut, fill = cut_fill_by_label_m3(
         original.z_m, desired.z_m, part, cell_area_m2=area, n_labels=len(Part)
@@ -187,6 +187,6 @@ def volumes_report(original, current, desired, part, swell: float) -> dict:
         "swell_factor": swell,
         "cut_so_far_m3": cut_done,
         "fill_so_far_m3": fill_done,
-        "lost_m3": swell * cut_done - fill_done,
+        "unplaced_m3": swell * cut_done - fill_done,
         "parts": parts,
     }

@@ -25,7 +25,7 @@ def sloping_site(
     slope_y: float = 0.02,
     base_m: float = 450.0,
 ) -> ElevationMap:
-    """A plane rising to the north-east with gentle undulations (a few cm), on a 36 m x 30 m frame."""
+    """A plane rising to the north-west (the swale side of the S-curve: it catches the runoff) with gentle undulations (a few cm), on a 36 m x 30 m frame."""
     cols = int(round(SITE_SIZE_M[0] / resolution_m))
     rows = int(round(SITE_SIZE_M[1] / resolution_m))
     frame = MapFrame(0.0, 0.0, resolution_m, rows, cols)
@@ -43,7 +43,7 @@ def s_curve_spec_doc(line_xy: np.ndarray | None = None) -> dict:
         "name": "s-curve",
         "kind": "embankment",
         "design_line": {"points": np.round(line, 4).tolist()},
-        "swale": {"depth_m": 0.45, "bottom_width_m": 1.2, "side_slope_deg": 20.0},
+        "swale": {"depth_m": 0.45, "bottom_width_m": 1.8, "side_slope_deg": 20.0},
         "front_face": {"slope_deg": 33.7},
         "crest": {
             "height_m": {

@@ -1,0 +1,154 @@
+"""The desired surface out to CAD and machine control: triangle meshes, COMPAS JSON, LandXML 1.2 TIN.
+
+Every writer has a ``*_bytes`` twin, because the service serves the same content as downloads.
+Meshes put one vertex at each known cell centre and two triangles per 2 x 2 block of known
+cells. OBJ, STL and PLY are Z-up site coordinates; GLB is Y-up as glTF requires
+((x, y, z) -> (x, z, -y)), which design.mesh_plan undoes on reading a .glb plan.
+LandXML points are written "Northing Easting Elevation" (y x z), metric units.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from terrain.elevation_map import ElevationMap
+
+MESH_FORMATS = ("obj", "stl", "ply", "glb")
+LANDXML_NS = "http://www.landxml.org/schema/LandXML-1.2"
+
+
+def surface_vertices_faces(
+    surface: ElevationMap, *, mask: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) float64, faces (F, 3) int64) of the known cells (and mask) of a map."""
+    frame = surface.frame
+    known = (
+        surface.valid_mask if mask is None else surface.valid_mask & np.asarray(mask, dtype=bool)
+    )
+    x, y = frame.cell_centers()
+    index = np.full(frame.shape, -1, dtype=np.int64)
+    index[known] = np.arange(int(known.sum()))
+    vertices = np.c_[x[known], y[known], surface.z_m[known].astype(np.float64)]
+    a, b = index[:-1, :-1], index[:-1, 1:]  # (row, col), (row, col + 1)
+    c, d = index[1:, :-1], index[1:, 1:]  # (row + 1, col), (row + 1, col + 1)
+    quad = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
+    lower = np.c_[a[quad], b[quad], d[quad]]  # counter-clockwise seen from above
+    upper = np.c_[a[quad], d[quad], c[quad]]
+    faces = np.empty((2 * len(lower), 3), dtype=np.int64)
+    faces[0::2], faces[1::2] = lower, upper
+    return vertices, faces
+
+
+def surface_mesh(surface: ElevationMap, *, mask: np.ndarray | None = None):
+    """The surface as a trimesh.Trimesh (site coordinates, Z up)."""
+    import trimesh
+
+    vertices, faces = surface_vertices_faces(surface, mask=mask)
+    return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+
+
+def mesh_bytes(surface: ElevationMap, fmt: str, *, mask: np.ndarray | None = None) -> bytes:
+    """The surface as an OBJ, STL (binary), PLY (binary) or GLB file's content."""
+    fmt = fmt.lower().lstrip(".")
+    if fmt not in MESH_FORMATS:
+        raise ValueError(f"fmt must be one of {', '.join(MESH_FORMATS)}, got {fmt!r}")
+    mesh = surface_mesh(surface, mask=mask)
+    if fmt == "glb":
+        v = mesh.vertices
+        mesh.vertices = np.c_[v[:, 0], v[:, 2], -v[:, 1]]
+    data = mesh.export(file_type=fmt)
+    return data.encode() if isinstance(data, str) else bytes(data)
+
+
+def write_mesh(
+    surface: ElevationMap, path: str | os.PathLike, *, mask: np.ndarray | None = None
+) -> Path:
+    """Write the surface mesh; the format follows the extension (.obj, .stl, .ply, .glb)."""
+    path = Path(path)
+    return _write_atomic(path, mesh_bytes(surface, path.suffix, mask=mask))
+
+
+def compas_mesh_json(surface: ElevationMap, *, mask: np.ndarray | None = None) -> str:
+    """The surface as a COMPAS Mesh JSON string (compas.datastructures.Mesh.to_jsonstring)."""
+    from compas.datastructures import Mesh
+
+    vertices, faces = surface_vertices_faces(surface, mask=mask)
+    return Mesh.from_vertices_and_faces(vertices.tolist(), faces.tolist()).to_jsonstring()
+
+
+def compas_mesh_from_json(text: str) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of a COMPAS Mesh JSON string."""
+    from compas.datastructures import Mesh
+
+    vertices, faces = Mesh.from_jsonstring(text).to_vertices_and_faces()
+    return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+
+
+def landxml_bytes(
+    surface: ElevationMap, *, name: str = "desired", mask: np.ndarray | None = None
+) -> bytes:
+    """A LandXML 1.2 document with the surface as one TIN (points "N E Z", faces 1-based)."""
+    vertices, faces = surface_vertices_faces(surface, mask=mask)
+    ET.register_namespace("", LANDXML_NS)
+    root = ET.Element(f"{{{LANDXML_NS}}}LandXML", version="1.2")
+    units = ET.SubElement(root, f"{{{LANDXML_NS}}}Units")
+    ET.SubElement(
+        units,
+        f"{{{LANDXML_NS}}}Metric",
+        linearUnit="meter",
+        areaUnit="squareMeter",
+        volumeUnit="cubicMeter",
+        temperatureUnit="celsius",
+        pressureUnit="milliBars",
+    )
+    surfaces = ET.SubElement(root, f"{{{LANDXML_NS}}}Surfaces")
+    surf = ET.SubElement(surfaces, f"{{{LANDXML_NS}}}Surface", name=name)
+    definition = ET.SubElement(surf, f"{{{LANDXML_NS}}}Definition", surfType="TIN")
+    pnts = ET.SubElement(definition, f"{{{LANDXML_NS}}}Pnts")
+    for i, (x, y, z) in enumerate(vertices, start=1):
+        ET.SubElement(pnts, f"{{{LANDXML_NS}}}P", id=str(i)).text = f"{y:.6f} {x:.6f} {z:.6f}"
+    fcs = ET.SubElement(definition, f"{{{LANDXML_NS}}}Faces")
+    for a, b, c in faces + 1:
+        ET.SubElement(fcs, f"{{{LANDXML_NS}}}F").text = f"{a} {b} {c}"
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
+def write_landxml(surface: ElevationMap, path: str | os.PathLike, *, name: str = "desired") -> Path:
+    return _write_atomic(Path(path), landxml_bytes(surface, name=name))
+
+
+def read_landxml(source: str | os.PathLike | bytes) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) x y z, faces (F, 3) 0-based) of the first TIN surface of a LandXML file."""
+    data = source if isinstance(source, bytes) else Path(source).read_bytes()
+    root = ET.fromstring(data)
+    ns = root.tag[: root.tag.index("}") + 1] if root.tag.startswith("{") else ""
+    definition = root.find(f".//{ns}Surface/{ns}Definition")
+    if definition is None:
+        raise ValueError("the LandXML document holds no Surface Definition")
+    ids, coords = [], []
+    for p in definition.find(f"{ns}Pnts"):
+        ids.append(int(p.get("id")))
+        coords.append([float(v) for v in p.text.split()])
+    nez = np.asarray(coords, dtype=np.float64)
+    lookup = {pid: i for i, pid in enumerate(ids)}
+    faces = [[lookup[int(v)] for v in f.text.split()] for f in definition.find(f"{ns}Faces")]
+    return np.c_[nez[:, 1], nez[:, 0], nez[:, 2]], np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+
+
+def _write_atomic(path: Path, data: bytes) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

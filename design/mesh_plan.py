@@ -1,0 +1,243 @@
+"""CAD plans (paper Sect. 4.2): a triangle mesh becomes a desired map on the site frame.
+
+A cell whose centre lies under the mesh (in plan view) gets the height of the topmost
+triangle there (barycentric interpolation); every other cell keeps the terrain. A spec may
+hold several plans: plan k is active while plans 0..k-1 are complete, and the desired map
+layers plans 0..k over the original terrain. Completion rule: a plan is complete when the
+mean |current - plan| over the plan's cells (known in the current map) is below
+completion.mean_abs_error_m (default 0.05 m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from design.errors import SpecError
+from design.parts import Part
+from design.result import RevisionResult
+from design.spec import MeshPlan, MeshPlanSpec
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+from terrain.volumes import cut_fill_from_arrays
+
+MAX_PAIRS_PER_CHUNK = 4_000_000
+
+
+def parse_plans(value, *, base_dir: str | Path | None = None) -> tuple[MeshPlan, ...]:
+    """Plans from [{"name", "path" | "vertices" + "faces", "up_axis"}]; raises SpecError naming the field."""
+    if not isinstance(value, list) or not value:
+        raise SpecError("plans", "must be a non-empty list of mesh plans")
+    plans = []
+    for i, item in enumerate(value):
+        field = f"plans[{i}]"
+        if not isinstance(item, dict):
+            raise SpecError(field, "must be an object")
+        if "path" in item:
+            path = Path(item["path"])
+            if not path.is_absolute() and base_dir is not None:
+                path = Path(base_dir) / path
+            if not path.is_file():
+                raise SpecError(f"{field}.path", f"names no file: {str(path)!r}")
+            vertices, faces = load_mesh(path)
+            default_up = "y" if path.suffix.lower() in (".glb", ".gltf") else "z"
+        else:
+            try:
+                vertices = np.asarray(item["vertices"], dtype=np.float64)
+                faces = np.asarray(item["faces"], dtype=np.int64)
+            except (KeyError, TypeError, ValueError):
+                raise SpecError(
+                    field, "needs a path, or vertices [[x, y, z]...] and faces [[i, j, k]...]"
+                ) from None
+            default_up = "z"
+        up = item.get("up_axis", default_up)
+        if up not in ("z", "y"):
+            raise SpecError(f"{field}.up_axis", f"must be 'z' or 'y', got {up!r}")
+        vertices = _to_z_up(vertices) if up == "y" else vertices
+        _check_mesh(vertices, faces, field)
+        plans.append(MeshPlan(str(item.get("name", f"plan-{i + 1}")), vertices, faces))
+    return tuple(plans)
+
+
+def _to_z_up(vertices: np.ndarray) -> np.ndarray:
+    """Y-up (glTF, Blender's OBJ default) to site Z-up: (x, y, z) -> (x, -z, y)."""
+    return np.c_[vertices[:, 0], -vertices[:, 2], vertices[:, 1]]
+
+
+def _check_mesh(vertices: np.ndarray, faces: np.ndarray, field: str) -> None:
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or not np.isfinite(vertices).all():
+        raise SpecError(f"{field}.vertices", "must be finite [x, y, z] triples")
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.shape[0] < 1:
+        raise SpecError(f"{field}.faces", "must be a non-empty list of [i, j, k] triangles")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise SpecError(f"{field}.faces", "index a vertex that does not exist")
+
+
+def load_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3), faces (F, 3)) of an OBJ, STL, PLY or GLB file, as stored (no axis change)."""
+    import trimesh
+
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for a bad file
+        raise SpecError("plans.path", f"cannot read a mesh from {str(path)!r}: {exc}") from None
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def rasterize_mesh(frame: MapFrame, vertices_m: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Height of the topmost triangle above each cell centre, NaN where no triangle covers it.
+
+    Parameters
+    ----------
+    frame : the grid.
+    vertices_m : (V, 3) x, y, z in site coordinates.
+    faces : (F, 3) vertex indices.
+
+    Returns
+    -------
+    (rows, cols) float64 array.
+    """
+    tri = vertices_m[faces]  # (F, 3, 3)
+    res = frame.resolution_m
+    cx = (tri[:, :, 0] - frame.origin_x_m) / res - 0.5  # fractional col of each vertex
+    cy = (tri[:, :, 1] - frame.origin_y_m) / res - 0.5
+    c0 = np.clip(np.ceil(cx.min(axis=1) - 1e-9), 0, frame.cols).astype(np.int64)
+    c1 = np.clip(np.floor(cx.max(axis=1) + 1e-9), -1, frame.cols - 1).astype(np.int64)
+    r0 = np.clip(np.ceil(cy.min(axis=1) - 1e-9), 0, frame.rows).astype(np.int64)
+    r1 = np.clip(np.floor(cy.max(axis=1) + 1e-9), -1, frame.rows - 1).astype(np.int64)
+    nc = np.maximum(c1 - c0 + 1, 0)
+    nr = np.maximum(r1 - r0 + 1, 0)
+    counts = nc * nr
+    out = np.full(frame.cell_count, -np.inf)
+    order = np.flatnonzero(counts)
+    start = 0
+    while start < order.size:
+        stop = start + 1
+        total = counts[order[start]]
+        while stop < order.size and total + counts[order[stop]] <= MAX_PAIRS_PER_CHUNK:
+            total += counts[order[stop]]
+            stop += 1
+        _rasterize_chunk(frame, tri, order[start:stop], c0, r0, nc, counts, out)
+        start = stop
+    out[np.isneginf(out)] = np.nan
+    return out.reshape(frame.shape)
+
+
+def _rasterize_chunk(frame, tri, ids, c0, r0, nc, counts, out) -> None:
+    n = counts[ids]
+    t = np.repeat(ids, n)
+    local = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    col = c0[t] + local % nc[t]
+    row = r0[t] + local // nc[t]
+    res = frame.resolution_m
+    px = frame.origin_x_m + (col + 0.5) * res
+    py = frame.origin_y_m + (row + 0.5) * res
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = (tri[t, k].T for k in range(3))
+    denom = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
+    ok = np.abs(denom) > 1e-12
+    denom = np.where(ok, denom, 1.0)
+    l0 = ((y1 - y2) * (px - x2) + (x2 - x1) * (py - y2)) / denom
+    l1 = ((y2 - y0) * (px - x2) + (x0 - x2) * (py - y2)) / denom
+    l2 = 1.0 - l0 - l1
+    eps = 1e-9
+    inside = ok & (l0 >= -eps) & (l1 >= -eps) & (l2 >= -eps)
+    z = l0 * z0 + l1 * z1 + l2 * z2
+    np.maximum.at(out, (row * frame.cols + col)[inside], z[inside])
+
+
+@dataclass(frozen=True, eq=False)
+class PlanStatus:
+    name: str
+    cells: int
+    mean_abs_error_m: float
+    complete: bool
+
+
+def plan_revision(
+    spec: MeshPlanSpec, original: ElevationMap, current: ElevationMap
+) -> RevisionResult:
+    """The desired map of the active plan (the first one not complete on current)."""
+    frame = original.frame
+    heights = [rasterize_mesh(frame, p.vertices_m, p.faces) for p in spec.plans]
+    statuses = [
+        _status(p.name, z, current, spec.completion_tolerance_m)
+        for p, z in zip(spec.plans, heights, strict=True)
+    ]
+    if not any(s.cells for s in statuses):
+        raise SpecError("plans", "no plan covers a cell of the map")
+    pending = [i for i, s in enumerate(statuses) if not s.complete]
+    active = pending[0] if pending else len(spec.plans) - 1
+    z = original.z_m.astype(np.float64)
+    part = np.zeros(frame.shape, dtype=np.uint8)
+    for zk in heights[: active + 1]:
+        covered = ~np.isnan(zk)
+        z = np.where(covered, zk, z)
+        part[covered] = Part.FRONT_FACE
+    desired = original.with_z(np.where(part > 0, z.astype(np.float32), original.z_m))
+    return _plan_result(
+        spec, original, desired, part, heights[active], active, statuses, bool(pending)
+    )
+
+
+def _status(name: str, plan_z: np.ndarray, current: ElevationMap, tol_m: float) -> PlanStatus:
+    cells = ~np.isnan(plan_z) & current.valid_mask
+    if not cells.any():
+        return PlanStatus(name, 0, float("nan"), False)
+    err = float(np.mean(np.abs(current.z_m[cells].astype(np.float64) - plan_z[cells])))
+    return PlanStatus(name, int(cells.sum()), err, err < tol_m)
+
+
+def _plan_result(
+    spec, original, desired, part, active_z, active, statuses, pending
+) -> RevisionResult:
+    from design.balance import within_tolerance
+
+    area = original.frame.cell_area_m2
+    cut, fill = cut_fill_from_arrays(original.z_m, desired.z_m, cell_area_m2=area)
+    swell = spec.soil.swell_factor
+    imbalance = fill - swell * cut
+    balanced = within_tolerance(imbalance, fill)
+    message = f"plan {active + 1} of {len(spec.plans)} ({spec.plans[active].name}) active"
+    if not pending:
+        message = "all plans complete"
+    volumes = {
+        "cut_m3": cut,
+        "fill_m3": fill,
+        "net_m3": fill - cut,
+        "swell_factor": swell,
+        "imbalance_m3": imbalance,
+        "free_parameter": "plan",
+        "free_value": float(active),
+        "balanced": balanced,
+        "message": message,
+        "active_plan": active,
+        "plans": [
+            {
+                "name": s.name,
+                "cells": s.cells,
+                "mean_abs_error_m": s.mean_abs_error_m,
+                "complete": s.complete,
+            }
+            for s in statuses
+        ],
+        "parts": {"front_face": {"cut_m3": cut, "fill_m3": fill}},
+    }
+    line = plan_line_xy(original.frame, ~np.isnan(active_z))
+    return RevisionResult(
+        desired, part, line, volumes, "plan", float(active), balanced, imbalance, message, active
+    )
+
+
+def plan_line_xy(frame: MapFrame, covered: np.ndarray) -> np.ndarray:
+    """A 2-point design line along the main axis of a plan's cells (principal component)."""
+    x, y = frame.cell_centers()
+    pts = np.c_[x[covered], y[covered]]
+    if len(pts) < 2:
+        return np.repeat(pts[:1], 2, axis=0) if len(pts) else np.zeros((2, 2))
+    centre = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
+    axis = vt[0]
+    t = (pts - centre) @ axis
+    return np.array([centre + t.min() * axis, centre + t.max() * axis])

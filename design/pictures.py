@@ -1,0 +1,141 @@
+"""Pictures of a design (PNG via matplotlib's Agg canvas, no pyplot state).
+
+* plan_png: plan view with hillshade, cut in red and fill in blue, and the design line (paper Fig. 7).
+* section_png: a section across the line at a station: terrain, design, cut and fill (Fig. 6b, 17).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from terrain.elevation_map import ElevationMap
+
+
+def _figure(width_in: float, height_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    return buf.getvalue()
+
+
+def plan_png(
+    original: ElevationMap,
+    desired: ElevationMap,
+    *,
+    design_line_xy: np.ndarray | None = None,
+    title: str = "cut (red) and fill (blue)",
+) -> bytes:
+    """Plan view of the desired surface: hillshade, dz = desired - original in red (cut) / blue (fill)."""
+    from matplotlib.colors import LightSource
+
+    frame = desired.frame
+    extent = (frame.origin_x_m, frame.max_x_m, frame.origin_y_m, frame.max_y_m)
+    z = desired.z_m.astype(np.float64)
+    z_filled = np.where(np.isnan(z), np.nanmean(z) if np.isfinite(z).any() else 0.0, z)
+    res = frame.resolution_m
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(
+        z_filled[::-1], vert_exag=2.0, dx=res, dy=res
+    )
+    dz = z - original.z_m.astype(np.float64)
+    dz = np.ma.masked_where(~(np.abs(dz) > 1e-3), dz)
+    limit = float(np.abs(dz).max()) if dz.count() else 1.0
+    fig = _figure(7.0, 7.0 * frame.length_y_m / max(frame.length_x_m, 1e-9) + 0.5)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.imshow(shade, cmap="gray", extent=extent, origin="upper", vmin=0, vmax=1)
+    image = ax.imshow(
+        dz, cmap="RdBu", vmin=-limit, vmax=limit, extent=extent, origin="lower", alpha=0.75
+    )
+    if design_line_xy is not None and len(design_line_xy):
+        line = np.asarray(design_line_xy)
+        ax.plot(line[:, 0], line[:, 1], "k--", lw=1.2, label="design line")
+        ax.plot(*line[0], "ko", ms=4)
+        ax.legend(loc="upper left", fontsize=8)
+    fig.colorbar(image, ax=ax, shrink=0.8, label="dz [m]  (red: cut, blue: fill)")
+    ax.set_xlabel("x (east) [m]")
+    ax.set_ylabel("y (north) [m]")
+    ax.set_title(title)
+    ax.set_aspect("equal")
+    return _png(fig)
+
+
+def section_points(line_xy: np.ndarray, station_m: float, offsets_m: np.ndarray) -> np.ndarray:
+    """(n, 2) points across the line at station_m, d > 0 on the embankment (right) side."""
+    seg = np.diff(line_xy, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.r_[0.0, np.cumsum(seg_len)]
+    if not 0.0 <= station_m <= cum[-1]:
+        raise ValueError(f"station_m must lie in [0, {cum[-1]:.3f}], got {station_m}")
+    j = min(int(np.searchsorted(cum, station_m, side="right")) - 1, len(seg) - 1)
+    t = seg[j] / seg_len[j]
+    q = line_xy[j] + (station_m - cum[j]) * t
+    normal = np.array([t[1], -t[0]])  # right of the direction of travel
+    return q + offsets_m[:, None] * normal
+
+
+def section_png(
+    original: ElevationMap,
+    desired: ElevationMap,
+    line_xy: np.ndarray,
+    *,
+    station_m: float,
+    half_width_m: float = 6.0,
+    current: ElevationMap | None = None,
+    previous: ElevationMap | None = None,
+) -> bytes:
+    """Section across the design line at station_m: terrain, design, cut (red) and fill (blue).
+
+    current adds the surveyed surface; previous adds an earlier design (the Fig. 17 comparison).
+    """
+    res = desired.frame.resolution_m
+    d = np.arange(-half_width_m, half_width_m + 0.5 * res, 0.5 * res)
+    pts = section_points(np.asarray(line_xy, dtype=np.float64), station_m, d)
+    terrain = original.sample_bilinear(pts[:, 0], pts[:, 1]).astype(np.float64)
+    design = desired.sample_bilinear(pts[:, 0], pts[:, 1]).astype(np.float64)
+    fig = _figure(8.0, 3.6)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.fill_between(
+        d, terrain, design, where=design < terrain, color="tab:red", alpha=0.45, label="cut"
+    )
+    ax.fill_between(
+        d, terrain, design, where=design > terrain, color="tab:blue", alpha=0.45, label="fill"
+    )
+    ax.plot(d, terrain, color="saddlebrown", lw=1.2, label="terrain (before)")
+    if previous is not None:
+        ax.plot(
+            d, previous.sample_bilinear(pts[:, 0], pts[:, 1]), "k:", lw=1.2, label="previous design"
+        )
+    if current is not None:
+        ax.plot(
+            d,
+            current.sample_bilinear(pts[:, 0], pts[:, 1]),
+            color="gray",
+            ls="--",
+            lw=1.0,
+            label="current survey",
+        )
+    ax.plot(d, design, color="tab:blue", lw=1.8, label="design")
+    ax.axvline(0.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("offset d [m]  (swale side < 0 < embankment side)")
+    ax.set_ylabel("height [m]")
+    ax.set_title(f"section at station {station_m:.2f} m")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=7)
+    return _png(fig)
+
+
+def write_png(data: bytes, path: str | os.PathLike) -> Path:
+    from design.exports import _write_atomic
+
+    return _write_atomic(Path(path), data)

@@ -1,0 +1,134 @@
+"""`embank design SPEC.json --terrain MAP -o OUTDIR`: design, balance, and write maps, volumes, pictures."""
+
+from __future__ import annotations
+
+import argparse
+
+EXPORT_FORMATS = ("obj", "stl", "ply", "glb", "landxml", "compas")
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "design",
+        help="balanced parametric embankment (or CAD plans) on a survey map",
+        description="Design on the terrain map, balance cut and fill, write desired.tif, cutfill.tif, "
+        "volumes.json, plan.png and section.png to OUTDIR.",
+    )
+    parser.add_argument("spec", help="design spec JSON (schemas/design_spec.schema.json)")
+    parser.add_argument("--terrain", required=True, help="original survey map (.tif, .asc, .npz)")
+    parser.add_argument("--current", help="current survey map mid-build: re-balance against it")
+    parser.add_argument("-o", "--output", required=True, help="output directory")
+    parser.add_argument(
+        "--station", type=float, help="station [m] of the section picture (default: mid line)"
+    )
+    parser.add_argument(
+        "--export",
+        default="",
+        help=f"comma-separated extra exports of the desired surface: {', '.join(EXPORT_FORMATS)}",
+    )
+    parser.set_defaults(func=run_design)
+
+
+def run_design(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from embank.cli import UsageError
+
+    exports = [f.strip().lower() for f in args.export.split(",") if f.strip()]
+    unknown = sorted(set(exports) - set(EXPORT_FORMATS))
+    if unknown:
+        raise UsageError(f"--export {unknown[0]!r} is not one of {', '.join(EXPORT_FORMATS)}")
+    spec_path = Path(args.spec)
+    try:
+        spec_doc = json.loads(spec_path.read_text())
+    except OSError as exc:
+        raise UsageError(f"cannot read the spec {spec_path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"the spec {spec_path} is not valid JSON: {exc}") from None
+    original = _read(args.terrain, "--terrain")
+    current = _read(args.current, "--current") if args.current else original
+    result = _revise(spec_doc, original, current, spec_path.parent)
+    files = _render(result, original, current, args.station, exports)
+    _write_all(Path(args.output), files)
+    v = result.volumes
+    state = "balanced" if result.balanced else "NOT balanced"
+    print(
+        f"{state}: cut {v['cut_m3']:.2f} m3, fill {v['fill_m3']:.2f} m3 (swell {v['swell_factor']:g}), "
+        f"imbalance {result.imbalance_m3:+.3f} m3, {result.free_parameter} = {result.free_value:.4f}"
+    )
+    if not result.balanced:
+        print(result.message)
+    print(f"wrote {', '.join(sorted(files))} to {args.output}")
+    return 0
+
+
+def _read(path: str, option: str):
+    from embank.cli import UsageError
+    from terrain.io import read_map
+
+    try:
+        return read_map(path)
+    except ValueError as exc:
+        raise UsageError(f"{option} {path}: {exc}") from None
+
+
+def _revise(spec_doc, original, current, base_dir):
+    from design.errors import DesignError
+    from design.revision import compute_revision
+    from embank.cli import UsageError
+    from terrain.frame import FrameError
+
+    try:
+        return compute_revision(spec_doc, original, current, base_dir=base_dir)
+    except (DesignError, FrameError) as exc:
+        raise UsageError(f"invalid design: {exc}") from None
+
+
+def _render(result, original, current, station_m, exports) -> dict[str, bytes]:
+    """All output files as bytes, computed before anything is written."""
+    import json
+
+    import numpy as np
+
+    from design import exports as ex
+    from design.line import line_length_m
+    from design.pictures import plan_png, section_png
+    from embank.cli import UsageError
+    from terrain.io import map_to_bytes
+
+    desired = result.desired
+    dz = desired.with_z(desired.z_m.astype(np.float64) - original.z_m)
+    length = line_length_m(result.design_line_xy)
+    station = 0.5 * length if station_m is None else station_m
+    if not 0 <= station <= length:
+        raise UsageError(f"--station must lie in [0, {length:.2f}] m, got {station}")
+    files = {
+        "desired.tif": map_to_bytes(desired, "tif"),
+        "cutfill.tif": map_to_bytes(dz, "tif"),
+        "volumes.json": (json.dumps(result.volumes, indent=2) + "\n").encode(),
+        "plan.png": plan_png(original, desired, design_line_xy=result.design_line_xy),
+        "section.png": section_png(
+            original,
+            desired,
+            result.design_line_xy,
+            station_m=station,
+            current=None if current is original else current,
+        ),
+    }
+    for fmt in exports:
+        if fmt == "landxml":
+            files["desired.xml"] = ex.landxml_bytes(desired)
+        elif fmt == "compas":
+            files["desired.compas.json"] = ex.compas_mesh_json(desired).encode()
+        else:
+            files[f"desired.{fmt}"] = ex.mesh_bytes(desired, fmt)
+    return files
+
+
+def _write_all(outdir, files: dict[str, bytes]) -> None:
+    from design.exports import _write_atomic
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        _write_atomic(outdir / name, data)
