@@ -89,7 +89,37 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     _install_problem_handlers(app)
     _include_routes(app)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
+    app.openapi = lambda: _openapi(app)
     return app
+
+
+def _openapi(app: FastAPI) -> dict:
+    """FastAPI's document plus the map JSON schema and problem+json error responses."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    from fastapi.openapi.utils import get_openapi
+
+    from schemas.maps import MapPayload
+    from schemas.service import Problem
+
+    doc = get_openapi(
+        title=app.title, version=app.version, description=app.description, routes=app.routes
+    )
+    components = doc.setdefault("components", {}).setdefault("schemas", {})
+    for model in (MapPayload, Problem):
+        schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        components.update(schema.pop("$defs", {}))
+        components[model.__name__] = schema
+    components.pop("HTTPValidationError", None)
+    components.pop("ValidationError", None)
+    problem_ref = {"content": {PROBLEM_MEDIA: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+    for path_item in doc.get("paths", {}).values():
+        for operation in path_item.values():
+            responses = operation.setdefault("responses", {})
+            responses.pop("422", None)
+            responses["4XX"] = {"description": "RFC 9457 problem details", **problem_ref}
+    app.openapi_schema = doc
+    return doc
 
 
 def _include_routes(app: FastAPI) -> None:

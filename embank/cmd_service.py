@@ -1,0 +1,126 @@
+"""`embank serve`, `embank token create` and `embank openapi`: the design service commands."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    serve = subparsers.add_parser("serve", help="run the design service (REST API)")
+    serve.add_argument(
+        "--db",
+        dest="database_url",
+        help="database URL (default: EMBANK_DATABASE_URL or sqlite:///embank.db)",
+    )
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument(
+        "--insecure-dev",
+        action="store_true",
+        help="demo only: requests without a token act as admin",
+    )
+    serve.add_argument(
+        "--rosbridge", dest="rosbridge_url", help="rosbridge URL, e.g. ws://127.0.0.1:9090"
+    )
+    serve.add_argument("--ros-site", dest="rosbridge_site", help="site whose maps go over ROS")
+    serve.set_defaults(func=run_serve)
+
+    token = subparsers.add_parser("token", help="manage API tokens")
+    token_sub = token.add_subparsers(dest="token_command", metavar="ACTION")
+    create = token_sub.add_parser("create", help="create a token and print it once")
+    create.add_argument(
+        "--role", required=True, choices=("admin", "designer", "excavator", "viewer")
+    )
+    create.add_argument(
+        "--site", dest="sites", action="append", required=True, help="site name, or '*'; repeatable"
+    )
+    create.add_argument("--label", default="")
+    create.add_argument("--db", dest="database_url")
+    create.set_defaults(func=run_token_create)
+
+    openapi = subparsers.add_parser(
+        "openapi", help="write schemas/openapi.json and schemas/map.schema.json"
+    )
+    openapi.add_argument(
+        "--output", help="path of the OpenAPI document (default: schemas/openapi.json)"
+    )
+    openapi.set_defaults(func=run_openapi)
+
+
+def _settings(args: argparse.Namespace, **extra):
+    from pydantic import ValidationError
+
+    from embank.cli import UsageError
+    from service.settings import Settings
+
+    overrides = {k: v for k, v in extra.items() if v is not None}
+    if getattr(args, "database_url", None):
+        overrides["database_url"] = args.database_url
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise UsageError(f"setting {'.'.join(map(str, first['loc']))}: {first['msg']}") from None
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+    from sqlalchemy.exc import ArgumentError, OperationalError
+
+    from embank.cli import UsageError
+    from service.app import create_app
+    from service.errors import StartupError
+
+    if not 0 < args.port < 65536:
+        raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
+    settings = _settings(
+        args,
+        insecure_dev=True if args.insecure_dev else None,
+        rosbridge_url=args.rosbridge_url,
+        rosbridge_site=args.rosbridge_site,
+    )
+    try:
+        app = create_app(settings)
+    except StartupError as exc:
+        raise UsageError(str(exc)) from None
+    except (ArgumentError, OperationalError) as exc:
+        raise UsageError(
+            f"cannot open the database {settings.database_url!r}: {str(exc).splitlines()[0]}"
+        ) from None
+    uvicorn.run(
+        app, host=args.host, port=args.port, log_config=None, access_log=False, lifespan="on"
+    )
+    return 0
+
+
+def run_token_create(args: argparse.Namespace) -> int:
+    from sqlalchemy.exc import ArgumentError, OperationalError
+
+    from embank.cli import UsageError
+    from service.auth import create_token
+    from service.storage.db import Database
+
+    settings = _settings(args)
+    try:
+        db = Database(settings.database_url)
+        db.migrate()
+        _, secret = create_token(db, role=args.role, sites=args.sites, label=args.label)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    except (ArgumentError, OperationalError) as exc:
+        raise UsageError(
+            f"cannot open the database {settings.database_url!r}: {str(exc).splitlines()[0]}"
+        ) from None
+    db.dispose()
+    print(secret)
+    return 0
+
+
+def run_openapi(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from service.openapi import OPENAPI_PATH, write_documents
+
+    for path in write_documents(Path(args.output) if args.output else OPENAPI_PATH):
+        print(path)
+    return 0

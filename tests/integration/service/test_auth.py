@@ -1,0 +1,153 @@
+"""Every auth rule: 401 without a valid token, 403 outside the role or the site, stored hashed."""
+
+from __future__ import annotations
+
+import hashlib
+
+import httpx
+import pytest
+from helpers import PAD, make_site, ramp_map, upload
+
+from service.auth import create_token
+from service.errors import StartupError
+from service.settings import Settings
+from service.storage.db import Database
+
+
+def _client(server, token: str | None) -> httpx.Client:
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    return httpx.Client(base_url=server.url, headers=headers, timeout=30)
+
+
+def _token(admin, role: str, sites: list[str]) -> str:
+    r = admin.post("/v1/tokens", json={"role": role, "sites": sites})
+    assert r.status_code == 201, r.text
+    return r.json()["token"]
+
+
+@pytest.fixture()
+def built_site(admin, site_name):
+    make_site(admin, site_name)
+    assert upload(admin, site_name, ramp_map()).status_code == 201
+    design = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+    ).json()
+    return site_name, design["id"]
+
+
+def test_missing_and_unknown_tokens_get_401_problem(server, site_name):
+    for token in (None, "emb_not-a-token"):
+        with _client(server, token) as c:
+            r = c.get("/v1/sites")
+        assert r.status_code == 401
+        assert r.headers["content-type"] == "application/problem+json"
+        assert r.headers["www-authenticate"].startswith("Bearer")
+        assert r.json()["status"] == 401
+    with httpx.Client(base_url=server.url, headers={"Authorization": "Basic abc"}) as c:
+        assert c.get("/v1/sites").status_code == 401
+
+
+def test_viewer_reads_but_cannot_write(server, admin, built_site):
+    site, design_id = built_site
+    with _client(server, _token(admin, "viewer", [site])) as c:
+        assert c.get(f"/v1/sites/{site}").status_code == 200
+        assert c.get(f"/v1/sites/{site}/designs/{design_id}/revisions/latest").status_code == 200
+        assert upload(c, site, ramp_map()).status_code == 403
+        r = c.post(f"/v1/sites/{site}/designs", json={"name": "x", "spec": {"pad": PAD}})
+        assert r.status_code == 403 and "viewer" in r.json()["detail"]
+        assert (
+            c.post("/v1/sites", json={"name": site + "-b", "frame": ramp_frame()}).status_code
+            == 403
+        )
+        assert c.post("/v1/tokens", json={"role": "admin", "sites": ["*"]}).status_code == 403
+
+
+def test_excavator_uploads_surveys_and_reads_desired_but_cannot_design(server, admin, built_site):
+    site, design_id = built_site
+    with _client(server, _token(admin, "excavator", [site])) as c:
+        assert upload(c, site, ramp_map()).status_code == 201
+        r = c.get(
+            f"/v1/sites/{site}/designs/{design_id}/revisions/1/desired", params={"format": "npy"}
+        )
+        assert r.status_code == 200
+        assert (
+            c.post(
+                f"/v1/sites/{site}/designs", json={"name": "x", "spec": {"pad": PAD}}
+            ).status_code
+            == 403
+        )
+        assert (
+            c.patch(f"/v1/sites/{site}/designs/{design_id}", json={"state": "archived"}).status_code
+            == 403
+        )
+        assert (
+            c.post("/v1/sites", json={"name": site + "-c", "frame": ramp_frame()}).status_code
+            == 403
+        )
+
+
+def test_designer_creates_sites_and_designs_only_within_its_sites(server, admin, site_name):
+    token = _token(admin, "designer", [site_name])
+    with _client(server, token) as c:
+        assert (
+            c.post("/v1/sites", json={"name": site_name, "frame": ramp_frame()}).status_code == 201
+        )
+        r = c.post("/v1/sites", json={"name": site_name + "-other", "frame": ramp_frame()})
+        assert r.status_code == 403 and "not scoped" in r.json()["detail"]
+        assert upload(c, site_name, ramp_map()).status_code == 201
+        assert (
+            c.post(
+                f"/v1/sites/{site_name}/designs", json={"name": "x", "spec": {"pad": PAD}}
+            ).status_code
+            == 201
+        )
+        assert c.post("/v1/tokens", json={"role": "viewer", "sites": ["*"]}).status_code == 403
+
+
+def test_tokens_are_scoped_to_sites(server, admin, built_site):
+    site, design_id = built_site
+    other = site + "-elsewhere"
+    make_site(admin, other)
+    with _client(server, _token(admin, "viewer", [other])) as c:
+        r = c.get(f"/v1/sites/{site}/designs/{design_id}")
+        assert r.status_code == 403
+        names = [s["name"] for s in c.get("/v1/sites").json()]
+        assert names == [other]
+
+
+def test_tokens_are_stored_as_sha256_hashes(server, admin):
+    r = admin.post("/v1/tokens", json={"role": "viewer", "sites": ["*"], "label": "hash-check"})
+    secret = r.json()["token"]
+    db = Database(server.app.state.ctx.settings.database_url)
+    from sqlalchemy import select
+
+    from service.storage import models
+
+    with db.read() as session:
+        stored = session.execute(
+            select(models.Token.token_sha256).where(models.Token.id == r.json()["id"])
+        ).scalar_one()
+    db.dispose()
+    assert stored == hashlib.sha256(secret.encode()).hexdigest()
+    assert secret not in stored
+
+
+def test_service_refuses_to_start_without_an_admin_token(tmp_path):
+    from service.app import create_app
+
+    url = f"sqlite:///{tmp_path / 'empty.db'}"
+    with pytest.raises(StartupError, match="no admin token"):
+        create_app(Settings(database_url=url))
+    db = Database(url)
+    create_token(db, role="viewer", sites=["*"])
+    db.dispose()
+    with pytest.raises(StartupError):
+        create_app(Settings(database_url=url))
+    app = create_app(Settings(database_url=url, insecure_dev=True, workers=0))
+    app.state.ctx.db.dispose()
+
+
+def ramp_frame() -> dict:
+    from helpers import FRAME
+
+    return dict(FRAME)
