@@ -11,6 +11,14 @@ from terrain.io.errors import (
     TerrainIOError,
     UnsupportedFormatError,
 )
+from terrain.io.points import (
+    POINT_FORMATS,
+    PointCloud,
+    PointSource,
+    in_memory_source,
+    open_points,
+    read_points,
+)
 from terrain.io.raster import (
     RASTER_FORMATS,
     map_from_bytes,
@@ -21,7 +29,13 @@ from terrain.io.raster import (
 )
 
 __all__ = [
+    "POINT_FORMATS",
     "RASTER_FORMATS",
+    "PointCloud",
+    "PointSource",
+    "in_memory_source",
+    "open_points",
+    "read_points",
     "CorruptFileError",
     "EmptyPointCloudError",
     "MissingFileError",
