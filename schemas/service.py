@@ -95,7 +95,7 @@ class DesignPublic(BaseModel):
     swell_factor: float | None
     max_slope_deg: float | None
     locked_parts: list[str]
-    free_parts: list[str]
+    free_parts: list[str] = Field(description="the free (balance) parameters")
     state: DesignState
     original_survey_id: int | None
     created_at: datetime
@@ -108,7 +108,9 @@ class RevisionPublic(BaseModel):
     cause: Literal["design", "survey"]
     survey_id: int | None
     created_at: datetime
-    volumes: dict[str, float]
+    volumes: dict[str, Any] = Field(
+        description="cut_m3, fill_m3, net_m3, swell_factor, ... (design.result)"
+    )
     free_parameter: str
     free_value: float
     balanced: bool

@@ -133,7 +133,6 @@ def _include_routes(app: FastAPI) -> None:
 
 def _start_ros_link(ctx: Context):
     from bridge.service_link import ServiceRosLink
-
     from service.ros import survey_submitter
 
     settings = ctx.settings

@@ -35,17 +35,14 @@ def load_engine(path: str) -> DesignEngine:
     return getattr(importlib.import_module(module_name), attr)()
 
 
-SUMMARY_KEYS = ("swell_factor", "max_slope_deg", "locked_parts", "free_parts")
-
-
 class DesignPackageEngine:
     """The real engine: design.spec, design.revision, design.exports, design.pictures."""
 
     def parse(self, spec_doc: dict) -> dict:
         from design.spec import parse_spec
 
-        spec = parse_spec(spec_doc)
-        return spec_summary(spec_doc, spec)
+        parse_spec(spec_doc)
+        return spec_summary(spec_doc)
 
     def compute(self, spec_doc: dict, original: ElevationMap, current: ElevationMap) -> Any:
         from design.revision import compute_revision
@@ -55,22 +52,64 @@ class DesignPackageEngine:
     def export(self, kind: str, desired: ElevationMap, part, design_line_xy) -> bytes:
         from design import exports
 
-        return exports.export_bytes(kind, desired, part=part, design_line_xy=design_line_xy)
+        if kind == "landxml":
+            return exports.landxml_bytes(desired, name="desired")
+        return exports.mesh_bytes(desired, kind)
 
-    def picture(self, kind: str, **maps) -> bytes:
+    def picture(self, kind: str, *, original, desired, current, design_line_xy, part=None) -> bytes:
         from design import pictures
 
-        return pictures.picture_png(kind, **maps)
+        if kind == "cutfill":
+            return pictures.plan_png(original, desired, design_line_xy=design_line_xy)
+        if kind == "error":
+            return pictures.plan_png(
+                current,
+                desired,
+                design_line_xy=design_line_xy,
+                title="error: excess (red) and missing (blue) soil",
+            )
+        if kind == "section":
+            return pictures.section_png(
+                original,
+                desired,
+                design_line_xy,
+                station_m=_mid_station_m(design_line_xy),
+                current=current,
+            )
+        raise ValueError(f"picture kind must be cutfill, error or section, got {kind!r}")
 
 
-def spec_summary(spec_doc: dict, spec: Any = None) -> dict:
-    """What a design shows besides its spec: kind, swell factor, slope, locked and free parts."""
-    out: dict[str, Any] = {"kind": str(spec_doc.get("kind", "parametric"))}
-    for key in SUMMARY_KEYS:
-        value = getattr(spec, key, None) if spec is not None else None
-        out[key] = value if value is not None else spec_doc.get(key)
-    for key in ("locked_parts", "free_parts"):
-        out[key] = [str(getattr(p, "key", p)) for p in (out[key] or [])]
-    for key in ("swell_factor", "max_slope_deg"):
-        out[key] = float(out[key]) if isinstance(out[key], int | float) else None
-    return out
+def _mid_station_m(line_xy) -> float:
+    import numpy as np
+
+    line = np.asarray(line_xy, dtype=float).reshape(-1, 2)
+    if len(line) < 2:
+        raise NotImplementedError("a section needs a design line of at least two points")
+    return 0.5 * float(np.hypot(*np.diff(line, axis=0).T).sum())
+
+
+def spec_summary(spec_doc: dict) -> dict:
+    """What a design shows besides its spec: kind, swell factor, slope, locked and free parts.
+
+    Read from the spec document as design.spec defines it (soil.*, rebalance.locked_parts,
+    balance.free_parameter), with design.spec's defaults where a field is left out.
+    """
+    soil = spec_doc.get("soil") if isinstance(spec_doc.get("soil"), dict) else {}
+    rebalance = spec_doc.get("rebalance") if isinstance(spec_doc.get("rebalance"), dict) else {}
+    balance = spec_doc.get("balance") if isinstance(spec_doc.get("balance"), dict) else {}
+    kind = str(spec_doc.get("kind", "embankment"))
+    locked = rebalance.get("locked_parts", ["swale", "front_face"] if kind == "embankment" else [])
+    free = balance.get("free_parameter", "crest.height_m" if kind == "embankment" else None)
+    return {
+        "kind": kind,
+        "swell_factor": _number_or(soil.get("swell_factor"), 1.05),
+        "max_slope_deg": _number_or(soil.get("max_slope_deg"), 45.0),
+        "locked_parts": [str(p) for p in locked] if isinstance(locked, list) else [],
+        "free_parts": [] if free is None else [str(free)],
+    }
+
+
+def _number_or(value, default: float) -> float:
+    return (
+        float(value) if isinstance(value, int | float) and not isinstance(value, bool) else default
+    )

@@ -127,10 +127,14 @@ def _grid_point_cloud(body: bytes, fmt: str, site_frame: MapFrame) -> ElevationM
         with os.fdopen(fd, "wb") as out:
             out.write(body)
         try:
-            points = read_points(path)
-            return grid_points(points, frame=site_frame)
+            cloud = read_points(path)
+            return grid_points(cloud.xyz_m, frame=site_frame, points_crs=cloud.crs)
         except (TerrainIOError, FrameError, ValueError) as exc:
             raise MapRejected(f"the {fmt} point cloud is not usable: {exc}") from None
+        except Exception as exc:  # laspy/lazrs raise their own kinds on damaged files
+            raise MapRejected(
+                f"the {fmt} point cloud is not readable: {str(exc).splitlines()[0]}"
+            ) from None
     finally:
         os.unlink(path)
 

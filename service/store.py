@@ -165,7 +165,7 @@ def add_revision(
         part_zlib=p_zlib,
         part_sha256=p_sha,
         design_line=np.asarray(result.design_line_xy, dtype=float).reshape(-1, 2).round(4).tolist(),
-        volumes={str(k): float(v) for k, v in dict(result.volumes).items()},
+        volumes=json_ready(dict(result.volumes)),
         free_parameter=str(result.free_parameter),
         free_value=float(result.free_value),
         balanced=bool(result.balanced),
@@ -186,6 +186,19 @@ def add_revision(
         {**base, "moved_share": progress.moved_share, "mean_error_m": progress.mean_error_m},
     )
     return revision
+
+
+def json_ready(value):
+    """Plain JSON types from numpy scalars and arrays (NaN/inf become None)."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [json_ready(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 def survey_count(session: Session, site_id: int) -> int:

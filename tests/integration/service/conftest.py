@@ -94,9 +94,8 @@ def start_server(url: str, **overrides):
     db.migrate()
     _, admin = create_token(db, role="admin", sites=["*"], label="tests")
     db.dispose()
-    settings = Settings(
-        database_url=url, design_engine=ENGINE, poll_interval_s=0.05, token_cache_s=0.0, **overrides
-    )
+    options = {"design_engine": ENGINE, "poll_interval_s": 0.05, "token_cache_s": 0.0, **overrides}
+    settings = Settings(database_url=url, **options)
     server = RunningServer(settings)
     server.admin_token = admin
     return server
