@@ -16,9 +16,13 @@ along x); data_offset 0. The pose is the centre of the map, orientation identity
 
 ROS 1 keeps the header in ``info.header`` (stamp ``secs/nsecs``), ROS 2 at the top level
 (stamp ``sec/nanosec``). NaN goes out as the JSON ``NaN`` literal (a null fails rosbridge's
-float32 check) and a ``null`` read back is NaN (rosbridge emits NaN as null). Heights go out
-as float64 copies of the float32 values, so a round trip is bit-exact; ``decimals`` rounds
-them instead (smaller JSON, an error of at most half a unit of the last decimal).
+float32 check) and a ``null`` read back is NaN (rosbridge emits NaN as null).
+
+Heights go out bit-exact but short: each float32 is replaced by the float64 nearest to a
+decimal with just enough digits (``10**-d`` at most the float32 spacing) that it reads back
+as the same float32, so ``400.25146`` travels instead of ``400.25146484375`` (about 11
+instead of 19 bytes a cell); a value where that check fails goes as its exact float64.
+``decimals`` rounds to a stated precision instead (an error of at most half a unit).
 """
 
 from __future__ import annotations
@@ -93,10 +97,36 @@ def layer_data(z_m: np.ndarray, *, decimals: int | None = None) -> list[float]:
     z_m : ndarray of shape (rows, cols), heights in [m], NaN = unknown.
     decimals : round to this many decimals of a metre; None keeps the float32 values exactly.
     """
-    values = np.asarray(z_m, dtype=np.float32)[::-1, ::-1].astype(np.float64).ravel()
+    values32 = np.asarray(z_m, dtype=np.float32)[::-1, ::-1].ravel()
     if decimals is not None:
-        values = np.round(values, decimals)
-    return values.tolist()
+        return np.round(values32.astype(np.float64), decimals).tolist()
+    return short_float32_values(values32).tolist()
+
+
+def short_float32_values(values32: np.ndarray) -> np.ndarray:
+    """float64 values with short decimal reprs that convert back to exactly values32.
+
+    Parameters
+    ----------
+    values32 : float32 ndarray of any shape.
+
+    Returns
+    -------
+    float64 ndarray of the same shape; NaN, zeros and any value whose short form fails the
+    round trip are the exact float64 copies.
+    """
+    exact = values32.astype(np.float64)
+    out = exact.copy()
+    todo = np.isfinite(exact) & (exact != 0.0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        spacing = np.spacing(np.abs(values32)).astype(np.float64)
+        digits = np.ceil(-np.log10(np.where(todo, spacing, 1.0)))
+        for extra in (1.0, 0.0):  # d + 1 digits first, then d: keep the shortest that holds
+            scale = 10.0 ** (digits + extra)
+            candidate = np.round(exact * scale) / scale
+            holds = todo & (candidate.astype(np.float32) == values32)
+            out = np.where(holds, candidate, out)
+    return out
 
 
 def multiarray_msg(z_m: np.ndarray, *, decimals: int | None = None) -> dict:

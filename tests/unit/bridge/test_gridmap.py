@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bridge.errors import GridMapError
-from bridge.gridmap import gridmap_from_msg, gridmap_msg, layer_array
+from bridge.gridmap import gridmap_from_msg, gridmap_msg, layer_array, short_float32_values
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
@@ -176,3 +176,16 @@ def test_encoding_leaves_the_input_map_untouched():
     before = m.z_m.copy()
     gridmap_msg({"elevation": m})
     assert np.array_equal(m.z_m, before)
+
+
+def test_short_values_read_back_as_the_same_float32_and_are_short():
+    rng = np.random.default_rng(5)
+    awkward = [1e30, -3e-40, 2.0**20, 2.0**-10, 0.5, -0.0, 0.0, 1 / 3, 3.4028235e38, -1.1754944e-38]
+    values = np.concatenate([rng.normal(400.0, 2.0, 5000), rng.normal(0.0, 1e-5, 500), awkward])
+    values32 = values.astype(np.float32)
+    short = short_float32_values(values32)
+    assert np.array_equal(short.astype(np.float32), values32)
+    assert np.array_equal(np.signbit(short), np.signbit(values32))
+    assert short[0] != values32[0].astype(np.float64) or len(repr(short[0])) <= 10
+    mean_len = np.mean([len(repr(x)) for x in short[:5000].tolist()])
+    assert mean_len < 11.0  # float64 copies of the same values average about 17

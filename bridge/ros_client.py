@@ -1,0 +1,328 @@
+"""One rosbridge connection through roslibpy: reconnect with backoff, maps under the tile scheme.
+
+roslibpy's Twisted transport reconnects by itself (ReconnectingClientFactory: exponential
+backoff from ``initial_delay_s`` up to ``max_delay_s``) and re-sends every topic's
+subscribe/advertise about 1 s after a reconnect. On top of that this wrapper
+
+* publishes only while connected (``publish`` returns False otherwise), so nothing stale is
+  queued inside roslibpy to flood out after a reconnect: owners re-publish their latest
+  state from ``on_connect`` instead;
+* splits and reassembles maps under bridge/tiles.py, so no message exceeds the limit;
+* runs subscriber callbacks on one dispatcher thread, never on the Twisted reactor thread,
+  so a slow callback (storing a survey) never stalls the connection.
+
+The Twisted reactor runs in a daemon thread and can start only once per process; every
+RosClient of a process shares it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+
+from bridge.gridmap import GRIDMAP_TYPE
+from bridge.tiles import (
+    DEFAULT_MAX_MESSAGE_BYTES,
+    ReceivedMap,
+    TileAssembler,
+    manifest_from_msg,
+    manifest_msg,
+    manifest_topic,
+    map_messages,
+    tile_topic,
+)
+from terrain.elevation_map import ElevationMap
+
+LOGGER = logging.getLogger("bridge.ros_client")
+STRING_TYPE = {1: "std_msgs/String", 2: "std_msgs/msg/String"}
+
+
+class RosClient:
+    """A rosbridge client that survives rosbridge restarts.
+
+    Parameters
+    ----------
+    url : rosbridge WebSocket URL, e.g. ``ws://127.0.0.1:9090``.
+    ros_version : 1 or 2, the message layout and type names to use.
+    initial_delay_s, max_delay_s : reconnect backoff bounds in [s].
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        ros_version: int = 1,
+        initial_delay_s: float = 0.5,
+        max_delay_s: float = 5.0,
+    ) -> None:
+        if not url.startswith(("ws://", "wss://")):
+            raise ValueError(f"url must start with ws:// or wss://, got {url!r}")
+        if ros_version not in (1, 2):
+            raise ValueError(f"ros_version must be 1 or 2, got {ros_version!r}")
+        if not 0 < initial_delay_s <= max_delay_s:
+            raise ValueError(
+                f"need 0 < initial_delay_s <= max_delay_s, got {initial_delay_s}, {max_delay_s}"
+            )
+        self.url = url
+        self.ros_version = ros_version
+        self._delays = (initial_delay_s, max_delay_s)
+        self._ros = None
+        self._topics: dict[tuple, object] = {}
+        self._lock = threading.Lock()
+        self._connect_callbacks: list[Callable[[], None]] = []
+        self._disconnect_callbacks: list[Callable[[], None]] = []
+        self._calls: queue.Queue = queue.Queue()
+        self._dispatcher: threading.Thread | None = None
+        self._stopped = threading.Event()
+        self.connects = 0
+        self.disconnects = 0
+        self.last_error: str | None = None
+        self._last_stamp_ns = 0
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self) -> RosClient:
+        """Start connecting in the background; returns at once (see wait_connected)."""
+        import roslibpy
+
+        self._dispatcher = threading.Thread(target=self._dispatch, name="ros-dispatch", daemon=True)
+        self._dispatcher.start()
+        ros = roslibpy.Ros(self.url)
+        factory = ros.factory
+        factory.initialDelay, factory.maxDelay = self._delays
+        factory.delay = self._delays[0]
+        original_failed = factory.clientConnectionFailed
+
+        def connection_failed(connector, reason) -> None:
+            self.last_error = f"connection failed: {reason.getErrorMessage()}"
+            original_failed(connector, reason)
+
+        factory.clientConnectionFailed = connection_failed
+        ros.on("ready", self._on_ready)
+        ros.on("close", self._on_close)
+        self._ros = ros
+        factory.manager.run()
+        return self
+
+    def wait_connected(self, timeout_s: float = 10.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.connected:
+                return True
+            time.sleep(0.02)
+        return self.connected
+
+    @property
+    def connected(self) -> bool:
+        return bool(self._ros is not None and self._ros.is_connected)
+
+    def stop(self) -> None:
+        """Close the connection for good (no reconnect) and stop the dispatcher."""
+        from twisted.internet import reactor
+
+        self._stopped.set()
+        self._calls.put(None)
+        ros, self._ros = self._ros, None
+        if ros is None:
+            return
+        reactor.callFromThread(ros.factory.stopTrying)
+        if ros.is_connected:
+            try:
+                ros.close(timeout=5)
+            except Exception as exc:  # noqa: BLE001 - closing a dead link is not an error
+                LOGGER.debug("closing %s: %s", self.url, exc)
+
+    def on_connect(self, callback: Callable[[], None]) -> None:
+        """Call callback (on the dispatcher thread) after every (re)connection."""
+        self._connect_callbacks.append(callback)
+
+    def on_disconnect(self, callback: Callable[[], None]) -> None:
+        self._disconnect_callbacks.append(callback)
+
+    def _on_ready(self, _proto) -> None:
+        self.connects += 1
+        self.last_error = None
+        for callback in self._connect_callbacks:
+            self._calls.put((callback, ()))
+
+    def _on_close(self, _proto) -> None:
+        self.disconnects += 1
+        if not self._stopped.is_set():
+            self.last_error = "connection lost"
+        for callback in self._disconnect_callbacks:
+            self._calls.put((callback, ()))
+
+    def _dispatch(self) -> None:
+        while True:
+            item = self._calls.get()
+            if item is None:
+                return
+            callback, args = item
+            try:
+                callback(*args)
+            except Exception:  # a failing callback must not stop later ones
+                LOGGER.exception("callback %r failed", callback)
+
+    def status(self) -> dict:
+        return {
+            "connected": self.connected,
+            "url": self.url,
+            "last_error": self.last_error,
+            "connects": self.connects,
+            "disconnects": self.disconnects,
+        }
+
+    # --- plain topics -------------------------------------------------------------------
+    def _topic(self, name: str, type_: str, *, latch: bool = False):
+        """The publishing Topic of (name, type, latch), advertised once."""
+        import roslibpy
+
+        key = (name, type_, latch)
+        with self._lock:
+            topic = self._topics.get(key)
+            if topic is None:
+                topic = self._topics[key] = roslibpy.Topic(self._ros, name, type_, latch=latch)
+        return topic
+
+    def publish(self, name: str, type_: str, msg: Mapping, *, latch: bool = False) -> bool:
+        """Publish when connected; False (nothing queued) when rosbridge is away."""
+        if not self.connected:
+            return False
+        self._topic(name, type_, latch=latch).publish(dict(msg))
+        return True
+
+    def subscribe(
+        self,
+        name: str,
+        type_: str,
+        callback: Callable[[dict], None],
+        *,
+        throttle_ms: int = 0,
+        queue_length: int = 0,
+        on_dispatcher: bool = True,
+    ) -> None:
+        """Subscribe; roslibpy re-subscribes after reconnects. Callbacks run on the dispatcher."""
+
+        def deliver(message) -> None:
+            if on_dispatcher:
+                self._calls.put((callback, (dict(message),)))
+            else:
+                callback(dict(message))
+
+        import roslibpy
+
+        # A fresh Topic per subscription: roslibpy ignores a second subscribe on one Topic.
+        roslibpy.Topic(
+            self._ros, name, type_, throttle_rate=throttle_ms, queue_length=queue_length
+        ).subscribe(deliver)
+
+    # --- maps ---------------------------------------------------------------------------
+    def next_stamp_ns(self) -> int:
+        """A strictly increasing stamp: receivers keep only maps newer than the last one."""
+        with self._lock:
+            self._last_stamp_ns = max(time.time_ns(), self._last_stamp_ns + 1)
+            return self._last_stamp_ns
+
+    def publish_map(
+        self,
+        topic: str,
+        layers: Mapping[str, ElevationMap],
+        *,
+        revision: int | None = None,
+        stamp_ns: int | None = None,
+        max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
+        decimals: int | None = None,
+        latch: bool = True,
+    ) -> bool:
+        """Publish a map (whole or as tiles, bridge/tiles.py); False when not connected."""
+        if not self.connected:
+            return False
+        stamp_ns = self.next_stamp_ns() if stamp_ns is None else stamp_ns
+        msgs = map_messages(
+            layers,
+            stamp_ns=stamp_ns,
+            revision=revision,
+            ros_version=self.ros_version,
+            max_message_bytes=max_message_bytes,
+            decimals=decimals,
+        )
+        # The manifest goes first (a whole map then finds its revision), the tiles after it
+        # (a new subscriber to a tile topic gets the latched tile).
+        string_type = STRING_TYPE[self.ros_version]
+        self._topic(manifest_topic(topic), string_type, latch=latch).publish(
+            manifest_msg(msgs.manifest)
+        )
+        gridmap_type = GRIDMAP_TYPE[self.ros_version]
+        for k, tile in enumerate(msgs.tiles):
+            self._publish_fast(tile_topic(topic, k), gridmap_type, tile, latch=latch)
+        if msgs.whole is not None:
+            self._publish_fast(topic, gridmap_type, msgs.whole, latch=latch)
+        return self.connected
+
+    def _publish_fast(self, name: str, type_: str, msg: dict, *, latch: bool) -> None:
+        """Publish a big message encoded with ujson (several times faster than json for floats).
+
+        roslibpy's Topic still advertises (and re-advertises after a reconnect); only the
+        publish frame is built here, the JSON roslibpy would send, NaN literals included.
+        """
+        import ujson
+
+        topic = self._topic(name, type_, latch=latch)
+        topic.advertise()
+        frame = {
+            "op": "publish",
+            "id": f"publish:{name}:{self._ros.id_counter}",
+            "topic": name,
+            "msg": msg,
+            "latch": latch,
+        }
+        payload = ujson.dumps(frame, escape_forward_slashes=False).encode("utf-8")
+        self._ros.factory.on_ready(lambda proto: proto.send_message(payload))
+
+    def subscribe_map(
+        self,
+        topic: str,
+        callback: Callable[[ReceivedMap], None],
+        *,
+        throttle_ms: int = 0,
+        queue_length: int = 1,
+        crs: str | None = None,
+    ) -> None:
+        """Receive whole or tiled maps on topic; callback gets each newer complete map."""
+        assembler = TileAssembler(crs=crs)
+        lock = threading.Lock()
+        tile_topics: set[int] = set()
+        options = {"throttle_ms": throttle_ms, "queue_length": queue_length, "on_dispatcher": False}
+        gridmap_type = GRIDMAP_TYPE[self.ros_version]
+
+        def handle(add, *args) -> None:
+            try:
+                with lock:
+                    received = add(*args)
+            except ValueError as exc:
+                LOGGER.warning("dropped a map message on %s: %s", topic, exc)
+                return
+            if received is not None:
+                self._calls.put((callback, (received,)))
+
+        def on_manifest(msg: dict) -> None:
+            try:
+                manifest = manifest_from_msg(msg)
+            except ValueError as exc:
+                LOGGER.warning("dropped a tile manifest on %s: %s", topic, exc)
+                return
+            for k in range(len(manifest["tiles"])):
+                if k not in tile_topics:
+                    tile_topics.add(k)
+                    self.subscribe(
+                        tile_topic(topic, k),
+                        gridmap_type,
+                        lambda m, k=k: handle(assembler.add_tile, k, m),
+                        **options,
+                    )
+            handle(assembler.add_manifest, manifest)
+
+        self.subscribe(manifest_topic(topic), STRING_TYPE[self.ros_version], on_manifest, **options)
+        self.subscribe(topic, gridmap_type, lambda m: handle(assembler.add_whole, m), **options)
