@@ -110,8 +110,12 @@ def station_offset(
 ) -> StationField:
     """Station s, signed offset d and overshoot e of the cells within max_offset_m of the line's box.
 
-    The nearest segment comes from a Euclidean feature transform of the rasterised line
-    (candidates: that segment and its neighbours); s and d are then exact to that segment.
+    The start segment of each cell comes from a Euclidean feature transform of the
+    rasterised line; each cell then steps to a neighbouring segment while that one is
+    strictly nearer, and s and d are exact to the segment it ends on. That is the nearest
+    segment wherever the nearest point is unique within the local reach of the line (all
+    cells closer to the line than its radius of curvature); on a medial axis far from a
+    curved line a cell may settle on the other, nearly as near, branch.
 
     Parameters
     ----------
@@ -136,29 +140,52 @@ def station_offset(
     x = frame.origin_x_m + (np.arange(c0, c1) + 0.5) * res
     y = frame.origin_y_m + (np.arange(r0, r1) + 0.5) * res
     px, py = x[None, :], y[:, None]
-    ux, uy = seg[:, 0] / seg_len, seg[:, 1] / seg_len
-    reach = min(8, int(math.ceil(res / max(seg_len.min(), 1e-9))))
     n_seg = len(seg_len)
-    best = None
-    for k in range(-reach, reach + 1):
-        j = nearest_seg if k == 0 else np.clip(nearest_seg + k, 0, n_seg - 1)
-        dx, dy = px - a[j, 0], py - a[j, 1]
-        along = dx * ux[j] + dy * uy[j]
-        lateral = dx * uy[j] - dy * ux[j]  # > 0 right of the line (embankment side)
-        beyond = along - np.clip(along, 0.0, seg_len[j])
-        d2 = lateral * lateral + beyond * beyond
-        if best is None:
-            best = [d2, j, along, lateral]
-            continue
-        better = d2 < best[0]
-        for i, value in enumerate((d2, j, along, lateral)):
-            best[i] = np.where(better, value, best[i])
-    d2, j, along, lateral = best
+    # per segment: start x, start y, unit direction x, y, length (one gather per candidate)
+    table = [
+        np.ascontiguousarray(c)
+        for c in (a[:, 0], a[:, 1], seg[:, 0] / seg_len, seg[:, 1] / seg_len, seg_len)
+    ]
+    pxf = np.broadcast_to(px, nearest_seg.shape).ravel()
+    pyf = np.broadcast_to(py, nearest_seg.shape).ravel()
+
+    def measure(j, cx, cy):
+        ax, ay, ux, uy, length = (c[j] for c in table)
+        dx, dy = cx - ax, cy - ay
+        along = dx * ux + dy * uy
+        lateral = dx * uy - dy * ux  # > 0 right of the line (embankment side)
+        beyond = along - np.minimum(np.maximum(along, 0.0), length)
+        return lateral * lateral + beyond * beyond, along, lateral
+
+    # descend from the raster's segment to a neighbour while it is strictly nearer;
+    # the raster start is close, so a few steps reach the nearest segment
+    j = nearest_seg.ravel().copy()
+    cells = None  # all cells in the first pass
+    for _ in range(4 * n_seg):
+        jc = j if cells is None else j[cells]
+        cx, cy = (pxf, pyf) if cells is None else (pxf[cells], pyf[cells])
+        d2_c = measure(jc, cx, cy)[0]
+        step = np.zeros(jc.size, dtype=np.int64)
+        for k in (-1, 1):
+            d2_k = measure(np.minimum(np.maximum(jc + k, 0), n_seg - 1), cx, cy)[0]
+            better = d2_k < d2_c
+            step[better] = k
+            d2_c = np.where(better, d2_k, d2_c)
+        moved = np.flatnonzero(step)
+        if moved.size == 0:
+            break
+        idx = moved if cells is None else cells[moved]
+        j[idx] += step[moved]
+        cells = idx
+    d2, along, lateral = measure(j, pxf, pyf)
+    shape = nearest_seg.shape
+    d2, j, along, lateral = (v.reshape(shape) for v in (d2, j, along, lateral))
+    length_j = seg_len[j]
     before = (j == 0) & (along < 0)
-    after = (j == n_seg - 1) & (along > seg_len[j])
+    after = (j == n_seg - 1) & (along > length_j)
     overshoot = before | after
-    s_m = cum[j] + np.clip(along, 0.0, seg_len[j])
-    e_m = np.where(before, -along, np.where(after, along - seg_len[j], 0.0))
+    s_m = cum[j] + np.minimum(np.maximum(along, 0.0), length_j)
+    e_m = np.where(before, -along, np.where(after, along - length_j, 0.0))
     d_m = np.where(overshoot, lateral, np.copysign(np.sqrt(d2), lateral))
     return StationField(window, s_m, d_m, e_m, float(cum[-1]))
 

@@ -21,11 +21,14 @@ def s_curve_line(*, vertices: int = 41) -> np.ndarray:
 def sloping_site(
     *,
     resolution_m: float = 0.1,
-    slope_x: float = 0.04,
-    slope_y: float = 0.02,
+    slope_x: float = -0.04,
+    slope_y: float = 0.03,
     base_m: float = 450.0,
 ) -> ElevationMap:
-    """A plane rising to the north-west (the swale side of the S-curve: it catches the runoff) with gentle undulations (a few cm), on a 36 m x 30 m frame."""
+    """A plane rising to the north-west with undulations of a few cm, on a 36 m x 30 m frame.
+
+    North-west is the swale side of the S-curve line, so the swale catches the runoff (Sect. 4.1).
+    """
     cols = int(round(SITE_SIZE_M[0] / resolution_m))
     rows = int(round(SITE_SIZE_M[1] / resolution_m))
     frame = MapFrame(0.0, 0.0, resolution_m, rows, cols)
@@ -43,7 +46,7 @@ def s_curve_spec_doc(line_xy: np.ndarray | None = None) -> dict:
         "name": "s-curve",
         "kind": "embankment",
         "design_line": {"points": np.round(line, 4).tolist()},
-        "swale": {"depth_m": 0.45, "bottom_width_m": 1.8, "side_slope_deg": 20.0},
+        "swale": {"depth_m": 0.45, "bottom_width_m": 1.3, "side_slope_deg": 20.0},
         "front_face": {"slope_deg": 33.7},
         "crest": {
             "height_m": {

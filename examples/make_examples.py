@@ -1,0 +1,89 @@
+"""Write the example specs and the corner's mesh plans; optionally the synthetic survey map.
+
+    python examples/make_examples.py                 # s-curve.json, corner.json, corner-plan-1/2.obj
+    python examples/make_examples.py --site site.tif # also the synthetic sloping site (design.synthetic)
+
+The corner (paper Sect. 4.2, Fig. 18): a two-faced embankment whose faces (2:3, 33.7 deg)
+meet at a convex corner at (14, 12); each face is one plan, split along the mitre line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from design.synthetic import s_curve_spec_doc, sloping_site
+
+HERE = Path(__file__).resolve().parent
+CORNER_XY = (14.0, 12.0)
+LEG_M = 10.0
+BASE_Z_M = 449.8
+SPACING_M = 0.2
+# inward distance u [m] -> height above the base: face 2:3 up to 0.8 m, 2 m top, back 1:2 down
+PROFILE_U = (0.0, 1.2, 3.2, 4.8)
+PROFILE_Z = (0.0, 0.8, 0.8, 0.0)
+
+
+def corner_plan(face: int) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of face 1 (toe along y = 12, facing south) or face 2 (toe along x = 14, facing west)."""
+    along = np.arange(0.0, LEG_M + 1e-9, SPACING_M)
+    inward = np.arange(0.0, PROFILE_U[-1] + 1e-9, SPACING_M)
+    a, u = np.meshgrid(along, inward)  # rows: inward, cols: along
+    z = BASE_Z_M + np.interp(u, PROFILE_U, PROFILE_Z)
+    x0, y0 = CORNER_XY
+    x, y = (x0 + a, y0 + u) if face == 1 else (x0 + u, y0 + a)
+    vertices = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    idx = np.arange(a.size).reshape(a.shape)
+    q00, q01, q10, q11 = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
+    # mitre: face 1 keeps quads with u <= a (south of the diagonal), face 2 those with u > a
+    mid_a = 0.5 * (a[:-1, :-1] + a[:-1, 1:])
+    mid_u = 0.5 * (u[:-1, :-1] + u[1:, :-1])
+    keep = mid_u <= mid_a if face == 1 else mid_u > mid_a
+    tris = np.r_[np.c_[q00[keep], q01[keep], q11[keep]], np.c_[q00[keep], q11[keep], q10[keep]]]
+    if face == 2:
+        tris = tris[:, ::-1]  # keep counter-clockwise seen from above after swapping x and y
+    return vertices, tris
+
+
+def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    lines = ["# corner plan, site coordinates, Z up\n"]
+    lines += [f"v {x:.4f} {y:.4f} {z:.4f}\n" for x, y, z in vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces]
+    path.write_text("".join(lines))
+
+
+def corner_spec_doc() -> dict:
+    return {
+        "name": "two-faced corner",
+        "kind": "mesh_plans",
+        "plans": [
+            {"name": "face-1 (south)", "path": "corner-plan-1.obj"},
+            {"name": "face-2 (west)", "path": "corner-plan-2.obj"},
+        ],
+        "completion": {"mean_abs_error_m": 0.05},
+        "soil": {"swell_factor": 1.05, "max_slope_deg": 40.0},
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--site", help="also write the synthetic sloping site map here (.tif, .asc, .npz)"
+    )
+    parser.add_argument("--resolution", type=float, default=0.1, help="site map resolution [m]")
+    args = parser.parse_args()
+    (HERE / "s-curve.json").write_text(json.dumps(s_curve_spec_doc(), indent=2) + "\n")
+    (HERE / "corner.json").write_text(json.dumps(corner_spec_doc(), indent=2) + "\n")
+    for face in (1, 2):
+        write_obj(HERE / f"corner-plan-{face}.obj", *corner_plan(face))
+    if args.site:
+        from terrain.io import write_map
+
+        write_map(sloping_site(resolution_m=args.resolution), args.site)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""design.line: station s and signed offset d of every cell, exact to the nearest segment."""
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point
+
+from design.errors import SpecError
+from design.line import line_length_m, parse_line, smooth_line, station_offset
+from terrain.frame import MapFrame
+
+
+def test_straight_line_gives_exact_station_and_signed_offset():
+    frame = MapFrame(0.0, 0.0, 0.5, 20, 40)
+    field = station_offset(frame, np.array([[2.0, 5.0], [12.0, 5.0], [18.0, 5.0]]))
+    x, y = frame.cell_centers()
+    inside = (x >= 2.0) & (x <= 18.0)
+    np.testing.assert_allclose(field.s_m[inside], x[inside] - 2.0, atol=1e-12)
+    # left of the direction of travel (north) is the swale side: d < 0
+    np.testing.assert_allclose(field.d_m[inside], -(y[inside] - 5.0), atol=1e-12)
+    assert np.all(field.e_m[inside] == 0.0)
+
+
+def test_overshoot_past_the_ends_is_along_the_end_segment():
+    frame = MapFrame(0.0, 0.0, 1.0, 10, 30)
+    field = station_offset(frame, np.array([[5.0, 5.0], [25.0, 5.0]]))
+    row, col = frame.index_of(2.5, 7.5)
+    assert field.e_m[row, col] == pytest.approx(2.5)
+    assert field.d_m[row, col] == pytest.approx(-2.5)
+    assert field.s_m[row, col] == 0.0
+    row, col = frame.index_of(28.5, 3.5)
+    assert (field.e_m[row, col], field.d_m[row, col], field.s_m[row, col]) == pytest.approx(
+        (3.5, 1.5, 20.0)
+    )
+
+
+def test_curved_line_matches_shapely_distance_and_projection_in_the_band():
+    frame = MapFrame(0.0, 0.0, 0.25, 120, 160)
+    t = np.linspace(0.0, np.pi, 60)
+    line = np.c_[20.0 - 12.0 * np.cos(t), 4.0 + 12.0 * np.sin(t)]  # radius 12 m arc
+    field = station_offset(frame, line)
+    ls = LineString(line)
+    x, y = frame.cell_centers()
+    rng = np.random.default_rng(3)
+    checked = 0
+    for row, col in zip(rng.integers(0, 120, 400), rng.integers(0, 160, 400), strict=True):
+        p = Point(x[row, col], y[row, col])
+        dist = ls.distance(p)
+        if dist > 8.0 or field.e_m[row, col] > 0:
+            continue
+        checked += 1
+        assert abs(field.d_m[row, col]) == pytest.approx(dist, abs=1e-9)
+        assert field.s_m[row, col] == pytest.approx(ls.project(p), abs=1e-9)
+        inner = np.hypot(x[row, col] - 20.0, y[row, col] - 4.0) < 12.0
+        assert (field.d_m[row, col] > 0) == inner  # the line turns right: right is inside
+    assert checked > 100
+
+
+def test_window_limits_the_evaluated_cells():
+    frame = MapFrame(0.0, 0.0, 0.1, 500, 500)
+    field = station_offset(frame, np.array([[10.0, 10.0], [20.0, 10.0]]), max_offset_m=2.0)
+    assert field.window == (80, 120, 80, 220)
+    assert field.s_m.shape == (40, 140)
+    assert field.length_m == pytest.approx(10.0)
+
+
+def test_parse_line_accepts_lists_points_objects_and_compas_polylines():
+    pts = [[0.0, 0.0, 1.0], [3.0, 0.0, 1.0], [3.0, 4.0, 1.0]]
+    np.testing.assert_array_equal(parse_line(pts), np.array(pts)[:, :2])
+    compas = {"dtype": "compas.geometry/Polyline", "data": {"points": pts}}
+    np.testing.assert_array_equal(parse_line(compas), np.array(pts)[:, :2])
+    smoothed = parse_line({"points": pts, "smoothing": {"iterations": 2}})
+    np.testing.assert_array_equal(smoothed[[0, -1]], [[0.0, 0.0], [3.0, 4.0]])
+    assert line_length_m(smoothed) < 7.0
+
+
+def test_chaikin_smoothing_cuts_corners_at_quarter_points():
+    out = smooth_line(np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0]]), iterations=1)
+    np.testing.assert_allclose(out, [[0, 0], [3, 0], [4, 1], [4, 4]])
+
+
+@pytest.mark.parametrize(
+    ("line", "words"),
+    [
+        ([[0, 0], [0.5, 0]], "too short"),
+        ([[0, 0]], "at least 2"),
+        ([[0, 0], [4, 0], [4, 4], [2, -2]], "intersects itself"),
+        ([[0, 0], [float("nan"), 1]], "non-finite"),
+        ("abc", "design_line"),
+    ],
+)
+def test_bad_lines_are_refused_naming_the_field(line, words):
+    with pytest.raises(SpecError, match=words) as info:
+        parse_line(line)
+    assert info.value.field.startswith("design_line")

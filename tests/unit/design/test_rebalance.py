@@ -1,0 +1,70 @@
+"""Re-balance mid-build (paper Sect. 4.1, Fig. 17) on the synthetic S-curve site.
+
+Two thirds of the S-curve (the northern part, built first) are built, and the fill there
+lacks 5 % of the design's cut soil (pushed under the machine). The re-balance lowers the
+crest along the front face; swale and front-face cells stay unchanged to the bit.
+"""
+
+import numpy as np
+import pytest
+
+from design.line import station_offset
+from design.parts import Part
+from design.revision import compute_revision
+
+
+@pytest.fixture(scope="module")
+def build(site, first_revision):
+    r0 = first_revision
+    field = station_offset(site.frame, r0.design_line_xy)
+    built = (field.s_m > field.length_m / 3) & (r0.part != Part.OUTSIDE)
+    z = np.where(built, r0.desired.z_m, site.z_m).astype(np.float64)
+    lost_bank_m3 = 0.05 * r0.volumes["cut_m3"]
+    fill_cells = built & (r0.desired.z_m > site.z_m + 0.05)
+    z[fill_cells] -= 1.05 * lost_bank_m3 / (fill_cells.sum() * site.frame.cell_area_m2)
+    current = site.with_z(z)
+    return r0, current, compute_revision(_doc(), site, current)
+
+
+def _doc():
+    from design.synthetic import s_curve_spec_doc
+
+    return s_curve_spec_doc()
+
+
+def test_lost_soil_lowers_the_crest_and_rebalances(build):
+    r0, _, r1 = build
+    assert r1.balanced
+    assert r1.free_value < r0.free_value - 0.05
+    assert abs(r1.imbalance_m3) <= max(1e-3 * r1.volumes["needed_m3"], 0.01)
+    # the design now holds less fill: the loss is absorbed behind the front face
+    assert r1.volumes["parts"]["back_face"]["fill_m3"] < r0.volumes["parts"]["back_face"]["fill_m3"]
+    assert r1.volumes["fill_m3"] < r0.volumes["fill_m3"]
+
+
+@pytest.mark.parametrize("part", [Part.SWALE, Part.FRONT_FACE])
+def test_swale_and_front_face_cells_are_unchanged_to_the_bit(build, part):
+    r0, _, r1 = build
+    cells = r1.part == part
+    assert cells.sum() > 1000
+    assert np.all(r0.part[cells] == part)
+    assert np.array_equal(r1.desired.z_m[cells], r0.desired.z_m[cells])
+    if part is Part.SWALE:
+        assert np.array_equal(cells, r0.part == part)
+
+
+def test_front_face_is_truncated_at_the_lower_crest(build):
+    r0, _, r1 = build
+    between_ends = station_offset(r0.desired.frame, r0.design_line_xy).e_m == 0
+    lost_face = (r0.part == Part.FRONT_FACE) & (r1.part != Part.FRONT_FACE) & between_ends
+    assert lost_face.any()
+    assert np.all(
+        r1.desired.z_m[lost_face] < r0.desired.z_m[lost_face]
+    )  # cut down to the new crest
+    assert set(np.unique(r1.part[lost_face])) <= {Part.CREST, Part.BACK_FACE}
+
+
+def test_current_equal_to_original_gives_the_first_design(site, first_revision):
+    r = compute_revision(_doc(), site, site.with_z(site.z_m.copy()))
+    assert r.desired.equals(first_revision.desired)
+    assert r.free_value == first_revision.free_value
