@@ -1,0 +1,382 @@
+"""The designer's client: a small typed Python API over the design service's REST routes.
+
+Routes and roles are in docs/service.md; answers are the wire models of ``schemas.service``
+and maps come back as ``ElevationMap``. Errors::
+
+    DesignClientError
+    +-- ApiError          the service answered 4xx/5xx (status, title, detail of RFC 9457)
+    +-- SurveyFileError   a survey file whose format cannot be told from its name
+
+Example::
+
+    with DesignClient("http://127.0.0.1:8000", token) as client:
+        client.create_site("s-curve", frame)
+        client.upload_survey("s-curve", "drone.laz", source="drone")
+        design = client.create_design("s-curve", "examples/s-curve.json")
+        revision = client.latest_revision("s-curve", design.id, wait=30)
+        desired = client.desired_map("s-curve", design.id)
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Literal, overload
+
+import httpx
+import numpy as np
+
+from schemas.maps import FramePayload, MapPayload
+from schemas.service import DesignPublic, ProgressPublic, RevisionPublic, SitePublic, SurveyPublic
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+
+MapFormat = Literal["json", "tif", "npy"]
+FileFormat = Literal["landxml", "obj", "stl", "glb", "png"]
+PictureKind = Literal["cutfill", "error", "section"]
+SURVEY_SUFFIXES = {
+    ".json": "application/json",
+    ".tif": "image/tiff",
+    ".tiff": "image/tiff",
+    ".npy": "application/x-npy",
+    ".las": "application/vnd.las",
+    ".laz": "application/vnd.laszip",
+    ".ply": "application/x-ply",
+}
+
+
+class DesignClientError(Exception):
+    """Any failure of the designer's client."""
+
+
+class ApiError(DesignClientError):
+    """The service refused a request; ``status`` and the problem's ``title`` and ``detail``."""
+
+    def __init__(self, status: int, title: str, detail: str, problem: dict[str, Any] | None = None):
+        super().__init__(f"{status} {title}: {detail}")
+        self.status = status
+        self.title = title
+        self.detail = detail
+        self.problem = problem or {}
+
+
+class SurveyFileError(DesignClientError, ValueError):
+    """A survey file whose format is not known from its suffix."""
+
+
+@dataclass(frozen=True)
+class Event:
+    """One Server-Sent Event of a site: id, kind (``revision``, ``progress``, ...) and its data."""
+
+    id: int | None
+    kind: str
+    data: dict[str, Any]
+
+
+class DesignClient:
+    """A client of one design service; ``token`` is an ``emb_...`` secret (None on --insecure-dev)."""
+
+    def __init__(
+        self,
+        url: str,
+        token: str | None = None,
+        *,
+        timeout_s: float = 60.0,
+        transport: httpx.BaseTransport | None = None,
+    ):
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(
+            base_url=url.rstrip("/"), headers=headers, timeout=timeout_s, transport=transport
+        )
+
+    def __enter__(self) -> DesignClient:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    # --- plumbing -----------------------------------------------------------------------
+    def _request(self, method: str, path: str, **kwargs) -> httpx.Response:
+        response = self._http.request(method, path, **kwargs)
+        if response.status_code >= 400:
+            raise _api_error(response)
+        return response
+
+    def _json(self, method: str, path: str, **kwargs) -> Any:
+        return self._request(method, path, **kwargs).json()
+
+    # --- service ------------------------------------------------------------------------
+    def ready(self) -> bool:
+        """True when /readyz answers 200."""
+        try:
+            return self._http.get("/readyz").status_code == 200
+        except httpx.TransportError:
+            return False
+
+    def create_token(self, role: str, sites: list[str], *, label: str = "") -> str:
+        """A new token's secret (admin only); the service shows it once."""
+        body = {"role": role, "sites": sites, "label": label}
+        return self._json("POST", "/v1/tokens", json=body)["token"]
+
+    # --- sites and surveys --------------------------------------------------------------
+    def create_site(self, name: str, frame: MapFrame, *, description: str = "") -> SitePublic:
+        """Create a site on a frame: every survey of the site is put on this grid."""
+        body = {
+            "name": name,
+            "frame": FramePayload.from_domain(frame).model_dump(),
+            "description": description,
+        }
+        return SitePublic.model_validate(self._json("POST", "/v1/sites", json=body))
+
+    def sites(self) -> list[SitePublic]:
+        return [SitePublic.model_validate(s) for s in self._json("GET", "/v1/sites")]
+
+    def site(self, name: str) -> SitePublic:
+        return SitePublic.model_validate(self._json("GET", f"/v1/sites/{name}"))
+
+    def upload_survey(
+        self,
+        site: str,
+        survey: str | Path | ElevationMap | np.ndarray,
+        *,
+        source: Literal["drone", "excavator", "manual"] = "manual",
+        taken_at: datetime | None = None,
+        idempotency_key: str | None = None,
+    ) -> SurveyPublic:
+        """Upload a survey: a file (map or point cloud, format by suffix), a map, or heights.
+
+        A NumPy array holds heights z[row, col] on the site frame (row 0 south, NaN unknown).
+        """
+        body, media = _survey_body(survey)
+        params: dict[str, str] = {"source": source}
+        if taken_at is not None:
+            params["taken_at"] = taken_at.isoformat()
+        headers = {"Content-Type": media}
+        if idempotency_key is not None:
+            headers["Idempotency-Key"] = idempotency_key
+        path = f"/v1/sites/{site}/surveys"
+        return SurveyPublic.model_validate(
+            self._json("POST", path, content=body, params=params, headers=headers)
+        )
+
+    def surveys(self, site: str) -> list[SurveyPublic]:
+        return [
+            SurveyPublic.model_validate(s) for s in self._json("GET", f"/v1/sites/{site}/surveys")
+        ]
+
+    def survey_map(self, site: str, survey_id: int) -> ElevationMap:
+        response = self._request(
+            "GET", f"/v1/sites/{site}/surveys/{survey_id}/map", params={"format": "json"}
+        )
+        return MapPayload.model_validate_json(response.content).to_domain()
+
+    # --- designs and revisions ----------------------------------------------------------
+    def create_design(
+        self, site: str, spec: dict[str, Any] | str | Path, *, name: str | None = None
+    ) -> DesignPublic:
+        """Create a design from a spec document or a JSON file of one (examples/s-curve.json)."""
+        if isinstance(spec, str | Path):
+            path = Path(spec)
+            spec = json.loads(path.read_text())
+            name = name or path.stem
+        body = {"name": name or "design", "spec": spec}
+        return DesignPublic.model_validate(
+            self._json("POST", f"/v1/sites/{site}/designs", json=body)
+        )
+
+    def designs(self, site: str) -> list[DesignPublic]:
+        return [
+            DesignPublic.model_validate(d) for d in self._json("GET", f"/v1/sites/{site}/designs")
+        ]
+
+    def design(self, site: str, design_id: int) -> DesignPublic:
+        return DesignPublic.model_validate(
+            self._json("GET", f"/v1/sites/{site}/designs/{design_id}")
+        )
+
+    def revisions(self, site: str, design_id: int) -> list[RevisionPublic]:
+        path = f"/v1/sites/{site}/designs/{design_id}/revisions"
+        return [RevisionPublic.model_validate(r) for r in self._json("GET", path)]
+
+    def latest_revision(
+        self, site: str, design_id: int, *, wait: float = 0.0, after: int = 0
+    ) -> RevisionPublic | None:
+        """The newest revision numbered above ``after``; long-polls up to ``wait`` seconds for one.
+
+        None when there is no such revision (after the wait).
+        """
+        if wait < 0:
+            raise ValueError(f"wait must be >= 0 seconds, got {wait!r}")
+        base = f"/v1/sites/{site}/designs/{design_id}/revisions"
+        deadline = time.monotonic() + wait
+        while True:
+            response = self._http.get(f"{base}/latest")
+            if response.status_code == 200:
+                latest = RevisionPublic.model_validate(response.json())
+                if latest.number > after:
+                    return latest
+            elif response.status_code != 404:
+                raise _api_error(response)
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            # long-poll: returns as soon as a revision above `after` exists
+            params = {"after": after, "timeout": max(1, min(int(left), 30))}
+            fresh = self._json("GET", base, params=params, timeout=params["timeout"] + 30)
+            if fresh:
+                return RevisionPublic.model_validate(fresh[-1])
+
+    @overload
+    def desired_map(
+        self, site: str, design_id: int, revision: int | None = None, *, format: MapFormat = "json"
+    ) -> ElevationMap: ...
+
+    @overload
+    def desired_map(
+        self, site: str, design_id: int, revision: int | None = None, *, format: FileFormat
+    ) -> bytes: ...
+
+    def desired_map(self, site, design_id, revision=None, *, format="json"):
+        """The desired surface of a revision (default: the latest).
+
+        json, tif and npy come back as an ElevationMap on the site frame; landxml, obj, stl,
+        glb and png as the file's bytes.
+        """
+        number = revision if revision is not None else self._latest_number(site, design_id)
+        path = f"/v1/sites/{site}/designs/{design_id}/revisions/{number}/desired"
+        data = self._request("GET", path, params={"format": format}).content
+        return self._decode_map(site, data, format)
+
+    def picture(
+        self, site: str, design_id: int, kind: PictureKind, revision: int | None = None
+    ) -> bytes:
+        """A PNG picture of a revision: cut/fill, error map or section."""
+        number = revision if revision is not None else self._latest_number(site, design_id)
+        return self._request(
+            "GET", f"/v1/sites/{site}/designs/{design_id}/revisions/{number}/pictures/{kind}"
+        ).content
+
+    def progress(self, site: str, design_id: int) -> ProgressPublic:
+        """Share of the volume moved and the mean error of the latest survey."""
+        return ProgressPublic.model_validate(
+            self._json("GET", f"/v1/sites/{site}/designs/{design_id}/progress")
+        )
+
+    def error_map(self, site: str, design_id: int) -> ElevationMap:
+        """Latest survey minus desired surface along its normal [m] (NaN unknown)."""
+        path = f"/v1/sites/{site}/designs/{design_id}/progress/error-map"
+        return self._decode_map(
+            site, self._request("GET", path, params={"format": "json"}).content, "json"
+        )
+
+    def _latest_number(self, site: str, design_id: int) -> int:
+        return self._json("GET", f"/v1/sites/{site}/designs/{design_id}/revisions/latest")["number"]
+
+    def _decode_map(self, site: str, data: bytes, fmt: str):
+        if fmt == "json":
+            return MapPayload.model_validate_json(data).to_domain()
+        if fmt == "npy":
+            z = np.load(io.BytesIO(data), allow_pickle=False)
+            return ElevationMap(self.site(site).frame.to_domain(), z)
+        if fmt == "tif":
+            from terrain.io import map_from_bytes
+
+            return map_from_bytes(data, "tif")
+        return data
+
+    # --- live events --------------------------------------------------------------------
+    def events(
+        self, site: str, *, after: int | None = None, timeout_s: float | None = None
+    ) -> Iterator[Event]:
+        """The site's Server-Sent Events as they come; stops when the stream ends or after timeout_s."""
+        params = {} if after is None else {"after": after}
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        read_timeout = 30.0 if timeout_s is None else max(0.1, timeout_s)
+        timeout = httpx.Timeout(10.0, read=read_timeout)
+        with self._http.stream(
+            "GET", f"/v1/sites/{site}/events", params=params, timeout=timeout
+        ) as response:
+            if response.status_code >= 400:
+                response.read()
+                raise _api_error(response)
+            try:
+                for event in parse_sse(response.iter_lines()):
+                    yield event
+                    if deadline is not None and time.monotonic() >= deadline:
+                        return
+            except httpx.ReadTimeout:
+                return
+
+
+def parse_sse(lines) -> Iterator[Event]:
+    """Events from the lines of a text/event-stream (WHATWG HTML, server-sent events).
+
+    Comment lines (":" first) are skipped; ``data`` lines of one event are joined by newlines
+    and decoded as JSON (kept as ``{"text": ...}`` when they are not JSON).
+    """
+    event_id, kind, data = None, "message", []
+    for raw in lines:
+        line = raw.rstrip("\r")
+        if not line:
+            if data:
+                yield Event(event_id, kind, _json_or_text("\n".join(data)))
+            kind, data = "message", []
+            continue
+        if line.startswith(":"):
+            continue
+        field, _, value = line.partition(":")
+        value = value[1:] if value.startswith(" ") else value
+        if field == "data":
+            data.append(value)
+        elif field == "event":
+            kind = value
+        elif field == "id" and value.isdigit():
+            event_id = int(value)
+
+
+def _json_or_text(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return {"text": text}
+    return value if isinstance(value, dict) else {"value": value}
+
+
+def _survey_body(survey) -> tuple[bytes, str]:
+    if isinstance(survey, ElevationMap):
+        return MapPayload.from_domain(survey).model_dump_json().encode(), "application/json"
+    if isinstance(survey, np.ndarray):
+        if survey.ndim != 2:
+            raise SurveyFileError(
+                f"survey array must be 2-D heights z[row, col], got shape {survey.shape}"
+            )
+        out = io.BytesIO()
+        np.save(out, np.asarray(survey, dtype="<f4"), allow_pickle=False)
+        return out.getvalue(), "application/x-npy"
+    path = Path(survey)
+    media = SURVEY_SUFFIXES.get(path.suffix.lower())
+    if media is None:
+        raise SurveyFileError(
+            f"survey file {path.name!r}: suffix must be one of {', '.join(SURVEY_SUFFIXES)}"
+        )
+    return path.read_bytes(), media
+
+
+def _api_error(response: httpx.Response) -> ApiError:
+    try:
+        problem = response.json()
+    except ValueError:
+        problem = None
+    if not isinstance(problem, dict):
+        return ApiError(response.status_code, response.reason_phrase, response.text[:500])
+    title = str(problem.get("title", response.reason_phrase))
+    detail = str(problem.get("detail", response.text[:500]))
+    return ApiError(response.status_code, title, detail, problem)

@@ -1,0 +1,32 @@
+"""A real design service (``embank serve`` under uvicorn, SQLite) for the client tests."""
+
+from __future__ import annotations
+
+import pytest
+
+from embank.cmd_demo import embank_argv, start_service, stop
+
+
+@pytest.fixture(scope="session")
+def service_url(tmp_path_factory):
+    """Base URL of one --insecure-dev service shared by the client tests."""
+    folder = tmp_path_factory.mktemp("client-service")
+    child, url = start_service(f"sqlite:///{folder / 'embank.db'}", log_dir=folder)
+    yield url
+    stop(child)
+
+
+@pytest.fixture(scope="session")
+def secured_service(tmp_path_factory):
+    """(URL, admin token) of a service that needs tokens."""
+    import subprocess
+
+    folder = tmp_path_factory.mktemp("client-secured")
+    db_url = f"sqlite:///{folder / 'embank.db'}"
+    argv = embank_argv("token", "create", "--role", "admin", "--site", "*", "--db", db_url)
+    token = subprocess.run(
+        argv, check=True, capture_output=True, text=True, timeout=60
+    ).stdout.strip()
+    child, url = start_service(db_url, log_dir=folder, secure=True)
+    yield url, token
+    stop(child)
