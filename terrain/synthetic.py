@@ -80,7 +80,7 @@ def synthetic_survey(
         )
     n = int(n_points)
     rng = np.random.default_rng(seed)
-    points = np.empty((n, 3), dtype=np.float64)
+    points = np.empty((n, 3), dtype=np.float64, order="F")  # columns contiguous, like the readers
     local_x = rng.random(n) * size_x_m
     local_y = rng.random(n) * size_y_m
     ground = rolling_ground_m(local_x, local_y)

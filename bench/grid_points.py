@@ -1,0 +1,249 @@
+"""Benchmark: grid a 17 M-point synthetic drone survey (the paper's survey size).
+
+Cases: `mean` and `lowest-cluster` at 0.1 m and 0.05 m, from memory (points already in an
+array) and end to end from a LAZ file (read chunk by chunk with laspy + lazrs, as
+`embank grid` does). Each case runs in a fresh subprocess so its peak RSS
+(resource.getrusage) is its own; the time is the median of --repeats runs. The baseline,
+measured in the same run on the same points, is scipy.stats.binned_statistic_2d (mean),
+and GDAL's `gdal_grid -a average` when gdal_grid is installed (Debian gdal-bin).
+
+Targets on the 2-core machine: mean >= 20 M points/s from memory, lowest-cluster
+>= 5 M points/s, LAZ end to end >= 2 M points/s; figures are printed even when missed.
+
+    .venv/bin/python bench/grid_points.py [--points 17000000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TARGETS_MPTS = {
+    ("memory", "mean"): 20.0,
+    ("memory", "lowest-cluster"): 5.0,
+    ("laz", "mean"): 2.0,
+    ("laz", "lowest-cluster"): 2.0,
+}
+CASES = [
+    ("memory", "mean", 0.1),
+    ("memory", "mean", 0.05),
+    ("memory", "lowest-cluster", 0.1),
+    ("memory", "lowest-cluster", 0.05),
+    ("memory", "scipy-binned-mean", 0.1),
+    ("laz", "mean", 0.1),
+    ("laz", "lowest-cluster", 0.1),
+    ("laz", "lowest-cluster", 0.05),
+]
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def _survey(points: int):
+    from terrain.synthetic import synthetic_survey
+
+    return synthetic_survey(n_points=points, seed=0).points_xyz
+
+
+def run_case(
+    source: str, stat: str, resolution_m: float, points: int, repeats: int, laz: str
+) -> dict:
+    """One case in this (fresh) process: median seconds over repeats and the peak RSS."""
+    xyz = _survey(points) if source == "memory" else None
+    seconds = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        if source == "laz":
+            valid = _grid_laz(laz, stat, resolution_m)
+        elif stat == "scipy-binned-mean":
+            valid = _scipy_mean(xyz, resolution_m)
+        else:
+            from terrain.gridding import grid_points
+
+            valid = grid_points(xyz, resolution_m=resolution_m, stat=stat).valid_share
+        seconds.append(time.perf_counter() - started)
+    return {
+        "seconds": statistics.median(seconds),
+        "runs": seconds,
+        "valid": valid,
+        "peak_rss_mb": _peak_rss_mb(),
+    }
+
+
+def _grid_laz(path: str, stat: str, resolution_m: float) -> float:
+    from terrain.gridding import PointGridder, frame_for_bounds
+    from terrain.io import open_points
+
+    source = open_points(path)
+    gridder = PointGridder(
+        frame_for_bounds(source.bounds, resolution_m=resolution_m, crs=source.crs), stat=stat
+    )
+    for chunk in source.chunks(2_000_000):
+        gridder.add(chunk)
+    return gridder.finish().valid_share
+
+
+def _scipy_mean(xyz, resolution_m: float) -> float:
+    import numpy as np
+    from scipy.stats import binned_statistic_2d
+
+    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    bins_x = np.arange(x.min(), x.max() + resolution_m, resolution_m)
+    bins_y = np.arange(y.min(), y.max() + resolution_m, resolution_m)
+    result = binned_statistic_2d(y, x, z, "mean", bins=[bins_y, bins_x])
+    return float(np.isfinite(result.statistic).mean())
+
+
+def _write_laz(points: int, path: Path) -> float:
+    from terrain.io.las import write_las
+
+    started = time.perf_counter()
+    write_las(path, _survey(points))
+    return time.perf_counter() - started
+
+
+def _gdal_grid(points: int, folder: Path, resolution_m: float) -> dict | None:
+    """gdal_grid -a average on the same points written as CSV; None when not installed."""
+    exe = shutil.which("gdal_grid")
+    if exe is None:
+        return None
+    import numpy as np
+
+    xyz = _survey(points)
+    csv = folder / "survey.csv"
+    with open(csv, "w") as handle:
+        handle.write("x,y,z\n")
+        np.savetxt(handle, xyz, fmt="%.4f", delimiter=",")
+    lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+    cols = int(np.ceil((hi[0] - lo[0]) / resolution_m))
+    rows = int(np.ceil((hi[1] - lo[1]) / resolution_m))
+    radius = resolution_m / 2
+    cmd = [
+        exe,
+        "-q",
+        "-oo",
+        "X_POSSIBLE_NAMES=x",
+        "-oo",
+        "Y_POSSIBLE_NAMES=y",
+        "-oo",
+        "Z_POSSIBLE_NAMES=z",
+        "-zfield",
+        "z",
+        "-a",
+        f"average:radius1={radius}:radius2={radius}:min_points=1",
+        "-txe",
+        str(lo[0]),
+        str(lo[0] + cols * resolution_m),
+        "-tye",
+        str(lo[1]),
+        str(lo[1] + rows * resolution_m),
+        "-outsize",
+        str(cols),
+        str(rows),
+        "-ot",
+        "Float32",
+        "-l",
+        "survey",
+        str(csv),
+        str(folder / "gdal.tif"),
+    ]
+    started = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return {"seconds": time.perf_counter() - started}
+
+
+def _spawn(case, args, laz: Path) -> dict:
+    source, stat, res = case
+    cmd = [
+        sys.executable,
+        __file__,
+        "--case",
+        source,
+        stat,
+        str(res),
+        "--points",
+        str(args.points),
+        "--repeats",
+        str(args.repeats),
+        "--laz",
+        str(laz),
+    ]
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _print_row(case, result, points: int, baseline_s: float | None) -> None:
+    source, stat, res = case
+    mpts = points / result["seconds"] / 1e6
+    target = TARGETS_MPTS.get((source, stat))
+    verdict = (
+        ""
+        if target is None
+        else (f"target {target:g}: met" if mpts >= target else f"target {target:g}: MISSED")
+    )
+    ratio = f"{baseline_s / result['seconds']:5.1f}x" if baseline_s else "   - "
+    print(
+        f"{source:6s} {stat:18s} {res:5.2f} m  {result['seconds']:7.2f} s  {mpts:6.1f} M pts/s  "
+        f"{result['peak_rss_mb']:7.0f} MB  {ratio}  {verdict}"
+    )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=17_000_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--case", nargs=3, metavar=("SOURCE", "STAT", "RES"), help=argparse.SUPPRESS
+    )
+    parser.add_argument("--laz", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.case:
+        source, stat, res = args.case
+        print(json.dumps(run_case(source, stat, float(res), args.points, args.repeats, args.laz)))
+        return 0
+    folder = Path(tempfile.mkdtemp(prefix="embank-bench-"))
+    try:
+        laz = folder / "survey.laz"
+        write_s = _write_laz(args.points, laz)
+        print(f"synthetic survey: {args.points:,} points, 40 m x 60 m, 2 cm noise, 5 % vegetation")
+        print(
+            f"LAZ written in {write_s:.1f} s ({laz.stat().st_size / 1e6:.0f} MB); "
+            f"median of {args.repeats} runs per case, each case in a fresh process"
+        )
+        print(
+            "ratio = baseline seconds / case seconds; baseline = scipy binned_statistic_2d mean at 0.1 m"
+        )
+        results = {case: _spawn(case, args, laz) for case in CASES}
+        baseline_s = results[("memory", "scipy-binned-mean", 0.1)]["seconds"]
+        print(
+            f"{'source':6s} {'stat':18s} {'res':>7s}  {'time':>9s}  {'rate':>13s}  {'peak RSS':>10s}  ratio"
+        )
+        for case in CASES:
+            _print_row(case, results[case], args.points, baseline_s)
+        gdal = _gdal_grid(args.points, folder, 0.1)
+        if gdal is None:
+            print("gdal_grid: not installed (Debian gdal-bin); no GDAL comparison in this run")
+        else:
+            mpts = args.points / gdal["seconds"] / 1e6
+            ours = results[("memory", "mean", 0.1)]["seconds"]
+            print(
+                f"gdal_grid -a average 0.1 m: {gdal['seconds']:.1f} s ({mpts:.2f} M pts/s, from CSV); "
+                f"ours mean from memory is {gdal['seconds'] / ours:.0f}x faster"
+            )
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
