@@ -39,6 +39,7 @@ class _Revision:
     design_line_xy: np.ndarray
     revision: int
     part: np.ndarray | None
+    current: ElevationMap | None = None
 
 
 class ServiceRosLink:
@@ -125,20 +126,26 @@ class ServiceRosLink:
 
     # --- desired maps out ---------------------------------------------------------------
     def publish_revision(
-        self, desired: ElevationMap, design_line_xy, *, revision: int, part=None
+        self, desired: ElevationMap, design_line_xy, *, revision: int, part=None, current=None
     ) -> None:
-        """Record a revision to publish (thread-safe, returns at once); the newest wins."""
+        """Record a revision to publish (thread-safe, returns at once); the newest wins.
+
+        ``current`` (optional: the survey the revision was computed on) goes out as the
+        ``elevation`` layer with the normal ``error`` beside it; a simulated worker starts
+        its site from it.
+        """
         line = np.asarray(design_line_xy, dtype=np.float64).reshape(-1, 2)
         if part is not None and np.shape(part) != desired.frame.shape:
             raise ValueError(
                 f"part has shape {np.shape(part)}, the desired map {desired.frame.shape}"
             )
+        if current is not None and not current.frame.same_grid(desired.frame):
+            raise ValueError("current must lie on the desired map's grid")
+        part = None if part is None else np.asarray(part)
         with self._lock:
             if self._latest is not None and revision < self._latest.revision:
                 return
-            self._latest = _Revision(
-                desired, line, int(revision), None if part is None else np.asarray(part)
-            )
+            self._latest = _Revision(desired, line, int(revision), part, current)
         self._wake.set()
 
     def _on_connect(self) -> None:
@@ -172,6 +179,11 @@ class ServiceRosLink:
         layers = {"desired_elevation": rev.desired}
         if rev.part is not None:
             layers["part"] = rev.desired.with_z(rev.part.astype(np.float32))
+        if rev.current is not None:
+            from terrain.metrics import normal_error_m
+
+            layers["elevation"] = rev.current
+            layers["error"] = rev.desired.with_z(normal_error_m(rev.current, rev.desired))
         stamp_ns = self.client.next_stamp_ns()
         ok = self.client.publish_map(
             self.desired_topic,

@@ -49,6 +49,15 @@ def register(subparsers) -> None:
         "--max-cycles", type=int, default=0, help="stop after this many dig cycles (0 = until done)"
     )
     worker.add_argument("--seed", type=int, default=0, help="seed of the simulator")
+    worker.add_argument(
+        "--ground", metavar="PATH", help="initial ground of the simulated site (a map file)"
+    )
+    worker.add_argument(
+        "--policy",
+        choices=("paper", "lookahead"),
+        default="lookahead",
+        help="planning policy (default lookahead)",
+    )
     worker.set_defaults(func=run_worker)
 
 

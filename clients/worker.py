@@ -1,0 +1,228 @@
+"""The excavator worker, ROS mode: desired map + design line in, current map + progress out.
+
+Like HEAP in the paper (Fig. 2; Sect. 2.3 item 1) the worker subscribes to the desired
+elevation map (``/design/desired_elevation_map``, GridMap layers ``desired_elevation``,
+``part`` and optionally ``elevation``, whole or tiled) and the design line
+(``/design/path``, nav_msgs/Path), runs the fabrication loop against the simulated
+excavator, and publishes what its sensors see on ``/excavator/elevation_map`` (latched,
+at ``publish_hz``) plus a std_msgs/String JSON progress message on ``/excavator/progress``.
+A map and the line published for it share a header stamp; the worker adopts a map once its
+line is there (or after ``path_wait_s`` with the newest line it has).
+
+HTTP mode (``--service URL``) is in clients/worker_http.py.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from bridge.path import PATH_TYPE, line_from_path_msg
+from bridge.ros_client import STRING_TYPE, RosClient
+from bridge.tiles import DEFAULT_MAX_MESSAGE_BYTES, ReceivedMap
+from clients.worker_sim import SimExcavator, WorkerError
+from terrain.elevation_map import ElevationMap
+
+LOGGER = logging.getLogger("clients.worker")
+
+
+def design_of(received: ReceivedMap) -> tuple[ElevationMap, np.ndarray | None, ElevationMap | None]:
+    """(desired, part or None, ground hint or None) from a desired-map message."""
+    layers = received.maps.layers
+    name = "desired_elevation" if "desired_elevation" in layers else next(iter(layers))
+    desired = received.maps.map(name)
+    part = None
+    if "part" in layers:
+        part = np.nan_to_num(layers["part"], nan=0.0).astype(np.uint8)
+    ground = received.maps.map("elevation") if "elevation" in layers else None
+    return desired, part, ground
+
+
+def progress_msg(progress: dict) -> dict:
+    """std_msgs/String with the progress as JSON (NaN as null)."""
+    clean = {
+        k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in progress.items()
+    }
+    return {"data": json.dumps(clean)}
+
+
+class RosWorker:
+    """Glue between a RosClient and a SimExcavator; ``run`` loops until stopped."""
+
+    def __init__(
+        self,
+        client: RosClient,
+        machine: SimExcavator,
+        *,
+        desired_topic: str = "/design/desired_elevation_map",
+        path_topic: str = "/design/path",
+        excavator_topic: str = "/excavator/elevation_map",
+        progress_topic: str = "/excavator/progress",
+        publish_hz: float = 1.0,
+        max_cycles: int = 0,
+        max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
+        path_wait_s: float = 2.0,
+        on_design: Callable[[ReceivedMap], None] | None = None,
+    ) -> None:
+        if not publish_hz > 0:
+            raise ValueError(f"publish_hz must be > 0, got {publish_hz!r}")
+        self.client, self.machine = client, machine
+        self.desired_topic, self.path_topic = desired_topic, path_topic
+        self.excavator_topic, self.progress_topic = excavator_topic, progress_topic
+        self.period_s = 1.0 / publish_hz
+        self.max_cycles = max_cycles
+        self.max_message_bytes = max_message_bytes
+        self.path_wait_s = path_wait_s
+        self.on_design = on_design
+        self._lock = threading.Lock()
+        self._pending: tuple[ReceivedMap, float] | None = None
+        self._paths: dict[int, np.ndarray] = {}
+        self._latest_path: np.ndarray | None = None
+        self.held: ReceivedMap | None = None
+        self.cycles = 0
+        self.published = 0
+        self.last_error: str | None = None
+
+    def start(self) -> RosWorker:
+        self.client.subscribe_map(self.desired_topic, self._on_design)
+        self.client.subscribe(self.path_topic, PATH_TYPE[self.client.ros_version], self._on_path)
+        return self
+
+    def _on_design(self, received: ReceivedMap) -> None:
+        with self._lock:
+            self._pending = (received, time.monotonic())
+            self.held = received
+        if self.on_design is not None:
+            self.on_design(received)
+
+    def _on_path(self, msg: dict) -> None:
+        from bridge.gridmap import stamp_ns_of
+
+        try:
+            line = line_from_path_msg(msg)
+        except ValueError as exc:
+            self.last_error = f"bad design line: {exc}"
+            return
+        with self._lock:
+            self._paths[stamp_ns_of(msg.get("header") or {})] = line
+            self._latest_path = line
+            for stamp in sorted(self._paths)[:-8]:
+                del self._paths[stamp]
+
+    def _take_design(self) -> tuple[ReceivedMap, np.ndarray] | None:
+        with self._lock:
+            if self._pending is None:
+                return None
+            received, since = self._pending
+            line = self._paths.get(received.maps.stamp_ns)
+            if line is None and time.monotonic() - since >= self.path_wait_s:
+                line = self._latest_path
+            if line is None:
+                return None
+            self._pending = None
+            return received, line
+
+    def _adopt(self, received: ReceivedMap, line: np.ndarray) -> None:
+        desired, part, ground = design_of(received)
+        try:
+            self.machine.set_design(
+                desired, part, line, revision=received.revision, ground_hint=ground
+            )
+        except ValueError as exc:
+            self.last_error = f"revision {received.revision}: {exc}"
+            LOGGER.error("cannot build revision %s: %s", received.revision, exc)
+
+    def publish_state(self) -> bool:
+        observed = self.machine.observed_map()
+        if observed is None:
+            return False
+        ok = self.client.publish_map(
+            self.excavator_topic, {"elevation": observed}, max_message_bytes=self.max_message_bytes
+        )
+        progress = {**self.machine.progress(), "cycles_run": self.cycles}
+        ok = (
+            self.client.publish(
+                self.progress_topic, STRING_TYPE[self.client.ros_version], progress_msg(progress)
+            )
+            and ok
+        )
+        if ok:
+            self.published += 1
+        return ok
+
+    def run(self, stop: threading.Event) -> int:
+        """Loop: adopt new designs, step dig cycles, publish at the configured rate."""
+        next_publish = 0.0
+        was_active = False
+        while not stop.is_set():
+            design = self._take_design()
+            if design is not None:
+                self._adopt(*design)
+            stepped = False
+            if self.machine.active and not (self.max_cycles and self.cycles >= self.max_cycles):
+                try:
+                    self.machine.step()
+                    self.cycles += 1
+                    stepped = True
+                except WorkerError as exc:
+                    self.last_error = str(exc)
+            finished = was_active and not self.machine.active
+            was_active = self.machine.active
+            due = time.monotonic() >= next_publish or finished
+            if due and (self.publish_state() or self.machine.observed_map() is None):
+                next_publish = time.monotonic() + self.period_s
+            if self.max_cycles and self.cycles >= self.max_cycles and not self.machine.active:
+                self.publish_state()
+                return 0
+            if not stepped:
+                stop.wait(0.05)
+        return 0
+
+
+def run_from_args(args) -> int:
+    """`embank worker`: ROS mode with --rosbridge, HTTP mode with --service."""
+    import logging as _logging
+    import signal
+
+    _logging.basicConfig(
+        level=_logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    ground = None
+    if getattr(args, "ground", None):
+        from terrain.io import read_map
+
+        ground = read_map(args.ground)
+    machine = SimExcavator(ground=ground, seed=args.seed, policy=args.policy)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    if args.service:
+        from clients.worker_http import HttpWorker
+
+        worker = HttpWorker(
+            args.service,
+            token=args.token,
+            site=args.site,
+            machine=machine,
+            publish_hz=args.publish_hz,
+            max_cycles=args.max_cycles,
+        )
+        try:
+            return worker.run(stop)
+        except KeyboardInterrupt:
+            return 130
+    client = RosClient(args.rosbridge).start()
+    worker = RosWorker(
+        client, machine, publish_hz=args.publish_hz, max_cycles=args.max_cycles
+    ).start()
+    try:
+        return worker.run(stop)
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        client.stop()

@@ -1,0 +1,104 @@
+"""The simulated excavator behind the worker: a fabrication Mission on a simulated site.
+
+The site's ground starts from a given map (a file, or the ``elevation`` layer of the first
+desired-map message: the service's current survey), with unknown cells taken from the
+desired map, then the nearest known height. Each new design revision keeps the soil as it
+is (``Mission.set_design``), as the machine does when the design adapts mid-build.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from terrain.elevation_map import ElevationMap
+
+LOGGER = logging.getLogger("clients.worker")
+
+
+class WorkerError(ValueError):
+    """The worker cannot build what it was sent (no ground, no part layer, bad design)."""
+
+
+def filled_ground(ground: ElevationMap, desired: ElevationMap) -> ElevationMap:
+    """ground with its unknown cells from desired, then from the nearest known cell."""
+    from scipy import ndimage
+
+    z = np.where(np.isnan(ground.z_m), desired.z_m, ground.z_m).astype(np.float64)
+    unknown = np.isnan(z)
+    if unknown.all():
+        raise WorkerError("neither the ground nor the desired map knows any height")
+    if unknown.any():
+        nearest = ndimage.distance_transform_edt(
+            unknown, return_distances=False, return_indices=True
+        )
+        z = z[tuple(nearest)]
+    return ground.with_z(z)
+
+
+class SimExcavator:
+    """One simulated machine: adopt designs, step dig cycles, report what it sees."""
+
+    def __init__(
+        self, *, ground: ElevationMap | None = None, policy: str = "lookahead", seed: int = 0
+    ):
+        self.ground = ground
+        self.policy_name = policy
+        self.seed = seed
+        self.mission = None
+        self.revision: int | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.mission is not None and not self.mission.done
+
+    def set_design(
+        self, desired: ElevationMap, part, design_line_xy, *, revision=None, ground_hint=None
+    ) -> None:
+        """Start the mission on the first design, re-plan on later ones (the soil stays)."""
+        from fabrication.mission import Mission
+        from fabrication.policies import make_policy
+        from fabrication.site import SimSite
+
+        if part is None:
+            raise WorkerError(
+                "the design has no part layer: the worker needs the swale and front face"
+            )
+        if self.mission is None:
+            ground = self.ground if self.ground is not None else ground_hint
+            if ground is None:
+                raise WorkerError(
+                    "no ground for the simulated site: pass --ground or send an elevation layer"
+                )
+            if not ground.frame.same_grid(desired.frame, tol_m=1e-6):
+                ground = ground.resampled_to(desired.frame)
+            site = SimSite(filled_ground(ElevationMap(desired.frame, ground.z_m), desired))
+            self.mission = Mission(
+                site, desired, part, design_line_xy, make_policy(self.policy_name), self.seed
+            )
+        else:
+            self.mission.set_design(
+                ElevationMap(self.mission.site.frame, desired.z_m), part, design_line_xy
+            )
+        self.revision = revision
+        LOGGER.info("building revision %s", revision)
+
+    def step(self):
+        """One dig cycle, or None when there is nothing to do."""
+        if not self.active:
+            return None
+        return self.mission.step()
+
+    def observed_map(self) -> ElevationMap | None:
+        return None if self.mission is None else self.mission.observed_map()
+
+    def progress(self) -> dict:
+        out = {
+            "revision": self.revision,
+            "active": self.active,
+            "done": bool(self.mission and self.mission.done),
+        }
+        if self.mission is not None:
+            out.update(self.mission.progress)
+        return out

@@ -1,0 +1,65 @@
+"""The ROS worker against the relay: it builds a revision sent by the service link."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from bridge.ros_client import STRING_TYPE, RosClient
+from bridge.service_link import ServiceRosLink
+from clients.worker import RosWorker
+from clients.worker_sim import SimExcavator
+from fabrication import scenarios
+
+from .conftest import wait_until
+
+
+@pytest.fixture(scope="module")
+def small_design():
+    line = scenarios.line_from_curvature((2.0, 3.0), 0.0, [(4.0, 0.0)], step_m=0.25)
+    frame = scenarios.frame_around(line, margin_m=5.0, resolution_m=0.1)
+    original = scenarios.sloping_site(frame, slope_x=0.01, slope_y=0.0, z0_m=400.0)
+    design = scenarios.balanced_design(original, line, scenarios.Section(), swell_factor=1.05)
+    return original, design
+
+
+def test_worker_builds_the_revision_and_reports_back(relay, small_design):
+    original, design = small_design
+    surveys, lock = [], threading.Lock()
+
+    def submit(m):
+        with lock:
+            surveys.append(m)
+
+    link = ServiceRosLink(relay.url, site="demo", submit_survey=submit, throttle_ms=200).start()
+    client = RosClient(relay.url).start()
+    watcher = RosClient(relay.url).start()
+    progress = []
+    watcher.subscribe(
+        "/excavator/progress", STRING_TYPE[1], lambda m: progress.append(json.loads(m["data"]))
+    )
+    worker = RosWorker(client, SimExcavator(seed=0), publish_hz=4.0).start()
+    stop = threading.Event()
+    thread = threading.Thread(target=worker.run, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        link.publish_revision(
+            design.desired, design.design_line_xy, revision=1, part=design.part, current=original
+        )
+        assert wait_until(lambda: worker.machine.revision == 1, deadline_s=15)
+        assert worker.held.maps.map("elevation").equals(original)
+        assert wait_until(lambda: progress and progress[-1]["done"], deadline_s=90)
+        final = worker.machine.observed_map()
+        assert wait_until(lambda: surveys and surveys[-1].equals(final), deadline_s=10)
+        assert progress[-1]["revision"] == 1 and progress[-1]["mean_error_m"] < 0.1
+        moved = np.nansum(np.abs(final.z_m - original.z_m))
+        assert moved > 0 and link.status()["received"] == len(surveys)
+    finally:
+        stop.set()
+        thread.join(10)
+        for c in (client, watcher):
+            c.stop()
+        link.stop()
