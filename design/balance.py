@@ -29,11 +29,12 @@ ABS_TOL_M3 = 0.01
 
 @dataclass(frozen=True, eq=False)
 class SoilState:
-    """Heights of the band cells before the build and now, and the loose soil outside the band."""
+    """Heights of the var cells before the build and now; the budget of every other cell."""
 
-    original_z: np.ndarray  # float64 per band cell
-    current_z: np.ndarray  # float64 per band cell, NaN replaced by original
-    loose_outside_m3: float
+    original_z: np.ndarray  # float64 per var cell
+    current_z: np.ndarray  # float64 per var cell, NaN replaced by original
+    fixed_needed_m3: float  # static band cells
+    fixed_available_m3: float  # static band cells and loose soil outside the band
     swell_factor: float
     cell_area_m2: float
 
@@ -45,27 +46,37 @@ class BalanceSolution:
     imbalance_m3: float
     needed_m3: float
     available_m3: float
-    z: np.ndarray  # design heights of the band cells
-    part: np.ndarray  # parts of the band cells
+    z: np.ndarray  # design heights of the var cells
+    part: np.ndarray  # parts of the var cells
     evaluations: int
     message: str
 
 
-def soil_budget_m3(design_z: np.ndarray, part: np.ndarray, soil: SoilState) -> tuple[float, float]:
-    """(needed_m3, available_m3) of a design on the band cells, as in the module docstring."""
-    t0, tc = soil.original_z, soil.current_z
-    known = ~np.isnan(design_z) & ~np.isnan(t0)
+def cell_budget_m3(
+    design_z, part, original_z, current_z, *, swell_factor: float, cell_area_m2: float
+):
+    """(needed_m3, available_m3) of cells, as in the module docstring; NaN cells count zero."""
+    known = ~np.isnan(design_z) & ~np.isnan(original_z)
     dz = np.where(known, design_z, 0.0)
-    t0k = np.where(known, t0, 0.0)
-    tck = np.where(known, tc, 0.0)
-    in_design = part != Part.OUTSIDE
-    needed = np.where(in_design, np.maximum(dz - tck, 0.0), 0.0).sum()
+    t0k = np.where(known, original_z, 0.0)
+    tck = np.where(known, current_z, 0.0)
+    needed = np.where(part != Part.OUTSIDE, np.maximum(dz - tck, 0.0), 0.0).sum()
     loose = np.maximum(tck - np.maximum(dz, t0k), 0.0).sum()
     bank = np.maximum(np.minimum(tck, t0k) - dz, 0.0).sum()
-    area = soil.cell_area_m2
-    return float(needed) * area, (
-        float(loose) + soil.swell_factor * float(bank)
-    ) * area + soil.loose_outside_m3
+    return float(needed) * cell_area_m2, (float(loose) + swell_factor * float(bank)) * cell_area_m2
+
+
+def soil_budget_m3(design_z: np.ndarray, part: np.ndarray, soil: SoilState) -> tuple[float, float]:
+    """(needed_m3, available_m3) of the whole map for a design of the var cells."""
+    needed, available = cell_budget_m3(
+        design_z,
+        part,
+        soil.original_z,
+        soil.current_z,
+        swell_factor=soil.swell_factor,
+        cell_area_m2=soil.cell_area_m2,
+    )
+    return needed + soil.fixed_needed_m3, available + soil.fixed_available_m3
 
 
 def within_tolerance(imbalance_m3: float, needed_m3: float) -> bool:
@@ -90,7 +101,7 @@ def solve_balance(
     def evaluate(value: float):
         nonlocal count
         count += 1
-        z, part = model.surface(value)
+        z, part = model.surface_var(value)
         needed, available = soil_budget_m3(z, part, soil)
         return needed - available, needed, available, z, part
 

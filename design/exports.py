@@ -9,6 +9,7 @@ LandXML points are written "Northing Easting Elevation" (y x z), metric units.
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -93,29 +94,28 @@ def landxml_bytes(
     surface: ElevationMap, *, name: str = "desired", mask: np.ndarray | None = None
 ) -> bytes:
     """A LandXML 1.2 document with the surface as one TIN (points "N E Z", faces 1-based)."""
+    from xml.sax.saxutils import quoteattr
+
     vertices, faces = surface_vertices_faces(surface, mask=mask)
-    ET.register_namespace("", LANDXML_NS)
-    root = ET.Element(f"{{{LANDXML_NS}}}LandXML", version="1.2")
-    units = ET.SubElement(root, f"{{{LANDXML_NS}}}Units")
-    ET.SubElement(
-        units,
-        f"{{{LANDXML_NS}}}Metric",
-        linearUnit="meter",
-        areaUnit="squareMeter",
-        volumeUnit="cubicMeter",
-        temperatureUnit="celsius",
-        pressureUnit="milliBars",
+    points = io.StringIO()
+    ids = np.arange(1, len(vertices) + 1)
+    np.savetxt(
+        points,
+        np.c_[ids, vertices[:, 1], vertices[:, 0], vertices[:, 2]],
+        fmt='<P id="%d">%.6f %.6f %.6f</P>',
     )
-    surfaces = ET.SubElement(root, f"{{{LANDXML_NS}}}Surfaces")
-    surf = ET.SubElement(surfaces, f"{{{LANDXML_NS}}}Surface", name=name)
-    definition = ET.SubElement(surf, f"{{{LANDXML_NS}}}Definition", surfType="TIN")
-    pnts = ET.SubElement(definition, f"{{{LANDXML_NS}}}Pnts")
-    for i, (x, y, z) in enumerate(vertices, start=1):
-        ET.SubElement(pnts, f"{{{LANDXML_NS}}}P", id=str(i)).text = f"{y:.6f} {x:.6f} {z:.6f}"
-    fcs = ET.SubElement(definition, f"{{{LANDXML_NS}}}Faces")
-    for a, b, c in faces + 1:
-        ET.SubElement(fcs, f"{{{LANDXML_NS}}}F").text = f"{a} {b} {c}"
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+    tris = io.StringIO()
+    np.savetxt(tris, faces + 1, fmt="<F>%d %d %d</F>")
+    head = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<LandXML xmlns="{LANDXML_NS}" version="1.2">\n'
+        '<Units><Metric linearUnit="meter" areaUnit="squareMeter" volumeUnit="cubicMeter" '
+        'temperatureUnit="celsius" pressureUnit="milliBars"/></Units>\n'
+        f'<Surfaces><Surface name={quoteattr(name)}><Definition surfType="TIN">\n<Pnts>\n'
+    )
+    body = points.getvalue() + "</Pnts>\n<Faces>\n" + tris.getvalue()
+    tail = "</Faces>\n</Definition></Surface></Surfaces>\n</LandXML>\n"
+    return (head + body + tail).encode("utf-8")
 
 
 def write_landxml(surface: ElevationMap, path: str | os.PathLike, *, name: str = "desired") -> Path:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from design.balance import SoilState, solve_balance
+from design.balance import SoilState, cell_budget_m3, solve_balance
 from design.errors import SpecError
 from design.line import StationField, station_offset
 from design.parts import Part
@@ -61,7 +61,7 @@ def embankment_revision(
     t0_all = original.z_m.ravel()
     t0 = t0_all[band_flat].astype(np.float64)
     model = build_section_model(spec, t0, band_flat, s_m, d_m, e_m, z0)
-    soil = soil_state(original, current, band_flat, spec.soil.swell_factor)
+    soil = soil_state(original, current, model, spec.soil.swell_factor)
     free = spec.balance.free_parameter
     solution = solve_balance(
         model,
@@ -70,10 +70,11 @@ def embankment_revision(
         initial=spec.parameter(free).base,
         enabled=spec.balance.enabled,
     )
+    z_band, part_band = model.assemble(solution.z, solution.part)
     z = np.array(original.z_m)
-    z.ravel()[band_flat] = solution.z.astype(np.float32)
+    z.ravel()[band_flat] = z_band.astype(np.float32)
     part = np.zeros(frame.shape, dtype=np.uint8)
-    part.ravel()[band_flat] = solution.part
+    part.ravel()[band_flat] = part_band
     desired = original.with_z(z)
     volumes = volumes_report(original, current, desired, part, spec.soil.swell_factor)
     volumes.update(
@@ -155,17 +156,30 @@ def reference_heights(original: ElevationMap, line_xy: np.ndarray, *, smoothing_
     return stations, z
 
 
-def soil_state(
-    original: ElevationMap, current: ElevationMap, band_flat: np.ndarray, swell: float
-) -> SoilState:
+def soil_state(original: ElevationMap, current: ElevationMap, model, swell: float) -> SoilState:
+    """The soil of the current map: per var cell, and summed for the static band cells and the rest."""
     t0_all = original.z_m.ravel().astype(np.float64)
     tc_all = current.z_m.ravel().astype(np.float64)
     tc_all = np.where(np.isnan(tc_all), t0_all, tc_all)
     outside = np.ones(t0_all.size, dtype=bool)
-    outside[band_flat] = False
-    loose = np.nan_to_num(np.maximum(tc_all[outside] - t0_all[outside], 0.0)).sum()
+    outside[model.flat] = False
     area = original.frame.cell_area_m2
-    return SoilState(t0_all[band_flat], tc_all[band_flat], float(loose) * area, swell, area)
+    loose = float(np.nan_to_num(np.maximum(tc_all[outside] - t0_all[outside], 0.0)).sum()) * area
+    static = np.ones(model.flat.size, dtype=bool)
+    static[model.var] = False
+    flat_static = model.flat[static]
+    fixed_needed, fixed_available = cell_budget_m3(
+        model.static_z[static],
+        model.static_part[static],
+        t0_all[flat_static],
+        tc_all[flat_static],
+        swell_factor=swell,
+        cell_area_m2=area,
+    )
+    flat_var = model.flat[model.var]
+    return SoilState(
+        t0_all[flat_var], tc_all[flat_var], fixed_needed, fixed_available + loose, swell, area
+    )
 
 
 def volumes_report(original, current, desired, part, swell: float) -> dict:

@@ -30,36 +30,77 @@ from design.spec import SECTION_FIELDS, EmbankmentSpec
 
 @dataclass(frozen=True, eq=False)
 class SectionModel:
-    """Everything about the band cells that does not depend on the free parameter.
+    """The band cells of a design, split into those the free parameter can change and the rest.
 
-    flat : flat indices (into the whole frame) of the band cells; the other arrays are per band cell.
+    Every free parameter acts on the embankment side only, and monotonically (a higher or
+    wider crest, a gentler back face only grow the fill), so the cells on the swale side and
+    those outside the footprint at the largest value are computed once (``static_*``); the
+    root finder re-evaluates only the ``var`` cells.
+
+    flat : flat indices (into the whole frame) of the band cells.
+    static_z, static_part : heights and parts of all band cells at the spec's value.
+    var : indices into the band arrays of the cells that depend on the free parameter.
     """
 
     flat: np.ndarray
-    terrain_z: np.ndarray  # original terrain, float64, NaN = unknown
-    s_m: np.ndarray
-    d_m: np.ndarray
-    e_m: np.ndarray
-    z0_m: np.ndarray
-    params: dict  # spec field -> float64 array of its value per band cell
+    static_z: np.ndarray
+    static_part: np.ndarray
+    var: np.ndarray
+    var_terrain_z: np.ndarray
+    var_d_m: np.ndarray
+    var_e_m: np.ndarray
+    var_z0_m: np.ndarray
+    var_params: dict  # spec field -> float64 value per var cell
     free_parameter: str
-    free_modulation: np.ndarray  # value(s) - base of the free parameter
+    var_modulation: np.ndarray  # value(s) - base of the free parameter, per var cell
+
+    def surface_var(self, free_value: float) -> tuple[np.ndarray, np.ndarray]:
+        """(heights float64, parts uint8) of the var cells for one value of the free parameter."""
+        p = dict(self.var_params)
+        p[self.free_parameter] = free_value + self.var_modulation
+        return evaluate_section(self.var_terrain_z, self.var_d_m, self.var_e_m, self.var_z0_m, p)
+
+    def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heights and parts of all band cells given those of the var cells."""
+        z, part = self.static_z.copy(), self.static_part.copy()
+        z[self.var], part[self.var] = z_var, part_var
+        return z, part
 
     def surface(self, free_value: float) -> tuple[np.ndarray, np.ndarray]:
-        """(design heights float64, part uint8) of the band cells for one value of the free parameter."""
-        p = dict(self.params)
-        p[self.free_parameter] = free_value + self.free_modulation
-        return evaluate_section(self.terrain_z, self.d_m, self.e_m, self.z0_m, p)
+        """(heights, parts) of all band cells for one value of the free parameter."""
+        return self.assemble(*self.surface_var(free_value))
 
 
 def build_section_model(
     spec: EmbankmentSpec, terrain_z: np.ndarray, band_flat: np.ndarray, s_m, d_m, e_m, z0_m
 ) -> SectionModel:
-    """Precompute the per-cell parameter values of a spec on the band cells."""
+    """Precompute the per-cell parameters of a spec on the band cells and the static cells."""
     free = spec.balance.free_parameter
     params = {field: spec.parameter(field).at(s_m) for field in SECTION_FIELDS}
-    modulation = params[free] - spec.parameter(free).base
-    return SectionModel(band_flat, terrain_z, s_m, d_m, e_m, z0_m, params, free, modulation)
+    base = spec.parameter(free).base
+    modulation = params[free] - base
+    low, high = spec.balance.bounds
+    # the largest footprint: the gentlest back face, or the highest / widest crest
+    widest = min(low, base) if free == "back_face.slope_deg" else max(high, base)
+    p_widest = dict(params)
+    p_widest[free] = widest + modulation
+    _, part_widest = evaluate_section(terrain_z, d_m, e_m, z0_m, p_widest)
+    static_z, static_part = evaluate_section(terrain_z, d_m, e_m, z0_m, params)
+    var = np.flatnonzero((d_m >= 0) & (part_widest != Part.OUTSIDE))
+    var_params = {k: v[var] for k, v in params.items()}
+    return SectionModel(
+        band_flat,
+        static_z,
+        static_part,
+        var,
+        terrain_z[var],
+        d_m[var],
+        e_m[var],
+        z0_m[var],
+        var_params,
+        free,
+        modulation[var],
+    )
 
 
 def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np.ndarray]:
