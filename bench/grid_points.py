@@ -124,42 +124,34 @@ def _gdal_grid(points: int, folder: Path, resolution_m: float) -> dict | None:
     with open(csv, "w") as handle:
         handle.write("x,y,z\n")
         np.savetxt(handle, xyz, fmt="%.4f", delimiter=",")
-    lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+    lo = (xyz[:, 0].min(), xyz[:, 1].min())
+    hi = (xyz[:, 0].max(), xyz[:, 1].max())
     cols = int(np.ceil((hi[0] - lo[0]) / resolution_m))
     rows = int(np.ceil((hi[1] - lo[1]) / resolution_m))
-    radius = resolution_m / 2
+    radius = resolution_m / 2  # the circle inscribed in each cell
+    vrt = folder / "survey.vrt"  # gdal_grid 3.6 has no -oo: name the columns in an OGR VRT
+    vrt.write_text(
+        '<OGRVRTDataSource><OGRVRTLayer name="survey"><SrcDataSource relativeToVRT="1">'
+        "survey.csv</SrcDataSource><SrcLayer>survey</SrcLayer><GeometryType>wkbPoint25D"
+        '</GeometryType><GeometryField encoding="PointFromColumns" x="x" y="y" z="z"/>'
+        "</OGRVRTLayer></OGRVRTDataSource>"
+    )
     cmd = [
-        exe,
-        "-q",
-        "-oo",
-        "X_POSSIBLE_NAMES=x",
-        "-oo",
-        "Y_POSSIBLE_NAMES=y",
-        "-oo",
-        "Z_POSSIBLE_NAMES=z",
-        "-zfield",
-        "z",
-        "-a",
-        f"average:radius1={radius}:radius2={radius}:min_points=1",
-        "-txe",
-        str(lo[0]),
-        str(lo[0] + cols * resolution_m),
-        "-tye",
-        str(lo[1]),
-        str(lo[1] + rows * resolution_m),
-        "-outsize",
-        str(cols),
-        str(rows),
-        "-ot",
-        "Float32",
-        "-l",
-        "survey",
-        str(csv),
+        exe, "-q", "-a", f"average:radius1={radius}:radius2={radius}:min_points=1:nodata=-9999",
+        "-txe", str(lo[0]), str(lo[0] + cols * resolution_m),
+        "-tye", str(lo[1]), str(lo[1] + rows * resolution_m),
+        "-outsize", str(cols), str(rows), "-ot", "Float32", "-l", "survey", str(vrt),
         str(folder / "gdal.tif"),
-    ]
+    ]  # fmt: skip
+    del xyz
     started = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True)
-    return {"seconds": time.perf_counter() - started}
+    seconds = time.perf_counter() - started
+    import rasterio
+
+    with rasterio.open(folder / "gdal.tif") as src:
+        valid = float((src.read(1) != -9999).mean())
+    return {"seconds": seconds, "valid": valid}
 
 
 def _spawn(case, args, laz: Path) -> dict:
@@ -237,7 +229,8 @@ def main() -> int:
             mpts = args.points / gdal["seconds"] / 1e6
             ours = results[("memory", "mean", 0.1)]["seconds"]
             print(
-                f"gdal_grid -a average 0.1 m: {gdal['seconds']:.1f} s ({mpts:.2f} M pts/s, from CSV); "
+                f"gdal_grid -a average 0.1 m: {gdal['seconds']:.1f} s ({mpts:.2f} M pts/s, "
+                f"from CSV, {gdal['valid']:.1%} cells with data); "
                 f"ours mean from memory is {gdal['seconds'] / ours:.0f}x faster"
             )
     finally:

@@ -224,3 +224,18 @@ def test_console_script_exit_code_and_message(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip() == f"embank grid: {tmp_path / 'none.las'} does not exist"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("stat", ["lowest-cluster", "median", "max"])
+def test_laz_gridded_in_small_chunks_equals_gridding_in_memory(tmp_path, capsys, stat):
+    from terrain.gridding import grid_points
+    from terrain.io import read_points
+    from terrain.synthetic import synthetic_survey
+
+    survey = synthetic_survey(n_points=30_000, size_x_m=6.0, size_y_m=5.0, seed=8)
+    laz = write_las(tmp_path / "s.laz", survey.points_xyz, crs="EPSG:2056")
+    argv = ["grid", str(laz), "--resolution", "0.25", "--stat", stat, "--chunk-points", "997"]
+    assert _run(capsys, *argv, "-o", str(tmp_path / "s.npz"))[0] == 0
+    cloud = read_points(laz)
+    expected = grid_points(cloud.xyz_m, resolution_m=0.25, stat=stat, points_crs=cloud.crs)
+    assert read_map(tmp_path / "s.npz").equals(expected)
