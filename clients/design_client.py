@@ -312,7 +312,7 @@ class DesignClient:
                     yield event
                     if deadline is not None and time.monotonic() >= deadline:
                         return
-            except httpx.ReadTimeout:
+            except (httpx.ReadTimeout, httpx.RemoteProtocolError):  # quiet, or the server went away
                 return
 
 

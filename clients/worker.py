@@ -26,7 +26,7 @@ import numpy as np
 from bridge.path import PATH_TYPE, line_from_path_msg
 from bridge.ros_client import STRING_TYPE, RosClient
 from bridge.tiles import DEFAULT_MAX_MESSAGE_BYTES, ReceivedMap
-from clients.worker_sim import SimExcavator, WorkerError
+from clients.worker_sim import SimExcavator, soil_changed
 from terrain.elevation_map import ElevationMap
 
 LOGGER = logging.getLogger("clients.worker")
@@ -138,13 +138,16 @@ class RosWorker:
             self.last_error = f"revision {received.revision}: {exc}"
             LOGGER.error("cannot build revision %s: %s", received.revision, exc)
 
-    def publish_state(self) -> bool:
+    def publish_state(self, *, map_too: bool = True) -> bool:
+        """Publish the progress message, and the current map when map_too."""
         observed = self.machine.observed_map()
-        if observed is None:
-            return False
-        ok = self.client.publish_map(
-            self.excavator_topic, {"elevation": observed}, max_message_bytes=self.max_message_bytes
-        )
+        ok = True
+        if map_too and observed is not None:
+            ok = self.client.publish_map(
+                self.excavator_topic,
+                {"elevation": observed},
+                max_message_bytes=self.max_message_bytes,
+            )
         progress = {**self.machine.progress(), "cycles_run": self.cycles}
         ok = (
             self.client.publish(
@@ -157,28 +160,27 @@ class RosWorker:
         return ok
 
     def run(self, stop: threading.Event) -> int:
-        """Loop: adopt new designs, step dig cycles, publish at the configured rate."""
-        next_publish = 0.0
-        was_active = False
+        """Loop: adopt new designs, step dig cycles, publish at the configured rate.
+
+        The map goes out only when soil moved since the last one (each map becomes a survey
+        and a re-balance in the service: an idle machine must not make it churn); progress
+        goes out at every period.
+        """
+        next_publish, dirty = 0.0, False
         while not stop.is_set():
             design = self._take_design()
             if design is not None:
                 self._adopt(*design)
             stepped = False
             if self.machine.active and not (self.max_cycles and self.cycles >= self.max_cycles):
-                try:
-                    self.machine.step()
-                    self.cycles += 1
-                    stepped = True
-                except WorkerError as exc:
-                    self.last_error = str(exc)
-            finished = was_active and not self.machine.active
-            was_active = self.machine.active
-            due = time.monotonic() >= next_publish or finished
-            if due and (self.publish_state() or self.machine.observed_map() is None):
-                next_publish = time.monotonic() + self.period_s
-            if self.max_cycles and self.cycles >= self.max_cycles and not self.machine.active:
-                self.publish_state()
+                report = self.machine.step()
+                self.cycles += 1
+                stepped = True
+                dirty = dirty or soil_changed(report)
+            due = time.monotonic() >= next_publish
+            if (due or (dirty and not self.machine.active)) and self.publish_state(map_too=dirty):
+                next_publish, dirty = time.monotonic() + self.period_s, False
+            if self.max_cycles and self.cycles >= self.max_cycles:
                 return 0
             if not stepped:
                 stop.wait(0.05)

@@ -37,6 +37,11 @@ def filled_ground(ground: ElevationMap, desired: ElevationMap) -> ElevationMap:
     return ground.with_z(z)
 
 
+def soil_changed(report) -> bool:
+    """True when a cycle moved soil (a cycle that only looked leaves the ground as it was)."""
+    return report is not None and (report.dug_bank_m3 > 0 or report.placed_m3 > 0)
+
+
 class SimExcavator:
     """One simulated machine: adopt designs, step dig cycles, report what it sees."""
 

@@ -1,0 +1,200 @@
+"""The excavator worker, HTTP mode: the service's REST API and SSE stream, for sites without ROS.
+
+It follows the newest revision of the site's active design: the SSE stream
+(``/v1/sites/{site}/events``, ``revision`` events) says when one appears; the desired map
+comes from ``/revisions/{n}/desired?format=npy``. The REST API serves no part mask or design
+line, so the worker recomputes them with the design package from the design's spec and the
+revision's surveys (the same deterministic computation the service ran). The machine's
+current map goes back as an ``excavator`` survey (``POST /surveys?source=excavator``, npy)
+at ``publish_hz``, which makes the service re-balance: revisions flow both ways.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import threading
+import time
+
+import numpy as np
+
+from clients.worker_sim import SimExcavator, soil_changed
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+
+LOGGER = logging.getLogger("clients.worker_http")
+
+
+def parse_sse(lines):
+    """Yield (id, event, data) for each Server-Sent Event in an iterable of text lines."""
+    event_id, event, data = None, "message", []
+    for line in lines:
+        if not line:
+            if data:
+                yield event_id, event, "\n".join(data)
+            event, data = "message", []
+            continue
+        if line.startswith(":"):
+            continue
+        name, _, value = line.partition(":")
+        value = value[1:] if value.startswith(" ") else value
+        if name == "id":
+            event_id = value
+        elif name == "event":
+            event = value
+        elif name == "data":
+            data.append(value)
+
+
+class HttpWorker:
+    """Build the site's active design with a SimExcavator through the service's API."""
+
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        token: str,
+        site: str,
+        machine: SimExcavator,
+        publish_hz: float = 1.0,
+        max_cycles: int = 0,
+        design_id: int | None = None,
+        timeout_s: float = 60.0,
+    ) -> None:
+        import httpx
+
+        if not publish_hz > 0:
+            raise ValueError(f"publish_hz must be > 0, got {publish_hz!r}")
+        self.base_url, self.site, self.machine = base_url.rstrip("/"), site, machine
+        self.period_s = 1.0 / publish_hz
+        self.max_cycles = max_cycles
+        self.design_id = design_id
+        self.http = httpx.Client(
+            base_url=self.base_url, headers={"Authorization": f"Bearer {token}"}, timeout=timeout_s
+        )
+        self._newest = 0  # newest revision number announced
+        self._wake = threading.Event()
+        self.cycles = 0
+        self.uploaded = 0
+        self.adopted: list[int] = []
+        self.last_error: str | None = None
+
+    # --- REST ---------------------------------------------------------------------------
+    def _get(self, path: str, **params):
+        r = self.http.get(f"/v1/sites/{self.site}{path}", params=params)
+        r.raise_for_status()
+        return r
+
+    def _npy_map(self, path: str, frame: MapFrame) -> ElevationMap:
+        z = np.load(io.BytesIO(self._get(path, format="npy").content))
+        return ElevationMap(frame, z)
+
+    def frame(self) -> MapFrame:
+        f = self._get("").json()["frame"]
+        return MapFrame(
+            f["origin_x_m"], f["origin_y_m"], f["resolution_m"], f["rows"], f["cols"], f.get("crs")
+        )
+
+    def design(self) -> dict | None:
+        designs = self._get("/designs", state="active").json()
+        if self.design_id is not None:
+            designs = [d for d in designs if d["id"] == self.design_id]
+        return designs[0] if designs else None
+
+    def upload(self, observed: ElevationMap) -> None:
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(observed.z_m, dtype=np.float32))
+        r = self.http.post(
+            f"/v1/sites/{self.site}/surveys",
+            params={"source": "excavator", "format": "npy"},
+            content=buf.getvalue(),
+            headers={"Content-Type": "application/x-npy"},
+        )
+        r.raise_for_status()
+        self.uploaded += 1
+
+    def adopt(self, design: dict, number: int, frame: MapFrame) -> None:
+        """Fetch revision number's desired map, recompute part and line, hand it to the machine."""
+        from design.revision import compute_revision
+
+        d = design["id"]
+        summary = self._get(f"/designs/{d}/revisions/{number}").json()
+        desired = self._npy_map(f"/designs/{d}/revisions/{number}/desired", frame)
+        current = self._npy_map(f"/surveys/{summary['survey_id']}/map", frame)
+        original_id = design.get("original_survey_id") or summary["survey_id"]
+        original = (
+            current
+            if original_id == summary["survey_id"]
+            else self._npy_map(f"/surveys/{original_id}/map", frame)
+        )
+        result = compute_revision(design["spec"], original, current)
+        self.machine.set_design(
+            desired, result.part, result.design_line_xy, revision=number, ground_hint=current
+        )
+        self.adopted.append(number)
+
+    # --- events -------------------------------------------------------------------------
+    def _listen(self, design_id: int, stop: threading.Event) -> None:
+        last_id = None
+        while not stop.is_set():
+            headers = {"Accept": "text/event-stream"}
+            if last_id is not None:
+                headers["Last-Event-ID"] = last_id
+            try:
+                with self.http.stream(
+                    "GET", f"/v1/sites/{self.site}/events", headers=headers, timeout=None
+                ) as r:
+                    for event_id, event, data in parse_sse(r.iter_lines()):
+                        last_id = event_id or last_id
+                        if event == "revision":
+                            doc = json.loads(data)
+                            if (
+                                doc.get("design_id") == design_id
+                                and doc.get("number", 0) > self._newest
+                            ):
+                                self._newest = int(doc["number"])
+                                self._wake.set()
+                        if stop.is_set():
+                            return
+            except Exception as exc:  # the service restarts or the network drops: resume
+                self.last_error = f"event stream: {exc}"
+                stop.wait(1.0)
+
+    # --- loop ---------------------------------------------------------------------------
+    def _wait_for_design(self, stop: threading.Event) -> dict | None:
+        while not stop.is_set():
+            design = self.design()
+            if design is not None and design.get("latest_revision", 0) > 0:
+                return design
+            stop.wait(1.0)
+        return None
+
+    def run(self, stop: threading.Event) -> int:
+        frame = self.frame()
+        design = self._wait_for_design(stop)
+        if design is None:
+            return 0
+        self._newest = int(design["latest_revision"])
+        threading.Thread(target=self._listen, args=(design["id"], stop), daemon=True).start()
+        held, next_upload, dirty = 0, 0.0, False
+        while not stop.is_set():
+            if self._newest > held:
+                held = self._newest
+                self.adopt(design, held, frame)
+            stepped = False
+            if self.machine.active and not (self.max_cycles and self.cycles >= self.max_cycles):
+                report = self.machine.step()
+                self.cycles += 1
+                stepped = True
+                dirty = dirty or soil_changed(report)
+            # Upload only a changed map: an idle machine must not make the service churn.
+            if dirty and (time.monotonic() >= next_upload or not self.machine.active):
+                self.upload(self.machine.observed_map())
+                next_upload, dirty = time.monotonic() + self.period_s, False
+            if self.max_cycles and self.cycles >= self.max_cycles:
+                return 0
+            if not stepped:
+                self._wake.wait(0.2)
+                self._wake.clear()
+        return 0

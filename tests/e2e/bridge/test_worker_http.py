@@ -1,0 +1,49 @@
+"""HTTP mode: the worker builds the active design through the REST API and the SSE stream."""
+
+from __future__ import annotations
+
+import threading
+
+from clients.worker_http import HttpWorker, parse_sse
+from clients.worker_sim import SimExcavator
+
+from .conftest import Service, make_site, wait_until
+
+
+def test_sse_parser_reads_ids_events_and_multiline_data():
+    lines = ["id: 4", "event: revision", 'data: {"a":', "data: 1}", "", ": ping", "", "data: x", ""]
+    assert list(parse_sse(lines)) == [("4", "revision", '{"a":\n1}'), ("4", "message", "x")]
+
+
+def test_http_worker_builds_the_design_and_revisions_flow_both_ways(db_url):
+    service = Service(db_url)
+    try:
+        with service.client() as c:
+            design_id = make_site(c, "http-site")
+            worker = HttpWorker(
+                service.url,
+                token=service.token,
+                site="http-site",
+                machine=SimExcavator(seed=0),
+                publish_hz=2.0,
+            )
+            stop = threading.Event()
+            thread = threading.Thread(target=worker.run, args=(stop,), daemon=True)
+            thread.start()
+            try:
+                assert wait_until(lambda: worker.adopted[:1] == [1], deadline_s=30)
+                assert wait_until(lambda: len(worker.adopted) >= 2, deadline_s=60), (
+                    worker.last_error
+                )
+                assert wait_until(lambda: worker.machine.progress()["done"], deadline_s=120)
+            finally:
+                stop.set()
+                thread.join(20)
+            surveys = c.get("/v1/sites/http-site/surveys").json()
+            assert sum(s["source"] == "excavator" for s in surveys) == worker.uploaded >= 1
+            revisions = c.get(f"/v1/sites/http-site/designs/{design_id}/revisions").json()
+            assert revisions[-1]["cause"] == "survey" and len(revisions) >= 2
+            progress = c.get(f"/v1/sites/http-site/designs/{design_id}/progress").json()
+            assert progress["moved_share"] > 0.3
+    finally:
+        service.stop()
