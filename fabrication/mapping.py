@@ -1,0 +1,107 @@
+"""The map the machine sees: its roof LiDARs with noise and occlusion, fused over scans,
+plus the bucket's trace (paper Sect. 2.3, item 3: proprioceptive bucket tracing).
+
+Cells within range and in line of sight of the sensor get a noisy measurement fused into
+the map; cells hidden behind the embankment (or out of range) keep their stale value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fabrication.soil import window_around
+from terrain.frame import MapFrame
+
+
+class MappingError(ValueError):
+    """Invalid mapping parameter."""
+
+
+@dataclass(frozen=True)
+class LidarParams:
+    """VLP-16 class sensors on the cabin roof; see docs/fabrication.md for sources."""
+
+    sigma_m: float = 0.03  # per-measurement height noise ("a few cm")
+    fusion_gain: float = 0.5  # weight of a new scan in the fused map
+    sensor_height_m: float = 3.2  # roof height above the ground under the machine
+    range_m: float = 10.0
+    ray_samples: int = 16
+    occlusion_margin_m: float = 0.03
+    bucket_trace_sigma_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not self.sigma_m >= 0:
+            raise MappingError(f"sigma_m must be >= 0, got {self.sigma_m!r}")
+        if not 0 < self.fusion_gain <= 1:
+            raise MappingError(f"fusion_gain must lie in (0, 1], got {self.fusion_gain!r}")
+        if not self.range_m > 0 or self.ray_samples < 2:
+            raise MappingError("range_m must be > 0 and ray_samples >= 2")
+
+
+def visible_mask(z_m: np.ndarray, frame: MapFrame, *, x_m: float, y_m: float, params: LidarParams):
+    """(window, mask): cells in range whose top the sensor at (x, y) sees over the terrain."""
+    win = window_around(frame, x_m, y_m, params.range_m)
+    z = z_m[win]
+    rows = np.arange(win[0].start, win[0].stop)
+    cols = np.arange(win[1].start, win[1].stop)
+    cx, cy = frame.position_of(rows[:, None], cols[None, :])
+    in_range = np.hypot(cx - x_m, cy - y_m) <= params.range_m
+    r0, c0 = frame.index_of(x_m, y_m)
+    if int(r0) < 0:
+        return win, np.zeros(z.shape, dtype=bool)
+    h_s = z_m[int(r0), int(c0)] + params.sensor_height_m
+    sr, sc = int(r0) - win[0].start, int(c0) - win[1].start
+    rr, cc = np.nonzero(in_range)
+    t = (np.arange(1, params.ray_samples) / params.ray_samples)[:, None]
+    sample_r = np.rint(sr + t * (rr - sr)).astype(np.int64)
+    sample_c = np.rint(sc + t * (cc - sc)).astype(np.int64)
+    sample_r = np.clip(sample_r, 0, z.shape[0] - 1)
+    sample_c = np.clip(sample_c, 0, z.shape[1] - 1)
+    ray_h = h_s + t * (z[rr, cc] - h_s)
+    blocked = (z[sample_r, sample_c] > ray_h + params.occlusion_margin_m).any(axis=0)
+    mask = np.zeros(z.shape, dtype=bool)
+    mask[rr[~blocked], cc[~blocked]] = True
+    return win, mask
+
+
+def scan(
+    observed_m: np.ndarray,
+    z_true_m: np.ndarray,
+    frame: MapFrame,
+    *,
+    x_m: float,
+    y_m: float,
+    params: LidarParams,
+    rng: np.random.Generator,
+):
+    """Fuse one LiDAR scan from (x, y) into the observed map; a new array (NaN = never seen)."""
+    win, mask = visible_mask(z_true_m, frame, x_m=x_m, y_m=y_m, params=params)
+    out = np.array(observed_m, dtype=np.float64)
+    block = out[win]
+    truth = z_true_m[win]
+    meas = truth + rng.normal(0.0, params.sigma_m, size=truth.shape)
+    fused = np.where(np.isnan(block), meas, block + params.fusion_gain * (meas - block))
+    block[mask] = fused[mask]
+    out[win] = block
+    return out
+
+
+def trace_bucket(
+    observed_m: np.ndarray,
+    z_true_m: np.ndarray,
+    window,
+    touched: np.ndarray,
+    *,
+    params: LidarParams,
+    rng: np.random.Generator,
+):
+    """Cells the bucket passed take the true height plus the small tracing noise."""
+    out = np.array(observed_m, dtype=np.float64)
+    block = out[window]
+    truth = z_true_m[window]
+    noise = rng.normal(0.0, params.bucket_trace_sigma_m, size=truth.shape)
+    block[touched] = (truth + noise)[touched]
+    out[window] = block
+    return out

@@ -1,0 +1,328 @@
+"""The closed loop: plan -> drive -> dig -> dump -> map, one cycle per ``step()``.
+
+This is the binding interface of the excavator worker (docs/ARCHITECTURE.md)::
+
+    mission = Mission(site, desired, part, design_line_xy, policy, seed)
+    while not mission.done:
+        report = mission.step()
+    mission.set_design(desired, part, design_line_xy)   # a new revision: keep the soil
+    mission.observed_map()                               # what the LiDARs see
+    mission.progress                                     # cycles, volumes, error, hours
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from design.parts import Part
+from fabrication.clock import MachineClock
+from fabrication.driving_path import distance_to_path_m, end_pose, plan_driving_path
+from fabrication.machine import Pose2
+from fabrication.planners_excavation import PlanPoint
+from fabrication.policies import PlanContext
+from fabrication.pure_pursuit import follow_path
+from fabrication.site import SimSite
+from fabrication.soil import Stroke
+from terrain.elevation_map import ElevationMap
+
+WORKED_PARTS = (Part.SWALE, Part.FRONT_FACE)
+
+
+class MissionError(ValueError):
+    """The design does not fit the site, or the mission is already done."""
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Loop options (not machine or soil physics)."""
+
+    stroke_mode: str = "dig"  # "dig" (force-controlled digging) or "grade" (Sect. 4.2)
+    dump_parts: tuple[int, ...] = (Part.SWALE, Part.FRONT_FACE, Part.CREST, Part.BACK_FACE)
+    max_cycles: int = 2000
+    patience_cycles: int = 80  # stop when the error has not improved by 1 mm for this long
+    relax_radius_m: float = 2.5
+    clearance_m: float = 1.5
+    fallback_xy_m: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class CycleReport:
+    """What one cycle did, in the order it happened."""
+
+    cycle: int
+    strokes: int
+    attack_xy_m: tuple[float, float] | None
+    dump_xy_m: tuple[float, float] | None
+    dump_fallback: bool
+    dug_bank_m3: float
+    placed_m3: float
+    lost_bank_m3: float
+    driving_m: float
+    seconds: dict = field(default_factory=dict)
+    mean_error_m: float = float("nan")
+    done: bool = False
+
+
+class Mission:
+    """A steppable fabrication mission on a simulated site."""
+
+    def __init__(
+        self,
+        site: SimSite,
+        desired: ElevationMap,
+        part,
+        design_line_xy,
+        policy,
+        seed: int = 0,
+        *,
+        config: MissionConfig = MissionConfig(),
+    ) -> None:
+        self.site, self.policy, self.config = site, policy, config
+        self.rng = np.random.default_rng(seed)
+        self.clock = MachineClock()
+        self.cycles = 0
+        self.driving_m = 0.0
+        self.volume_moved_m3 = 0.0
+        self.done = False
+        self._best_error = math.inf
+        self._best_cycle = 0
+        self.set_design(desired, part, design_line_xy)
+        self.site.pose = self.path.pose_at(0.0)
+        self.site.scan(self.rng)
+
+    # --- design ---------------------------------------------------------------------------
+    def set_design(self, desired: ElevationMap, part, design_line_xy) -> None:
+        """Adopt a new revision: re-plan the path and masks on it; the soil stays."""
+        if not desired.frame.same_grid(self.site.frame):
+            raise MissionError("the desired map must lie on the site's grid")
+        part = np.asarray(part, dtype=np.uint8)
+        if part.shape != desired.frame.shape:
+            raise MissionError(f"part has shape {part.shape}, the map has {desired.frame.shape}")
+        self.desired, self.part = desired, part
+        self.design_line_xy = np.asarray(design_line_xy, dtype=np.float64)
+        self.worked_mask = np.isin(part, WORKED_PARTS) & desired.valid_mask
+        if not self.worked_mask.any():
+            raise MissionError("the design has no swale or front-face cell to work")
+        x_m, y_m = self.site.frame.cell_centers()
+        worked_xy = np.column_stack([x_m[self.worked_mask], y_m[self.worked_mask]])
+        foot = (part != Part.OUTSIDE) & desired.valid_mask
+        foot_xy = np.column_stack([x_m[foot], y_m[foot]])
+        self.path = plan_driving_path(
+            self.design_line_xy,
+            worked_xy[::7],
+            self.site.spec,
+            footprint_xy_m=foot_xy[::7],
+            clearance_m=self.config.clearance_m,
+        )
+        dist = distance_to_path_m(self.path.xy_m, x_m, y_m)
+        self.dig_mask = self.worked_mask & (dist <= self.site.spec.reach_max_m)
+        self.dump_mask = (
+            np.isin(part, self.config.dump_parts)
+            & desired.valid_mask
+            & (dist <= self.site.spec.dump_reach_max_m)
+        )
+        self.cell_s_m = self._cell_arc_lengths(x_m, y_m, self.dig_mask | self.dump_mask)
+        dz = np.gradient(desired.z_m.astype(np.float64), self.site.frame.resolution_m)
+        self._normal_factor = 1.0 / np.sqrt(
+            1.0 + np.nan_to_num(dz[0]) ** 2 + np.nan_to_num(dz[1]) ** 2
+        )
+        self._fallback = self.config.fallback_xy_m or self._default_fallback()
+        self.done = False
+        self._best_error, self._best_cycle = math.inf, self.cycles
+
+    def _cell_arc_lengths(self, x_m, y_m, mask) -> np.ndarray:
+        import shapely
+
+        out = np.full(mask.shape, np.nan)
+        pts = shapely.points(x_m[mask], y_m[mask])
+        out[mask] = shapely.line_locate_point(self.path.line, pts)
+        return out
+
+    def _default_fallback(self) -> tuple[float, float]:
+        """A spoil spot beyond the start of the path, away from the design."""
+        start = self.path.xy_m[0]
+        pose = self.path.pose_at(0.0)
+        f = self.site.frame
+        x = start[0] - 3.0 * math.cos(pose.heading_rad)
+        y = start[1] - 3.0 * math.sin(pose.heading_rad)
+        return (
+            min(max(x, f.origin_x_m + 0.5), f.max_x_m - 0.5),
+            min(max(y, f.origin_y_m + 0.5), f.max_y_m - 0.5),
+        )
+
+    # --- views ----------------------------------------------------------------------------
+    def observed_map(self) -> ElevationMap:
+        return self.site.observed_map()
+
+    def error_now_m(self) -> np.ndarray:
+        """True signed normal error of the ground against the desired surface."""
+        return (self.site.z_m - self.desired.z_m) * self._normal_factor
+
+    def mean_error_m(self) -> float:
+        return float(np.abs(self.error_now_m()[self.worked_mask]).mean())
+
+    @property
+    def progress(self) -> dict:
+        return {
+            "cycles": self.cycles,
+            "volume_moved_m3": self.volume_moved_m3,
+            "mean_error_m": self.mean_error_m(),
+            "machine_hours": self.clock.hours(),
+            "driving_m": self.driving_m,
+            "lost_m3": self.site.ledger.lost_bank_m3,
+        }
+
+    def _context(self) -> PlanContext:
+        pose = self.site.pose
+        return PlanContext(
+            self.site.observed_map(),
+            self.desired,
+            self.dig_mask,
+            self.dump_mask,
+            self.cell_s_m,
+            self.path,
+            pose,
+            self.path.arc_length_of(pose.x_m, pose.y_m),
+            self.site.spec,
+            self._fallback,
+        )
+
+    # --- the cycle ------------------------------------------------------------------------
+    def step(self) -> CycleReport:
+        """One plan-drive-dig-dump-map cycle."""
+        if self.done:
+            raise MissionError("the mission is done; set a new design to continue")
+        before = dict(self.clock._seconds)
+        target = self.policy.excavation_target(self._context())
+        if target is None:
+            return self._finish()
+        drive_m = self._drive_to(target)
+        if drive_m is None:
+            return self._finish()
+        attack = (target.x_m, target.y_m)
+        dug, lost, strokes = self._strokes(target)
+        placed, dump_xy, fallback = 0.0, None, False
+        if self.site.bucket_bank_m3 > 1e-9:
+            placed, dump_xy, fallback, more = self._dump(attack)
+            drive_m += more
+        self.site.scan(self.rng)
+        self.cycles += 1
+        self.volume_moved_m3 += dug
+        err = self.mean_error_m()
+        self._check_progress(err)
+        seconds = {k: v - before[k] for k, v in self.clock._seconds.items()}
+        return CycleReport(
+            self.cycles,
+            strokes,
+            attack,
+            dump_xy,
+            fallback,
+            dug,
+            placed,
+            lost,
+            drive_m,
+            seconds,
+            err,
+            self.done,
+        )
+
+    def _finish(self) -> CycleReport:
+        self.done = True
+        return CycleReport(
+            self.cycles, 0, None, None, False, 0.0, 0.0, 0.0, 0.0, {}, self.mean_error_m(), True
+        )
+
+    def _check_progress(self, err: float) -> None:
+        if err < self._best_error - 1e-3:
+            self._best_error, self._best_cycle = err, self.cycles
+        if (
+            self.cycles - self._best_cycle >= self.config.patience_cycles
+            or self.cycles >= self.config.max_cycles
+        ):
+            self.done = True
+
+    def _drive_to(self, target: PlanPoint, *, dump: bool = False) -> float | None:
+        """Drive along the path to the end pose for the target; metres driven or None."""
+        spec = self.site.spec
+        if spec.reachable(self.site.pose, target.x_m, target.y_m, dump=dump):
+            return 0.0
+        s_now = self.path.arc_length_of(self.site.pose.x_m, self.site.pose.y_m)
+        r_max = spec.dump_reach_max_m if dump else spec.reach_max_m
+        goal = end_pose(
+            self.path, (target.x_m, target.y_m), spec, near_s_m=s_now, reach_max_m=r_max
+        )
+        if goal is None:
+            return None
+        s_goal = self.path.arc_length_of(goal.x_m, goal.y_m)
+        if abs(s_goal - s_now) < 0.1:
+            self.site.pose = goal
+            return 0.0
+        section = self.path.section(s_now, s_goal)
+        result = follow_path(
+            section,
+            self.site.pose,
+            speed_m_s=spec.drive_speed_m_s,
+            wheel_base_m=spec.wheel_base_m,
+            max_steer_rad=spec.max_steer_rad,
+            reverse=s_goal < s_now,
+        )
+        # The controller stops within its goal tolerance; the pose is then the end pose.
+        self.site.pose = Pose2(goal.x_m, goal.y_m, result.end_pose.heading_rad)
+        self.clock.add("drive", result.time_s + spec.reposition_time_s)
+        self.driving_m += result.distance_m
+        return result.distance_m
+
+    def _strokes(self, target: PlanPoint) -> tuple[float, float, int]:
+        """One stroke at the target, then more from the same stand while the policy wants."""
+        spec, site = self.site.spec, self.site
+        dug = lost = 0.0
+        strokes = 0
+        while target is not None:
+            r = site.pose.distance_to(target.x_m, target.y_m)
+            length = min(spec.stroke_length_m, max(r - spec.reach_min_m, 0.3))
+            stroke = Stroke(
+                (target.x_m, target.y_m),
+                (site.pose.x_m, site.pose.y_m),
+                spec.bucket_width_m,
+                length,
+                spec.max_cut_depth_m,
+                spec.bucket_volume_m3,
+                float(self.rng.normal(0.0, spec.tool_sigma_m)),
+            )
+            mode = self.config.stroke_mode
+            result = site.stroke(
+                stroke, self.desired.z_m.astype(np.float64), mode=mode, rng=self.rng
+            )
+            self.clock.add(
+                "grade" if mode == "grade" else "dig",
+                spec.grade_time_s if mode == "grade" else spec.dig_time_s,
+            )
+            dug += result.cut_bank_m3 if mode == "dig" else result.bucket_bank_m3
+            lost += result.lost_bank_m3
+            strokes += 1
+            site.relax(target.x_m, target.y_m, self.config.relax_radius_m + length)
+            full = site.bucket_bank_m3 * site.soil.swell_factor / spec.bucket_volume_m3
+            if strokes >= self.policy.strokes_per_dump or full >= getattr(
+                self.policy, "bucket_full_share", 1.0
+            ):
+                break
+            target = self.policy.excavation_target(self._context(), from_here=True)
+        return dug, lost, strokes
+
+    def _dump(self, bucket_xy) -> tuple[float, tuple[float, float], bool, float]:
+        site, spec = self.site, self.site.spec
+        placed_m3 = site.bucket_bank_m3 * site.soil.swell_factor
+        point = self.policy.dump_target(self._context(), bucket_xy, placed_m3)
+        driven = 0.0
+        if not spec.reachable(site.pose, point.x_m, point.y_m, dump=True):
+            driven = self._drive_to(point, dump=True) or 0.0
+        a1 = math.atan2(bucket_xy[1] - site.pose.y_m, bucket_xy[0] - site.pose.x_m)
+        a2 = math.atan2(point.y_m - site.pose.y_m, point.x_m - site.pose.x_m)
+        swing = abs(math.remainder(a2 - a1, 2 * math.pi))
+        placed = site.dump(point.x_m, point.y_m, spoil=point.fallback)
+        self.clock.add("dump", spec.dump_time_s + spec.swing_time_s_per_rad * swing)
+        site.relax(point.x_m, point.y_m, self.config.relax_radius_m)
+        return placed, (point.x_m, point.y_m), point.fallback, driven

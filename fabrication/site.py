@@ -1,0 +1,140 @@
+"""The simulated site: true ground, bank top, the machine's fused map, the bucket and a
+ledger of volumes. The one mutable object of the simulator; every change goes through
+the pure functions of soil, relax and mapping, and the ledger records it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fabrication.machine import MachineSpec, Pose2
+from fabrication.mapping import LidarParams, scan, trace_bucket
+from fabrication.relax import relax_around
+from fabrication.soil import SoilParams, Stroke, StrokeResult, dig, dump, grade
+from terrain.elevation_map import ElevationMap
+
+
+class SiteError(ValueError):
+    """The site's ground is invalid (unknown cells) or an action is impossible."""
+
+
+@dataclass
+class Ledger:
+    """Volumes so far: bank m3 dug (cut), m3 placed by dumping (fill), bank m3 lost."""
+
+    cut_bank_m3: float = 0.0
+    fill_placed_m3: float = 0.0
+    lost_bank_m3: float = 0.0
+    graded_m3: float = 0.0
+    spoil_bank_m3: float = 0.0  # dumped at the fallback spot
+    removed_ground_m3: float = 0.0  # ground volume taken by strokes (as measured on the map)
+    dumped_bank_m3: float = 0.0
+    dumps: int = 0
+    strokes: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class SimSite:
+    """Ground truth and the machine's view of one site."""
+
+    def __init__(
+        self,
+        ground: ElevationMap,
+        *,
+        spec: MachineSpec = MachineSpec(),
+        soil: SoilParams = SoilParams(),
+        lidar: LidarParams = LidarParams(),
+        pose: Pose2 | None = None,
+        bank_top: ElevationMap | None = None,
+    ) -> None:
+        if not ground.valid_mask.all():
+            raise SiteError("the site's ground must be known in every cell (fill holes first)")
+        self.frame = ground.frame
+        self.spec, self.soil, self.lidar = spec, soil, lidar
+        self.z_m = ground.z_m.astype(np.float64)
+        self.bank_top_m = (
+            self.z_m.copy()
+            if bank_top is None
+            else np.minimum(bank_top.z_m.astype(np.float64), self.z_m)
+        )
+        self.observed_m = np.full(self.frame.shape, np.nan)
+        cx, cy = self.frame.center_m
+        self.pose = pose or Pose2(cx, cy, 0.0)
+        self.bucket_bank_m3 = 0.0
+        self.ledger = Ledger()
+
+    # --- views ---------------------------------------------------------------------------
+    def ground_map(self) -> ElevationMap:
+        return ElevationMap(self.frame, self.z_m)
+
+    def observed_map(self) -> ElevationMap:
+        return ElevationMap(self.frame, self.observed_m)
+
+    def ground_volume_m3(self) -> float:
+        """sum(z) x cell area: the volume above z = 0, conserved by relaxation."""
+        return float(self.z_m.sum() * self.frame.cell_area_m2)
+
+    # --- actions -------------------------------------------------------------------------
+    def stroke(
+        self, stroke: Stroke, desired_m: np.ndarray, *, mode: str, rng: np.random.Generator
+    ) -> StrokeResult:
+        """Dig or grade one stroke; the bucket gets its load (bank m3)."""
+        fn = {"dig": dig, "grade": grade}.get(mode)
+        if fn is None:
+            raise SiteError(f"mode must be 'dig' or 'grade', got {mode!r}")
+        room = self.spec.bucket_volume_m3 - self.bucket_bank_m3 * self.soil.swell_factor
+        if room <= 1e-9:
+            raise SiteError("the bucket is full: dump first")
+        stroke = Stroke(**{**stroke.__dict__, "capacity_m3": room})
+        result = fn(self.z_m, self.bank_top_m, desired_m, self.frame, stroke, self.soil)
+        self.ledger.removed_ground_m3 += float(
+            (self.z_m[result.window].sum() - result.z_m[result.window].sum())
+            * self.frame.cell_area_m2
+        )
+        self.z_m, self.bank_top_m = result.z_m, result.bank_top_m
+        self.bucket_bank_m3 += result.bucket_bank_m3
+        self.ledger.cut_bank_m3 += result.cut_bank_m3
+        self.ledger.lost_bank_m3 += result.lost_bank_m3
+        if mode == "grade":
+            self.ledger.graded_m3 += result.bucket_bank_m3 * self.soil.swell_factor
+            self.ledger.cut_bank_m3 += result.bucket_bank_m3
+        self.ledger.strokes += 1
+        self.observed_m = trace_bucket(
+            self.observed_m, self.z_m, result.window, result.touched, params=self.lidar, rng=rng
+        )
+        return result
+
+    def dump(self, x_m: float, y_m: float, *, spoil: bool = False) -> float:
+        """Empty the bucket as a mound at (x, y); returns the placed m3 (swell x bank)."""
+        bank = self.bucket_bank_m3
+        self.z_m, _ = dump(
+            self.z_m, self.frame, x_m=x_m, y_m=y_m, bucket_bank_m3=bank, params=self.soil
+        )
+        placed = bank * self.soil.swell_factor
+        if spoil:
+            self.ledger.spoil_bank_m3 += bank
+        else:
+            self.ledger.fill_placed_m3 += placed
+        self.ledger.dumps += 1
+        self.ledger.dumped_bank_m3 += bank
+        self.bucket_bank_m3 = 0.0
+        return placed
+
+    def relax(self, x_m: float, y_m: float, radius_m: float) -> None:
+        self.z_m = relax_around(
+            self.z_m, self.frame, x_m=x_m, y_m=y_m, radius_m=radius_m, params=self.soil
+        )
+        self.bank_top_m = np.minimum(self.bank_top_m, self.z_m)
+
+    def scan(self, rng: np.random.Generator) -> None:
+        self.observed_m = scan(
+            self.observed_m,
+            self.z_m,
+            self.frame,
+            x_m=self.pose.x_m,
+            y_m=self.pose.y_m,
+            params=self.lidar,
+            rng=rng,
+        )

@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from design.parts import Part
+from fabrication.machine import MachineSpec
+from fabrication.mission import Mission, MissionError
+from fabrication.policies import PolicyError, make_policy
+from fabrication.scenarios import Section, balanced_design, frame_around, sloping_site
+from fabrication.site import SimSite
+from terrain.elevation_map import ElevationMap
+
+LINE = np.array([[2.0, 9.0], [2.0, 3.0]])  # south-bound: swale east (left), ridge west
+
+
+@pytest.fixture(scope="module")
+def small():
+    frame = frame_around(LINE, margin_m=5.0, resolution_m=0.1)
+    original = sloping_site(frame, slope_x=0.0, slope_y=0.02)
+    sec = Section(swale_width_m=1.5, swale_depth_m=0.3, crest_height_m=0.3, crest_width_m=0.3)
+    design = balanced_design(original, LINE, sec, swell_factor=1.05)
+    return original, design
+
+
+def _run(small, policy, seed=3):
+    original, design = small
+    site = SimSite(original, spec=MachineSpec())
+    mission = Mission(
+        site, design.desired, design.part, design.design_line_xy, make_policy(policy), seed=seed
+    )
+    start_error = mission.mean_error_m()
+    start_volume = site.ground_volume_m3()
+    reports = []
+    while not mission.done:
+        reports.append(mission.step())
+    return mission, site, start_error, start_volume, reports
+
+
+@pytest.mark.parametrize("policy", ["paper", "lookahead"])
+def test_small_mission_converges_and_conserves_mass(small, policy):
+    mission, site, start_error, start_volume, reports = _run(small, policy)
+    progress = mission.progress
+    assert start_error > 0.1
+    assert progress["mean_error_m"] < 0.05
+    assert progress["cycles"] == len([r for r in reports if r.attack_xy_m is not None])
+    led = site.ledger
+    # the bucket's account: every bank m3 dug is lost, dumped, or still in the bucket
+    assert led.cut_bank_m3 == pytest.approx(
+        led.lost_bank_m3 + led.dumped_bank_m3 + site.bucket_bank_m3, rel=1e-9
+    )
+    # the ground's account: relaxation conserves, strokes remove, dumps place swell x bank
+    placed = led.dumped_bank_m3 * site.soil.swell_factor
+    expected = start_volume - led.removed_ground_m3 + placed
+    assert site.ground_volume_m3() == pytest.approx(expected, rel=1e-9)
+    hours = progress["machine_hours"]
+    assert hours["total"] == pytest.approx(sum(v for k, v in hours.items() if k != "total"))
+    assert hours["dig"] > 0 and hours["dump"] > 0
+
+
+def test_observed_map_is_noisy_but_close(small):
+    original, design = small
+    site = SimSite(original)
+    mission = Mission(
+        site, design.desired, design.part, design.design_line_xy, make_policy("paper"), seed=1
+    )
+    seen = mission.observed_map()
+    assert isinstance(seen, ElevationMap)
+    known = seen.valid_mask
+    assert 0.1 < known.mean() < 1.0  # range and occlusion leave cells unseen
+    diff = seen.z_m[known] - site.z_m[known]
+    assert 0.005 < np.std(diff) < 0.05
+
+
+def test_set_design_keeps_the_soil(small):
+    original, design = small
+    site = SimSite(original)
+    mission = Mission(
+        site, design.desired, design.part, design.design_line_xy, make_policy("paper"), seed=1
+    )
+    for _ in range(3):
+        mission.step()
+    z_before = site.z_m.copy()
+    mission.set_design(design.desired, design.part, design.design_line_xy)
+    assert np.array_equal(site.z_m, z_before) and not mission.done
+    with pytest.raises(MissionError, match="part"):
+        mission.set_design(design.desired, np.zeros((2, 2)), design.design_line_xy)
+    empty = np.full(design.part.shape, Part.OUTSIDE, dtype=np.uint8)
+    with pytest.raises(MissionError, match="swale or front-face"):
+        mission.set_design(design.desired, empty, design.design_line_xy)
+
+
+def test_unknown_policy_is_named():
+    with pytest.raises(PolicyError, match="'nope'"):
+        make_policy("nope")
