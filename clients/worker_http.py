@@ -114,8 +114,8 @@ class HttpWorker:
         r.raise_for_status()
         self.uploaded += 1
 
-    def adopt(self, design: dict, number: int, frame: MapFrame) -> None:
-        """Fetch revision number's desired map, recompute part and line, hand it to the machine."""
+    def revision_maps(self, design: dict, number: int, frame: MapFrame):
+        """(desired, part, design_line_xy, current) of a revision, part and line recomputed."""
         from design.revision import compute_revision
 
         d = design["id"]
@@ -123,15 +123,17 @@ class HttpWorker:
         desired = self._npy_map(f"/designs/{d}/revisions/{number}/desired", frame)
         current = self._npy_map(f"/surveys/{summary['survey_id']}/map", frame)
         original_id = design.get("original_survey_id") or summary["survey_id"]
-        original = (
-            current
-            if original_id == summary["survey_id"]
-            else self._npy_map(f"/surveys/{original_id}/map", frame)
-        )
+        if original_id == summary["survey_id"]:
+            original = current
+        else:
+            original = self._npy_map(f"/surveys/{original_id}/map", frame)
         result = compute_revision(design["spec"], original, current)
-        self.machine.set_design(
-            desired, result.part, result.design_line_xy, revision=number, ground_hint=current
-        )
+        return desired, result.part, result.design_line_xy, current
+
+    def adopt(self, design: dict, number: int, frame: MapFrame) -> None:
+        """Hand revision number to the machine."""
+        desired, part, line, current = self.revision_maps(design, number, frame)
+        self.machine.set_design(desired, part, line, revision=number, ground_hint=current)
         self.adopted.append(number)
 
     # --- events -------------------------------------------------------------------------

@@ -1,0 +1,99 @@
+"""The whole loop over ROS: service -> relay -> worker -> relay -> service, through a restart.
+
+The service creates its ServiceRosLink from ``rosbridge_url`` and stores every excavator map
+as a survey; the revisions reach the link through clients.revision_feed (the service does
+not call publish_revision itself yet). Midway the relay is killed; a survey posted while it
+is away makes a revision that must still reach the worker after the relay comes back.
+"""
+
+from __future__ import annotations
+
+import io
+import socket
+import threading
+
+import numpy as np
+
+from bridge.relay import RelayThread
+from bridge.ros_client import RosClient
+from clients.revision_feed import RevisionFeed
+from clients.worker import RosWorker
+from clients.worker_sim import SimExcavator
+
+from .conftest import Service, make_site, wait_until
+
+SITE = "ros-site"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _latest(c, design_id) -> int:
+    return c.get(f"/v1/sites/{SITE}/designs/{design_id}/revisions/latest").json()["number"]
+
+
+def _post_map(c, observed) -> None:
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(observed.z_m, dtype=np.float32))
+    r = c.post(
+        f"/v1/sites/{SITE}/surveys",
+        params={"source": "manual", "format": "npy"},
+        content=buf.getvalue(),
+        headers={"Content-Type": "application/x-npy"},
+    )
+    assert r.status_code == 201, r.text
+
+
+def test_the_ros_loop_builds_the_embankment_and_loses_no_revision_over_a_relay_restart(db_url):
+    port = _free_port()
+    relay = RelayThread(port=port).start()
+    service = Service(db_url, rosbridge_url=relay.url, rosbridge_site=SITE)
+    stop = threading.Event()
+    threads = []
+    client = None
+    try:
+        link = service.app.state.ctx.ros_link
+        c = service.client()
+        design_id = make_site(c, SITE)
+        feed = RevisionFeed(service.url, token=service.token, site=SITE, link=link)
+        client = RosClient(relay.url, initial_delay_s=0.2, max_delay_s=1.0).start()
+        worker = RosWorker(client, SimExcavator(seed=0), publish_hz=2.0).start()
+        for target in (feed.run, worker.run):
+            threads.append(threading.Thread(target=target, args=(stop,), daemon=True))
+            threads[-1].start()
+        assert wait_until(lambda: worker.machine.revision == 1, deadline_s=30), feed.last_error
+        # excavator maps come back over ROS as surveys and make new revisions
+        assert wait_until(lambda: _latest(c, design_id) >= 3, deadline_s=60)
+        assert c.get("/readyz").json()["checks"]["ros"]["connected"] is True
+
+        relay.stop()
+        assert wait_until(lambda: not link.status()["connected"], deadline_s=10)
+        assert c.get("/readyz").status_code == 503
+        before = _latest(c, design_id)
+        _post_map(c, worker.machine.observed_map())  # a revision made while ROS is away
+        assert wait_until(lambda: _latest(c, design_id) > before, deadline_s=30)
+        away = _latest(c, design_id)
+        assert wait_until(lambda: link.status()["latest_revision"] == away, deadline_s=30)
+
+        relay = RelayThread(port=port).start()
+        assert wait_until(lambda: (worker.machine.revision or 0) >= away, deadline_s=30)
+        assert wait_until(lambda: worker.machine.progress()["done"], deadline_s=120)
+        # the loop settles: the worker holds the service's newest revision
+        assert wait_until(lambda: worker.machine.revision == _latest(c, design_id), deadline_s=60)
+        status = c.get("/readyz").json()["checks"]["ros"]
+        assert status["connected"] and status["reconnects"] >= 1 and status["received"] >= 2
+        progress = c.get(f"/v1/sites/{SITE}/designs/{design_id}/progress").json()
+        assert progress["moved_share"] > 0.3
+        surveys = c.get(f"/v1/sites/{SITE}/surveys").json()
+        assert sum(s["source"] == "excavator" for s in surveys) >= 2
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(20)
+        if client is not None:
+            client.stop()
+        service.stop()
+        relay.stop()
