@@ -31,8 +31,11 @@ ABS_TOL_M3 = 0.01
 class SoilState:
     """Heights of the var cells before the build and now; the budget of every other cell."""
 
-    original_z: np.ndarray  # float64 per var cell
-    current_z: np.ndarray  # float64 per var cell, NaN replaced by original
+    original_z: np.ndarray  # float64 per var cell, 0 where unknown
+    current_z: (
+        np.ndarray
+    )  # float64 per var cell, unknown replaced by original, 0 where that is unknown
+    known: np.ndarray  # bool per var cell: the original height is known
     fixed_needed_m3: float  # static band cells
     fixed_available_m3: float  # static band cells and loose soil outside the band
     swell_factor: float
@@ -66,17 +69,24 @@ def cell_budget_m3(
     return float(needed) * cell_area_m2, (float(loose) + swell_factor * float(bank)) * cell_area_m2
 
 
-def soil_budget_m3(design_z: np.ndarray, part: np.ndarray, soil: SoilState) -> tuple[float, float]:
-    """(needed_m3, available_m3) of the whole map for a design of the var cells."""
-    needed, available = cell_budget_m3(
-        design_z,
-        part,
-        soil.original_z,
-        soil.current_z,
-        swell_factor=soil.swell_factor,
-        cell_area_m2=soil.cell_area_m2,
+def soil_budget_m3(
+    design_z: np.ndarray, in_design: np.ndarray, soil: SoilState
+) -> tuple[float, float]:
+    """(needed_m3, available_m3) of the whole map for a design of the var cells.
+
+    in_design : bool footprint (or parts, non-zero inside) of the var cells.
+    """
+    t0, tc = soil.original_z, soil.current_z
+    dz = np.where(soil.known, design_z, 0.0)  # unknown terrain: the cell counts zero
+    needed = np.maximum(dz - tc, 0.0)
+    needed = float(needed.sum() if in_design.all() else needed[in_design != 0].sum())
+    loose = float(np.maximum(tc - np.maximum(dz, t0), 0.0).sum())
+    bank = float(np.maximum(np.minimum(tc, t0) - dz, 0.0).sum())
+    area = soil.cell_area_m2
+    return (
+        needed * area + soil.fixed_needed_m3,
+        (loose + soil.swell_factor * bank) * area + soil.fixed_available_m3,
     )
-    return needed + soil.fixed_needed_m3, available + soil.fixed_available_m3
 
 
 def within_tolerance(imbalance_m3: float, needed_m3: float) -> bool:
@@ -98,35 +108,39 @@ def solve_balance(
     """
     count = 0
 
-    def evaluate(value: float):
+    def imbalance(value: float) -> float:
         nonlocal count
         count += 1
-        z, part = model.surface_var(value)
-        needed, available = soil_budget_m3(z, part, soil)
-        return needed - available, needed, available, z, part
+        z, in_design = model.surface_var(value, labels=False)
+        needed, available = soil_budget_m3(z, in_design, soil)
+        return needed - available
 
     def finish(value: float, message: str) -> BalanceSolution:
-        imb, needed, available, z, part = evaluate(value)
+        z, part = model.surface_var(value)
+        needed, available = soil_budget_m3(z, part, soil)
+        imb = needed - available
         ok = within_tolerance(imb, needed)
         return BalanceSolution(
-            float(value),
-            ok,
-            imb,
-            needed,
-            available,
-            z,
-            part,
-            count,
-            message if not ok else "balanced",
+            float(value), ok, imb, needed, available, z, part, count, "balanced" if ok else message
         )
 
     if not enabled:
         return finish(initial, "balance disabled; the spec's value is used as given")
     low, high = bounds
-    f_low, f_high = evaluate(low)[0], evaluate(high)[0]
+    f_low, f_high = imbalance(low), imbalance(high)
     if f_low == 0.0 or f_high == 0.0 or np.sign(f_low) != np.sign(f_high):
-        root = brentq(lambda v: evaluate(v)[0], low, high, xtol=1e-9, rtol=1e-12, maxiter=200)
-        return finish(root, "no value in the bounds meets the tolerance")
+        # stop once a step changes the imbalance by less than a tenth of the tolerance
+        slope = abs(f_high - f_low) / (high - low)
+        xtol = 0.1 * ABS_TOL_M3 / max(slope, 1e-12)
+        for _ in range(4):
+            root = brentq(
+                imbalance, low, high, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=200
+            )
+            solution = finish(root, "no value in the bounds meets the tolerance")
+            if solution.balanced:
+                return solution
+            xtol *= 1e-3
+        return solution
     closest = low if abs(f_low) <= abs(f_high) else high
     return finish(
         closest,

@@ -9,6 +9,8 @@ behind it (paper Sect. 4.1, Fig. 17).
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections import OrderedDict
 from pathlib import Path
 
@@ -25,7 +27,8 @@ from terrain.elevation_map import ElevationMap
 from terrain.volumes import cut_fill_by_label_m3, cut_fill_from_arrays
 
 _FIELD_CACHE: OrderedDict = OrderedDict()
-_FIELD_CACHE_SIZE = 4
+_MODEL_CACHE: OrderedDict = OrderedDict()
+_CACHE_SIZE = 4
 
 
 def compute_revision(
@@ -46,21 +49,21 @@ def compute_revision(
         from design.mesh_plan import plan_revision
 
         return plan_revision(spec, original, current)
-    return embankment_revision(spec, original, current)
+    return embankment_revision(spec, original, current, spec_key=_spec_key(spec_doc, base_dir))
 
 
 def embankment_revision(
-    spec: EmbankmentSpec, original: ElevationMap, current: ElevationMap
+    spec: EmbankmentSpec,
+    original: ElevationMap,
+    current: ElevationMap,
+    *,
+    spec_key: str | None = None,
 ) -> RevisionResult:
+    """The balanced design of an embankment spec; spec_key (the spec's canonical JSON) enables caching."""
     frame = original.frame
     _check_line_on_map(spec, original)
-    field = cached_station_field(frame, spec.line_xy, spec.max_offset_m)
-    band_flat, s_m, d_m, e_m = band_cells(frame, field, spec.max_offset_m)
-    z0_line = reference_heights(original, spec.line_xy, smoothing_m=spec.terrain_smoothing_m)
-    z0 = np.interp(s_m, z0_line[0], z0_line[1])
-    t0_all = original.z_m.ravel()
-    t0 = t0_all[band_flat].astype(np.float64)
-    model = build_section_model(spec, t0, band_flat, s_m, d_m, e_m, z0)
+    model = cached_section_model(spec, original, spec_key)
+    band_flat = model.flat
     soil = soil_state(original, current, model, spec.soil.swell_factor)
     free = spec.balance.free_parameter
     solution = solve_balance(
@@ -76,7 +79,9 @@ def embankment_revision(
     part = np.zeros(frame.shape, dtype=np.uint8)
     part.ravel()[band_flat] = part_band
     desired = original.with_z(z)
-    volumes = volumes_report(original, current, desired, part, spec.soil.swell_factor)
+    volumes = volumes_report(
+        original, current, desired, part, spec.soil.swell_factor, band_flat=band_flat
+    )
     volumes.update(
         imbalance_m3=solution.imbalance_m3,
         needed_m3=solution.needed_m3,
@@ -108,18 +113,52 @@ def _check_line_on_map(spec: EmbankmentSpec, original: ElevationMap) -> None:
         raise SpecError("design_line", f"point {i} ({x:g}, {y:g}) lies outside the map")
 
 
+def _spec_key(spec_doc: dict, base_dir) -> str | None:
+    try:
+        return json.dumps([spec_doc, str(base_dir)], sort_keys=True)
+    except (TypeError, ValueError):
+        return None
+
+
+def build_model(spec: EmbankmentSpec, original: ElevationMap):
+    """The section model of a spec on the original terrain (station field, band, z0, static cells)."""
+    frame = original.frame
+    field = cached_station_field(frame, spec.line_xy, spec.max_offset_m)
+    band_flat, s_m, d_m, e_m = band_cells(frame, field, spec.max_offset_m)
+    z0_line = reference_heights(original, spec.line_xy, smoothing_m=spec.terrain_smoothing_m)
+    z0 = np.interp(s_m, z0_line[0], z0_line[1])
+    t0 = original.z_m.ravel()[band_flat].astype(np.float64)
+    return build_section_model(spec, t0, band_flat, s_m, d_m, e_m, z0)
+
+
+def cached_section_model(spec: EmbankmentSpec, original: ElevationMap, spec_key: str | None):
+    """build_model, memoised on (spec, original map) so later surveys of one design reuse it."""
+    if spec_key is None:
+        return build_model(spec, original)
+    digest = hashlib.blake2b(original.z_m.tobytes(), digest_size=16).hexdigest()
+    return _memo(
+        _MODEL_CACHE, (spec_key, original.frame, digest), lambda: build_model(spec, original)
+    )
+
+
+def _memo(cache: OrderedDict, key, make):
+    value = cache.get(key)
+    if value is None:
+        value = make()
+        cache[key] = value
+        while len(cache) > _CACHE_SIZE:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return value
+
+
 def cached_station_field(frame, line_xy: np.ndarray, max_offset_m: float) -> StationField:
     """station_offset, memoised on (frame, line, max_offset) across revisions of one design."""
     key = (frame, np.asarray(line_xy).tobytes(), max_offset_m)
-    field = _FIELD_CACHE.get(key)
-    if field is None:
-        field = station_offset(frame, line_xy, max_offset_m=max_offset_m)
-        _FIELD_CACHE[key] = field
-        while len(_FIELD_CACHE) > _FIELD_CACHE_SIZE:
-            _FIELD_CACHE.popitem(last=False)
-    else:
-        _FIELD_CACHE.move_to_end(key)
-    return field
+    return _memo(
+        _FIELD_CACHE, key, lambda: station_offset(frame, line_xy, max_offset_m=max_offset_m)
+    )
 
 
 def band_cells(frame, field: StationField, max_offset_m: float):
@@ -177,17 +216,30 @@ def soil_state(original: ElevationMap, current: ElevationMap, model, swell: floa
         cell_area_m2=area,
     )
     flat_var = model.flat[model.var]
+    t0_var, tc_var = t0_all[flat_var], tc_all[flat_var]
+    known = ~np.isnan(t0_var)
     return SoilState(
-        t0_all[flat_var], tc_all[flat_var], fixed_needed, fixed_available + loose, swell, area
+        np.where(known, t0_var, 0.0),
+        np.where(known, tc_var, 0.0),
+        known,
+        fixed_needed,
+        fixed_available + loose,
+        swell,
+        area,
     )
 
 
-def volumes_report(original, current, desired, part, swell: float) -> dict:
-    """Cut/fill of the design against the original terrain, per part; unplaced_m3 = swell x cut so far - fill so far (dug, not on the map yet: in transit or lost)."""
+def volumes_report(original, current, desired, part, swell: float, *, band_flat=None) -> dict:
+    """Cut/fill of the design against the original terrain, per part, and the soil moved so far.
+
+    unplaced_m3 = swell x cut so far - fill so far: dug and not on the map (in transit or lost).
+    band_flat, when given, holds every cell where desired may differ from original.
+    """
     area = original.frame.cell_area_m2
-    cut, fill = cut_fill_by_label_m3(
-        original.z_m, desired.z_m, part, cell_area_m2=area, n_labels=len(Part)
-    )
+    t0, zd, labels = original.z_m.ravel(), desired.z_m.ravel(), part.ravel()
+    if band_flat is not None:
+        t0, zd, labels = t0[band_flat], zd[band_flat], labels[band_flat]
+    cut, fill = cut_fill_by_label_m3(t0, zd, labels, cell_area_m2=area, n_labels=len(Part))
     cut_done, fill_done = cut_fill_from_arrays(original.z_m, current.z_m, cell_area_m2=area)
     parts = {
         p.key: {"cut_m3": float(cut[p]), "fill_m3": float(fill[p])}

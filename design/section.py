@@ -28,14 +28,131 @@ from design.parts import Part
 from design.spec import SECTION_FIELDS, EmbankmentSpec
 
 
+def _tan(slope_deg):
+    return np.tan(np.radians(slope_deg))
+
+
+def swale_side(terrain_z, d_m, e_m, z0_m, *, depth_m, bottom_m, tan_side):
+    """(z, part) of cells with d < 0: swale bottom (exact), then the side slope (cut only)."""
+    z_bottom = z0_m - depth_m
+    on_bottom = -d_m <= bottom_m
+    swale = z_bottom + np.maximum(-d_m - bottom_m, 0.0) * tan_side
+    fill = np.where(on_bottom, swale - e_m * tan_side, -np.inf)
+    cut = swale + e_m * tan_side
+    return _combine(terrain_z, fill, cut, np.full(d_m.shape, Part.SWALE, dtype=np.uint8))
+
+
+@dataclass(frozen=True, eq=False)
+class EmbankmentCells:
+    """What the embankment side of the section needs per cell, the free parameter aside."""
+
+    terrain_z: np.ndarray
+    d_m: np.ndarray
+    e_m: np.ndarray
+    z0_m: np.ndarray
+    depth_m: np.ndarray
+    front_m: np.ndarray  # front face height: swale bottom + d tan(front)
+    tan_front: np.ndarray
+    tan_side: np.ndarray
+    height_m: np.ndarray | None  # None where it is the free parameter
+    width_m: np.ndarray | None
+    tan_back: np.ndarray | None
+
+    @classmethod
+    def of(cls, terrain_z, d_m, e_m, z0_m, p: dict, *, free: str | None = None) -> EmbankmentCells:
+        tan_front = _tan(p["front_face.slope_deg"])
+        depth = p["swale.depth_m"]
+        return cls(
+            terrain_z,
+            d_m,
+            e_m,
+            z0_m,
+            depth,
+            (z0_m - depth) + d_m * tan_front,
+            tan_front,
+            _tan(p["swale.side_slope_deg"]),
+            None if free == "crest.height_m" else p["crest.height_m"],
+            None if free == "crest.width_m" else p["crest.width_m"],
+            None if free == "back_face.slope_deg" else _tan(p["back_face.slope_deg"]),
+        )
+
+    def surface(self, *, height_m=None, width_m=None, tan_back=None, labels: bool = True):
+        """(z, part or footprint mask): min of front face, crest and back face, then tie-in."""
+        height = self.height_m if height_m is None else height_m
+        width = self.width_m if width_m is None else width_m
+        tb = self.tan_back if tan_back is None else tan_back
+        z_crest = self.z0_m + height
+        reach = (height + self.depth_m) / self.tan_front + width  # end of the crest
+        back = z_crest - (self.d_m - reach) * tb
+        emb = np.minimum(np.minimum(self.front_m, z_crest), back)
+        fill = emb - self.e_m * tb
+        cut = np.where(self.d_m <= reach, emb + self.e_m * self.tan_side, np.inf)
+        if not labels:
+            return _combine(self.terrain_z, fill, cut, None)
+        part = np.where(
+            emb == self.front_m,
+            np.uint8(Part.FRONT_FACE),
+            np.where(emb == z_crest, np.uint8(Part.CREST), np.uint8(Part.BACK_FACE)),
+        )
+        return _combine(self.terrain_z, fill, cut, part)
+
+
+def _combine(terrain_z, fill, cut, part):
+    """Fill is a max, cut a min with the terrain; where fill == cut the design replaces it.
+
+    Returns (z, part) with OUTSIDE where the terrain stays, or (z, changed) when part is None.
+    """
+    core = fill == cut
+    z = np.where(core, fill, np.minimum(np.maximum(terrain_z, fill), cut))
+    changed = core | ((z != terrain_z) & ~np.isnan(terrain_z))
+    z = np.where(changed, z, terrain_z)
+    if part is None:
+        return z, changed
+    return z, np.where(changed, part, np.uint8(Part.OUTSIDE))
+
+
+def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Design heights and parts of cells from the Fig. 5 profile.
+
+    Parameters
+    ----------
+    terrain_z : (n,) terrain heights [m], NaN = unknown.
+    d_m, e_m : (n,) signed offset and overshoot past the line ends [m].
+    z0_m : (n,) terrain height at the design line at each cell's station [m].
+    p : spec field name -> (n,) value, for every field of design.spec.SECTION_FIELDS.
+
+    Returns
+    -------
+    z : (n,) float64 design heights, terrain where the cell is outside the footprint.
+    part : (n,) uint8 design.parts.Part labels.
+    """
+    z = np.empty(d_m.shape)
+    part = np.empty(d_m.shape, dtype=np.uint8)
+    left = d_m < 0
+    for mask, is_left in ((left, True), (~left, False)):
+        q = {k: v[mask] for k, v in p.items()}
+        args = (terrain_z[mask], d_m[mask], e_m[mask], z0_m[mask])
+        if is_left:
+            z_side, part_side = swale_side(
+                *args,
+                depth_m=q["swale.depth_m"],
+                bottom_m=q["swale.bottom_width_m"],
+                tan_side=_tan(q["swale.side_slope_deg"]),
+            )
+        else:
+            z_side, part_side = EmbankmentCells.of(*args, q).surface()
+        z[mask], part[mask] = z_side, part_side
+    return z, part
+
+
 @dataclass(frozen=True, eq=False)
 class SectionModel:
     """The band cells of a design, split into those the free parameter can change and the rest.
 
-    Every free parameter acts on the embankment side only, and monotonically (a higher or
-    wider crest, a gentler back face only grow the fill), so the cells on the swale side and
-    those outside the footprint at the largest value are computed once (``static_*``); the
-    root finder re-evaluates only the ``var`` cells.
+    Every free parameter acts on the embankment side only and monotonically (a higher or
+    wider crest, a gentler back face only raise it), so the swale side, the cells outside
+    the footprint at the largest value and the front face below the lowest crest are
+    computed once (``static_*``); the root finder re-evaluates only the ``var`` cells.
 
     flat : flat indices (into the whole frame) of the band cells.
     static_z, static_part : heights and parts of all band cells at the spec's value.
@@ -46,19 +163,18 @@ class SectionModel:
     static_z: np.ndarray
     static_part: np.ndarray
     var: np.ndarray
-    var_terrain_z: np.ndarray
-    var_d_m: np.ndarray
-    var_e_m: np.ndarray
-    var_z0_m: np.ndarray
-    var_params: dict  # spec field -> float64 value per var cell
+    cells: EmbankmentCells  # of the var cells, without the free parameter
     free_parameter: str
     var_modulation: np.ndarray  # value(s) - base of the free parameter, per var cell
 
-    def surface_var(self, free_value: float) -> tuple[np.ndarray, np.ndarray]:
-        """(heights float64, parts uint8) of the var cells for one value of the free parameter."""
-        p = dict(self.var_params)
-        p[self.free_parameter] = free_value + self.var_modulation
-        return evaluate_section(self.var_terrain_z, self.var_d_m, self.var_e_m, self.var_z0_m, p)
+    def surface_var(self, free_value: float, *, labels: bool = True):
+        """(heights, parts) of the var cells for one value; (heights, footprint) without labels."""
+        value = free_value + self.var_modulation
+        if self.free_parameter == "crest.height_m":
+            return self.cells.surface(height_m=value, labels=labels)
+        if self.free_parameter == "crest.width_m":
+            return self.cells.surface(width_m=value, labels=labels)
+        return self.cells.surface(tan_back=_tan(value), labels=labels)
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heights and parts of all band cells given those of the var cells."""
@@ -80,75 +196,19 @@ def build_section_model(
     base = spec.parameter(free).base
     modulation = params[free] - base
     low, high = spec.balance.bounds
-    # the largest footprint: the gentlest back face, or the highest / widest crest
-    widest = min(low, base) if free == "back_face.slope_deg" else max(high, base)
-    p_widest = dict(params)
-    p_widest[free] = widest + modulation
-    _, part_widest = evaluate_section(terrain_z, d_m, e_m, z0_m, p_widest)
+    gentle = free == "back_face.slope_deg"  # a lower value means a larger embankment
+    widest, narrowest = (
+        (min(low, base), max(high, base)) if gentle else (max(high, base), min(low, base))
+    )
     static_z, static_part = evaluate_section(terrain_z, d_m, e_m, z0_m, params)
-    var = np.flatnonzero((d_m >= 0) & (part_widest != Part.OUTSIDE))
-    var_params = {k: v[var] for k, v in params.items()}
-    return SectionModel(
-        band_flat,
-        static_z,
-        static_part,
-        var,
-        terrain_z[var],
-        d_m[var],
-        e_m[var],
-        z0_m[var],
-        var_params,
-        free,
-        modulation[var],
+    _, part_widest = evaluate_section(
+        terrain_z, d_m, e_m, z0_m, {**params, free: widest + modulation}
     )
-
-
-def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Design heights and parts of cells from the Fig. 5 profile.
-
-    Parameters
-    ----------
-    terrain_z : (n,) terrain heights [m], NaN = unknown.
-    d_m, e_m : (n,) signed offset and overshoot past the line ends [m].
-    z0_m : (n,) terrain height at the design line at each cell's station [m].
-    p : spec field name -> (n,) value, for every field of design.spec.SECTION_FIELDS.
-
-    Returns
-    -------
-    z : (n,) float64 design heights, terrain where the cell is outside the footprint.
-    part : (n,) uint8 design.parts.Part labels.
-    """
-    tan_side = np.tan(np.radians(p["swale.side_slope_deg"]))
-    tan_front = np.tan(np.radians(p["front_face.slope_deg"]))
-    tan_back = np.tan(np.radians(p["back_face.slope_deg"]))
-    depth, bottom = p["swale.depth_m"], p["swale.bottom_width_m"]
-    height, crest_w = p["crest.height_m"], p["crest.width_m"]
-    z_bottom = z0_m - depth
-    z_crest = z0_m + height
-    left = d_m < 0
-    # swale side: bottom, then the side slope rising away from the line
-    on_bottom = left & (-d_m <= bottom)
-    swale = z_bottom + np.maximum(-d_m - bottom, 0.0) * tan_side
-    # embankment side: min of front face, crest and back face (distance-function intersection)
-    front = z_bottom + d_m * tan_front
-    d_top = (height + depth) / tan_front
-    back = z_crest - (d_m - d_top - crest_w) * tan_back
-    emb = np.minimum(np.minimum(front, z_crest), back)
-    on_emb_core = ~left & (d_m <= d_top + crest_w)
-    profile = np.where(left, swale, emb)
-    fill = np.where(left & ~on_bottom, -np.inf, profile - e_m * np.where(left, tan_side, tan_back))
-    cut = np.where(~left & ~on_emb_core, np.inf, profile + e_m * tan_side)
-    core = fill == cut
-    z = np.where(core, fill, np.minimum(np.maximum(terrain_z, fill), cut))
-    changed = core | (z != terrain_z)
-    changed &= ~np.isnan(terrain_z) | core
-    part = np.where(
-        left,
-        Part.SWALE,
-        np.where(
-            emb == front, Part.FRONT_FACE, np.where(emb == z_crest, Part.CREST, Part.BACK_FACE)
-        ),
+    _, part_narrowest = evaluate_section(
+        terrain_z, d_m, e_m, z0_m, {**params, free: narrowest + modulation}
     )
-    part = np.where(changed, part, Part.OUTSIDE).astype(np.uint8)
-    z = np.where(changed, z, terrain_z)
-    return z, part
+    fixed_face = (part_narrowest == Part.FRONT_FACE) & (e_m == 0)
+    var = np.flatnonzero((d_m >= 0) & (part_widest != Part.OUTSIDE) & ~fixed_face)
+    q = {k: v[var] for k, v in params.items()}
+    cells = EmbankmentCells.of(terrain_z[var], d_m[var], e_m[var], z0_m[var], q, free=free)
+    return SectionModel(band_flat, static_z, static_part, var, cells, free, modulation[var])

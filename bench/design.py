@@ -1,0 +1,139 @@
+"""Benchmark: design + balance of the S-curve on 0.25 M, 1 M and 4 M cells (median of 5).
+
+    .venv/bin/python bench/design.py [--sizes 250000,1000000,4000000] [--repeat 5]
+
+The site is the same 36 m x 30 m synthetic slope at finer and finer resolution, so the
+footprint grows with the map (the hard case); the design line has 200 vertices. Prints
+each stage's time, the whole revision cold (station field computed) and warm (the field
+cached, as for every later survey of one design), and a baseline measured in the same run:
+the brute-force station field over all 200 segments (at the smallest size only).
+Target: a balanced revision of a 1 M-cell map in <= 0.1 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+# this file is named like the package it measures: keep bench/ off the import path
+sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+
+from design import revision as rv  # noqa: E402
+from design.balance import solve_balance  # noqa: E402
+from design.line import station_offset  # noqa: E402
+from design.section import build_section_model  # noqa: E402
+from design.spec import parse_spec  # noqa: E402
+from design.synthetic import SITE_SIZE_M, s_curve_line, s_curve_spec_doc, sloping_site  # noqa: E402
+
+
+def median_s(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def brute_force_field(frame, line_xy, chunk=20_000):
+    """Distance to every segment, min over all: the baseline."""
+    x, y = frame.cell_centers()
+    p = np.c_[x.ravel(), y.ravel()]
+    a, b = line_xy[:-1], line_xy[1:]
+    seg = b - a
+    length2 = (seg**2).sum(axis=1)
+    out = np.empty(len(p))
+    for i in range(0, len(p), chunk):
+        q = p[i : i + chunk, None, :]
+        t = np.clip(((q - a) * seg).sum(axis=2) / length2, 0, 1)
+        out[i : i + chunk] = np.sqrt((((a + t[..., None] * seg) - q) ** 2).sum(axis=2)).min(axis=1)
+    return out
+
+
+def stages(doc, site, repeat):
+    spec = parse_spec(doc)
+    frame = site.frame
+    fig = {}
+    fig["station field"] = median_s(
+        lambda: station_offset(frame, spec.line_xy, max_offset_m=8.0), repeat
+    )
+    field = station_offset(frame, spec.line_xy, max_offset_m=8.0)
+
+    def band_and_z0():
+        flat, s, d, e = rv.band_cells(frame, field, 8.0)
+        line = rv.reference_heights(site, spec.line_xy, smoothing_m=1.0)
+        return flat, s, d, e, np.interp(s, *line)
+
+    fig["band + z0"] = median_s(band_and_z0, repeat)
+    flat, s, d, e, z0 = band_and_z0()
+    t0 = site.z_m.ravel()[flat].astype(np.float64)
+    fig["section model"] = median_s(
+        lambda: build_section_model(spec, t0, flat, s, d, e, z0), repeat
+    )
+    model = build_section_model(spec, t0, flat, s, d, e, z0)
+    fig["soil state"] = median_s(lambda: rv.soil_state(site, site, model, 1.05), repeat)
+    soil = rv.soil_state(site, site, model, 1.05)
+
+    def solve():
+        return solve_balance(model, soil, bounds=spec.balance.bounds, initial=0.7)
+
+    fig["balance (brentq)"] = median_s(solve, repeat)
+    sol = solve()
+    fig["_evaluations"] = sol.evaluations
+    fig["_band"] = flat.size
+    fig["_var"] = model.var.size
+    return fig
+
+
+def run_size(n: int, doc: dict, line: np.ndarray, repeat: int, *, baseline: bool) -> None:
+    res = math.sqrt(SITE_SIZE_M[0] * SITE_SIZE_M[1] / n)
+    site = sloping_site(resolution_m=res)
+    frame = site.frame
+    print(f"\n{frame.cell_count:,} cells ({frame.rows} x {frame.cols} @ {res * 100:.2f} cm)")
+    fig = stages(doc, site, repeat)
+    print(
+        f"  band cells {fig.pop('_band'):,}, var cells {fig.pop('_var'):,}, evaluations {fig.pop('_evaluations')}"
+    )
+    for name, seconds in fig.items():
+        print(f"  {name:<18} {seconds * 1e3:8.1f} ms")
+
+    def cold():
+        rv._FIELD_CACHE.clear()
+        rv._MODEL_CACHE.clear()
+        return rv.compute_revision(doc, site, site)
+
+    cold_s = median_s(cold, repeat)
+    warm_s = median_s(lambda: rv.compute_revision(doc, site, site), repeat)
+    result = rv.compute_revision(doc, site, site)
+    print(
+        f"  revision cold      {cold_s * 1e3:8.1f} ms   (balanced={result.balanced}, h={result.free_value:.4f} m)"
+    )
+    print(f"  revision warm      {warm_s * 1e3:8.1f} ms   (section model cached: a later survey)")
+    full_s = median_s(lambda: station_offset(frame, line), repeat)
+    print(f"  station field, whole map {full_s * 1e3:8.1f} ms")
+    if baseline:
+        base_s = median_s(lambda: brute_force_field(frame, line), 1)
+        print(
+            f"  baseline brute-force field, whole map {base_s * 1e3:8.1f} ms: ratio {base_s / full_s:.1f}x"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="250000,1000000,4000000")
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    line = s_curve_line(vertices=200)
+    doc = s_curve_spec_doc(line)
+    for i, n in enumerate(int(v) for v in args.sizes.split(",")):
+        run_size(n, doc, line, args.repeat, baseline=i == 0)
+
+
+if __name__ == "__main__":
+    main()
