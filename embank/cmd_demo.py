@@ -99,18 +99,17 @@ def wait_tcp_ready(port: int, *, timeout_s: float, child: Child | None = None) -
 
 
 def stop(child: Child, *, timeout_s: float = 10.0) -> int | None:
-    """SIGTERM the child's process group, SIGKILL after timeout_s; its exit code."""
+    """SIGTERM the child's process group (twice: uvicorn waits for open streams after the
+    first), SIGKILL after timeout_s; its exit code."""
     proc = child.proc
-    if proc.poll() is None:
+    for sig, wait_s in ((signal.SIGTERM, 1.5), (signal.SIGTERM, timeout_s), (signal.SIGKILL, 5.0)):
+        if proc.poll() is not None:
+            break
         with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
-    return proc.returncode
+            os.killpg(proc.pid, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=wait_s)
+    return proc.poll()
 
 
 def stop_all(children: list[Child]) -> None:

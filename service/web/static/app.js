@@ -262,7 +262,7 @@ async function onEvent(kind, data, id) {
   try {
     if (kind === "survey") { await loadSites(); await loadCurrent(); }
     if (kind === "revision") {
-      if (!state.design || data.design_id !== state.design) await loadDesigns();
+      await loadDesigns();
       if (!state.design) await selectDesign(data.design_id);
       else if (data.design_id === state.design) { await loadSites(); await loadCurrent(); await refreshDesign(); }
     }
@@ -292,6 +292,9 @@ async function start() {
   };
   $("site-select").onchange = (e) => selectSite(e.target.value);
   $("design-select").onchange = (e) => selectDesign(e.target.value);
+  // close the stream when the page goes (also into the back-forward cache), reopen on return
+  window.addEventListener("pagehide", () => { if (state.stream) state.stream.close(); state.stream = null; });
+  window.addEventListener("pageshow", (e) => { if (e.persisted && state.site) openEvents(); });
   $("current-map").onclick = onMapClick;
   $("desired-map").onclick = onMapClick;
   await boot(query.get("site"));

@@ -1,0 +1,77 @@
+"""Headless Chromium (Debian chromium + chromium-driver, installed when missing) and services."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from embank.cmd_demo import embank_argv, start_service, stop
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMEDRIVER = Path("/usr/bin/chromedriver")
+
+
+def _install_browser() -> str | None:
+    """Install chromium and chromium-driver with apt-get when missing; the failure reason or None."""
+    if CHROMIUM.exists() and CHROMEDRIVER.exists():
+        return None
+    if shutil.which("apt-get") is None:
+        return "chromium is missing and apt-get is not available to install it"
+    for argv in (
+        ["apt-get", "update"],
+        ["apt-get", "install", "-y", "chromium", "chromium-driver"],
+    ):
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+        if done.returncode != 0:
+            return f"`{' '.join(argv)}` failed: {done.stderr.strip().splitlines()[-1:]}"
+    return None if CHROMIUM.exists() and CHROMEDRIVER.exists() else "chromium was not installed"
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """One headless Chromium for the web tests."""
+    reason = _install_browser()
+    if reason is not None:
+        pytest.skip(f"no headless browser: {reason}")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = str(CHROMIUM)
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--window-size=1400,2200",
+    ):
+        options.add_argument(arg)
+    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
+    yield driver
+    driver.quit()
+
+
+@pytest.fixture(scope="session")
+def open_service(tmp_path_factory):
+    """Base URL of an --insecure-dev service."""
+    folder = tmp_path_factory.mktemp("web-open")
+    child, url = start_service(f"sqlite:///{folder / 'embank.db'}", log_dir=folder)
+    yield url
+    stop(child)
+
+
+@pytest.fixture(scope="session")
+def secured_service(tmp_path_factory):
+    """(URL, admin token) of a service that needs tokens."""
+    folder = tmp_path_factory.mktemp("web-secured")
+    db_url = f"sqlite:///{folder / 'embank.db'}"
+    argv = embank_argv("token", "create", "--role", "admin", "--site", "*", "--db", db_url)
+    token = subprocess.run(
+        argv, check=True, capture_output=True, text=True, timeout=60
+    ).stdout.strip()
+    child, url = start_service(db_url, log_dir=folder, secure=True)
+    yield url, token
+    stop(child)
