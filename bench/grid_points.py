@@ -154,24 +154,19 @@ def _gdal_grid(points: int, folder: Path, resolution_m: float) -> dict | None:
     return {"seconds": seconds, "valid": valid}
 
 
+def _json_child(argv: list[str]) -> dict:
+    done = subprocess.run(
+        [sys.executable, __file__, *argv], check=True, capture_output=True, text=True
+    )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def _spawn(case, args, laz: Path) -> dict:
     source, stat, res = case
-    cmd = [
-        sys.executable,
-        __file__,
-        "--case",
-        source,
-        stat,
-        str(res),
-        "--points",
-        str(args.points),
-        "--repeats",
-        str(args.repeats),
-        "--laz",
-        str(laz),
-    ]
-    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return _json_child(
+        ["--case", source, stat, str(res), "--points", str(args.points)]
+        + ["--repeats", str(args.repeats), "--laz", str(laz)]
+    )
 
 
 def _print_row(case, result, points: int, baseline_s: float | None) -> None:
@@ -198,7 +193,11 @@ def main() -> int:
         "--case", nargs=3, metavar=("SOURCE", "STAT", "RES"), help=argparse.SUPPRESS
     )
     parser.add_argument("--laz", help=argparse.SUPPRESS)
+    parser.add_argument("--write-laz", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.write_laz:
+        print(json.dumps({"seconds": _write_laz(args.points, Path(args.write_laz))}))
+        return 0
     if args.case:
         source, stat, res = args.case
         print(json.dumps(run_case(source, stat, float(res), args.points, args.repeats, args.laz)))
@@ -206,7 +205,8 @@ def main() -> int:
     folder = Path(tempfile.mkdtemp(prefix="embank-bench-"))
     try:
         laz = folder / "survey.laz"
-        write_s = _write_laz(args.points, laz)
+        # in a child too: a forked child inherits the parent's RSS, so the parent stays small
+        write_s = _json_child(["--write-laz", str(laz), "--points", str(args.points)])["seconds"]
         print(f"synthetic survey: {args.points:,} points, 40 m x 60 m, 2 cm noise, 5 % vegetation")
         print(
             f"LAZ written in {write_s:.1f} s ({laz.stat().st_size / 1e6:.0f} MB); "

@@ -27,6 +27,9 @@ def rolling_ground_m(x_m, y_m) -> np.ndarray:
     )
 
 
+_BLOCK_POINTS = 1 << 20
+
+
 @dataclass(frozen=True, eq=False)
 class SyntheticSurvey:
     """Points (N, 3) in [m], which of them are vegetation, and the true ground."""
@@ -81,17 +84,19 @@ def synthetic_survey(
     n = int(n_points)
     rng = np.random.default_rng(seed)
     points = np.empty((n, 3), dtype=np.float64, order="F")  # columns contiguous, like the readers
-    local_x = rng.random(n) * size_x_m
-    local_y = rng.random(n) * size_y_m
-    ground = rolling_ground_m(local_x, local_y)
-    points[:, 0] = local_x + origin_x_m
-    points[:, 1] = local_y + origin_y_m
-    del local_x, local_y
-    ground += rng.normal(0.0, noise_m, n) if noise_m > 0 else 0.0
-    is_vegetation = rng.random(n) < vegetation_share
-    n_veg = int(np.count_nonzero(is_vegetation))
-    ground[is_vegetation] += rng.uniform(0.1, vegetation_max_m, n_veg)
-    points[:, 2] = ground
+    is_vegetation = np.empty(n, dtype=bool)
+    params = (
+        size_x_m,
+        size_y_m,
+        origin_x_m,
+        origin_y_m,
+        noise_m,
+        vegetation_share,
+        vegetation_max_m,
+    )
+    for start in range(0, n, _BLOCK_POINTS):  # in blocks: 17 M points need little beyond the array
+        stop = min(start + _BLOCK_POINTS, n)
+        _fill_block(points[start:stop], is_vegetation[start:stop], rng, *params)
     return SyntheticSurvey(
         points,
         is_vegetation,
@@ -100,3 +105,29 @@ def synthetic_survey(
         float(size_x_m),
         float(size_y_m),
     )
+
+
+def _fill_block(
+    points,
+    is_vegetation,
+    rng,
+    size_x_m,
+    size_y_m,
+    origin_x_m,
+    origin_y_m,
+    noise_m,
+    share,
+    veg_max_m,
+):
+    """Fill one block of points (a view) and its vegetation flags in place."""
+    n = points.shape[0]
+    local_x = rng.random(n) * size_x_m
+    local_y = rng.random(n) * size_y_m
+    z = rolling_ground_m(local_x, local_y)
+    if noise_m > 0:
+        z += rng.normal(0.0, noise_m, n)
+    is_vegetation[:] = rng.random(n) < share
+    z[is_vegetation] += rng.uniform(0.1, veg_max_m, int(np.count_nonzero(is_vegetation)))
+    points[:, 0] = local_x + origin_x_m
+    points[:, 1] = local_y + origin_y_m
+    points[:, 2] = z
