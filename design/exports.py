@@ -23,6 +23,18 @@ MESH_FORMATS = ("obj", "stl", "ply", "glb")
 LANDXML_NS = "http://www.landxml.org/schema/LandXML-1.2"
 
 
+def cut_fill_map(original: ElevationMap, desired: ElevationMap) -> ElevationMap:
+    """dz = desired - original per cell (> 0 fill, < 0 cut), NaN where either is unknown."""
+    return desired.with_z(desired.z_m.astype(np.float64) - original.z_m.astype(np.float64))
+
+
+def geotiff_bytes(surface: ElevationMap) -> bytes:
+    """The map as a GeoTIFF file's content (terrain.io, lossless float32)."""
+    from terrain.io import map_to_bytes
+
+    return map_to_bytes(surface, "tif")
+
+
 def surface_vertices_faces(
     surface: ElevationMap, *, mask: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:

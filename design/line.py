@@ -160,11 +160,13 @@ def station_offset(
     # descend from the raster's segment to a neighbour while it is strictly nearer;
     # the raster start is close, so a few steps reach the nearest segment
     j = nearest_seg.ravel().copy()
+    d2, along, lateral = measure(j, pxf, pyf)
+    ever_moved = np.zeros(j.size, dtype=bool)
     cells = None  # all cells in the first pass
     for _ in range(4 * n_seg):
         jc = j if cells is None else j[cells]
         cx, cy = (pxf, pyf) if cells is None else (pxf[cells], pyf[cells])
-        d2_c = measure(jc, cx, cy)[0]
+        d2_c = d2 if cells is None else measure(jc, cx, cy)[0]
         step = np.zeros(jc.size, dtype=np.int64)
         for k in (-1, 1):
             d2_k = measure(np.minimum(np.maximum(jc + k, 0), n_seg - 1), cx, cy)[0]
@@ -176,8 +178,10 @@ def station_offset(
             break
         idx = moved if cells is None else cells[moved]
         j[idx] += step[moved]
+        ever_moved[idx] = True
         cells = idx
-    d2, along, lateral = measure(j, pxf, pyf)
+    fix = np.flatnonzero(ever_moved)
+    d2[fix], along[fix], lateral[fix] = measure(j[fix], pxf[fix], pyf[fix])
     shape = nearest_seg.shape
     d2, j, along, lateral = (v.reshape(shape) for v in (d2, j, along, lateral))
     length_j = seg_len[j]

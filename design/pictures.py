@@ -14,6 +14,8 @@ import numpy as np
 
 from terrain.elevation_map import ElevationMap
 
+VERTICAL_EXAGGERATION = 2.0
+
 
 def _figure(width_in: float, height_in: float):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -129,9 +131,14 @@ def section_png(
     ax.axvline(0.0, color="k", lw=0.8, ls="--")
     ax.set_xlabel("offset d [m]  (swale side < 0 < embankment side)")
     ax.set_ylabel("height [m]")
-    ax.set_title(f"section at station {station_m:.2f} m")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best", fontsize=7)
+    ax.set_title(
+        f"section at station {station_m:.2f} m (vertical exaggeration {VERTICAL_EXAGGERATION:g}x)"
+    )
+    known = np.concatenate([terrain[np.isfinite(terrain)], design[np.isfinite(design)]])
+    if known.size:
+        ax.set_ylim(known.min() - 0.6, known.max() + 0.4)
+    ax.set_aspect(VERTICAL_EXAGGERATION, adjustable="box")
+    ax.legend(loc="lower left", fontsize=7, ncol=3)
     return _png(fig)
 
 

@@ -89,23 +89,20 @@ def _render(result, original, current, station_m, exports) -> dict[str, bytes]:
     """All output files as bytes, computed before anything is written."""
     import json
 
-    import numpy as np
-
     from design import exports as ex
     from design.line import line_length_m
     from design.pictures import plan_png, section_png
     from embank.cli import UsageError
-    from terrain.io import map_to_bytes
 
     desired = result.desired
-    dz = desired.with_z(desired.z_m.astype(np.float64) - original.z_m)
+    dz = ex.cut_fill_map(original, desired)
     length = line_length_m(result.design_line_xy)
     station = 0.5 * length if station_m is None else station_m
     if not 0 <= station <= length:
         raise UsageError(f"--station must lie in [0, {length:.2f}] m, got {station}")
     files = {
-        "desired.tif": map_to_bytes(desired, "tif"),
-        "cutfill.tif": map_to_bytes(dz, "tif"),
+        "desired.tif": ex.geotiff_bytes(desired),
+        "cutfill.tif": ex.geotiff_bytes(dz),
         "volumes.json": (json.dumps(result.volumes, indent=2) + "\n").encode(),
         "plan.png": plan_png(original, desired, design_line_xy=result.design_line_xy),
         "section.png": section_png(

@@ -85,3 +85,14 @@ def test_compas_mesh_json_round_trips(surface):
     v0, f0 = surface_vertices_faces(surface)
     np.testing.assert_allclose(vertices, v0)
     np.testing.assert_array_equal(faces, f0)
+
+
+def test_cut_fill_map_and_geotiff_bytes(surface):
+    from design.exports import cut_fill_map, geotiff_bytes
+    from terrain.io import map_from_bytes
+
+    raised = surface.with_z(surface.z_m + 0.5)
+    dz = cut_fill_map(surface, raised)
+    np.testing.assert_allclose(dz.z_m[surface.valid_mask], 0.5)
+    assert np.isnan(dz.z_m[0, 0])
+    assert map_from_bytes(geotiff_bytes(raised), "tif").equals(raised)
