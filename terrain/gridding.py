@@ -292,17 +292,18 @@ def _cell_index(frame: MapFrame, x: np.ndarray, y: np.ndarray):
         inside &= y >= frame.origin_y_m
         inside &= y <= frame.max_y_m
         x, y = x[inside], y[inside]
-    col = np.subtract(x, frame.origin_x_m, dtype=np.float64)
-    col /= frame.resolution_m
-    np.minimum(col, frame.cols - 1, out=col)  # the far edge belongs to the last column
-    np.floor(col, out=col)
-    row = np.subtract(y, frame.origin_y_m, dtype=np.float64)
-    row /= frame.resolution_m
-    np.minimum(row, frame.rows - 1, out=row)
-    np.floor(row, out=row)
-    row *= frame.cols
-    row += col  # exact: integers below 2**53
-    return row.astype(np.intp), inside
+    # (x - x0) / res >= 0 inside, so truncation is floor; the far edge joins the last cell
+    scaled = np.subtract(x, frame.origin_x_m, dtype=np.float64)
+    scaled /= frame.resolution_m
+    col = scaled.astype(np.intp)
+    np.minimum(col, frame.cols - 1, out=col)
+    np.subtract(y, frame.origin_y_m, out=scaled)
+    scaled /= frame.resolution_m
+    cell = scaled.astype(np.intp)
+    np.minimum(cell, frame.rows - 1, out=cell)
+    cell *= frame.cols
+    cell += col
+    return cell, inside
 
 
 def _concatenate(parts: list[np.ndarray], dtype) -> np.ndarray:

@@ -193,3 +193,25 @@ def test_input_points_are_not_changed():
     before = points.copy()
     grid_points(points, frame=UNIT, min_points=1)
     assert np.array_equal(points, before)
+
+
+@pytest.mark.parametrize("resolution_m", [0.1, 0.3, 0.05, 1 / 3])
+def test_cells_of_points_match_frame_index_of_also_on_cell_boundaries(resolution_m):
+    from terrain.gridding import _cell_index
+
+    frame = MapFrame(2600000.7, 1200000.1, resolution_m, rows=17, cols=23)
+    rng = np.random.default_rng(0)
+    k_col = rng.integers(0, frame.cols + 1, 500)
+    k_row = rng.integers(0, frame.rows + 1, 500)
+    x = np.r_[
+        frame.origin_x_m + k_col * resolution_m, rng.uniform(frame.origin_x_m, frame.max_x_m, 500)
+    ]
+    y = np.r_[
+        frame.origin_y_m + k_row * resolution_m, rng.uniform(frame.origin_y_m, frame.max_y_m, 500)
+    ]
+    x = np.clip(x, frame.origin_x_m, frame.max_x_m)
+    y = np.clip(y, frame.origin_y_m, frame.max_y_m)
+    cell, inside = _cell_index(frame, x, y)
+    row, col = frame.index_of(x, y)
+    assert inside is None
+    assert np.array_equal(cell, row * frame.cols + col)
