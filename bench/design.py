@@ -2,8 +2,9 @@
 
     .venv/bin/python bench/design.py [--sizes 250000,1000000,4000000] [--repeat 5]
 
-The site is the same 36 m x 30 m synthetic slope at finer and finer resolution, so the
-footprint grows with the map (the hard case); the design line has 200 vertices. Prints
+Two ways to grow the map: "finer", the same 36 m x 30 m synthetic slope at finer and finer
+resolution, so the footprint grows with the map (the hard case); "larger", a larger site
+at 5 cm around the same 20 m S-curve (the footprint stays). The line has 200 vertices. Prints
 each stage's time, the whole revision cold (station field computed) and warm (the field
 cached, as for every later survey of one design), and a baseline measured in the same run:
 the brute-force station field over all 200 segments (at the smallest size only).
@@ -91,11 +92,24 @@ def stages(doc, site, repeat):
     return fig
 
 
-def run_size(n: int, doc: dict, line: np.ndarray, repeat: int, *, baseline: bool) -> None:
-    res = math.sqrt(SITE_SIZE_M[0] * SITE_SIZE_M[1] / n)
-    site = sloping_site(resolution_m=res)
+def make_site(n: int, mode: str):
+    """finer: the 36 m x 30 m site at a finer resolution; larger: a larger site at 5 cm."""
+    if mode == "finer":
+        return sloping_site(resolution_m=math.sqrt(SITE_SIZE_M[0] * SITE_SIZE_M[1] / n))
+    side_m = math.sqrt(n) * 0.05
+    return sloping_site(resolution_m=0.05, size_m=(side_m, side_m))
+
+
+def run_size(
+    n: int, mode: str, doc: dict, line: np.ndarray, repeat: int, *, baseline: bool
+) -> None:
+    site = make_site(n, mode)
     frame = site.frame
-    print(f"\n{frame.cell_count:,} cells ({frame.rows} x {frame.cols} @ {res * 100:.2f} cm)")
+    res = frame.resolution_m
+    print(
+        f"\n[{mode}] {frame.cell_count:,} cells ({frame.rows} x {frame.cols} @ {res * 100:.2f} cm,"
+        f" {frame.length_x_m:.0f} m x {frame.length_y_m:.0f} m)"
+    )
     fig = stages(doc, site, repeat)
     print(
         f"  band cells {fig.pop('_band'):,}, var cells {fig.pop('_var'):,}, evaluations {fig.pop('_evaluations')}"
@@ -128,11 +142,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="250000,1000000,4000000")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument(
+        "--modes", default="finer,larger", help="finer and/or larger (see make_site)"
+    )
     args = parser.parse_args()
     line = s_curve_line(vertices=200)
     doc = s_curve_spec_doc(line)
-    for i, n in enumerate(int(v) for v in args.sizes.split(",")):
-        run_size(n, doc, line, args.repeat, baseline=i == 0)
+    for mode in args.modes.split(","):
+        for i, n in enumerate(int(v) for v in args.sizes.split(",")):
+            run_size(n, mode, doc, line, args.repeat, baseline=i == 0 and mode == "finer")
 
 
 if __name__ == "__main__":

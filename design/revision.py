@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 from collections import OrderedDict
 from pathlib import Path
 
@@ -24,11 +25,13 @@ from design.result import RevisionResult
 from design.section import build_section_model
 from design.spec import EmbankmentSpec, MeshPlanSpec, parse_spec
 from terrain.elevation_map import ElevationMap
-from terrain.volumes import cut_fill_by_label_m3, cut_fill_from_arrays
+from terrain.volumes import cut_fill_by_label_m3
 
 _FIELD_CACHE: OrderedDict = OrderedDict()
 _MODEL_CACHE: OrderedDict = OrderedDict()
 _CACHE_SIZE = 4
+_MOVED: tuple | None = None  # (original, current, (cut_m3, fill_m3)) of the last call
+_LOCK = threading.Lock()  # the service revises from several threads
 
 
 def compute_revision(
@@ -142,14 +145,16 @@ def cached_section_model(spec: EmbankmentSpec, original: ElevationMap, spec_key:
 
 
 def _memo(cache: OrderedDict, key, make):
-    value = cache.get(key)
-    if value is None:
-        value = make()
+    with _LOCK:
+        value = cache.get(key)
+        if value is not None:
+            cache.move_to_end(key)
+            return value
+    value = make()  # outside the lock: two threads may both build, both results are equal
+    with _LOCK:
         cache[key] = value
         while len(cache) > _CACHE_SIZE:
             cache.popitem(last=False)
-    else:
-        cache.move_to_end(key)
     return value
 
 
@@ -197,26 +202,24 @@ def reference_heights(original: ElevationMap, line_xy: np.ndarray, *, smoothing_
 
 def soil_state(original: ElevationMap, current: ElevationMap, model, swell: float) -> SoilState:
     """The soil of the current map: per var cell, and summed for the static band cells and the rest."""
-    t0_all = original.z_m.ravel().astype(np.float64)
-    tc_all = current.z_m.ravel().astype(np.float64)
-    tc_all = np.where(np.isnan(tc_all), t0_all, tc_all)
-    outside = np.ones(t0_all.size, dtype=bool)
-    outside[model.flat] = False
     area = original.frame.cell_area_m2
-    loose = float(np.nan_to_num(np.maximum(tc_all[outside] - t0_all[outside], 0.0)).sum()) * area
+    t0_band = original.z_m.ravel()[model.flat].astype(np.float64)
+    tc_band = current.z_m.ravel()[model.flat].astype(np.float64)
+    tc_band = np.where(np.isnan(tc_band), t0_band, tc_band)
+    loose_all = moved_so_far_m3(original, current)[1] / area
+    loose_band = float(np.fmax(tc_band - t0_band, 0.0).sum())
+    loose = max(loose_all - loose_band, 0.0) * area
     static = np.ones(model.flat.size, dtype=bool)
     static[model.var] = False
-    flat_static = model.flat[static]
     fixed_needed, fixed_available = cell_budget_m3(
         model.static_z[static],
         model.static_part[static],
-        t0_all[flat_static],
-        tc_all[flat_static],
+        t0_band[static],
+        tc_band[static],
         swell_factor=swell,
         cell_area_m2=area,
     )
-    flat_var = model.flat[model.var]
-    t0_var, tc_var = t0_all[flat_var], tc_all[flat_var]
+    t0_var, tc_var = t0_band[model.var], tc_band[model.var]
     known = ~np.isnan(t0_var)
     return SoilState(
         np.where(known, t0_var, 0.0),
@@ -227,6 +230,24 @@ def soil_state(original: ElevationMap, current: ElevationMap, model, swell: floa
         swell,
         area,
     )
+
+
+def moved_so_far_m3(original: ElevationMap, current: ElevationMap) -> tuple[float, float]:
+    """(cut_m3, fill_m3) of current against original, memoised for the last pair of maps.
+
+    float32 differences of nearby heights are exact (Sterbenz), so this equals the float64
+    terrain.volumes result while reading each map once.
+    """
+    global _MOVED
+    entry = _MOVED  # one read: another thread may rebind it
+    if entry is not None and entry[0] is original and entry[1] is current:
+        return entry[2]
+    dz = current.z_m - original.z_m
+    area = original.frame.cell_area_m2
+    fill = float(np.fmax(dz, np.float32(0)).sum(dtype=np.float64)) * area
+    cut = -float(np.fmin(dz, np.float32(0)).sum(dtype=np.float64)) * area
+    _MOVED = (original, current, (cut, fill))
+    return cut, fill
 
 
 def volumes_report(original, current, desired, part, swell: float, *, band_flat=None) -> dict:
@@ -240,7 +261,7 @@ def volumes_report(original, current, desired, part, swell: float, *, band_flat=
     if band_flat is not None:
         t0, zd, labels = t0[band_flat], zd[band_flat], labels[band_flat]
     cut, fill = cut_fill_by_label_m3(t0, zd, labels, cell_area_m2=area, n_labels=len(Part))
-    cut_done, fill_done = cut_fill_from_arrays(original.z_m, current.z_m, cell_area_m2=area)
+    cut_done, fill_done = moved_so_far_m3(original, current)
     parts = {
         p.key: {"cut_m3": float(cut[p]), "fill_m3": float(fill[p])}
         for p in Part

@@ -24,13 +24,14 @@ def sloping_site(
     slope_x: float = -0.04,
     slope_y: float = 0.03,
     base_m: float = 450.0,
+    size_m: tuple[float, float] = SITE_SIZE_M,
 ) -> ElevationMap:
-    """A plane rising to the north-west with undulations of a few cm, on a 36 m x 30 m frame.
+    """A plane rising to the north-west with undulations of a few cm, on a frame of size_m (x, y) from (0, 0).
 
     North-west is the swale side of the S-curve line, so the swale catches the runoff (Sect. 4.1).
     """
-    cols = int(round(SITE_SIZE_M[0] / resolution_m))
-    rows = int(round(SITE_SIZE_M[1] / resolution_m))
+    cols = int(round(size_m[0] / resolution_m))
+    rows = int(round(size_m[1] / resolution_m))
     frame = MapFrame(0.0, 0.0, resolution_m, rows, cols)
 
     def height(x, y):

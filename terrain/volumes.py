@@ -68,12 +68,12 @@ def cut_fill_from_arrays(
     cell_area_m2 : area of one cell.
     mask : optional bool array of the same shape; False cells count zero.
     """
-    dz = np.asarray(desired_z, dtype=np.float64) - np.asarray(reference_z, dtype=np.float64)
+    dz = np.subtract(desired_z, reference_z, dtype=np.float64)
     if mask is not None:
         dz = np.where(mask, dz, 0.0)
-    dz = np.nan_to_num(dz, nan=0.0)
-    fill = float(np.maximum(dz, 0.0).sum()) * cell_area_m2
-    cut = float(np.maximum(-dz, 0.0).sum()) * cell_area_m2
+    # fmax / fmin drop NaN: unknown cells count zero
+    fill = float(np.fmax(dz, 0.0).sum()) * cell_area_m2
+    cut = -float(np.fmin(dz, 0.0).sum()) * cell_area_m2
     return cut, fill
 
 

@@ -62,3 +62,14 @@ def test_disabled_balance_keeps_the_spec_value(site, spec_doc):
 def test_tolerance_is_a_tenth_of_a_percent_or_a_hundredth_of_a_cubic_metre():
     assert within_tolerance(0.03, 30.0) and not within_tolerance(0.031, 30.0)
     assert within_tolerance(0.01, 1.0) and not within_tolerance(0.011, 1.0)
+
+
+def test_a_different_original_map_is_designed_afresh(site, spec_doc, first_revision):
+    raised = site.with_z(site.z_m + 1.0)  # same grid, other heights: no cache hit
+    r = compute_revision(spec_doc, raised, raised)
+    moved = r.part != 0
+    assert (
+        abs(float(r.desired.z_m[moved].mean() - first_revision.desired.z_m[moved].mean()) - 1.0)
+        < 1e-3
+    )
+    assert r.free_value == pytest.approx(first_revision.free_value, abs=1e-3)
