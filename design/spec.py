@@ -173,6 +173,9 @@ def parse_spec(doc: dict, *, base_dir: str | Path | None = None) -> EmbankmentSp
     if not isinstance(doc, dict):
         raise SpecError("spec", f"must be a JSON object, got {type(doc).__name__}")
     kind = doc.get("kind", "embankment")
+    if kind not in KNOWN_FIELDS:
+        raise SpecError("kind", f"must be 'embankment' or 'mesh_plans', got {kind!r}")
+    _check_keys(doc, KNOWN_FIELDS[kind])
     soil = _parse_soil(doc.get("soil", {}))
     name = str(doc.get("name", "design"))
     if kind == "mesh_plans":
@@ -183,8 +186,6 @@ def parse_spec(doc: dict, *, base_dir: str | Path | None = None) -> EmbankmentSp
         if not tol > 0:
             raise SpecError("completion.mean_abs_error_m", f"must be > 0, got {tol}")
         return MeshPlanSpec(name, plans, tol, soil)
-    if kind != "embankment":
-        raise SpecError("kind", f"must be 'embankment' or 'mesh_plans', got {kind!r}")
     from design.line import parse_line
 
     line_xy = parse_line(doc.get("design_line"))
@@ -203,6 +204,40 @@ def parse_spec(doc: dict, *, base_dir: str | Path | None = None) -> EmbankmentSp
 
 
 # --- helpers ------------------------------------------------------------------------------
+_COMMON = {"kind": None, "name": None, "description": None, "version": None}
+_SOIL = {"swell_factor": None, "max_slope_deg": None}
+KNOWN_FIELDS = {
+    "embankment": {
+        **_COMMON,
+        "design_line": None,
+        "swale": {"depth_m": None, "bottom_width_m": None, "side_slope_deg": None},
+        "front_face": {"slope_deg": None},
+        "crest": {"height_m": None, "width_m": None},
+        "back_face": {"slope_deg": None},
+        "soil": _SOIL,
+        "balance": {"free_parameter": None, "bounds": None, "enabled": None},
+        "rebalance": {"locked_parts": None},
+        "extent": {"max_offset_m": None, "terrain_smoothing_m": None},
+    },
+    "mesh_plans": {
+        **_COMMON,
+        "plans": None,
+        "completion": {"mean_abs_error_m": None},
+        "soil": _SOIL,
+    },
+}
+
+
+def _check_keys(doc: dict, known: dict, prefix: str = "") -> None:
+    """Refuse fields the spec does not define (a typo would otherwise fall back to a default)."""
+    for key, value in doc.items():
+        field = f"{prefix}{key}"
+        if key not in known:
+            raise SpecError(field, f"is not a field of this spec kind (known: {', '.join(known)})")
+        if known[key] is not None and isinstance(value, dict):
+            _check_keys(value, known[key], f"{field}.")
+
+
 def _number(obj, path: str, key: str, default: float | None = None) -> float:
     if not isinstance(obj, dict):
         raise SpecError(path, f"must be an object, got {type(obj).__name__}")

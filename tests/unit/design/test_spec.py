@@ -105,3 +105,13 @@ def test_spec_error_is_a_value_error_with_the_field():
     assert isinstance(err, ValueError)
     assert err.field == "crest.width_m"
     assert str(err) == "crest.width_m must be > 0, got -1"
+
+
+def test_unknown_fields_are_refused_so_typos_do_not_fall_back_to_defaults(spec_doc):
+    spec_doc["crest"]["hieght_m"] = 0.5
+    with pytest.raises(SpecError, match="crest.hieght_m is not a field") as info:
+        parse_spec(spec_doc)
+    assert info.value.field == "crest.hieght_m"
+    with pytest.raises(SpecError) as info:
+        parse_spec({"design_line": [[0, 0], [5, 0]], "swell_factor": 1.1})
+    assert info.value.field == "swell_factor"
