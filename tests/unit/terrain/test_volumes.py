@@ -2,6 +2,9 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from terrain.elevation_map import ElevationMap
 from terrain.frame import FrameError, MapFrame
@@ -53,3 +56,18 @@ def test_maps_on_different_grids_are_refused():
         volume_cut_m3(ElevationMap.filled(FRAME, 0.0), other)
     with pytest.raises(FrameError, match="mask"):
         volume_cut_m3(other, other, mask=np.ones((2, 2), dtype=bool))
+
+
+heights = arrays(np.float64, (4, 5), elements=st.floats(-50, 50, allow_nan=False))
+
+
+@settings(max_examples=60, deadline=None)
+@given(heights, heights)
+def test_cut_and_fill_swap_with_the_maps_and_net_is_the_sum_of_dz(a, b):
+    frame = MapFrame(0.0, 0.0, 0.5, 4, 5)
+    ref, des = ElevationMap(frame, a), ElevationMap(frame, b)
+    cut, fill = cut_fill_m3(ref, des)
+    assert cut_fill_m3(des, ref) == (fill, cut)
+    assert cut >= 0 and fill >= 0
+    dz = des.z_m.astype(np.float64) - ref.z_m.astype(np.float64)
+    assert fill - cut == pytest.approx(dz.sum() * 0.25, abs=1e-9)
