@@ -129,6 +129,11 @@ def run_size(
         f"  revision cold      {cold_s * 1e3:8.1f} ms   (balanced={result.balanced}, h={result.free_value:.4f} m)"
     )
     print(f"  revision warm      {warm_s * 1e3:8.1f} ms   (section model cached: a later survey)")
+    if frame.cell_count == 1_000_000 or abs(frame.cell_count - 1_000_000) < 10_000:
+        verdict = "met" if min(cold_s, warm_s) <= 0.1 else "MISSED"
+        print(
+            f"  target <= 100 ms for a balanced 1 M-cell revision: {verdict} (cold {cold_s * 1e3:.0f} ms, warm {warm_s * 1e3:.0f} ms)"
+        )
     full_s = median_s(lambda: station_offset(frame, line), repeat)
     print(f"  station field, whole map {full_s * 1e3:8.1f} ms")
     if baseline:

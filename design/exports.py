@@ -94,6 +94,11 @@ def compas_mesh_json(surface: ElevationMap, *, mask: np.ndarray | None = None) -
     return Mesh.from_vertices_and_faces(vertices.tolist(), faces.tolist()).to_jsonstring()
 
 
+def write_compas_mesh(surface: ElevationMap, path: str | os.PathLike) -> Path:
+    """Write the COMPAS Mesh JSON of the surface."""
+    return _write_atomic(Path(path), compas_mesh_json(surface).encode())
+
+
 def compas_mesh_from_json(text: str) -> tuple[np.ndarray, np.ndarray]:
     """(vertices, faces) of a COMPAS Mesh JSON string."""
     from compas.datastructures import Mesh

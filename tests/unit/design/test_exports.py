@@ -80,8 +80,12 @@ def test_mesh_files_read_back_to_the_same_surface(surface, tmp_path: Path, fmt):
     np.testing.assert_allclose(z[known], surface.z_m[known], atol=1e-5)
 
 
-def test_compas_mesh_json_round_trips(surface):
-    vertices, faces = compas_mesh_from_json(compas_mesh_json(surface))
+def test_compas_mesh_json_round_trips(surface, tmp_path: Path):
+    from design.exports import write_compas_mesh
+
+    text = write_compas_mesh(surface, tmp_path / "mesh.json").read_text()
+    assert '"dtype": "compas.datastructures/Mesh"' in text  # each export gets a fresh guid
+    vertices, faces = compas_mesh_from_json(text)
     v0, f0 = surface_vertices_faces(surface)
     np.testing.assert_allclose(vertices, v0)
     np.testing.assert_array_equal(faces, f0)
