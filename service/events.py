@@ -5,7 +5,7 @@ that new rows exist from PostgreSQL LISTEN/NOTIFY (channel ``embank_events``; jo
 ``embank_jobs``) or, on SQLite, from a short poll of ``max(events.id)``; it then wakes its
 waiters, which re-read the table. So several processes against one database cooperate.
 
-Per-site order: an event is inserted while its site row is locked (``FOR UPDATE`` on
+Per-site order: an event is inserted while its site row is locked (``FOR NO KEY UPDATE`` on
 PostgreSQL, the single writer on SQLite), so ids of one site commit in increasing order and
 a reader that has seen id N never misses a later-committed id below N of the same site.
 """
@@ -31,7 +31,9 @@ JOBS_CHANNEL = "embank_jobs"
 def lock_site(session: Session, site_id: int) -> None:
     """Take the site's row lock for the rest of the transaction (PostgreSQL; SQLite holds one writer)."""
     if session.get_bind().dialect.name == "postgresql":
-        session.execute(select(models.Site.id).where(models.Site.id == site_id).with_for_update())
+        session.execute(
+            select(models.Site.id).where(models.Site.id == site_id).with_for_update(key_share=True)
+        )
 
 
 def add_event(session: Session, site_id: int, kind: str, payload: dict) -> models.Event:

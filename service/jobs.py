@@ -5,8 +5,9 @@ insert it with the next number, mark the job done, commit. A crash before the co
 all of it back and the job is pending again, so a revision is never half-written.
 
 Claiming: the oldest pending job whose design has no older pending job (so a design's
-revisions follow its surveys in order). PostgreSQL: ``FOR UPDATE SKIP LOCKED``, so several
-processes each take a different design; the design row is then locked ``FOR UPDATE`` while
+revisions follow its surveys in order). PostgreSQL: ``FOR NO KEY UPDATE SKIP LOCKED``, so several
+processes each take a different design; the design row is then locked ``FOR NO KEY UPDATE`` (which does not
+block inserts whose foreign keys point at it) while
 its number is assigned. SQLite: the transaction starts with ``BEGIN IMMEDIATE``, the single
 writer, so the claim cannot race.
 """
@@ -92,7 +93,9 @@ class JobWorker:
 
     def _process(self, session: Session, job: models.Job) -> None:
         design = session.execute(
-            select(models.Design).where(models.Design.id == job.design_id).with_for_update()
+            select(models.Design)
+            .where(models.Design.id == job.design_id)
+            .with_for_update(key_share=True)
         ).scalar_one()
         site = session.get(models.Site, job.site_id)
         job.attempts += 1
@@ -163,7 +166,7 @@ def claim_job(session: Session) -> models.Job | None:
         .limit(1)
     )
     if session.get_bind().dialect.name == "postgresql":
-        stmt = stmt.with_for_update(skip_locked=True, of=models.Job)
+        stmt = stmt.with_for_update(skip_locked=True, key_share=True, of=models.Job)
     return session.execute(stmt).scalar_one_or_none()
 
 

@@ -42,7 +42,7 @@ def get_design(
         models.Design.id == design_id, models.Design.site_id == site.id
     )
     if for_update:
-        stmt = stmt.with_for_update()
+        stmt = stmt.with_for_update(key_share=True)
     design = session.execute(stmt).scalar_one_or_none()
     if design is None:
         raise NotFound(f"design {design_id} does not exist on site {site.name!r}")
@@ -101,8 +101,13 @@ def add_survey(
     input_format: str,
     reprojected_from: str | None,
 ) -> tuple[models.Survey, list[int]]:
-    """Insert a survey and one pending job per active design of the site."""
+    """Insert a survey and one pending job per active design of the site.
+
+    The site lock is taken first, so survey and job ids of a site are assigned in commit
+    order and a design's revisions follow its surveys in the order they were accepted.
+    """
     z_zlib, z_sha = pack_array(elevation.z_m, "<f4")
+    lock_site(session, site.id)
     survey = models.Survey(
         site_id=site.id,
         source=source,
@@ -123,7 +128,6 @@ def add_survey(
     jobs = [models.Job(site_id=site.id, design_id=d, survey_id=survey.id) for d in design_ids]
     session.add_all(jobs)
     session.flush()
-    lock_site(session, site.id)
     add_event(
         session, site.id, "survey", {"site": site.name, "survey_id": survey.id, "source": source}
     )

@@ -1,0 +1,60 @@
+"""Concurrent uploads through two service instances on one database: gapless revision numbers
+in survey order, and events seen across instances (no state held in one process's memory)."""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+from conftest import RunningServer
+from helpers import PAD, make_site, ramp_map, upload
+
+UPLOADS = 16
+
+
+@pytest.fixture()
+def second(server):
+    other = RunningServer(server.app.state.ctx.settings)
+    yield other
+    other.stop()
+
+
+def test_concurrent_uploads_to_one_design_give_gapless_numbers(server, second, admin, site_name):
+    make_site(admin, site_name)
+    upload(admin, site_name, ramp_map())
+    design_id = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+    ).json()["id"]
+    headers = dict(admin.headers)
+
+    def send(i: int) -> tuple[int, float]:
+        url = (server.url, second.url)[i % 2]
+        offset_m = 0.25 * (i + 1)
+        with httpx.Client(base_url=url, headers=headers, timeout=60) as c:
+            r = upload(c, site_name, ramp_map(offset_m=offset_m))
+            assert r.status_code == 201, r.text
+            return r.json()["id"], offset_m
+
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        offsets = dict(pool.map(send, range(UPLOADS)))
+    survey_ids = sorted(offsets)
+    with httpx.Client(base_url=second.url, headers=headers, timeout=60) as c:
+        deadline = time.monotonic() + 60
+        while True:
+            revisions = c.get(
+                f"/v1/sites/{site_name}/designs/{design_id}/revisions", params={"limit": 1000}
+            ).json()
+            if len(revisions) == UPLOADS + 1 or time.monotonic() > deadline:
+                break
+            c.get(
+                f"/v1/sites/{site_name}/designs/{design_id}/revisions",
+                params={"after": len(revisions), "timeout": 5},
+            )
+    assert [r["number"] for r in revisions] == list(range(1, UPLOADS + 2))
+    # One revision per survey, in the order the surveys were accepted.
+    assert [r["survey_id"] for r in revisions[1:]] == survey_ids
+    # Each revision levels the pad at mean(x) = 2.5 m plus its own survey's offset.
+    for revision in revisions[1:]:
+        assert abs(revision["free_value"] - (2.5 + offsets[revision["survey_id"]])) < 1e-5
