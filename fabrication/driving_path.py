@@ -97,6 +97,7 @@ def plan_driving_path(
     spec: MachineSpec,
     *,
     footprint_xy_m: np.ndarray | None = None,
+    downhill_xy: np.ndarray | None = None,
     clearance_m: float = 1.5,
     step_m: float = 0.25,
 ) -> DrivingPath:
@@ -108,6 +109,9 @@ def plan_driving_path(
     ----------
     worked_xy_m : (K, 2) centres of the cells the machine must work (swale, front face).
     footprint_xy_m : (M, 2) centres of every design cell (all parts); default worked_xy_m.
+    downhill_xy : (K, 2) downhill gradient of the desired surface at the worked cells; when
+        given, the side the steep faces look at wins (the machine stands in front of the
+        front face), otherwise the side with the smaller offset.
     clearance_m : half the chassis width plus a margin.
     """
     worked = np.asarray(worked_xy_m, dtype=np.float64)
@@ -117,27 +121,43 @@ def plan_driving_path(
     pts = shapely.points(worked[:, 0], worked[:, 1])
     foot = worked if footprint_xy_m is None else np.asarray(footprint_xy_m, dtype=np.float64)
     foot_pts = shapely.points(foot[:, 0], foot[:, 1])
-    best = None
-    for offset in np.arange(step_m, spec.reach_max_m + step_m / 2, step_m):
-        for sign in (1.0, -1.0):
+    sides = {}
+    for sign in (1.0, -1.0):
+        for offset in np.arange(step_m, spec.reach_max_m + step_m / 2, step_m):
             try:
                 xy = offset_line(design_line_xy, sign * offset)
             except PathError:
                 continue
             line = LineString(xy)
-            d = shapely.distance(line, pts)
             if (
-                d.max() <= spec.reach_max_m
+                shapely.distance(line, pts).max() <= spec.reach_max_m
                 and shapely.distance(line, foot_pts).min() >= clearance_m
             ):
-                cand = (offset, -LineString(xy).length, sign, xy)
-                best = cand if best is None or cand[:2] < best[:2] else best
-        if best is not None:
-            return DrivingPath(best[3])
-    raise PathError(
-        f"no offset of the design line keeps {clearance_m} m clearance and all worked cells "
-        f"within reach_max_m = {spec.reach_max_m} m"
+                sides[sign] = (offset, xy)
+                break
+    if not sides:
+        raise PathError(
+            f"no offset of the design line keeps {clearance_m} m clearance and all worked "
+            f"cells within reach_max_m = {spec.reach_max_m} m"
+        )
+    if downhill_xy is not None and len(sides) == 2:
+        return DrivingPath(max(sides.values(), key=lambda v: _facing(v[1], worked, downhill_xy))[1])
+    return DrivingPath(min(sides.values(), key=lambda v: v[0])[1])
+
+
+def _facing(path_xy, worked, downhill_xy) -> float:
+    """How much the downhill directions of the worked cells point at the path."""
+    line = LineString(path_xy)
+    near = shapely.get_coordinates(
+        shapely.line_interpolate_point(
+            line, shapely.line_locate_point(line, shapely.points(worked))
+        )
     )
+    to_path = near - worked
+    to_path /= np.maximum(np.hypot(to_path[:, 0], to_path[:, 1]), 1e-9)[:, None]
+    g = np.asarray(downhill_xy, dtype=np.float64)
+    weight = np.hypot(g[:, 0], g[:, 1])  # steep faces count most
+    return float((weight * (g * to_path).sum(axis=1)).sum())
 
 
 def end_pose(

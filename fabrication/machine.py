@@ -31,9 +31,10 @@ class MachineSpec:
     """HEAP-like excavator (Menzi Muck M545) defaults; all times in [s], speeds in [m/s]."""
 
     # Arm reach around the cabin axis. FACTS: geometric upper bound about 8.5 m; the
-    # useful digging radius is smaller, and the bucket cannot dig under the chassis.
+    # useful digging radius is smaller (7 m, about 80 %), and the bucket cannot dig
+    # under the chassis.
     reach_min_m: float = 2.5
-    reach_max_m: float = 6.5
+    reach_max_m: float = 7.0
     # Dumping needs no digging force: the bucket may go out to nearly full extension.
     dump_reach_max_m: float = 8.0
     # Bucket: "0.1 m3 is roughly a fifth of the bucket" (paper Sect. 3.2) -> 0.5 m3.

@@ -27,7 +27,7 @@ class LidarParams:
     fusion_gain: float = 0.5  # weight of a new scan in the fused map
     sensor_height_m: float = 3.2  # roof height above the ground under the machine
     range_m: float = 10.0
-    ray_samples: int = 16
+    ray_step_m: float = 0.2  # spacing of the terrain samples along the longest ray
     occlusion_margin_m: float = 0.03
     bucket_trace_sigma_m: float = 0.01
 
@@ -36,8 +36,8 @@ class LidarParams:
             raise MappingError(f"sigma_m must be >= 0, got {self.sigma_m!r}")
         if not 0 < self.fusion_gain <= 1:
             raise MappingError(f"fusion_gain must lie in (0, 1], got {self.fusion_gain!r}")
-        if not self.range_m > 0 or self.ray_samples < 2:
-            raise MappingError("range_m must be > 0 and ray_samples >= 2")
+        if not self.range_m > 0 or not self.ray_step_m > 0:
+            raise MappingError("range_m and ray_step_m must be > 0")
 
 
 def visible_mask(z_m: np.ndarray, frame: MapFrame, *, x_m: float, y_m: float, params: LidarParams):
@@ -53,17 +53,23 @@ def visible_mask(z_m: np.ndarray, frame: MapFrame, *, x_m: float, y_m: float, pa
         return win, np.zeros(z.shape, dtype=bool)
     h_s = z_m[int(r0), int(c0)] + params.sensor_height_m
     sr, sc = int(r0) - win[0].start, int(c0) - win[1].start
-    rr, cc = np.nonzero(in_range)
-    t = (np.arange(1, params.ray_samples) / params.ray_samples)[:, None]
+    # Line of sight is traced to every second cell per axis and shared by its 2 x 2 block:
+    # occlusion edges are blurred by one cell (0.1 m), four times fewer rays.
+    coarse = np.zeros(z.shape, dtype=bool)
+    coarse[::2, ::2] = in_range[::2, ::2]
+    rr, cc = np.nonzero(coarse)
+    samples = max(2, int(np.ceil(params.range_m / params.ray_step_m)))
+    t = (np.arange(1, samples) / samples)[:, None]
     sample_r = np.rint(sr + t * (rr - sr)).astype(np.int64)
     sample_c = np.rint(sc + t * (cc - sc)).astype(np.int64)
     sample_r = np.clip(sample_r, 0, z.shape[0] - 1)
     sample_c = np.clip(sample_c, 0, z.shape[1] - 1)
     ray_h = h_s + t * (z[rr, cc] - h_s)
     blocked = (z[sample_r, sample_c] > ray_h + params.occlusion_margin_m).any(axis=0)
-    mask = np.zeros(z.shape, dtype=bool)
-    mask[rr[~blocked], cc[~blocked]] = True
-    return win, mask
+    seen = np.zeros(z.shape, dtype=bool)
+    seen[rr[~blocked], cc[~blocked]] = True
+    block = np.repeat(np.repeat(seen[::2, ::2], 2, axis=0), 2, axis=1)
+    return win, block[: z.shape[0], : z.shape[1]] & in_range
 
 
 def scan(

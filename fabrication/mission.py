@@ -43,7 +43,7 @@ class MissionConfig:
     dump_parts: tuple[int, ...] = (Part.SWALE, Part.FRONT_FACE, Part.CREST, Part.BACK_FACE)
     max_cycles: int = 2000
     patience_cycles: int = 80  # stop when the error has not improved by 1 mm for this long
-    relax_radius_m: float = 2.5
+    relax_radius_m: float = 1.5  # margin around a stroke or a mound that relaxation covers
     clearance_m: float = 1.5
     fallback_xy_m: tuple[float, float] | None = None
 
@@ -110,11 +110,14 @@ class Mission:
         worked_xy = np.column_stack([x_m[self.worked_mask], y_m[self.worked_mask]])
         foot = (part != Part.OUTSIDE) & desired.valid_mask
         foot_xy = np.column_stack([x_m[foot], y_m[foot]])
+        gy, gx = np.gradient(desired.z_m.astype(np.float64), self.site.frame.resolution_m)
+        downhill = -np.column_stack([gx[self.worked_mask], gy[self.worked_mask]])
         self.path = plan_driving_path(
             self.design_line_xy,
             worked_xy[::7],
             self.site.spec,
             footprint_xy_m=foot_xy[::7],
+            downhill_xy=np.nan_to_num(downhill[::7]),
             clearance_m=self.config.clearance_m,
         )
         dist = distance_to_path_m(self.path.xy_m, x_m, y_m)
@@ -125,6 +128,10 @@ class Mission:
             & (dist <= self.site.spec.dump_reach_max_m)
         )
         self.cell_s_m = self._cell_arc_lengths(x_m, y_m, self.dig_mask | self.dump_mask)
+        # Strokes never touch cells outside the design (the path, the untouched site).
+        self._stroke_desired_m = np.where(
+            self.dig_mask | self.dump_mask, desired.z_m.astype(np.float64), np.nan
+        )
         dz = np.gradient(desired.z_m.astype(np.float64), self.site.frame.resolution_m)
         self._normal_factor = 1.0 / np.sqrt(
             1.0 + np.nan_to_num(dz[0]) ** 2 + np.nan_to_num(dz[1]) ** 2
@@ -188,6 +195,7 @@ class Mission:
             self.path.arc_length_of(pose.x_m, pose.y_m),
             self.site.spec,
             self._fallback,
+            self._stroke_desired_m,
         )
 
     # --- the cycle ------------------------------------------------------------------------
@@ -293,9 +301,7 @@ class Mission:
                 float(self.rng.normal(0.0, spec.tool_sigma_m)),
             )
             mode = self.config.stroke_mode
-            result = site.stroke(
-                stroke, self.desired.z_m.astype(np.float64), mode=mode, rng=self.rng
-            )
+            result = site.stroke(stroke, self._stroke_desired_m, mode=mode, rng=self.rng)
             self.clock.add(
                 "grade" if mode == "grade" else "dig",
                 spec.grade_time_s if mode == "grade" else spec.dig_time_s,
@@ -303,7 +309,10 @@ class Mission:
             dug += result.cut_bank_m3 if mode == "dig" else result.bucket_bank_m3
             lost += result.lost_bank_m3
             strokes += 1
-            site.relax(target.x_m, target.y_m, self.config.relax_radius_m + length)
+            # Relax the strip and a margin around it: the only cells the stroke changed.
+            mx = target.x_m + 0.5 * length * (site.pose.x_m - target.x_m) / max(r, 1e-9)
+            my = target.y_m + 0.5 * length * (site.pose.y_m - target.y_m) / max(r, 1e-9)
+            site.relax(mx, my, self.config.relax_radius_m + 0.5 * length)
             full = site.bucket_bank_m3 * site.soil.swell_factor / spec.bucket_volume_m3
             if strokes >= self.policy.strokes_per_dump or full >= getattr(
                 self.policy, "bucket_full_share", 1.0

@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from fabrication.blobs import blob_volumes_m3
-from fabrication.driving_path import DrivingPath
+from fabrication.driving_path import DrivingPath, end_pose
 from fabrication.machine import MachineSpec, Pose2
 from fabrication.planners_dump import dump_point
 from fabrication.planners_excavation import PlanPoint, error_map_m, excavation_point
+from fabrication.soil import SoilParams, Stroke, dig
 from terrain.elevation_map import ElevationMap
 
 
@@ -43,6 +44,7 @@ class PlanContext:
     s_now_m: float
     spec: MachineSpec
     fallback_xy_m: tuple[float, float]
+    stroke_desired_m: np.ndarray  # desired heights, NaN outside the design: strokes stop there
 
     def reach_now(self, *, dump: bool = False) -> np.ndarray:
         """Cells the arm reaches from the current pose without driving."""
@@ -105,60 +107,144 @@ class PaperPolicy:
 
 @dataclass(frozen=True)
 class LookaheadPolicy:
-    """Work front along the path, several strokes per dump, theta- = 0 (see module doc)."""
+    """Stroke-yield aware work along the path, several strokes per dump, theta- = 0.
+
+    Scores are in bank m3 of work: the soil a stroke would bring (the excess over a
+    bucket-sized box around the cell, capped at the bucket) minus the driving it costs, a
+    repositioning counting like ``reposition_cost_m3`` and each metre driven backwards
+    ``backward_factor`` times a metre forward.
+    """
 
     theta_plus_m: float = 0.05
     theta_minus_m: float = 0.0
+    stroke_box_m: float = 1.5  # about the bucket width x stroke length of one dig
+    reposition_cost_m3: float = 0.25
+    drive_cost_m3_per_m: float = 0.035
+    backward_factor: float = 3.0
+    dump_fill_share: float = 0.6  # a dump spot must take this share of the placed volume
     alpha_deg: float = 15.0
-    min_blob_m3: float = 0.03  # excess blobs smaller than this are not worth a drive
-    dump_fill_share: float = 0.6  # a dump blob must miss this share of the placed volume
-    drive_cost_m_per_m: float = 0.3  # score penalty [m of height] per metre of driving
-    backward_factor: float = 3.0  # driving back to finished parts costs this much more
     stop_volume_m3: float = 0.01
-    strokes_per_dump: int = 3
+    strokes_per_dump: int = 2
     bucket_full_share: float = 0.7
+    lookahead_candidates: int = 10  # strokes simulated per decision
     name: str = "lookahead"
 
-    def _drive_m(self, ctx: PlanContext, *, dump: bool = False) -> np.ndarray:
+    def _drive_cost_m3(self, ctx: PlanContext, *, dump: bool = False) -> np.ndarray:
         ds = ctx.cell_s_m - ctx.s_now_m
-        cost = np.where(ds >= 0, ds, -self.backward_factor * ds)
-        return np.where(ctx.reach_now(dump=dump), 0.0, np.nan_to_num(cost, nan=1e6))
+        metres = np.nan_to_num(np.where(ds >= 0, ds, -self.backward_factor * ds), nan=1e6)
+        cost = self.reposition_cost_m3 + self.drive_cost_m3_per_m * metres
+        return np.where(ctx.reach_now(dump=dump), 0.0, cost)
+
+    def _box_sum_m3(self, ctx: PlanContext, thickness_m: np.ndarray) -> np.ndarray:
+        from scipy import ndimage
+
+        frame = ctx.observed.frame
+        k = max(1, int(round(self.stroke_box_m / frame.resolution_m)))
+        return (
+            ndimage.uniform_filter(thickness_m, size=k, mode="constant")
+            * k
+            * k
+            * frame.cell_area_m2
+        )
 
     def excavation_target(self, ctx: PlanContext, *, from_here: bool = False) -> PlanPoint | None:
+        """The attack point whose stroke, simulated on the machine's map from the pose it
+        would dig from, brings the most soil for the driving it costs."""
         err = error_map_m(ctx.observed, ctx.desired)
         candidates = ctx.dig_mask & ctx.reach_now() if from_here else ctx.dig_mask
         with np.errstate(invalid="ignore"):
             selected = candidates & (err > self.theta_plus_m)
-        labels, volumes = blob_volumes_m3(selected, err, ctx.observed.frame.cell_area_m2)
-        if volumes.size <= 1 or volumes[1:].max() < self.stop_volume_m3:
+        if not selected.any():
             return None
-        keep = volumes >= min(self.min_blob_m3, volumes[1:].max())
-        keep[0] = False
-        selected = keep[labels]
-        score = ctx.observed.z_m - self.drive_cost_m_per_m * self._drive_m(ctx)
-        return _argbest(ctx, selected, score, np.argmax)
+        err0 = np.where(candidates, np.nan_to_num(err), 0.0)
+        cap = ctx.spec.bucket_volume_m3
+        box_m3 = np.minimum(
+            self._box_sum_m3(ctx, np.clip(err0, 0.0, ctx.spec.max_cut_depth_m)), cap
+        )
+        drive = self._drive_cost_m3(ctx)
+        estimate = np.where(selected, box_m3 - drive + 1e-3 * ctx.observed.z_m, -np.inf)
+        best, best_value = None, -np.inf
+        for row, col in _spread_top(estimate, self.lookahead_candidates, min_cells=5):
+            point = _plan_point(ctx, row, col, estimate[row, col])
+            pose = (
+                ctx.pose
+                if not drive[row, col]
+                else end_pose(ctx.path, (point.x_m, point.y_m), ctx.spec, near_s_m=ctx.s_now_m)
+            )
+            if pose is None:
+                continue
+            yield_m3 = predicted_stroke_m3(ctx, pose, point)
+            value = min(yield_m3, cap) - drive[row, col]
+            if yield_m3 >= self.stop_volume_m3 and value > best_value:
+                best, best_value = point, value
+        if best is None or (from_here and best_value < 0.2 * cap):
+            return None
+        return best
 
     def dump_target(self, ctx: PlanContext, bucket_xy_m, placed_m3: float) -> PlanPoint:
         err = error_map_m(ctx.observed, ctx.desired)
         with np.errstate(invalid="ignore"):
-            selected = ctx.dump_mask & (err < self.theta_minus_m)
-        labels, volumes = blob_volumes_m3(selected, err, ctx.observed.frame.cell_area_m2)
-        keep = volumes >= max(0.1, self.dump_fill_share * placed_m3)
-        keep[0] = False
-        selected = keep[labels]
-        if not selected.any():
+            deficit = np.where(ctx.dump_mask & (err < self.theta_minus_m), -err, 0.0)
+        room_m3 = np.minimum(self._box_sum_m3(ctx, np.nan_to_num(deficit)), placed_m3)
+        need_m3 = max(self.dump_fill_share * placed_m3, 0.05)
+        selected = (deficit > 0) & (room_m3 >= need_m3)
+        if not selected.any():  # the paper's rule: blobs of at least 0.1 m3, else the spot
             return dump_point(
                 ctx.observed,
                 ctx.desired,
-                candidates=np.zeros_like(selected),
+                candidates=ctx.dump_mask,
                 bucket_xy_m=bucket_xy_m,
                 fallback_xy_m=ctx.fallback_xy_m,
+                theta_minus_m=-self.theta_plus_m,
             )
+        # Eq. 5 on the spots that can take the load, with driving priced in height.
         x_m, y_m = ctx.observed.frame.cell_centers()
         d_m = np.hypot(x_m - bucket_xy_m[0], y_m - bucket_xy_m[1])
         mu = math.tan(math.radians(self.alpha_deg))
-        score = err + mu * d_m + self.drive_cost_m_per_m * self._drive_m(ctx, dump=True)
+        drive_m = self._drive_cost_m3(ctx, dump=True) / max(placed_m3, 1e-6)
+        score = ctx.observed.z_m + mu * d_m + drive_m
         return _argbest(ctx, selected, score, np.argmin)
+
+
+def _spread_top(score: np.ndarray, count: int, *, min_cells: int):
+    """Up to ``count`` (row, col) of the best finite scores, at least min_cells apart."""
+    flat = np.flatnonzero(np.isfinite(score))
+    order = flat[np.argsort(score.ravel()[flat])[::-1][: 50 * count]]
+    picked: list[tuple[int, int]] = []
+    for idx in order:
+        r, c = divmod(int(idx), score.shape[1])
+        if all(max(abs(r - pr), abs(c - pc)) >= min_cells for pr, pc in picked):
+            picked.append((r, c))
+            if len(picked) == count:
+                break
+    return picked
+
+
+def _plan_point(ctx: PlanContext, row: int, col: int, score: float) -> PlanPoint:
+    x_m, y_m = ctx.observed.frame.position_of(row, col)
+    return PlanPoint(row, col, float(x_m), float(y_m), float(score))
+
+
+def predicted_stroke_m3(ctx: PlanContext, pose: Pose2, point: PlanPoint) -> float:
+    """Bank m3 a dig stroke from ``pose`` at ``point`` would bring, on the machine's map."""
+    spec = ctx.spec
+    r = pose.distance_to(point.x_m, point.y_m)
+    stroke = Stroke(
+        (point.x_m, point.y_m),
+        (pose.x_m, pose.y_m),
+        spec.bucket_width_m,
+        min(spec.stroke_length_m, max(r - spec.reach_min_m, 0.3)),
+        spec.max_cut_depth_m,
+        spec.bucket_volume_m3,
+        0.0,
+    )
+    z = ctx.observed.z_m.astype(np.float64)
+    z = np.where(np.isnan(z), ctx.desired.z_m, z)
+    result = dig(z, z, ctx.stroke_desired_m, ctx.observed.frame, stroke, _NO_LOSS)
+    return result.cut_bank_m3
+
+
+_NO_LOSS = SoilParams(swell_factor=1.0, loss_fraction=0.0)
 
 
 def _argbest(ctx: PlanContext, selected: np.ndarray, score: np.ndarray, arg) -> PlanPoint | None:

@@ -92,19 +92,24 @@ def follow_path(
         raise PursuitError(f"path_xy must have shape (N>=2, 2), got {path.shape}")
     if not speed_m_s > 0:
         raise PursuitError(f"speed_m_s must be > 0, got {speed_m_s!r}")
+    keep = np.concatenate([[True], np.hypot(*np.diff(path, axis=0).T) > 1e-9])
+    path = path[keep]
+    if len(path) < 2:
+        return DriveResult(np.array([[start.x_m, start.y_m, start.heading_rad]]), 0.0, 0.0, True)
     s_cum = _arc_lengths(path)
     goal = path[-1]
     x, y, h = start.x_m, start.y_m, start.heading_rad
     step = speed_m_s * params.dt_s
     poses = [(x, y, h)]
     i_seg, distance, reached = 0, 0.0, False
-    max_steps = int(params.max_time_s / params.dt_s)
+    # A car that has not arrived after three times the path length is stuck: give up.
+    max_steps = min(int(params.max_time_s / params.dt_s), int(3 * s_cum[-1] / step) + 200)
     for _ in range(max_steps):
         s_here, i_seg = _project(path, s_cum, x, y, i_seg)
         dist_goal = math.hypot(goal[0] - x, goal[1] - y)
         # Reached within tolerance, or passed the perpendicular through the goal: a car
         # cannot turn back onto a point it just passed, so it stops there.
-        passed = s_here >= s_cum[-1] - 1e-9 and i_seg == len(path) - 2
+        passed = s_here >= s_cum[-1] - 1e-9
         if dist_goal <= params.goal_tolerance_m or passed:
             reached = dist_goal <= max(params.goal_tolerance_m, 2 * step) or passed
             break

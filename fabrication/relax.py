@@ -19,7 +19,7 @@ _OFFSETS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)
 
 
 def relax_block(
-    z_m: np.ndarray, *, resolution_m: float, repose_deg: float, iterations: int, tol_m: float = 1e-4
+    z_m: np.ndarray, *, resolution_m: float, repose_deg: float, iterations: int, tol_m: float = 1e-3
 ) -> np.ndarray:
     """Relax a block of heights (float64, no NaN) and return the new block.
 
@@ -29,30 +29,32 @@ def relax_block(
     resolution_m : cell size [m]; diagonal neighbours lie sqrt(2) x further.
     repose_deg : angle of repose; steeper slopes between neighbours slide.
     iterations : at most this many passes; stops when no excess is above tol_m.
+    tol_m : excess height over the repose slope left in place (1 mm).
     """
-    z = np.array(z_m, dtype=np.float64)
-    rows, cols = z.shape
+    rows, cols = z_m.shape
     tan_r = math.tan(math.radians(repose_deg))
     talus = [tan_r * resolution_m * math.hypot(dr, dc) for dr, dc in _OFFSETS]
+    zp = np.full((rows + 2, cols + 2), np.inf)  # an infinite rim: nothing flows out
+    zp[1:-1, 1:-1] = z_m
+    z = zp[1:-1, 1:-1]
+    excess = np.empty((8, rows, cols))
+    fp = np.zeros((8, rows + 2, cols + 2))
     for _ in range(iterations):
-        zp = np.pad(z, 1, mode="constant", constant_values=np.inf)
-        excess = np.stack(
-            [
-                np.maximum(z - zp[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols] - t, 0.0)
-                for (dr, dc), t in zip(_OFFSETS, talus, strict=True)
-            ]
-        )
+        for k, ((dr, dc), t) in enumerate(zip(_OFFSETS, talus, strict=True)):
+            np.subtract(z, zp[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols], out=excess[k])
+            excess[k] -= t
+        np.maximum(excess, 0.0, out=excess)
         biggest = excess.max(axis=0)
         if biggest.max() <= tol_m:
             break
         total = excess.sum(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            flux = np.where(total > 0, excess * (0.5 * biggest / total), 0.0)
+        scale = np.divide(0.5 * biggest, total, out=np.zeros_like(total), where=total > 0)
+        flux = fp[:, 1:-1, 1:-1]
+        np.multiply(excess, scale, out=flux)
         z -= flux.sum(axis=0)
-        fp = np.pad(flux, ((0, 0), (1, 1), (1, 1)))
         for k, (dr, dc) in enumerate(_OFFSETS):
             z += fp[k, 1 - dr : 1 - dr + rows, 1 - dc : 1 - dc + cols]
-    return z
+    return np.array(z)
 
 
 def relax_around(

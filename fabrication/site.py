@@ -48,6 +48,7 @@ class SimSite:
         lidar: LidarParams = LidarParams(),
         pose: Pose2 | None = None,
         bank_top: ElevationMap | None = None,
+        survey_seed: int = 0,
     ) -> None:
         if not ground.valid_mask.all():
             raise SiteError("the site's ground must be known in every cell (fill holes first)")
@@ -59,7 +60,9 @@ class SimSite:
             if bank_top is None
             else np.minimum(bank_top.z_m.astype(np.float64), self.z_m)
         )
-        self.observed_m = np.full(self.frame.shape, np.nan)
+        # The machine starts from the drone survey (Sect. 2.1): the ground with LiDAR noise.
+        rng = np.random.default_rng(survey_seed)
+        self.observed_m = self.z_m + rng.normal(0.0, lidar.sigma_m, size=self.frame.shape)
         cx, cy = self.frame.center_m
         self.pose = pose or Pose2(cx, cy, 0.0)
         self.bucket_bank_m3 = 0.0

@@ -63,10 +63,8 @@ def test_observed_map_is_noisy_but_close(small):
         site, design.desired, design.part, design.design_line_xy, make_policy("paper"), seed=1
     )
     seen = mission.observed_map()
-    assert isinstance(seen, ElevationMap)
-    known = seen.valid_mask
-    assert 0.1 < known.mean() < 1.0  # range and occlusion leave cells unseen
-    diff = seen.z_m[known] - site.z_m[known]
+    assert isinstance(seen, ElevationMap) and seen.valid_mask.all()  # starts from the survey
+    diff = seen.z_m - site.z_m
     assert 0.005 < np.std(diff) < 0.05
 
 

@@ -1,0 +1,50 @@
+import numpy as np
+
+from fabrication.mapping import LidarParams, scan, visible_mask
+from terrain.frame import MapFrame
+
+FRAME = MapFrame(0.0, 0.0, 0.1, 100, 200)  # 20 m x 10 m
+PARAMS = LidarParams(sigma_m=0.0, fusion_gain=1.0, range_m=15.0, sensor_height_m=3.0)
+
+
+def _wall_ground():
+    z = np.zeros(FRAME.shape)
+    z[:, 100:104] = 2.0  # a 2 m wall at x = 10.0 .. 10.4
+    return z
+
+
+def test_cells_behind_the_embankment_are_hidden():
+    z = _wall_ground()
+    win, mask = visible_mask(z, FRAME, x_m=5.0, y_m=5.0, params=PARAMS)
+    seen = np.zeros(FRAME.shape, bool)
+    seen[win] = mask
+    assert seen[50, 60] and seen[50, 101]  # in front and on top of the wall
+    # behind the wall the ray from 3 m over x = 5 passes 2 m at x = 10.4 and meets the
+    # ground again at x = 5 + 5.4 * 3 = 21.2 m: all of x in (10.6, 20) is shadow
+    assert not seen[50, 110:200].any()
+
+
+def test_out_of_range_and_hidden_cells_stay_stale():
+    z = _wall_ground()
+    observed = np.full(FRAME.shape, 7.0)
+    rng = np.random.default_rng(0)
+    out = scan(observed, z, FRAME, x_m=5.0, y_m=5.0, params=PARAMS, rng=rng)
+    assert out[50, 60] == 0.0  # visible: takes the measurement (no noise, gain 1)
+    assert out[50, 150] == 7.0  # hidden behind the wall: stale
+    assert (observed == 7.0).all()  # the input is not changed
+
+
+def test_noise_is_fused():
+    z = np.zeros(FRAME.shape)
+    params = LidarParams(sigma_m=0.03, fusion_gain=0.5, range_m=15.0)
+    out = scan(
+        np.zeros(FRAME.shape),
+        z,
+        FRAME,
+        x_m=10.0,
+        y_m=5.0,
+        params=params,
+        rng=np.random.default_rng(1),
+    )
+    changed = out[out != 0]
+    assert abs(np.std(changed) - 0.015) < 0.002  # gain 0.5 halves the measurement noise
