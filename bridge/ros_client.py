@@ -133,6 +133,11 @@ class RosClient:
                 ros.close(timeout=5)
             except Exception as exc:  # noqa: BLE001 - closing a dead link is not an error
                 LOGGER.debug("closing %s: %s", self.url, exc)
+            # roslibpy returns once the close is queued; wait for the closing handshake so
+            # what was published last is on the wire before a process exits.
+            end = time.monotonic() + 3.0
+            while ros.is_connected and time.monotonic() < end:
+                time.sleep(0.02)
 
     def on_connect(self, callback: Callable[[], None]) -> None:
         """Call callback (on the dispatcher thread) after every (re)connection."""

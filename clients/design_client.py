@@ -121,6 +121,14 @@ class DesignClient:
         except httpx.TransportError:
             return False
 
+    def readiness(self) -> dict[str, Any]:
+        """The /readyz document (its checks: database, jobs, events, ROS link); {} when unreachable."""
+        try:
+            body = self._http.get("/readyz").json()
+        except (httpx.TransportError, ValueError):
+            return {}
+        return body if isinstance(body, dict) else {}
+
     def create_token(self, role: str, sites: list[str], *, label: str = "") -> str:
         """A new token's secret (admin only); the service shows it once."""
         body = {"role": role, "sites": sites, "label": label}
@@ -270,12 +278,19 @@ class DesignClient:
             self._json("GET", f"/v1/sites/{site}/designs/{design_id}/progress")
         )
 
-    def error_map(self, site: str, design_id: int) -> ElevationMap:
-        """Latest survey minus desired surface along its normal [m] (NaN unknown)."""
+    @overload
+    def error_map(
+        self, site: str, design_id: int, *, format: Literal["json"] = "json"
+    ) -> ElevationMap: ...
+
+    @overload
+    def error_map(self, site: str, design_id: int, *, format: Literal["png"]) -> bytes: ...
+
+    def error_map(self, site, design_id, *, format="json"):
+        """Latest survey minus desired surface along its normal [m] (NaN unknown), or its PNG."""
         path = f"/v1/sites/{site}/designs/{design_id}/progress/error-map"
-        return self._decode_map(
-            site, self._request("GET", path, params={"format": "json"}).content, "json"
-        )
+        data = self._request("GET", path, params={"format": format}).content
+        return self._decode_map(site, data, format)
 
     def _latest_number(self, site: str, design_id: int) -> int:
         return self._json("GET", f"/v1/sites/{site}/designs/{design_id}/revisions/latest")["number"]

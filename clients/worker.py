@@ -181,6 +181,7 @@ class RosWorker:
             if (due or (dirty and not self.machine.active)) and self.publish_state(map_too=dirty):
                 next_publish, dirty = time.monotonic() + self.period_s, False
             if self.max_cycles and self.cycles >= self.max_cycles:
+                self.publish_state(map_too=dirty)
                 return 0
             if not stepped:
                 stop.wait(0.05)

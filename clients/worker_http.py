@@ -195,6 +195,8 @@ class HttpWorker:
                 self.upload(self.machine.observed_map())
                 next_upload, dirty = time.monotonic() + self.period_s, False
             if self.max_cycles and self.cycles >= self.max_cycles:
+                if dirty:
+                    self.upload(self.machine.observed_map())
                 return 0
             if not stepped:
                 self._wake.wait(0.2)

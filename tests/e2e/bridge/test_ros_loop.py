@@ -60,7 +60,7 @@ def test_the_ros_loop_builds_the_embankment_and_loses_no_revision_over_a_relay_r
         design_id = make_site(c, SITE)
         feed = RevisionFeed(service.url, token=service.token, site=SITE, link=link)
         client = RosClient(relay.url, initial_delay_s=0.2, max_delay_s=1.0).start()
-        worker = RosWorker(client, SimExcavator(seed=0), publish_hz=2.0).start()
+        worker = RosWorker(client, SimExcavator(seed=0), publish_hz=1.0).start()
         for target in (feed.run, worker.run):
             threads.append(threading.Thread(target=target, args=(stop,), daemon=True))
             threads[-1].start()

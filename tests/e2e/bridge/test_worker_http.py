@@ -25,7 +25,7 @@ def test_http_worker_builds_the_design_and_revisions_flow_both_ways(db_url):
                 token=service.token,
                 site="http-site",
                 machine=SimExcavator(seed=0),
-                publish_hz=2.0,
+                publish_hz=0.5,
             )
             stop = threading.Event()
             thread = threading.Thread(target=worker.run, args=(stop,), daemon=True)

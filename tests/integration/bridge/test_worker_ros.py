@@ -6,24 +6,13 @@ import json
 import threading
 
 import numpy as np
-import pytest
 
 from bridge.ros_client import STRING_TYPE, RosClient
 from bridge.service_link import ServiceRosLink
 from clients.worker import RosWorker
 from clients.worker_sim import SimExcavator
-from fabrication import scenarios
 
 from .conftest import wait_until
-
-
-@pytest.fixture(scope="module")
-def small_design():
-    line = scenarios.line_from_curvature((2.0, 3.0), 0.0, [(4.0, 0.0)], step_m=0.25)
-    frame = scenarios.frame_around(line, margin_m=5.0, resolution_m=0.1)
-    original = scenarios.sloping_site(frame, slope_x=0.01, slope_y=0.0, z0_m=400.0)
-    design = scenarios.balanced_design(original, line, scenarios.Section(), swell_factor=1.05)
-    return original, design
 
 
 def test_worker_builds_the_revision_and_reports_back(relay, small_design):

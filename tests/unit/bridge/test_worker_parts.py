@@ -1,0 +1,71 @@
+"""The worker's pure pieces: reading a design message, progress JSON, ground filling."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from bridge.tiles import TileAssembler, map_messages
+from clients.worker import design_of, progress_msg
+from clients.worker_sim import SimExcavator, WorkerError, filled_ground, soil_changed
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+
+FRAME = MapFrame(0.0, 0.0, 0.5, rows=3, cols=4)
+
+
+def _received(layers):
+    msgs = map_messages(layers, stamp_ns=1, revision=5)
+    assembler = TileAssembler()
+    assembler.add_manifest(msgs.manifest)
+    return assembler.add_whole(json.loads(json.dumps(msgs.whole)))
+
+
+def test_design_message_gives_desired_part_and_ground():
+    desired = ElevationMap.filled(FRAME, 2.0)
+    part = np.array([[0, 1, 2, 3], [4, 0, 1, 2], [3, 4, 0, 1]], dtype=np.uint8)
+    ground = ElevationMap.filled(FRAME, 1.5)
+    received = _received(
+        {"desired_elevation": desired, "part": desired.with_z(part), "elevation": ground}
+    )
+    got_desired, got_part, got_ground = design_of(received)
+    assert got_desired.equals(desired) and got_ground.equals(ground)
+    assert got_part.dtype == np.uint8 and np.array_equal(got_part, part)
+    assert received.revision == 5
+
+
+def test_design_message_without_part_or_ground_gives_none():
+    _, part, ground = design_of(_received({"desired_elevation": ElevationMap.filled(FRAME, 2.0)}))
+    assert part is None and ground is None
+
+
+def test_progress_message_is_json_with_nan_as_null():
+    msg = progress_msg({"revision": 3, "mean_error_m": float("nan"), "done": False})
+    assert json.loads(msg["data"]) == {"revision": 3, "mean_error_m": None, "done": False}
+
+
+def test_unknown_ground_is_filled_from_desired_then_nearest():
+    ground = ElevationMap(FRAME, np.array([[1, np.nan, 1, 1], [1, 1, 1, np.nan], [1, 1, 1, 1]]))
+    desired = ElevationMap(FRAME, np.where(np.arange(12).reshape(3, 4) == 7, np.nan, 5.0))
+    filled = filled_ground(ground, desired).z_m
+    assert filled[0, 1] == 5.0  # from the desired map
+    assert filled[1, 3] == 1.0  # neither knows it: the nearest known cell
+    assert not np.isnan(filled).any()
+
+
+def test_a_design_without_part_or_ground_is_refused():
+    machine = SimExcavator()
+    desired = ElevationMap.filled(FRAME, 1.0)
+    with pytest.raises(WorkerError, match="part"):
+        machine.set_design(desired, None, [[0.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(WorkerError, match="ground"):
+        machine.set_design(desired, np.ones(FRAME.shape), [[0.0, 0.0], [1.0, 0.0]])
+
+
+def test_only_cycles_that_move_soil_count_as_changes():
+    assert soil_changed(SimpleNamespace(dug_bank_m3=0.2, placed_m3=0.0))
+    assert not soil_changed(SimpleNamespace(dug_bank_m3=0.0, placed_m3=0.0))
+    assert not soil_changed(None)
