@@ -235,3 +235,41 @@ def test_clients_come_back_after_the_relay_is_killed_and_restarted(connect):
         assert wait_until(lambda: pub.publish({"data": 2}) or got[-1] == {"data": 2}, poll_s=0.2)
     finally:
         second.stop()
+
+
+def test_a_call_whose_provider_leaves_answers_result_false(relay, connect):
+    b = connect(relay.port)
+    with ws_connect(relay.url) as provider:
+        provider.send(
+            json.dumps({"op": "advertise_service", "service": "/slow", "type": "std_srvs/Trigger"})
+        )
+        assert wait_until(lambda: "/slow" in b.get_services())
+        answers = []
+        roslibpy.Service(b, "/slow", "std_srvs/Trigger").call(
+            roslibpy.ServiceRequest(), answers.append, lambda err: answers.append(("error", err))
+        )
+        request = json.loads(provider.recv(timeout=5))
+        assert request["op"] == "call_service" and request["service"] == "/slow"
+    assert wait_until(lambda: answers == [("error", "the service provider disconnected")])
+
+
+def test_set_level_none_silences_status_messages(relay):
+    with ws_connect(relay.url) as ws:
+        ws.send(json.dumps({"op": "set_level", "level": "none"}))
+        ws.send('{"op": "fly"}')
+        ws.send(json.dumps({"op": "set_level", "level": "error"}))
+        ws.send('{"op": "swim"}')
+        status = json.loads(ws.recv(timeout=5))
+    assert "'swim'" in status["msg"]
+
+
+def test_a_frame_over_the_limit_closes_only_its_own_connection():
+    from websockets.exceptions import ConnectionClosed
+
+    with RelayThread(max_frame_bytes=100_000) as small, ws_connect(small.url) as other:
+        with ws_connect(small.url) as big, pytest.raises(ConnectionClosed) as closed:
+            big.send(json.dumps({"op": "publish", "topic": "/x", "msg": {"data": "a" * 200_000}}))
+            big.recv(timeout=5)
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009
+        other.send('{"op": "fly"}')
+        assert json.loads(other.recv(timeout=5))["op"] == "status"
