@@ -219,9 +219,16 @@ def run_from_args(args) -> int:
             return worker.run(stop)
         except KeyboardInterrupt:
             return 130
-    client = RosClient(args.rosbridge).start()
+    client = RosClient(args.rosbridge, ros_version=args.ros_version).start()
     worker = RosWorker(
-        client, machine, publish_hz=args.publish_hz, max_cycles=args.max_cycles
+        client,
+        machine,
+        desired_topic=args.desired_topic,
+        path_topic=args.path_topic,
+        excavator_topic=args.excavator_topic,
+        progress_topic=args.progress_topic,
+        publish_hz=args.publish_hz,
+        max_cycles=args.max_cycles,
     ).start()
     try:
         return worker.run(stop)

@@ -58,6 +58,14 @@ def register(subparsers) -> None:
         default="lookahead",
         help="planning policy (default lookahead)",
     )
+    topics = worker.add_argument_group("ROS mode topics")
+    topics.add_argument("--desired-topic", default="/design/desired_elevation_map")
+    topics.add_argument("--path-topic", default="/design/path")
+    topics.add_argument("--excavator-topic", default="/excavator/elevation_map")
+    topics.add_argument("--progress-topic", default="/excavator/progress")
+    topics.add_argument(
+        "--ros-version", type=int, choices=(1, 2), default=1, help="message layout (default 1)"
+    )
     worker.set_defaults(func=run_worker)
 
 
