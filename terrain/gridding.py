@@ -32,6 +32,8 @@ STATISTICS = ("lowest-cluster", "mean", "min", "max", "median")
 DEFAULT_STAT = "lowest-cluster"
 DEFAULT_MIN_POINTS = 4
 DEFAULT_CLUSTER_TOLERANCE_M = 0.05
+# Points are binned in blocks of this many: the temporaries stay in cache and memory small.
+_BLOCK_POINTS = 1 << 20
 
 
 class GriddingError(ValueError):
@@ -125,17 +127,18 @@ class PointGridder:
             raise GriddingError("the gridder is finished; start a new PointGridder")
         points = _checked_points(points_xyz)
         self._points_read += points.shape[0]
-        if points.shape[0] == 0:
-            return
+        for start in range(0, points.shape[0], _BLOCK_POINTS):
+            self._add_block(points[start : start + _BLOCK_POINTS])
+
+    def _add_block(self, points: np.ndarray) -> None:
         x, y = self._reprojection.xy(points[:, 0], points[:, 1])
         z = points[:, 2]
         cell, inside = _cell_index(self.frame, x, y)
         if inside is not None:
             z = z[inside]
             self._points_outside += int(inside.size - cell.size)
-        if cell.size == 0:
-            return
-        self._accumulate(cell, z)
+        if cell.size:
+            self._accumulate(cell, z)
 
     def _accumulate(self, cell: np.ndarray, z: np.ndarray) -> None:
         n = self.frame.cell_count
