@@ -179,11 +179,14 @@ class RelayState:
             )
         sub_id = str(msg.get("id") or f"subscribe:{name}")
         sub = client.subscriptions.get(name)
-        is_new = sub is None
-        if is_new:
+        if sub is None:
             sub = client.subscriptions[name] = Subscription()
+        is_new_request = sub_id not in sub.requests
         sub.requests[sub_id] = (throttle_ms, queue_length)
-        if is_new and topic.latched is not None:
+        # Every new subscriber gets the latched message, a second one of the same client too
+        # (its callback was not registered when the first replay went out).
+        if is_new_request and topic.latched is not None:
+            sub.last_sent_s = float("-inf")
             self._deliver(client, sub, topic.latched)
 
     def op_unsubscribe(self, client: Client, msg: dict, raw: dict) -> None:

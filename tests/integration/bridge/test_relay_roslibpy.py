@@ -273,3 +273,15 @@ def test_a_frame_over_the_limit_closes_only_its_own_connection():
         assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009
         other.send('{"op": "fly"}')
         assert json.loads(other.recv(timeout=5))["op"] == "status"
+
+
+def test_a_second_subscriber_in_one_client_also_gets_the_latched_message(relay, connect):
+    a, b = connect(relay.port), connect(relay.port)
+    roslibpy.Topic(a, "/latched_twice", "std_msgs/String", latch=True).publish({"data": "kept"})
+    assert wait_until(lambda: "/latched_twice" in relay_topics(b))
+    first, on_first = _collector()
+    roslibpy.Topic(b, "/latched_twice", "std_msgs/String").subscribe(on_first)
+    assert wait_until(lambda: first == [{"data": "kept"}])
+    second, on_second = _collector()
+    roslibpy.Topic(b, "/latched_twice", "std_msgs/String").subscribe(on_second)
+    assert wait_until(lambda: second and second[-1] == {"data": "kept"})
