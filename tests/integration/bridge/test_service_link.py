@@ -167,3 +167,16 @@ def test_no_revision_is_lost_while_rosbridge_is_away(links, clients):
         assert link.status()["reconnects"] >= 1 and link.status()["published_revision"] == 3
     finally:
         second.stop()
+
+
+def test_ros2_layout_and_type_names_cross_the_relay(relay, clients):
+    a, b = clients(relay.url, ros_version=2), clients(relay.url, ros_version=2)
+    assert a.wait_connected() and b.wait_connected()
+    got = _received(b, "/ros2_map")
+    raw = []
+    b.subscribe("/ros2_map", "grid_map_msgs/msg/GridMap", raw.append)
+    assert a.publish_map("/ros2_map", {"elevation": _map(4.0)}, revision=2)
+    assert wait_until(lambda: got and raw)
+    assert got[0].maps.map().equals(_map(4.0)) and got[0].revision == 2
+    assert "header" in raw[0] and "header" not in raw[0]["info"]
+    assert set(raw[0]["header"]["stamp"]) == {"sec", "nanosec"}
