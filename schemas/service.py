@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -13,6 +13,9 @@ Role = Literal["admin", "designer", "excavator", "viewer"]
 SurveySource = Literal["drone", "excavator", "manual"]
 DesignState = Literal["active", "archived"]
 SITE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+SITE_SCOPE_PATTERN = r"^(\*|[A-Za-z0-9][A-Za-z0-9_.-]{0,63})$"
+MAX_ID = 2**62  # ids are 64-bit signed integers in both databases
+MAX_NUMBER = 2**31 - 1  # revision numbers are 32-bit
 
 
 class _In(BaseModel):
@@ -32,7 +35,7 @@ class Problem(BaseModel):
 
 class TokenCreate(_In):
     role: Role
-    sites: list[str] = Field(
+    sites: list[Annotated[str, Field(pattern=SITE_SCOPE_PATTERN)]] = Field(
         min_length=1, max_length=100, description='site names, or ["*"] for all'
     )
     label: str = Field(default="", max_length=200)

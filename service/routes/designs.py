@@ -12,6 +12,7 @@ from service import store
 from service.auth import Principal
 from service.context import Context, get_context, get_principal
 from service.errors import DesignRejected
+from service.routes.params import DesignId
 from service.storage import models
 from service.views import design_public
 
@@ -107,7 +108,7 @@ def list_designs(
 @router.get("/{design_id}", response_model=DesignPublic)
 def get_design(
     site: str,
-    design_id: int,
+    design_id: DesignId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
 ) -> DesignPublic:
@@ -120,7 +121,7 @@ def get_design(
 @router.patch("/{design_id}", response_model=DesignPublic)
 def patch_design(
     site: str,
-    design_id: int,
+    design_id: DesignId,
     body: DesignPatch,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),

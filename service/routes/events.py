@@ -28,7 +28,9 @@ HEARTBEAT_S = 15.0
 async def stream_events(
     site: str,
     request: Request,
-    after: int | None = Query(default=None, ge=0, description="resume after this event id"),
+    after: int | None = Query(
+        default=None, ge=0, le=2**62, description="resume after this event id"
+    ),
     max_events: int | None = Query(
         default=None, ge=1, le=100_000, description="close after this many events"
     ),
@@ -40,7 +42,12 @@ async def stream_events(
     who.require("read", site)
     site_id, latest = await run_in_threadpool(_site_and_latest, ctx, site)
     start = after
-    if start is None and last_event_id and last_event_id.strip().isdigit():
+    if (
+        start is None
+        and last_event_id
+        and last_event_id.strip().isdigit()
+        and len(last_event_id.strip()) <= 18
+    ):
         start = int(last_event_id.strip())
     if start is None:
         start = latest

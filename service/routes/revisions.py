@@ -17,6 +17,7 @@ from service.context import Context, get_context, get_principal
 from service.errors import NotAcceptable, NotFound
 from service.maps_out import DESIRED_FORMATS, MAP_FORMATS, MEDIA, encode_map, negotiate
 from service.progress import error_map_m, progress_of
+from service.routes.params import DesignId, RevisionNumber
 from service.storage import models
 from service.views import etag_of, revision_public
 from terrain.elevation_map import ElevationMap
@@ -28,8 +29,10 @@ MAX_LONG_POLL_S = 60.0
 @router.get("/revisions", response_model=list[RevisionPublic])
 async def list_revisions(
     site: str,
-    design_id: int,
-    after: int = Query(default=0, ge=0, description="only revisions with a number above this"),
+    design_id: DesignId,
+    after: int = Query(
+        default=0, ge=0, le=2**31 - 1, description="only revisions with a number above this"
+    ),
     timeout: float = Query(
         default=0.0, ge=0.0, le=MAX_LONG_POLL_S, description="long-poll: wait up to this many s"
     ),
@@ -49,7 +52,7 @@ async def list_revisions(
 
 
 def _revisions_after(
-    ctx: Context, site: str, design_id: int, after: int, limit: int
+    ctx: Context, site: str, design_id: DesignId, after: int, limit: int
 ) -> list[RevisionPublic]:
     with ctx.db.read() as session:
         design = store.get_design(session, store.get_site(session, site), design_id)
@@ -71,7 +74,7 @@ def _revisions_after(
 )
 def latest_revision(
     site: str,
-    design_id: int,
+    design_id: DesignId,
     if_none_match: str | None = Header(default=None),
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -107,8 +110,8 @@ def latest_revision(
 @router.get("/revisions/{number}", response_model=RevisionPublic)
 def get_revision(
     site: str,
-    design_id: int,
-    number: int,
+    design_id: DesignId,
+    number: RevisionNumber,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
 ) -> RevisionPublic:
@@ -125,8 +128,8 @@ def get_revision(
 )
 def get_desired(
     site: str,
-    design_id: int,
-    number: int,
+    design_id: DesignId,
+    number: RevisionNumber,
     request: Request,
     format: Literal["json", "tif", "tiff", "npy", "landxml", "obj", "stl", "glb", "png"]
     | None = None,
@@ -155,8 +158,8 @@ def get_desired(
 )
 def get_picture(
     site: str,
-    design_id: int,
-    number: int,
+    design_id: DesignId,
+    number: RevisionNumber,
     kind: Literal["cutfill", "error", "section"],
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -168,7 +171,7 @@ def get_picture(
     )
 
 
-def _revision_maps(ctx: Context, site: str, design_id: int, number: int) -> dict:
+def _revision_maps(ctx: Context, site: str, design_id: DesignId, number: int) -> dict:
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
@@ -205,7 +208,7 @@ def _engine_call(fn, *args, **kwargs) -> bytes:
 @router.get("/progress", response_model=ProgressPublic)
 def get_progress(
     site: str,
-    design_id: int,
+    design_id: DesignId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
 ) -> ProgressPublic:
@@ -230,7 +233,7 @@ def get_progress(
 )
 def get_error_map(
     site: str,
-    design_id: int,
+    design_id: DesignId,
     request: Request,
     format: Literal["json", "tif", "tiff", "npy", "png"] | None = None,
     ctx: Context = Depends(get_context),

@@ -18,6 +18,7 @@ from service.context import Context, get_context, get_principal
 from service.errors import PayloadTooLarge, Unprocessable
 from service.maps_in import decode_survey, upload_format
 from service.maps_out import MAP_FORMATS, MEDIA, encode_map, negotiate
+from service.routes.params import SurveyId
 from service.storage import models
 from service.views import survey_public
 
@@ -180,7 +181,7 @@ def list_surveys(
 @router.get("/{survey_id}", response_model=SurveyPublic)
 def get_survey(
     site: str,
-    survey_id: int,
+    survey_id: SurveyId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
 ) -> SurveyPublic:
@@ -197,7 +198,7 @@ def get_survey(
 )
 def get_survey_map(
     site: str,
-    survey_id: int,
+    survey_id: SurveyId,
     request: Request,
     format: Literal["json", "tif", "tiff", "npy"] | None = None,
     ctx: Context = Depends(get_context),

@@ -1,0 +1,15 @@
+"""Path parameters shared by the routes, bounded so no value overflows a database integer."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Path
+
+from schemas.service import MAX_ID, MAX_NUMBER
+
+DesignId = Annotated[int, Path(ge=1, le=MAX_ID, description="design id")]
+SurveyId = Annotated[int, Path(ge=1, le=MAX_ID, description="survey id")]
+RevisionNumber = Annotated[
+    int, Path(ge=1, le=MAX_NUMBER, description="revision number (1, 2, ...)")
+]

@@ -1,0 +1,184 @@
+"""Crash safety: SIGKILL `embank serve` during uploads, restart it, and find every acknowledged
+survey with all its revisions intact, gapless numbers, and no partial row."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from conftest import HERE, free_socket
+from helpers import PAD, make_site, map_json, ramp_map
+
+from schemas.maps import MapPayload
+
+EMBANK = [sys.executable, "-m", "embank"]
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(HERE), env.get("PYTHONPATH", "")])
+    env["EMBANK_DESIGN_ENGINE"] = "standin_engine:StandinEngine"
+    env["EMBANK_POLL_INTERVAL_S"] = "0.05"
+    return env
+
+
+def _serve(db_url: str) -> tuple[subprocess.Popen, str]:
+    sock = free_socket()
+    port = sock.getsockname()[1]
+    sock.close()
+    proc = subprocess.Popen(
+        [*EMBANK, "serve", "--db", db_url, "--port", str(port)],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                return proc, url
+        except httpx.TransportError:
+            time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError("embank serve did not come up")
+
+
+def _token(db_url: str) -> str:
+    out = subprocess.run(
+        [*EMBANK, "token", "create", "--role", "admin", "--site", "*", "--db", db_url],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return out.stdout.strip()
+
+
+def _token_in_process(db_url: str) -> str:
+    from service.auth import create_token
+    from service.storage.db import Database
+
+    db = Database(db_url)
+    db.migrate()
+    _, secret = create_token(db, role="admin", sites=["*"])
+    db.dispose()
+    return secret
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgres"])
+def test_sigkill_during_uploads_loses_no_acknowledged_survey_or_revision(
+    backend, tmp_path, request, site_name
+):
+    db_url = (
+        f"sqlite:///{tmp_path / 'crash.db'}"
+        if backend == "sqlite"
+        else request.getfixturevalue("pg_url")
+    )
+    headers = {
+        "Authorization": f"Bearer {_token(db_url) if backend == 'sqlite' else _token_in_process(db_url)}"
+    }
+    proc, url = _serve(db_url)
+    acknowledged: list[int] = []
+    stop = threading.Event()
+    try:
+        with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+            make_site(c, site_name)
+            design_id = c.post(
+                f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+            ).json()["id"]
+
+        def keep_uploading():
+            i = 0
+            with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+                while not stop.is_set():
+                    i += 1
+                    body = map_json(ramp_map(offset_m=0.01 * i))
+                    try:
+                        r = c.post(
+                            f"/v1/sites/{site_name}/surveys",
+                            content=body,
+                            headers={
+                                "Content-Type": "application/json",
+                                "Idempotency-Key": f"k{i}",
+                            },
+                        )
+                    except httpx.TransportError:
+                        return
+                    if r.status_code == 201:
+                        acknowledged.append(r.json()["id"])
+
+        threads = [threading.Thread(target=keep_uploading) for _ in range(3)]
+        for t in threads:
+            t.start()
+        while len(acknowledged) < 10:
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        stop.set()
+        for t in threads:
+            t.join(timeout=30)
+    finally:
+        stop.set()
+        if proc.poll() is None:
+            proc.kill()
+    proc, url = _serve(db_url)
+    try:
+        with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+            surveys = [
+                s["id"]
+                for s in c.get(f"/v1/sites/{site_name}/surveys", params={"limit": 1000}).json()
+            ]
+            assert set(acknowledged) <= set(surveys)
+            deadline = time.monotonic() + 60
+            while (ready := c.get("/readyz").json())["checks"]["jobs"]["pending"] > 0:
+                assert time.monotonic() < deadline, ready
+                time.sleep(0.1)
+            revisions = c.get(
+                f"/v1/sites/{site_name}/designs/{design_id}/revisions", params={"limit": 1000}
+            ).json()
+            assert [r["number"] for r in revisions] == list(range(1, len(surveys) + 1))
+            assert [r["survey_id"] for r in revisions] == surveys
+            for (
+                revision
+            ) in revisions:  # each blob passes its checksum and is the level of its survey
+                got = c.get(
+                    f"/v1/sites/{site_name}/designs/{design_id}/revisions/{revision['number']}/desired",
+                    params={"format": "json"},
+                )
+                desired = MapPayload.model_validate_json(got.content).to_domain()
+                assert np.allclose(desired.z_m, revision["free_value"], atol=1e-4)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+
+
+def test_serve_refuses_to_start_without_an_admin_token(tmp_path):
+    db_url = f"sqlite:///{tmp_path / 'empty.db'}"
+    out = subprocess.run(
+        [*EMBANK, "serve", "--db", db_url, "--port", "1"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2
+    assert "no admin token" in out.stderr and "--insecure-dev" in out.stderr
+
+
+def test_token_create_refuses_a_bad_database_url(tmp_path):
+    out = subprocess.run(
+        [*EMBANK, "token", "create", "--role", "viewer", "--site", "a", "--db", "nosuchdb://x"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and "cannot open the database" in out.stderr
+    assert not list(Path(tmp_path).iterdir())

@@ -1,0 +1,63 @@
+"""Operations: /healthz, /readyz, Prometheus /metrics, request ids in JSON logs."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+from helpers import PAD, make_site, ramp_map, upload
+
+from service.logs import JsonFormatter
+
+
+def test_healthz_and_readyz_report_database_and_backlog(admin, server):
+    assert admin.get("/healthz").json() == {"status": "ok", "checks": {}}
+    ready = admin.get("/readyz")
+    assert ready.status_code == 200
+    checks = ready.json()["checks"]
+    assert (
+        checks["database"]["ok"]
+        and checks["database"]["dialect"]
+        == {"sqlite": "sqlite", "postgres": "postgresql"}[server.backend]
+    )
+    assert checks["jobs"]["ok"] and checks["jobs"]["pending"] >= 0
+    assert "ros" not in checks
+
+
+def test_metrics_count_requests_revisions_and_job_lag(admin, site_name):
+    make_site(admin, site_name)
+    upload(admin, site_name, ramp_map())
+    design = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+    ).json()
+    upload(admin, site_name, ramp_map(offset_m=1.0))
+    admin.get(
+        f"/v1/sites/{site_name}/designs/{design['id']}/revisions",
+        params={"after": 1, "timeout": 20},
+    )
+    text = admin.get("/metrics").text
+    assert (
+        'embank_http_requests_total{method="POST",route="/v1/sites/{site}/surveys",status="201"}'
+        in text
+    )
+    assert "embank_http_request_duration_seconds_bucket" in text
+    assert "embank_revisions_total" in text and "embank_job_lag_seconds_count" in text
+    assert "embank_jobs_pending" in text and "embank_job_oldest_pending_seconds" in text
+
+
+def test_request_id_is_echoed_and_logged_as_json(admin):
+    r = admin.get("/healthz", headers={"X-Request-ID": "req-42"})
+    assert r.headers["x-request-id"] == "req-42"
+    assert len(admin.get("/healthz").headers["x-request-id"]) == 32
+    record = logging.LogRecord(
+        "embank.service.access", logging.INFO, __file__, 1, "request", None, None
+    )
+    record.request_id, record.status = "req-42", 200
+    assert json.loads(JsonFormatter().format(record)) | {"ts": 0} == {
+        "ts": 0,
+        "level": "INFO",
+        "logger": "embank.service.access",
+        "msg": "request",
+        "request_id": "req-42",
+        "status": 200,
+    }
