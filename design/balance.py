@@ -69,6 +69,15 @@ def cell_budget_m3(
     return float(needed) * cell_area_m2, (float(loose) + swell_factor * float(bank)) * cell_area_m2
 
 
+def _budget(design_z, in_design, t0, tc, known, *, swell_factor, cell_area_m2):
+    dz = np.where(known, design_z, 0.0)  # unknown terrain: the cell counts zero
+    needed = np.maximum(dz - tc, 0.0)
+    needed = float(needed.sum() if in_design.all() else needed[in_design != 0].sum())
+    loose = float(np.maximum(tc - np.maximum(dz, t0), 0.0).sum())
+    bank = float(np.maximum(np.minimum(tc, t0) - dz, 0.0).sum())
+    return needed * cell_area_m2, (loose + swell_factor * bank) * cell_area_m2
+
+
 def soil_budget_m3(
     design_z: np.ndarray, in_design: np.ndarray, soil: SoilState
 ) -> tuple[float, float]:
@@ -76,17 +85,47 @@ def soil_budget_m3(
 
     in_design : bool footprint (or parts, non-zero inside) of the var cells.
     """
-    t0, tc = soil.original_z, soil.current_z
-    dz = np.where(soil.known, design_z, 0.0)  # unknown terrain: the cell counts zero
-    needed = np.maximum(dz - tc, 0.0)
-    needed = float(needed.sum() if in_design.all() else needed[in_design != 0].sum())
-    loose = float(np.maximum(tc - np.maximum(dz, t0), 0.0).sum())
-    bank = float(np.maximum(np.minimum(tc, t0) - dz, 0.0).sum())
-    area = soil.cell_area_m2
-    return (
-        needed * area + soil.fixed_needed_m3,
-        (loose + soil.swell_factor * bank) * area + soil.fixed_available_m3,
+    needed, available = _budget(
+        design_z,
+        in_design,
+        soil.original_z,
+        soil.current_z,
+        soil.known,
+        swell_factor=soil.swell_factor,
+        cell_area_m2=soil.cell_area_m2,
     )
+    return needed + soil.fixed_needed_m3, available + soil.fixed_available_m3
+
+
+def narrowed(model: SectionModel, soil: SoilState, ends) -> tuple[SectionModel, SoilState]:
+    """Model and soil of the cells that still change between two bracket ends.
+
+    ends : ((z, footprint), (z, footprint)) of the var cells at both ends. z is monotone in
+    the free parameter, so a cell equal at both ends is constant in between: its budget
+    moves into the fixed sums.
+    """
+    (z_a, in_a), (z_b, in_b) = ends
+    keep = (z_a != z_b) | (in_a != in_b)
+    gone = ~keep
+    needed, available = _budget(
+        z_a[gone],
+        in_a[gone],
+        soil.original_z[gone],
+        soil.current_z[gone],
+        soil.known[gone],
+        swell_factor=soil.swell_factor,
+        cell_area_m2=soil.cell_area_m2,
+    )
+    soil_k = SoilState(
+        soil.original_z[keep],
+        soil.current_z[keep],
+        soil.known[keep],
+        soil.fixed_needed_m3 + needed,
+        soil.fixed_available_m3 + available,
+        soil.swell_factor,
+        soil.cell_area_m2,
+    )
+    return model.subset(keep), soil_k
 
 
 def within_tolerance(imbalance_m3: float, needed_m3: float) -> bool:
@@ -101,19 +140,21 @@ def solve_balance(
     initial: float,
     enabled: bool = True,
 ) -> BalanceSolution:
-    """Bracket the free parameter in bounds and solve imbalance = 0 with Brent's method.
+    """Solve imbalance = 0 for the free parameter within bounds (bracket, then Brent's method).
 
-    Without a sign change in the bounds, the bound with the smaller |imbalance| is returned
-    with balanced=False and a message saying so.
+    The bracket grows from a tenth of the bounds around the spec's value; the root finder then
+    runs on the cells that change within the bracket only, and the result is checked on all
+    cells. Without a sign change in the bounds, the bound with the smaller |imbalance| is
+    returned with balanced=False and a message saying so.
     """
     count = 0
 
-    def imbalance(value: float) -> float:
+    def full(value: float):
         nonlocal count
         count += 1
         z, in_design = model.surface_var(value, labels=False)
         needed, available = soil_budget_m3(z, in_design, soil)
-        return needed - available
+        return needed - available, (z, in_design)
 
     def finish(value: float, message: str) -> BalanceSolution:
         z, part = model.surface_var(value)
@@ -127,24 +168,59 @@ def solve_balance(
     if not enabled:
         return finish(initial, "balance disabled; the spec's value is used as given")
     low, high = bounds
-    f_low, f_high = imbalance(low), imbalance(high)
-    if f_low == 0.0 or f_high == 0.0 or np.sign(f_low) != np.sign(f_high):
-        # stop once a step changes the imbalance by less than a tenth of the tolerance
-        slope = abs(f_high - f_low) / (high - low)
-        xtol = 0.1 * ABS_TOL_M3 / max(slope, 1e-12)
-        for _ in range(4):
-            root = brentq(
-                imbalance, low, high, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=200
-            )
-            solution = finish(root, "no value in the bounds meets the tolerance")
-            if solution.balanced:
-                return solution
-            xtol *= 1e-3
-        return solution
-    closest = low if abs(f_low) <= abs(f_high) else high
-    return finish(
-        closest,
-        f"no value of {model.free_parameter} in [{low:g}, {high:g}] balances cut and fill; "
-        f"the closest ({closest:g}) leaves {min(abs(f_low), abs(f_high)):.3f} m3 "
-        f"{'missing' if (f_low if closest == low else f_high) > 0 else 'in excess'}",
-    )
+    bracket = _bracket(full, low, high, initial)
+    if bracket is None:
+        f_low, f_high = full(low)[0], full(high)[0]
+        closest, f_closest = (low, f_low) if abs(f_low) <= abs(f_high) else (high, f_high)
+        return finish(
+            closest,
+            f"no value of {model.free_parameter} in [{low:g}, {high:g}] balances cut and fill; "
+            f"the closest ({closest:g}) leaves {abs(f_closest):.3f} m3 "
+            f"{'missing' if f_closest > 0 else 'in excess'}",
+        )
+    (a, f_a, ends_a), (b, f_b, ends_b) = bracket
+    if f_a == 0.0 or f_b == 0.0:
+        return finish(a if f_a == 0.0 else b, "no value in the bounds meets the tolerance")
+    small_model, small_soil = narrowed(model, soil, (ends_a, ends_b))
+
+    def small(value: float) -> float:
+        nonlocal count
+        count += 1
+        z, in_design = small_model.surface_var(value, labels=False)
+        needed, available = soil_budget_m3(z, in_design, small_soil)
+        return needed - available
+
+    # stop once a step changes the imbalance by less than a tenth of the tolerance
+    xtol = 0.1 * ABS_TOL_M3 / max(abs(f_b - f_a) / (b - a), 1e-12)
+    for fn in (small, small, lambda v: full(v)[0]):
+        root = brentq(fn, a, b, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=200)
+        solution = finish(root, "no value in the bounds meets the tolerance")
+        if solution.balanced:
+            return solution
+        xtol *= 1e-3
+    return solution
+
+
+def _bracket(full, low: float, high: float, initial: float):
+    """Two values around a sign change of the imbalance, grown from the initial value; None if none."""
+    step = 0.1 * (high - low)
+    a = min(max(initial - step, low), high - step)
+    b = a + step
+    f_a, ends_a = full(a)
+    f_b, ends_b = full(b)
+    while np.sign(f_a) == np.sign(f_b) and f_a != 0.0:
+        rising = f_b > f_a
+        step *= 2.0
+        if (f_a > 0) == rising:  # the root lies below a
+            if a <= low:
+                return None
+            b, f_b, ends_b = a, f_a, ends_a
+            a = max(low, a - step)
+            f_a, ends_a = full(a)
+        else:  # above b
+            if b >= high:
+                return None
+            a, f_a, ends_a = b, f_b, ends_b
+            b = min(high, b + step)
+            f_b, ends_b = full(b)
+    return (a, f_a, ends_a), (b, f_b, ends_b)

@@ -63,10 +63,8 @@ def embankment_revision(
     spec_key: str | None = None,
 ) -> RevisionResult:
     """The balanced design of an embankment spec; spec_key (the spec's canonical JSON) enables caching."""
-    frame = original.frame
     _check_line_on_map(spec, original)
-    model = cached_section_model(spec, original, spec_key)
-    band_flat = model.flat
+    model, static_volumes = cached_section_model(spec, original, spec_key)
     soil = soil_state(original, current, model, spec.soil.swell_factor)
     free = spec.balance.free_parameter
     solution = solve_balance(
@@ -76,14 +74,10 @@ def embankment_revision(
         initial=spec.parameter(free).base,
         enabled=spec.balance.enabled,
     )
-    z_band, part_band = model.assemble(solution.z, solution.part)
-    z = np.array(original.z_m)
-    z.ravel()[band_flat] = z_band.astype(np.float32)
-    part = np.zeros(frame.shape, dtype=np.uint8)
-    part.ravel()[band_flat] = part_band
-    desired = original.with_z(z)
+    desired, part = _compose(original, model, solution)
+    cut, fill = _volumes_by_part(original, desired, model, solution.part)
     volumes = volumes_report(
-        original, current, desired, part, spec.soil.swell_factor, band_flat=band_flat
+        original, current, cut + static_volumes[0], fill + static_volumes[1], spec.soil.swell_factor
     )
     volumes.update(
         imbalance_m3=solution.imbalance_m3,
@@ -105,6 +99,28 @@ def embankment_revision(
         solution.balanced,
         solution.imbalance_m3,
         solution.message,
+    )
+
+
+def _compose(original: ElevationMap, model, solution) -> tuple[ElevationMap, np.ndarray]:
+    """The desired map and the part array: the band cells of the design over the terrain."""
+    z_band, part_band = model.assemble(solution.z, solution.part)
+    z = np.array(original.z_m)
+    z.ravel()[model.flat] = z_band.astype(np.float32)
+    part = np.zeros(original.frame.shape, dtype=np.uint8)
+    part.ravel()[model.flat] = part_band
+    return original.with_z(z), part
+
+
+def _volumes_by_part(original: ElevationMap, desired: ElevationMap, model, part_var):
+    """Cut and fill per part of the var cells, as stored in the desired map (float32)."""
+    flat_var = model.flat[model.var]
+    return cut_fill_by_label_m3(
+        original.z_m.ravel()[flat_var],
+        desired.z_m.ravel()[flat_var],
+        part_var,
+        cell_area_m2=original.frame.cell_area_m2,
+        n_labels=len(Part),
     )
 
 
@@ -131,7 +147,18 @@ def build_model(spec: EmbankmentSpec, original: ElevationMap):
     z0_line = reference_heights(original, spec.line_xy, smoothing_m=spec.terrain_smoothing_m)
     z0 = np.interp(s_m, z0_line[0], z0_line[1])
     t0 = original.z_m.ravel()[band_flat].astype(np.float64)
-    return build_section_model(spec, t0, band_flat, s_m, d_m, e_m, z0)
+    model = build_section_model(spec, t0, band_flat, s_m, d_m, e_m, z0)
+    static = np.ones(band_flat.size, dtype=bool)
+    static[model.var] = False
+    # cut and fill per part of the cells the free parameter never changes, as stored (float32)
+    static_volumes = cut_fill_by_label_m3(
+        original.z_m.ravel()[band_flat[static]],
+        model.static_z[static].astype(np.float32),
+        model.static_part[static],
+        cell_area_m2=frame.cell_area_m2,
+        n_labels=len(Part),
+    )
+    return model, static_volumes
 
 
 def cached_section_model(spec: EmbankmentSpec, original: ElevationMap, spec_key: str | None):
@@ -203,7 +230,7 @@ def reference_heights(original: ElevationMap, line_xy: np.ndarray, *, smoothing_
 def soil_state(original: ElevationMap, current: ElevationMap, model, swell: float) -> SoilState:
     """The soil of the current map: per var cell, and summed for the static band cells and the rest."""
     area = original.frame.cell_area_m2
-    t0_band = original.z_m.ravel()[model.flat].astype(np.float64)
+    t0_band = model.t0_band
     tc_band = current.z_m.ravel()[model.flat].astype(np.float64)
     tc_band = np.where(np.isnan(tc_band), t0_band, tc_band)
     loose_all = moved_so_far_m3(original, current)[1] / area
@@ -250,27 +277,21 @@ def moved_so_far_m3(original: ElevationMap, current: ElevationMap) -> tuple[floa
     return cut, fill
 
 
-def volumes_report(original, current, desired, part, swell: float, *, band_flat=None) -> dict:
-    """Cut/fill of the design against the original terrain, per part, and the soil moved so far.
+def volumes_report(original, current, cut_by_part, fill_by_part, swell: float) -> dict:
+    """The volumes of a design (cut and fill per Part label) and of the soil moved so far.
 
     unplaced_m3 = swell x cut so far - fill so far: dug and not on the map (in transit or lost).
-    band_flat, when given, holds every cell where desired may differ from original.
     """
-    area = original.frame.cell_area_m2
-    t0, zd, labels = original.z_m.ravel(), desired.z_m.ravel(), part.ravel()
-    if band_flat is not None:
-        t0, zd, labels = t0[band_flat], zd[band_flat], labels[band_flat]
-    cut, fill = cut_fill_by_label_m3(t0, zd, labels, cell_area_m2=area, n_labels=len(Part))
     cut_done, fill_done = moved_so_far_m3(original, current)
     parts = {
-        p.key: {"cut_m3": float(cut[p]), "fill_m3": float(fill[p])}
+        p.key: {"cut_m3": float(cut_by_part[p]), "fill_m3": float(fill_by_part[p])}
         for p in Part
         if p is not Part.OUTSIDE
     }
     return {
-        "cut_m3": float(cut.sum()),
-        "fill_m3": float(fill.sum()),
-        "net_m3": float(fill.sum() - cut.sum()),
+        "cut_m3": float(cut_by_part.sum()),
+        "fill_m3": float(fill_by_part.sum()),
+        "net_m3": float(fill_by_part.sum() - cut_by_part.sum()),
         "swell_factor": swell,
         "cut_so_far_m3": cut_done,
         "fill_so_far_m3": fill_done,

@@ -20,7 +20,7 @@ Cells outside the footprint keep the terrain bit for bit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -75,6 +75,11 @@ class EmbankmentCells:
             None if free == "crest.width_m" else p["crest.width_m"],
             None if free == "back_face.slope_deg" else _tan(p["back_face.slope_deg"]),
         )
+
+    def subset(self, keep: np.ndarray) -> EmbankmentCells:
+        """The same for the cells where keep is True."""
+        values = {k: (None if v is None else v[keep]) for k, v in vars(self).items()}
+        return EmbankmentCells(**values)
 
     def surface(self, *, height_m=None, width_m=None, tan_back=None, labels: bool = True):
         """(z, part or footprint mask): min of front face, crest and back face, then tie-in."""
@@ -162,6 +167,7 @@ class SectionModel:
     flat: np.ndarray
     static_z: np.ndarray
     static_part: np.ndarray
+    t0_band: np.ndarray  # original terrain of the band cells, float64
     var: np.ndarray
     cells: EmbankmentCells  # of the var cells, without the free parameter
     free_parameter: str
@@ -175,6 +181,15 @@ class SectionModel:
         if self.free_parameter == "crest.width_m":
             return self.cells.surface(width_m=value, labels=labels)
         return self.cells.surface(tan_back=_tan(value), labels=labels)
+
+    def subset(self, keep: np.ndarray) -> SectionModel:
+        """The model restricted to the var cells where keep is True (for the root finder only)."""
+        return replace(
+            self,
+            var=self.var[keep],
+            cells=self.cells.subset(keep),
+            var_modulation=self.var_modulation[keep],
+        )
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heights and parts of all band cells given those of the var cells."""
@@ -211,4 +226,6 @@ def build_section_model(
     var = np.flatnonzero((d_m >= 0) & (part_widest != Part.OUTSIDE) & ~fixed_face)
     q = {k: v[var] for k, v in params.items()}
     cells = EmbankmentCells.of(terrain_z[var], d_m[var], e_m[var], z0_m[var], q, free=free)
-    return SectionModel(band_flat, static_z, static_part, var, cells, free, modulation[var])
+    return SectionModel(
+        band_flat, static_z, static_part, terrain_z, var, cells, free, modulation[var]
+    )

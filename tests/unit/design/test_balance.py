@@ -73,3 +73,11 @@ def test_a_different_original_map_is_designed_afresh(site, spec_doc, first_revis
         < 1e-3
     )
     assert r.free_value == pytest.approx(first_revision.free_value, abs=1e-3)
+
+
+def test_reported_volumes_are_those_of_the_desired_map(site, first_revision):
+    from terrain.volumes import cut_fill_m3
+
+    cut, fill = cut_fill_m3(site, first_revision.desired)
+    assert first_revision.volumes["cut_m3"] == pytest.approx(cut, rel=1e-9)
+    assert first_revision.volumes["fill_m3"] == pytest.approx(fill, rel=1e-9)
