@@ -210,22 +210,21 @@ def build_section_model(
     params = {field: spec.parameter(field).at(s_m) for field in SECTION_FIELDS}
     base = spec.parameter(free).base
     modulation = params[free] - base
+    static_z, static_part = evaluate_section(terrain_z, d_m, e_m, z0_m, params)
+    right = np.flatnonzero(d_m >= 0)
+    q = {k: v[right] for k, v in params.items()}
+    cells = EmbankmentCells.of(terrain_z[right], d_m[right], e_m[right], z0_m[right], q, free=free)
+    model = SectionModel(
+        band_flat, static_z, static_part, terrain_z, right, cells, free, modulation[right]
+    )
+    # var: the embankment-side cells inside the largest footprint, but not on the front face
+    # below the lowest crest (those never change: the front face is only truncated)
     low, high = spec.balance.bounds
-    gentle = free == "back_face.slope_deg"  # a lower value means a larger embankment
+    gentle = free == "back_face.slope_deg"  # a lower slope means a larger embankment
     widest, narrowest = (
         (min(low, base), max(high, base)) if gentle else (max(high, base), min(low, base))
     )
-    static_z, static_part = evaluate_section(terrain_z, d_m, e_m, z0_m, params)
-    _, part_widest = evaluate_section(
-        terrain_z, d_m, e_m, z0_m, {**params, free: widest + modulation}
-    )
-    _, part_narrowest = evaluate_section(
-        terrain_z, d_m, e_m, z0_m, {**params, free: narrowest + modulation}
-    )
-    fixed_face = (part_narrowest == Part.FRONT_FACE) & (e_m == 0)
-    var = np.flatnonzero((d_m >= 0) & (part_widest != Part.OUTSIDE) & ~fixed_face)
-    q = {k: v[var] for k, v in params.items()}
-    cells = EmbankmentCells.of(terrain_z[var], d_m[var], e_m[var], z0_m[var], q, free=free)
-    return SectionModel(
-        band_flat, static_z, static_part, terrain_z, var, cells, free, modulation[var]
-    )
+    _, part_widest = model.surface_var(widest)
+    _, part_narrowest = model.surface_var(narrowest)
+    fixed_face = (part_narrowest == Part.FRONT_FACE) & (e_m[right] == 0)
+    return model.subset((part_widest != Part.OUTSIDE) & ~fixed_face)
