@@ -108,6 +108,8 @@ class RelayState:
             handler(client, msg, raw)
         except RelayRequestError as exc:
             self.status(client, "error", str(exc), msg.get("id"))
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:  # a field of a wrong type
+            self.status(client, "error", f"{op}: invalid field: {exc}", msg.get("id"))
 
     def status(self, client: Client, level: str, text: str, msg_id=None) -> None:
         LOGGER.info("client %d: %s: %s", client.number, level, text)

@@ -151,6 +151,8 @@ def _raw_status(url: str, frame: str) -> dict:
         ('{"op": "publish", "msg": {}}', "'topic'"),
         ('{"op": "advertise", "topic": "/t"}', "'type'"),
         ('{"op": "service_response", "id": "nobody", "values": {}}', "no call is waiting"),
+        ('{"op": "subscribe", "topic": "/t", "throttle_rate": "fast"}', "invalid field"),
+        ('{"op": "publish", "topic": "/t", "msg": [1]}', "'msg' must be an object"),
     ],
 )
 def test_bad_operations_get_a_status_error(relay, frame, fragment):
