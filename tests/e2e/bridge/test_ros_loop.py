@@ -1,9 +1,10 @@
 """The whole loop over ROS: service -> relay -> worker -> relay -> service, through a restart.
 
-The service creates its ServiceRosLink from ``rosbridge_url`` and stores every excavator map
-as a survey; the revisions reach the link through clients.revision_feed (the service does
-not call publish_revision itself yet). Midway the relay is killed; a survey posted while it
-is away makes a revision that must still reach the worker after the relay comes back.
+The service creates its ServiceRosLink from ``rosbridge_url``, hands it every new revision
+and stores every excavator map as a survey. (While a service build does not hand revisions
+to the link itself, ``ctx.on_revision`` unset, clients.revision_feed does it over REST + SSE.)
+Midway the relay is killed; a survey posted while it is away makes a revision that must still
+reach the worker after the relay comes back.
 """
 
 from __future__ import annotations
@@ -58,13 +59,16 @@ def test_the_ros_loop_builds_the_embankment_and_loses_no_revision_over_a_relay_r
         link = service.app.state.ctx.ros_link
         c = service.client()
         design_id = make_site(c, SITE)
-        feed = RevisionFeed(service.url, token=service.token, site=SITE, link=link)
         client = RosClient(relay.url, initial_delay_s=0.2, max_delay_s=1.0).start()
         worker = RosWorker(client, SimExcavator(seed=0), publish_hz=1.0).start()
-        for target in (feed.run, worker.run):
+        targets = [worker.run]
+        if getattr(service.app.state.ctx, "on_revision", None) is None:
+            feed = RevisionFeed(service.url, token=service.token, site=SITE, link=link)
+            targets.append(feed.run)
+        for target in targets:
             threads.append(threading.Thread(target=target, args=(stop,), daemon=True))
             threads[-1].start()
-        assert wait_until(lambda: worker.machine.revision == 1, deadline_s=30), feed.last_error
+        assert wait_until(lambda: worker.machine.revision == 1, deadline_s=30), link.status()
         # excavator maps come back over ROS as surveys and make new revisions
         assert wait_until(lambda: _latest(c, design_id) >= 3, deadline_s=60)
         assert c.get("/readyz").json()["checks"]["ros"]["connected"] is True
