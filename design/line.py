@@ -108,7 +108,7 @@ class StationField:
 def station_offset(
     frame: MapFrame, line_xy: np.ndarray, *, max_offset_m: float | None = None
 ) -> StationField:
-    """Station s, signed offset d and overshoot e of the cells within max_offset_m of the line's box.
+    """Station s, signed offset d and overshoot e of the cells near the line.
 
     The start segment of each cell comes from a Euclidean feature transform of the
     rasterised line; each cell then steps to a neighbouring segment while that one is
@@ -120,9 +120,10 @@ def station_offset(
     Parameters
     ----------
     frame : the grid.
-    line_xy : (N, 2) vertices in site coordinates, N >= 2.
-    max_offset_m : evaluate only the window of the line's bounding box grown by this much;
-        None evaluates the whole frame.
+    line_xy : (N, 2) vertices in site coordinates, N >= 2, at least one inside the frame.
+    max_offset_m : evaluate only the window of the line's bounding box grown by this much,
+        and in it only the cells within about max_offset_m of the line (the others get NaN);
+        None evaluates every cell of the frame.
 
     Returns
     -------
@@ -132,40 +133,74 @@ def station_offset(
     window = _window(frame, line_xy, max_offset_m)
     r0, r1, c0, c1 = window
     res = frame.resolution_m
-    a, b = line_xy[:-1], line_xy[1:]
-    seg = b - a
+    seg = np.diff(line_xy, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     cum = np.r_[0.0, np.cumsum(seg_len)]
-    nearest_seg = _nearest_segment_raster(frame, window, line_xy, seg_len)
-    x = frame.origin_x_m + (np.arange(c0, c1) + 0.5) * res
-    y = frame.origin_y_m + (np.arange(r0, r1) + 0.5) * res
-    px, py = x[None, :], y[:, None]
+    start_seg, raster_dist2 = _nearest_segment_raster(frame, window, line_xy, seg_len)
+    shape = start_seg.shape
+    active = None
+    if max_offset_m is not None:  # the raster is within res/sqrt(2) of the line
+        reach_cells = max_offset_m / res + 1.5
+        active = np.flatnonzero(raster_dist2.ravel() <= reach_cells * reach_cells)
+    cols, rows = np.meshgrid(np.arange(c0, c1), np.arange(r0, r1))
+    px = frame.origin_x_m + (cols.ravel() + 0.5) * res
+    py = frame.origin_y_m + (rows.ravel() + 0.5) * res
+    j = start_seg.ravel()
+    if active is not None:
+        px, py, j = px[active], py[active], j[active]
+    j, d2, along, lateral = _descend(line_xy, seg, seg_len, j, px, py)
+    length_j = seg_len[j]
+    before = (j == 0) & (along < 0)
+    after = (j == len(seg_len) - 1) & (along > length_j)
+    overshoot = before | after
+    s_m = cum[j] + np.minimum(np.maximum(along, 0.0), length_j)
+    e_m = np.where(before, -along, np.where(after, along - length_j, 0.0))
+    d_m = np.where(overshoot, lateral, np.copysign(np.sqrt(d2), lateral))
+    out = []
+    for values in (s_m, d_m, e_m):
+        if active is None:
+            out.append(values.reshape(shape))
+        else:
+            full = np.full(shape[0] * shape[1], np.nan)
+            full[active] = values
+            out.append(full.reshape(shape))
+    return StationField(window, *out, float(cum[-1]))
+
+
+def _descend(line_xy, seg, seg_len, j, px, py):
+    """Step each point's segment index to a neighbour while that one is strictly nearer.
+
+    Returns (j, squared distance, along, lateral) of each point to its final segment; along
+    is measured from the segment's start, lateral > 0 right of the line (embankment side).
+    """
     n_seg = len(seg_len)
     # per segment: start x, start y, unit direction x, y, length (one gather per candidate)
     table = [
         np.ascontiguousarray(c)
-        for c in (a[:, 0], a[:, 1], seg[:, 0] / seg_len, seg[:, 1] / seg_len, seg_len)
+        for c in (
+            line_xy[:-1, 0],
+            line_xy[:-1, 1],
+            seg[:, 0] / seg_len,
+            seg[:, 1] / seg_len,
+            seg_len,
+        )
     ]
-    pxf = np.broadcast_to(px, nearest_seg.shape).ravel()
-    pyf = np.broadcast_to(py, nearest_seg.shape).ravel()
 
     def measure(j, cx, cy):
         ax, ay, ux, uy, length = (c[j] for c in table)
         dx, dy = cx - ax, cy - ay
         along = dx * ux + dy * uy
-        lateral = dx * uy - dy * ux  # > 0 right of the line (embankment side)
+        lateral = dx * uy - dy * ux
         beyond = along - np.minimum(np.maximum(along, 0.0), length)
         return lateral * lateral + beyond * beyond, along, lateral
 
-    # descend from the raster's segment to a neighbour while it is strictly nearer;
-    # the raster start is close, so a few steps reach the nearest segment
-    j = nearest_seg.ravel().copy()
-    d2, along, lateral = measure(j, pxf, pyf)
+    j = j.copy()
+    d2, along, lateral = measure(j, px, py)
     ever_moved = np.zeros(j.size, dtype=bool)
-    cells = None  # all cells in the first pass
+    cells = None  # all points in the first pass
     for _ in range(4 * n_seg):
         jc = j if cells is None else j[cells]
-        cx, cy = (pxf, pyf) if cells is None else (pxf[cells], pyf[cells])
+        cx, cy = (px, py) if cells is None else (px[cells], py[cells])
         d2_c = d2 if cells is None else measure(jc, cx, cy)[0]
         step = np.zeros(jc.size, dtype=np.int64)
         for k in (-1, 1):
@@ -181,17 +216,8 @@ def station_offset(
         ever_moved[idx] = True
         cells = idx
     fix = np.flatnonzero(ever_moved)
-    d2[fix], along[fix], lateral[fix] = measure(j[fix], pxf[fix], pyf[fix])
-    shape = nearest_seg.shape
-    d2, j, along, lateral = (v.reshape(shape) for v in (d2, j, along, lateral))
-    length_j = seg_len[j]
-    before = (j == 0) & (along < 0)
-    after = (j == n_seg - 1) & (along > length_j)
-    overshoot = before | after
-    s_m = cum[j] + np.minimum(np.maximum(along, 0.0), length_j)
-    e_m = np.where(before, -along, np.where(after, along - length_j, 0.0))
-    d_m = np.where(overshoot, lateral, np.copysign(np.sqrt(d2), lateral))
-    return StationField(window, s_m, d_m, e_m, float(cum[-1]))
+    d2[fix], along[fix], lateral[fix] = measure(j[fix], px[fix], py[fix])
+    return j, d2, along, lateral
 
 
 def _window(
@@ -209,8 +235,8 @@ def _window(
     return r0, max(r1, r0 + 1), c0, max(c1, c0 + 1)
 
 
-def _nearest_segment_raster(frame, window, line_xy, seg_len) -> np.ndarray:
-    """Index of the segment whose rasterised sample is the nearest marked cell, per window cell."""
+def _nearest_segment_raster(frame, window, line_xy, seg_len):
+    """(segment index of the nearest marked cell, squared distance to it in cells) per window cell."""
     r0, r1, c0, c1 = window
     res = frame.resolution_m
     steps = np.maximum(1, np.ceil(seg_len / (0.5 * res)).astype(np.int64))
@@ -224,9 +250,12 @@ def _nearest_segment_raster(frame, window, line_xy, seg_len) -> np.ndarray:
     col = np.floor((sx - frame.origin_x_m) / res).astype(np.int64) - c0
     row = np.floor((sy - frame.origin_y_m) / res).astype(np.int64) - r0
     inside = (row >= 0) & (row < r1 - r0) & (col >= 0) & (col < c1 - c0)
+    if not inside.any():
+        raise ValueError("line_xy does not cross the frame")
     labels = np.full((r1 - r0, c1 - c0), -1, dtype=np.int64)
-    if not inside.any():  # line outside the window: nearest sample by brute force (tiny case)
-        labels[0, 0] = 0
     labels[row[inside], col[inside]] = seg_id[inside]
     idx = ndimage.distance_transform_edt(labels < 0, return_distances=False, return_indices=True)
-    return labels[idx[0], idx[1]]
+    rows = np.arange(r1 - r0)[:, None]
+    cols = np.arange(c1 - c0)[None, :]
+    dist2 = (idx[0] - rows) ** 2 + (idx[1] - cols) ** 2
+    return labels[idx[0], idx[1]], dist2

@@ -8,7 +8,6 @@ import pytest
 
 from design.exports import (
     compas_mesh_from_json,
-    compas_mesh_json,
     landxml_bytes,
     read_landxml,
     surface_vertices_faces,

@@ -57,10 +57,22 @@ def test_curved_line_matches_shapely_distance_and_projection_in_the_band():
 
 def test_window_limits_the_evaluated_cells():
     frame = MapFrame(0.0, 0.0, 0.1, 500, 500)
-    field = station_offset(frame, np.array([[10.0, 10.0], [20.0, 10.0]]), max_offset_m=2.0)
+    line = np.array([[10.0, 10.0], [20.0, 10.0]])
+    field = station_offset(frame, line, max_offset_m=2.0)
     assert field.window == (80, 120, 80, 220)
     assert field.s_m.shape == (40, 140)
     assert field.length_m == pytest.approx(10.0)
+    whole = station_offset(frame, line)
+    near = ~np.isnan(field.d_m)
+    distance = np.hypot(whole.d_m, whole.e_m)[field.slices]  # e > 0: d is lateral past the ends
+    assert np.all(distance[~near] > 2.0)  # NaN only beyond the offset
+    np.testing.assert_array_equal(field.d_m[near], whole.d_m[field.slices][near])
+    np.testing.assert_array_equal(field.s_m[near], whole.s_m[field.slices][near])
+
+
+def test_a_line_off_the_frame_is_refused():
+    with pytest.raises(ValueError, match="does not cross the frame"):
+        station_offset(MapFrame(0.0, 0.0, 1.0, 5, 5), np.array([[50.0, 50.0], [60.0, 50.0]]))
 
 
 def test_parse_line_accepts_lists_points_objects_and_compas_polylines():
