@@ -27,7 +27,11 @@ MAX_PAIRS_PER_CHUNK = 4_000_000
 
 
 def parse_plans(value, *, base_dir: str | Path | None = None) -> tuple[MeshPlan, ...]:
-    """Plans from [{"name", "path" | "vertices" + "faces", "up_axis"}]; raises SpecError naming the field."""
+    """Plans from [{"name", "path" | "vertices" + "faces", "up_axis", "design_line"}].
+
+    Raises SpecError naming the field. Without a design_line, a plan's line is the main axis
+    of its cells (plan_line_xy).
+    """
     if not isinstance(value, list) or not value:
         raise SpecError("plans", "must be a non-empty list of mesh plans")
     plans = []
@@ -57,8 +61,20 @@ def parse_plans(value, *, base_dir: str | Path | None = None) -> tuple[MeshPlan,
             raise SpecError(f"{field}.up_axis", f"must be 'z' or 'y', got {up!r}")
         vertices = _to_z_up(vertices) if up == "y" else vertices
         _check_mesh(vertices, faces, field)
-        plans.append(MeshPlan(str(item.get("name", f"plan-{i + 1}")), vertices, faces))
+        line = _plan_line(item.get("design_line"), f"{field}.design_line")
+        plans.append(MeshPlan(str(item.get("name", f"plan-{i + 1}")), vertices, faces, line))
     return tuple(plans)
+
+
+def _plan_line(value, field: str) -> np.ndarray | None:
+    if value is None:
+        return None
+    from design.line import parse_line
+
+    try:
+        return parse_line(value)
+    except SpecError as exc:
+        raise SpecError(field, str(exc).removeprefix(exc.field).strip()) from None
 
 
 def _to_z_up(vertices: np.ndarray) -> np.ndarray:
@@ -224,7 +240,10 @@ def _plan_result(
         ],
         "parts": {"front_face": {"cut_m3": cut, "fill_m3": fill}},
     }
-    line = plan_line_xy(original.frame, ~np.isnan(active_z))
+    given = spec.plans[active].line_xy
+    line = (
+        np.array(given) if given is not None else plan_line_xy(original.frame, ~np.isnan(active_z))
+    )
     return RevisionResult(
         desired, part, line, volumes, "plan", float(active), balanced, imbalance, message, active
     )

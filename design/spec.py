@@ -149,6 +149,7 @@ class MeshPlan:
     name: str
     vertices_m: np.ndarray  # (V, 3) x, y, z in site coordinates
     faces: np.ndarray  # (F, 3) int vertex indices
+    line_xy: np.ndarray | None = None  # the plan's design line (toe of its face), if given
 
 
 @dataclass(frozen=True)

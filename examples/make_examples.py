@@ -56,12 +56,22 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 
 
 def corner_spec_doc() -> dict:
+    x0, y0 = CORNER_XY
     return {
         "name": "two-faced corner",
         "kind": "mesh_plans",
         "plans": [
-            {"name": "face-1 (south)", "path": "corner-plan-1.obj"},
-            {"name": "face-2 (west)", "path": "corner-plan-2.obj"},
+            # design lines along the toes, the face on their right (design.line convention)
+            {
+                "name": "face-1 (south)",
+                "path": "corner-plan-1.obj",
+                "design_line": [[x0 + LEG_M, y0], [x0, y0]],
+            },
+            {
+                "name": "face-2 (west)",
+                "path": "corner-plan-2.obj",
+                "design_line": [[x0, y0], [x0, y0 + LEG_M]],
+            },
         ],
         "completion": {"mean_abs_error_m": 0.05},
         "soil": {"swell_factor": 1.05, "max_slope_deg": 40.0},

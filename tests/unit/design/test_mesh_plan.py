@@ -96,3 +96,14 @@ def test_bad_plans_are_refused_naming_the_field(tmp_path: Path):
     far = [[v[0] + 100, v[1], v[2]] for v in PYRAMID_V]
     with pytest.raises(SpecError, match="no plan covers"):
         compute_revision(_pyramid_doc([{"vertices": far, "faces": PYRAMID_F}]), base, base)
+
+
+def test_a_plan_may_name_its_design_line():
+    base = ElevationMap.filled(FRAME, 0.0)
+    plan = {"vertices": PYRAMID_V, "faces": PYRAMID_F, "design_line": [[2.0, -2.0], [-2.0, -2.0]]}
+    r = compute_revision(_pyramid_doc([plan]), base, base)
+    np.testing.assert_array_equal(r.design_line_xy, [[2.0, -2.0], [-2.0, -2.0]])
+    plan["design_line"] = [[0.0, 0.0], [0.1, 0.0]]
+    with pytest.raises(SpecError, match="too short") as info:
+        compute_revision(_pyramid_doc([plan]), base, base)
+    assert info.value.field == "plans[0].design_line"
