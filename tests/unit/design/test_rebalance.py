@@ -68,3 +68,20 @@ def test_current_equal_to_original_gives_the_first_design(site, first_revision):
     r = compute_revision(_doc(), site, site.with_z(site.z_m.copy()))
     assert r.desired.equals(first_revision.desired)
     assert r.free_value == first_revision.free_value
+
+
+def test_with_the_crest_width_free_the_whole_front_face_stays(site, build):
+    from design.synthetic import s_curve_spec_doc
+
+    _, current, _ = build
+    doc = s_curve_spec_doc()
+    doc["crest"]["height_m"]["value"] = 0.45
+    doc["balance"] = {"free_parameter": "crest.width_m", "bounds": [0.0, 6.0]}
+    first = compute_revision(doc, site, site)
+    again = compute_revision(doc, site, current)
+    assert first.balanced and again.balanced
+    assert again.free_value < first.free_value  # a narrower crest (dxC) absorbs the loss
+    for part in (Part.SWALE, Part.FRONT_FACE):
+        cells = first.part == part
+        assert np.array_equal(cells, again.part == part)
+        assert np.array_equal(first.desired.z_m[cells], again.desired.z_m[cells])
