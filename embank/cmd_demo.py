@@ -159,13 +159,13 @@ PROGRESS_TOPIC = "/excavator/progress"
 # one excavator map every 5 s: each becomes a survey and a re-balance ("design feedback per
 # dig cycle or rarer", Sect. 2.3); faster only makes the machine re-plan instead of dig
 PUBLISH_HZ = 0.2
-# the paper's S-curve (Sect. 4.1, FACTS.md): cut, fill, mean error overall and first part, hours
-PAPER = {"cut_m3": 30.60, "fill_m3": 32.20, "error_m": 0.056, "swale_error_m": 0.038, "hours": 6.0}
+# the paper's S-curve (Sect. 4.1, FACTS.md): cut, fill, mean error per cell overall, machine hours
+PAPER = {"cut_m3": 30.60, "fill_m3": 32.20, "error_m": 0.056, "hours": 6.0}
 
 
 @dataclass(frozen=True)
 class DemoOptions:
-    """What one demo run does; ``small`` is the coarse variant the tests run."""
+    """What one demo run does (``--small`` only picks a coarser resolution)."""
 
     out: Path
     resolution_m: float
@@ -216,6 +216,10 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    import httpx
+
+    from clients.design_client import DesignClientError
+
     options = options_from_args(args)
     logs = options.out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -226,8 +230,8 @@ def run_demo(args: argparse.Namespace) -> int:
     cleanups: list = []
     try:
         return _run(options, logs, children, cleanups)
-    except RuntimeError as exc:
-        print(f"embank demo: {exc}", file=sys.stderr)
+    except (RuntimeError, DesignClientError, httpx.HTTPError, OSError) as exc:
+        print(f"embank demo failed: {exc}", file=sys.stderr)
         return 1
     finally:
         for cleanup in reversed(cleanups):
