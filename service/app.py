@@ -19,6 +19,7 @@ from service.engine import load_engine
 from service.errors import PROBLEM_BASE, ServiceError, StartupError
 from service.events import EventHub
 from service.jobs import JobWorker
+from service.latest_cache import LatestCache
 from service.logs import RequestContextMiddleware, configure_logging
 from service.metrics import Metrics
 from service.settings import Settings
@@ -46,6 +47,11 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
             "the database holds no admin token: create one with `embank token create --role admin "
             "--site '*'` or start with --insecure-dev for a demo"
         )
+    if settings.rosbridge_url and not settings.rosbridge_site:
+        db.dispose()
+        raise StartupError(
+            "a rosbridge URL needs the site whose maps go over ROS (--ros-site / EMBANK_ROSBRIDGE_SITE)"
+        )
     hub = EventHub(db, poll_interval_s=settings.poll_interval_s)
     metrics = Metrics()
     ctx = Context(
@@ -58,6 +64,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         ),
         metrics=metrics,
     )
+    ctx.latest = LatestCache(hub)
     worker = JobWorker(
         db, ctx.engine, hub, metrics=metrics, idle_wait_s=min(1.0, settings.poll_interval_s * 5)
     )
@@ -68,6 +75,11 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         worker.start(settings.workers)
         if settings.rosbridge_url:
             ctx.ros_link = _start_ros_link(ctx)
+            from service.ros import revision_publisher
+
+            ctx.on_revision = worker.on_revision = revision_publisher(
+                ctx.ros_link, settings.rosbridge_site
+            )
         log.info("service started", extra={"path": settings.database_url.split("@")[-1]})
         try:
             yield

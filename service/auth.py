@@ -115,6 +115,19 @@ class TokenVerifier:
             raise Unauthorized("the token is unknown or revoked")
         return found
 
+    def cached(self, authorization: str | None) -> Principal | None:
+        """The principal when it is answered without the database (cache hit or dev mode), else None."""
+        if not authorization:
+            return DEV_PRINCIPAL if self._insecure_dev else None
+        scheme, _, secret = authorization.partition(" ")
+        if scheme.lower() != "bearer" or not secret.strip():
+            return None
+        with self._lock:
+            hit = self._cache.get(hash_token(secret.strip()))
+        if hit is not None and hit[1] is not None and time.monotonic() - hit[0] < self._cache_s:
+            return hit[1]
+        return None
+
     def _lookup(self, digest: str) -> Principal | None:
         now = time.monotonic()
         with self._lock:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fastapi import Depends, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.auth import Principal, TokenVerifier
@@ -24,9 +25,11 @@ class Context:
     verifier: TokenVerifier
     metrics: Metrics
     ros_link: Any = None
+    latest: Any = None  # service.latest_cache.LatestCache
+    on_revision: Any = None  # (site, number, result, current) after a revision is committed
 
 
-def get_context(request: Request) -> Context:
+async def get_context(request: Request) -> Context:
     return request.app.state.ctx
 
 
@@ -35,8 +38,13 @@ bearer = HTTPBearer(
 )
 
 
-def get_principal(
+async def get_principal(
     request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(bearer)
 ) -> Principal:
+    """The caller; a cache hit answers on the event loop, a miss reads the database in a thread."""
     ctx: Context = request.app.state.ctx
-    return ctx.verifier.principal(request.headers.get("authorization"))
+    authorization = request.headers.get("authorization")
+    cached = ctx.verifier.cached(authorization)
+    if cached is not None:
+        return cached
+    return await run_in_threadpool(ctx.verifier.principal, authorization)

@@ -87,6 +87,11 @@ class EventHub:
             with contextlib.suppress(RuntimeError):  # loop closed
                 loop.call_soon_threadsafe(event.set)
 
+    @property
+    def version(self) -> int:
+        """Grows at every poke: a value read from the database before a poke may be stale."""
+        return self._version
+
     def poke_jobs(self) -> None:
         self.job_wakeup.set()
 

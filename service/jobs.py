@@ -35,8 +35,16 @@ class JobWorker:
     """Runs pending jobs until stopped; ``run_once`` processes at most one."""
 
     def __init__(
-        self, db: Database, engine, hub: EventHub, *, metrics=None, idle_wait_s: float = 1.0
+        self,
+        db: Database,
+        engine,
+        hub: EventHub,
+        *,
+        metrics=None,
+        idle_wait_s: float = 1.0,
+        on_revision=None,
     ):
+        self.on_revision = on_revision  # after commit: (site name, number, result, current)
         self._db = db
         self._engine = engine
         self._hub = hub
@@ -79,19 +87,28 @@ class JobWorker:
                     return False
                 job_id = job.id
                 started = time.perf_counter()
-                self._process(session, job)
-            self._hub.poke()
-            if self._metrics is not None:
-                self._metrics.job_seconds.observe(time.perf_counter() - started)
-            return True
+                published = self._process(session, job)
         except Exception as exc:
             if job_id is None:
                 raise
             log.exception("job %s failed unexpectedly", job_id)
             self._record_failure(job_id, f"internal error: {exc}", retry=True)
             return True
+        self._after_commit(published, time.perf_counter() - started)
+        return True
 
-    def _process(self, session: Session, job: models.Job) -> None:
+    def _after_commit(self, published: tuple | None, seconds: float) -> None:
+        """Wake readers, hand the revision to the ROS link; the revision is already durable."""
+        self._hub.poke()
+        if self._metrics is not None:
+            self._metrics.job_seconds.observe(seconds)
+        if published is not None and self.on_revision is not None:
+            try:
+                self.on_revision(*published)
+            except Exception:  # a failing ROS hand-off must not touch the finished job
+                log.exception("on_revision callback failed")
+
+    def _process(self, session: Session, job: models.Job) -> tuple | None:
         design = session.execute(
             select(models.Design)
             .where(models.Design.id == job.design_id)
@@ -101,7 +118,7 @@ class JobWorker:
         job.attempts += 1
         if design.state != "active":
             _finish(job, "done", "skipped: the design is archived")
-            return
+            return None
         survey = session.get(models.Survey, job.survey_id)
         frame = store.site_frame(site)
         current = store.survey_map(survey, frame)
@@ -123,7 +140,7 @@ class JobWorker:
                 "job_failed",
                 {"site": site.name, "design_id": design.id, "job_id": job.id, "error": str(exc)},
             )
-            return
+            return None
         revision = store.add_revision(
             session,
             site,
@@ -140,6 +157,7 @@ class JobWorker:
             lag = (datetime.now(UTC) - _aware(job.created_at)).total_seconds()
             self._metrics.job_lag.observe(max(lag, 0.0))
         log.info("revision %s of design %s from survey %s", revision.number, design.id, survey.id)
+        return site.name, revision.number, result, current
 
     def _record_failure(self, job_id: int, message: str, *, retry: bool) -> None:
         with self._db.write() as session:

@@ -35,3 +35,23 @@ def survey_submitter(ctx, site_name: str | None):
         ctx.hub.poke()
 
     return submit
+
+
+def revision_publisher(link, site_name: str):
+    """on_revision callback: hands each new revision of site_name to the ROS link (non-blocking)."""
+
+    def publish(site: str, number: int, result, current) -> None:
+        if site != site_name:
+            return
+        try:
+            link.publish_revision(
+                result.desired,
+                result.design_line_xy,
+                revision=number,
+                part=result.part,
+                current=current,
+            )
+        except ValueError as exc:
+            log.warning("revision %s not published over ROS: %s", number, exc)
+
+    return publish

@@ -14,7 +14,7 @@ BACKLOG_LIMIT = 1000
 
 
 @router.get("/healthz", response_model=Health)
-def healthz() -> Health:
+async def healthz() -> Health:
     """The process is alive."""
     return Health(status="ok")
 

@@ -72,7 +72,7 @@ def _revisions_after(
     response_model=RevisionPublic,
     responses={304: {"description": "unchanged since the ETag in If-None-Match"}},
 )
-def latest_revision(
+async def latest_revision(
     site: str,
     design_id: DesignId,
     if_none_match: str | None = Header(default=None),
@@ -81,9 +81,26 @@ def latest_revision(
 ):
     """The newest revision; 304 when If-None-Match holds its ETag."""
     who.require("read", site)
+    number = ctx.latest.get(site, design_id)
+    if number is None:
+        version = ctx.hub.version
+        number = await run_in_threadpool(_last_number, ctx, site, design_id)
+        ctx.latest.put(site, design_id, number, read_at_version=version)
+    if number == 0:
+        raise NotFound(f"design {design_id} has no revision yet")
+    etag = etag_of(design_id, number)
+    if if_none_match and (
+        if_none_match.strip() == "*" or etag in [t.strip() for t in if_none_match.split(",")]
+    ):
+        return Response(status_code=304, headers={"ETag": etag})
+    public = await run_in_threadpool(_revision_summary, ctx, site, design_id, number)
+    return Response(public.model_dump_json(), media_type="application/json", headers={"ETag": etag})
+
+
+def _last_number(ctx: Context, site: str, design_id: int) -> int:
     with ctx.db.read() as session:
         row = session.execute(
-            select(models.Design.id, models.Design.last_number)
+            select(models.Design.last_number)
             .join(models.Site, models.Site.id == models.Design.site_id)
             .where(models.Design.id == design_id, models.Site.name == site)
         ).first()
@@ -91,20 +108,13 @@ def latest_revision(
             store.get_design(
                 session, store.get_site(session, site), design_id
             )  # raises the right 404
-        if row.last_number == 0:
-            raise NotFound(f"design {design_id} has no revision yet")
-        etag = etag_of(row.id, row.last_number)
-        if if_none_match and (
-            if_none_match.strip() == "*" or etag in [t.strip() for t in if_none_match.split(",")]
-        ):
-            return Response(status_code=304, headers={"ETag": etag})
-        revision = session.execute(
-            select(models.Revision).where(
-                models.Revision.design_id == row.id, models.Revision.number == row.last_number
-            )
-        ).scalar_one()
-        public = revision_public(revision)
-    return Response(public.model_dump_json(), media_type="application/json", headers={"ETag": etag})
+        return int(row.last_number)
+
+
+def _revision_summary(ctx: Context, site: str, design_id: int, number: int) -> RevisionPublic:
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        return revision_public(store.get_revision(session, design, number))
 
 
 @router.get("/revisions/{number}", response_model=RevisionPublic)

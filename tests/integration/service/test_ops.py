@@ -61,3 +61,24 @@ def test_request_id_is_echoed_and_logged_as_json(admin):
         "request_id": "req-42",
         "status": 200,
     }
+
+
+def test_readyz_reports_an_unreachable_ros_bridge(tmp_path):
+    import httpx
+    from conftest import free_socket, start_server
+
+    sock = free_socket()
+    port = sock.getsockname()[1]
+    sock.close()  # nothing listens here
+    server = start_server(
+        f"sqlite:///{tmp_path / 'ros.db'}",
+        rosbridge_url=f"ws://127.0.0.1:{port}",
+        rosbridge_site="s",
+    )
+    try:
+        r = httpx.get(server.url + "/readyz", timeout=10)
+        assert r.status_code == 503
+        ros = r.json()["checks"]["ros"]
+        assert ros["ok"] is False and ros["connected"] is False and ros["url"].endswith(str(port))
+    finally:
+        server.stop()
