@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from design.parts import Part
 from design.section import SectionModel
 
 REL_TOL = 1e-3
@@ -60,16 +59,15 @@ def cell_budget_m3(
 ):
     """(needed_m3, available_m3) of cells, as in the module docstring; NaN cells count zero."""
     known = ~np.isnan(design_z) & ~np.isnan(original_z)
-    dz = np.where(known, design_z, 0.0)
-    t0k = np.where(known, original_z, 0.0)
-    tck = np.where(known, current_z, 0.0)
-    needed = np.where(part != Part.OUTSIDE, np.maximum(dz - tck, 0.0), 0.0).sum()
-    loose = np.maximum(tck - np.maximum(dz, t0k), 0.0).sum()
-    bank = np.maximum(np.minimum(tck, t0k) - dz, 0.0).sum()
-    return float(needed) * cell_area_m2, (float(loose) + swell_factor * float(bank)) * cell_area_m2
+    t0 = np.where(known, original_z, 0.0)
+    tc = np.where(known, current_z, 0.0)
+    return _budget(
+        design_z, part, t0, tc, known, swell_factor=swell_factor, cell_area_m2=cell_area_m2
+    )
 
 
 def _budget(design_z, in_design, t0, tc, known, *, swell_factor, cell_area_m2):
+    """The budget of cells whose unknown heights are zeroed in t0 and tc (known marks the rest)."""
     dz = np.where(known, design_z, 0.0)  # unknown terrain: the cell counts zero
     needed = np.maximum(dz - tc, 0.0)
     needed = float(needed.sum() if in_design.all() else needed[in_design != 0].sum())

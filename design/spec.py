@@ -29,7 +29,6 @@ DEFAULT_BOUNDS = {
     "crest.width_m": (0.0, 10.0),
     "back_face.slope_deg": (5.0, 60.0),
 }
-MIN_LINE_LENGTH_M = 1.0
 
 
 @dataclass(frozen=True)
