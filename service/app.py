@@ -23,6 +23,7 @@ from service.latest_cache import LatestCache
 from service.logs import RequestContextMiddleware, configure_logging
 from service.metrics import Metrics
 from service.settings import Settings
+from service.storage.blobs import BlobCorrupted
 from service.storage.db import Database
 
 log = logging.getLogger("embank.service")
@@ -218,6 +219,17 @@ def _install_problem_handlers(app: FastAPI) -> None:
             title,
             detail,
             headers=getattr(exc, "headers", None),
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(BlobCorrupted)
+    async def _corrupted(request: Request, exc: BlobCorrupted):
+        log.error("stored data corrupted on %s: %s", request.url.path, exc)
+        return problem(
+            500,
+            "stored-data-corrupted",
+            "Stored data corrupted",
+            str(exc),
             instance=request.url.path,
         )
 
