@@ -145,6 +145,24 @@ def plan_driving_path(
     return DrivingPath(min(sides.values(), key=lambda v: v[0])[1])
 
 
+def face_line_xy(worked_xy_m: np.ndarray, downhill_xy: np.ndarray, *, extend_m: float = 1.0):
+    """A straight line across the worked cells, perpendicular to their mean downhill
+    direction (steep cells weigh most, cliffs steeper than 60 deg at a plan's edge not at
+    all), spanning them plus extend_m at each end."""
+    g = np.asarray(downhill_xy, dtype=np.float64)
+    w = np.hypot(g[:, 0], g[:, 1])
+    w = np.where(w <= math.tan(math.radians(60.0)), w, 0.0)[:, None]  # cliffs at plan edges
+    n = (g * w).sum(axis=0)
+    if np.hypot(*n) < 1e-12:
+        raise PathError("the worked cells are flat: no face direction for a driving line")
+    n /= np.hypot(*n)
+    t = np.array([-n[1], n[0]])
+    pts = np.asarray(worked_xy_m, dtype=np.float64)
+    centre = pts.mean(axis=0)
+    along = (pts - centre) @ t
+    return np.array([centre + (along.min() - extend_m) * t, centre + (along.max() + extend_m) * t])
+
+
 def _facing(path_xy, worked, downhill_xy) -> float:
     """How much the downhill directions of the worked cells point at the path."""
     line = LineString(path_xy)
@@ -156,7 +174,8 @@ def _facing(path_xy, worked, downhill_xy) -> float:
     to_path = near - worked
     to_path /= np.maximum(np.hypot(to_path[:, 0], to_path[:, 1]), 1e-9)[:, None]
     g = np.asarray(downhill_xy, dtype=np.float64)
-    weight = np.hypot(g[:, 0], g[:, 1])  # steep faces count most
+    weight = np.hypot(g[:, 0], g[:, 1])  # steep faces count most, cliffs not at all
+    weight = np.where(weight <= math.tan(math.radians(60.0)), weight, 0.0)
     return float((weight * (g * to_path).sum(axis=1)).sum())
 
 

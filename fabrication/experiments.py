@@ -7,6 +7,7 @@ returns an ExperimentResult that report.py and pictures.py turn into files.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fabrication.mission import Mission
+from fabrication.mission import Mission, MissionConfig
 from fabrication.policies import make_policy
 from fabrication.site import SimSite
 from terrain.elevation_map import ElevationMap
@@ -38,6 +39,7 @@ class ExperimentResult:
     mission: Mission
     original: ElevationMap
     start_ground: ElevationMap
+    eval_part: np.ndarray | None = None  # parts the report measures (default: the mission's)
     snapshots: list = field(default_factory=list)  # (cycle, z float32 array)
     revisions: list = field(default_factory=list)  # (cycle, message)
     wall_time_s: float = 0.0
@@ -52,10 +54,10 @@ def _policy_for(name: str, design_line_xy: np.ndarray, **options):
     return make_policy(name, **options)
 
 
-def _loop(result: ExperimentResult, on_cycle, hooks=()) -> None:
+def _loop(result: ExperimentResult, on_cycle, hooks=(), max_cycles: int | None = None) -> None:
     mission = result.mission
     result.snapshots.append((0, mission.site.z_m.astype(np.float32)))
-    while not mission.done:
+    while not mission.done and (max_cycles is None or mission.cycles < max_cycles):
         report = mission.step()
         for hook in hooks:
             hook(report)
@@ -63,6 +65,13 @@ def _loop(result: ExperimentResult, on_cycle, hooks=()) -> None:
             result.snapshots.append((mission.cycles, mission.site.z_m.astype(np.float32)))
         if on_cycle is not None:
             on_cycle(mission, report)
+
+
+def excess_m3(mission: Mission) -> float:
+    """Soil above the desired surface on the worked cells, as the machine's map shows it."""
+    err = mission.observed_map().z_m.astype(np.float64) - mission.desired.z_m
+    err = np.where(mission.dig_mask, np.nan_to_num(err), 0.0)
+    return float(np.clip(err, 0.0, None).sum() * mission.site.frame.cell_area_m2)
 
 
 def current_map(mission: Mission, original: ElevationMap) -> ElevationMap:
@@ -76,6 +85,7 @@ def s_curve(
     seed: int = 0,
     *,
     on_cycle: Callable | None = None,
+    max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
     **policy_options,
 ) -> ExperimentResult:
@@ -99,11 +109,13 @@ def s_curve(
     )
     result = ExperimentResult("s-curve", policy, seed, mission, original, original)
     result.revisions.append((0, revision.message))
-    planned_cut = float(revision.volumes["cut_m3"])
+    start_excess = excess_m3(mission)
     state = {"rebalanced": False}
 
     def rebalance(report) -> None:
-        if state["rebalanced"] or mission.volume_moved_m3 < rebalance_share * planned_cut:
+        # "Roughly after two-thirds of the fabrication" (Sect. 4.1): two thirds of the
+        # excess soil the machine saw at the start is gone from its map.
+        if state["rebalanced"] or excess_m3(mission) > (1 - rebalance_share) * start_excess:
             return
         state["rebalanced"] = True
         new = compute_revision(spec, original, current_map(mission, original))
@@ -112,6 +124,244 @@ def s_curve(
             (mission.cycles, f"{new.message}: crest.height_m = {new.free_value:.3f} m")
         )
 
-    _loop(result, on_cycle, hooks=(rebalance,))
+    _loop(result, on_cycle, hooks=(rebalance,), max_cycles=max_cycles)
     result.wall_time_s = time.perf_counter() - start
     return result
+
+
+def corner(
+    policy: str = "paper",
+    seed: int = 0,
+    *,
+    on_cycle: Callable | None = None,
+    max_cycles: int | None = None,
+    **policy_options,
+) -> ExperimentResult:
+    """Two-faced corner from two mesh plans in sequence, grading loose truck-dumped soil
+    (Sect. 4.2): the second plan becomes active once the first is complete."""
+    from design.revision import compute_revision
+
+    start = time.perf_counter()
+    doc = json.loads((EXAMPLES / "corner.json").read_text())
+    original = corner_site()
+    heights = _plans_heights(doc, original)
+    # The truck brings each plan's soil when the machine starts on that plan.
+    ground = truck_piles(original, heights[0], seed=seed)
+    revision = compute_revision(doc, original, ground, base_dir=EXAMPLES)
+    # All of the soil above the original ground is loose, dumped from a truck.
+    site = SimSite(ground, bank_top=original, survey_seed=seed)
+    config = MissionConfig(stroke_mode="grade", dump_parts=(2,))
+    desired, part, line = plan_design(original, heights, 0)
+    mission = Mission(
+        site, desired, part, line, _policy_for(policy, line, **policy_options), seed, config=config
+    )
+    result = ExperimentResult(
+        "corner",
+        policy,
+        seed,
+        mission,
+        original,
+        ground,
+        eval_part=np.where(part > 0, 2, 0).astype(np.uint8),
+    )
+    result.revisions.append((0, revision.message))
+    state = {"active": 0}
+
+    def next_plan(report) -> None:
+        # The machine switches to the next plan once it has finished the active one.
+        if not mission.done or state["active"] + 1 >= len(heights):
+            return
+        status = compute_revision(doc, original, current_map(mission, original), base_dir=EXAMPLES)
+        state["active"] += 1
+        k = state["active"]
+        piles = truck_piles(original, heights[k], seed=seed + 1000 * k).z_m - original.z_m
+        mission.site.deliver(piles.astype(np.float64))
+        desired, part, line = plan_design(original, heights, k)
+        mission.set_design(desired, part, line)
+        result.eval_part = np.where(part > 0, 2, 0).astype(np.uint8)
+        result.revisions.append(
+            (
+                mission.cycles,
+                f"plan {state['active'] + 1} of {len(heights)} "
+                f"active (design status: {status.message})",
+            )
+        )
+
+    _loop(result, on_cycle, hooks=(next_plan,), max_cycles=max_cycles)
+    result.wall_time_s = time.perf_counter() - start
+    return result
+
+
+def corner_site(*, resolution_m: float = 0.1, base_m: float = 449.8) -> ElevationMap:
+    """Flat ground around the corner plans of examples/ (toe lines y = 12 and x = 14)."""
+    from terrain.frame import MapFrame
+
+    frame = MapFrame(6.0, 4.0, resolution_m, 240, 240)
+    return ElevationMap(frame, np.full(frame.shape, base_m))
+
+
+def plan_design(original: ElevationMap, heights, active: int):
+    """(desired, part, line) with plans 0..active built and only the active one worked;
+    finished plans are labelled CREST so the machine neither digs nor dumps there."""
+    from design.parts import Part
+    from fabrication.driving_path import face_line_xy
+
+    z = original.z_m.astype(np.float64)
+    part = np.zeros(original.frame.shape, dtype=np.uint8)
+    for k, zk in enumerate(heights[: active + 1]):
+        covered = ~np.isnan(zk)
+        z = np.where(covered, zk, z)
+        part[covered] = Part.FRONT_FACE if k == active else Part.CREST
+    # A plan's design line (design.mesh_plan.plan_line_xy) is its main axis, which the
+    # mitre tilts; the machine drives along the toe: the line across the plan's face.
+    cells = ~np.isnan(heights[active])
+    x_m, y_m = original.frame.cell_centers()
+    gy, gx = np.gradient(z, original.frame.resolution_m)
+    line = face_line_xy(np.c_[x_m[cells], y_m[cells]], -np.c_[gx[cells], gy[cells]])
+    return original.with_z(z), part, line
+
+
+def _plans_heights(doc: dict, original: ElevationMap) -> list[np.ndarray]:
+    """Desired heights of each plan (NaN outside it), rasterised from the example's meshes.
+
+    When the two plans overlap (examples/corner-plan-2.obj of this tree lies inside plan 1:
+    both keep the same side of the mitre), the plans are rebuilt from the numbers the
+    example states (corner (14, 12), 10 m legs, profile u = 0, 1.2, 3.2, 4.8 m to
+    z = 0, 0.8, 0.8, 0 m over 449.8 m, mitre u = a) by ``corner_plans_heights``.
+    """
+    from design.mesh_plan import rasterize_mesh
+    from design.spec import parse_spec
+
+    spec = parse_spec(doc, base_dir=EXAMPLES)
+    heights = [rasterize_mesh(original.frame, p.vertices_m, p.faces) for p in spec.plans]
+    overlap = (~np.isnan(heights[0]) & ~np.isnan(heights[-1])).sum()
+    if len(heights) == 2 and overlap > 0.01 * (~np.isnan(heights[-1])).sum():
+        return corner_plans_heights(original)
+    return heights
+
+
+def corner_plans_heights(
+    original: ElevationMap, *, corner_xy=(14.0, 12.0), leg_m: float = 10.0, base_m: float = 449.8
+) -> list[np.ndarray]:
+    """Face 1 (toe along y = 12, facing south) and face 2 (toe along x = 14, facing west),
+    split along the mitre line through the corner (Sect. 4.2, Fig. 18)."""
+    x_m, y_m = original.frame.cell_centers()
+    ax, ay = x_m - corner_xy[0], y_m - corner_xy[1]
+    profile_u, profile_z = (0.0, 1.2, 3.2, 4.8), (0.0, 0.8, 0.8, 0.0)
+    one = (ax >= 0) & (ax <= leg_m) & (ay >= 0) & (ay <= profile_u[-1]) & (ay <= ax)
+    two = (ay >= 0) & (ay <= leg_m) & (ax >= 0) & (ax <= profile_u[-1]) & (ax < ay)
+    z1 = np.where(one, base_m + np.interp(ay, profile_u, profile_z), np.nan)
+    z2 = np.where(two, base_m + np.interp(ax, profile_u, profile_z), np.nan)
+    return [z1, z2]
+
+
+def truck_piles(
+    original: ElevationMap,
+    plan_z: np.ndarray,
+    *,
+    seed: int,
+    pile_m3: float = 4.0,
+    extra_share: float = 1.03,
+) -> ElevationMap:
+    """A plan's fill volume dumped by a truck as piles on the plan, relaxed (the soil of
+    Sect. 4.2 was "loose soil dumped from a truck")."""
+    from fabrication.relax import relax_block
+
+    frame = original.frame
+    rng = np.random.default_rng(seed)
+    dz = np.clip(np.nan_to_num(plan_z - original.z_m, nan=0.0), 0.0, None)
+    total = extra_share * float(dz.sum() * frame.cell_area_m2)
+    covered = np.flatnonzero(dz.ravel() > 0.9 * dz.max())
+    count = max(1, int(round(total / pile_m3)))
+    centres = rng.choice(covered, size=count, replace=False)
+    x_m, y_m = frame.cell_centers()
+    weight = np.zeros(frame.shape)
+    for idx in centres:
+        r, c = divmod(int(idx), frame.cols)
+        weight += np.maximum(1.2 - np.hypot(x_m - x_m[r, c], y_m - y_m[r, c]), 0.0)
+    z = original.z_m.astype(np.float64) + weight * (total / (weight.sum() * frame.cell_area_m2))
+    z = relax_block(z, resolution_m=frame.resolution_m, repose_deg=40.0, iterations=400)
+    return original.with_z(z)
+
+
+def repair(
+    policy: str = "paper",
+    seed: int = 0,
+    *,
+    on_cycle: Callable | None = None,
+    max_cycles: int | None = None,
+    **policy_options,
+) -> ExperimentResult:
+    """A finished s-curve embankment, partly torn down into the swale by an operator,
+    repaired by the machine (Sect. 4.2, the demonstration after the corner)."""
+    from design.revision import compute_revision
+    from design.synthetic import s_curve_spec_doc, sloping_site
+
+    start = time.perf_counter()
+    spec = s_curve_spec_doc()
+    original = sloping_site()
+    revision = compute_revision(spec, original, original)
+    ground = torn_down(original, revision.desired, revision.part, seed=seed)
+    site = SimSite(ground, bank_top=original, survey_seed=seed)
+    mission = Mission(
+        site,
+        revision.desired,
+        revision.part,
+        revision.design_line_xy,
+        _policy_for(policy, revision.design_line_xy, **policy_options),
+        seed,
+    )
+    result = ExperimentResult("repair", policy, seed, mission, original, ground)
+    result.revisions.append((0, revision.message))
+    _loop(result, on_cycle, max_cycles=max_cycles)
+    result.wall_time_s = time.perf_counter() - start
+    return result
+
+
+def torn_down(
+    original: ElevationMap,
+    desired: ElevationMap,
+    part: np.ndarray,
+    *,
+    seed: int,
+    station_from_m: float = 7.0,
+    station_to_m: float = 12.0,
+) -> ElevationMap:
+    """The finished embankment (desired + 1 cm of smooth noise) with one stretch pushed
+    down: its ridge lowered by up to 0.4 m and that soil spread into the swale in front."""
+    from scipy import ndimage
+
+    from design.parts import Part
+    from fabrication.relax import relax_block
+    from fabrication.scenarios import station_offset
+
+    frame = original.frame
+    rng = np.random.default_rng(seed)
+    noise = ndimage.gaussian_filter(rng.normal(size=frame.shape), 3.0)
+    z = desired.z_m.astype(np.float64) + 0.01 * noise / max(noise.std(), 1e-12)
+    line = np.asarray(_s_curve_line())
+    s_m, _, _ = station_offset(frame, line)
+    stretch = (s_m >= station_from_m) & (s_m <= station_to_m)
+    body = stretch & np.isin(part, (Part.FRONT_FACE, Part.CREST, Part.BACK_FACE))
+    lowered = np.where(body, np.maximum(original.z_m, z - 0.4), z)
+    volume = float((z - lowered).sum())
+    swale = stretch & (part == Part.SWALE)
+    z = lowered + np.where(swale, volume / max(swale.sum(), 1), 0.0)
+    z = relax_block(z, resolution_m=frame.resolution_m, repose_deg=40.0, iterations=200)
+    return original.with_z(z)
+
+
+def _s_curve_line():
+    from design.synthetic import s_curve_line
+
+    return s_curve_line()
+
+
+RUNNERS = {"s-curve": s_curve, "corner": corner, "repair": repair}
+
+
+def run_experiment(name: str, policy: str = "paper", seed: int = 0, **options) -> ExperimentResult:
+    """Run one experiment by name ('s-curve', 'corner' or 'repair')."""
+    if name not in RUNNERS:
+        raise ExperimentError(f"experiment must be one of {sorted(RUNNERS)}, got {name!r}")
+    return RUNNERS[name](policy, seed, **options)

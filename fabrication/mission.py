@@ -19,7 +19,13 @@ import numpy as np
 
 from design.parts import Part
 from fabrication.clock import MachineClock
-from fabrication.driving_path import distance_to_path_m, end_pose, plan_driving_path
+from fabrication.driving_path import (
+    PathError,
+    distance_to_path_m,
+    end_pose,
+    face_line_xy,
+    plan_driving_path,
+)
 from fabrication.machine import Pose2
 from fabrication.planners_excavation import PlanPoint
 from fabrication.policies import PlanContext
@@ -111,15 +117,20 @@ class Mission:
         foot = (part != Part.OUTSIDE) & desired.valid_mask
         foot_xy = np.column_stack([x_m[foot], y_m[foot]])
         gy, gx = np.gradient(desired.z_m.astype(np.float64), self.site.frame.resolution_m)
-        downhill = -np.column_stack([gx[self.worked_mask], gy[self.worked_mask]])
-        self.path = plan_driving_path(
-            self.design_line_xy,
-            worked_xy[::7],
-            self.site.spec,
+        downhill = np.nan_to_num(-np.column_stack([gx[self.worked_mask], gy[self.worked_mask]]))
+        options = dict(
             footprint_xy_m=foot_xy[::7],
-            downhill_xy=np.nan_to_num(downhill[::7]),
+            downhill_xy=downhill[::7],
             clearance_m=self.config.clearance_m,
         )
+        try:
+            self.path = plan_driving_path(
+                self.design_line_xy, worked_xy[::7], self.site.spec, **options
+            )
+        except PathError:
+            # A mesh plan's line is only its main axis: use the line along its faces.
+            line = face_line_xy(worked_xy, downhill)
+            self.path = plan_driving_path(line, worked_xy[::7], self.site.spec, **options)
         dist = distance_to_path_m(self.path.xy_m, x_m, y_m)
         self.dig_mask = self.worked_mask & (dist <= self.site.spec.reach_max_m)
         self.dump_mask = (
@@ -128,10 +139,13 @@ class Mission:
             & (dist <= self.site.spec.dump_reach_max_m)
         )
         self.cell_s_m = self._cell_arc_lengths(x_m, y_m, self.dig_mask | self.dump_mask)
-        # Strokes never touch cells outside the design (the path, the untouched site).
+        # Outside the design a stroke only picks up loose soil lying over 3 cm above the
+        # untouched site (spill); it never cuts the site itself or the driving path.
+        inside = self.dig_mask | self.dump_mask
         self._stroke_desired_m = np.where(
-            self.dig_mask | self.dump_mask, desired.z_m.astype(np.float64), np.nan
+            inside, desired.z_m.astype(np.float64), desired.z_m.astype(np.float64) + 0.03
         )
+        self._stroke_desired_m[(~inside) & (dist < self.config.clearance_m)] = np.nan
         dz = np.gradient(desired.z_m.astype(np.float64), self.site.frame.resolution_m)
         self._normal_factor = 1.0 / np.sqrt(
             1.0 + np.nan_to_num(dz[0]) ** 2 + np.nan_to_num(dz[1]) ** 2

@@ -31,6 +31,7 @@ class Ledger:
     spoil_bank_m3: float = 0.0  # dumped at the fallback spot
     removed_ground_m3: float = 0.0  # ground volume taken by strokes (as measured on the map)
     dumped_bank_m3: float = 0.0
+    delivered_m3: float = 0.0  # loose soil brought onto the site (truck)
     dumps: int = 0
     strokes: int = 0
     extra: dict = field(default_factory=dict)
@@ -124,6 +125,18 @@ class SimSite:
         self.ledger.dumped_bank_m3 += bank
         self.bucket_bank_m3 = 0.0
         return placed
+
+    def deliver(self, thickness_m: np.ndarray) -> float:
+        """Loose soil brought from outside (a truck): added on top, returned in m3."""
+        thickness_m = np.clip(np.asarray(thickness_m, dtype=np.float64), 0.0, None)
+        if thickness_m.shape != self.z_m.shape:
+            raise SiteError(f"thickness_m has shape {thickness_m.shape}, the site {self.z_m.shape}")
+        self.z_m = self.z_m + thickness_m
+        # The delivery is surveyed (Sect. 2.1): the machine's map knows the new piles.
+        self.observed_m = np.where(thickness_m > 0, self.observed_m + thickness_m, self.observed_m)
+        volume = float(thickness_m.sum() * self.frame.cell_area_m2)
+        self.ledger.delivered_m3 += volume
+        return volume
 
     def relax(self, x_m: float, y_m: float, radius_m: float) -> None:
         self.z_m = relax_around(

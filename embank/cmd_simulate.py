@@ -1,0 +1,147 @@
+"""`embank simulate`: the paper's experiments in the excavator simulator, and the policy
+comparison over seeds.
+
+    embank simulate s-curve|corner|repair [--policy paper|lookahead] [--seed N] -o OUTDIR
+    embank simulate compare [--experiment s-curve] [--seeds 5] [-o OUTDIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+EXPERIMENTS = ("s-curve", "corner", "repair")
+POLICIES = ("paper", "lookahead")
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="run an experiment in the excavator simulator",
+        description=__doc__.splitlines()[0],
+    )
+    parser.add_argument(
+        "experiment",
+        choices=(*EXPERIMENTS, "compare"),
+        help="the experiment, or 'compare' for the policy table over seeds",
+    )
+    parser.add_argument("--policy", default="paper", help="planning policy: paper or lookahead")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the run")
+    parser.add_argument("-o", "--out", help="output folder (report.json and PNGs)")
+    parser.add_argument("--max-cycles", type=int, default=None, help="stop after this many cycles")
+    parser.add_argument("--seeds", type=int, default=5, help="compare: seeds 0..N-1")
+    parser.add_argument(
+        "--compare-experiment",
+        "--experiment-name",
+        dest="compare_experiment",
+        default="s-curve",
+        choices=EXPERIMENTS,
+        help="compare: which experiment",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def _check(args) -> None:
+    from embank.cli import UsageError
+
+    if args.policy not in POLICIES:
+        raise UsageError(f"--policy must be one of {', '.join(POLICIES)}, got {args.policy!r}")
+    if args.max_cycles is not None and args.max_cycles < 1:
+        raise UsageError(f"--max-cycles must be >= 1, got {args.max_cycles}")
+    if args.experiment == "compare":
+        if args.seeds < 1:
+            raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
+    elif not args.out:
+        raise UsageError("-o OUTDIR is required: the folder for report.json and the PNGs")
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    if args.experiment == "compare":
+        return _compare(args)
+    return _single(args)
+
+
+def _progress_bar(disabled: bool, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(desc=desc, unit="cycle", disable=disabled, dynamic_ncols=True)
+
+
+def _on_cycle(bar):
+    def update(mission, report) -> None:
+        bar.update(1)
+        bar.set_postfix(
+            moved_m3=f"{mission.volume_moved_m3:.1f}",
+            error_m=f"{report.mean_error_m:.3f}",
+            refresh=False,
+        )
+
+    return update
+
+
+def _single(args) -> int:
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from fabrication.experiments import run_experiment
+    from fabrication.pictures import write_pictures
+    from fabrication.report import build_report, write_json_atomic
+
+    out = Path(args.out)
+    with _progress_bar(args.no_progress, f"{args.experiment} ({args.policy})") as bar:
+        result = run_experiment(
+            args.experiment,
+            args.policy,
+            args.seed,
+            on_cycle=_on_cycle(bar),
+            max_cycles=args.max_cycles,
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
+    try:
+        report = build_report(result)
+        write_json_atomic(report, staging / "report.json")
+        write_pictures(result, staging)
+        out.mkdir(parents=True, exist_ok=True)
+        for item in staging.iterdir():
+            os.replace(item, out / item.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    hours = report["machine_hours"]["total"]
+    print(
+        f"{args.experiment} ({args.policy}, seed {args.seed}): mean error "
+        f"{report['mean_error_m']:.4f} m, p95 {report['p95_abs_error_m']:.3f} m, "
+        f"{report['cycles']} cycles, {hours:.2f} machine hours, cut {report['cut_m3']:.1f} m3, "
+        f"fill {report['fill_m3']:.1f} m3, lost {report['lost_m3']:.2f} m3 -> {out}"
+    )
+    return 0
+
+
+def _compare(args) -> int:
+    from pathlib import Path
+
+    from fabrication.compare import compare_policies, table_markdown
+    from fabrication.report import write_json_atomic
+
+    rows = compare_policies(
+        args.compare_experiment,
+        POLICIES,
+        range(args.seeds),
+        progress=not args.no_progress,
+        max_cycles=args.max_cycles,
+    )
+    command = (
+        f"embank simulate compare --compare-experiment {args.compare_experiment} "
+        f"--seeds {args.seeds}"
+    )
+    text = table_markdown(rows, experiment=args.compare_experiment, command=command)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic({"command": command, "runs": rows}, out / "compare.json")
+        (out / "compare.md").write_text(text + "\n")
+    return 0
