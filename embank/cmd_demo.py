@@ -173,6 +173,7 @@ class DemoOptions:
     seed: int
     timeout_s: float
     publish_hz: float
+    keep: bool = False
 
 
 def register(subparsers) -> None:
@@ -195,6 +196,11 @@ def register(subparsers) -> None:
     demo.add_argument(
         "--timeout", type=float, default=270.0, help="give up the loop after this many s"
     )
+    demo.add_argument(
+        "--keep",
+        action="store_true",
+        help="keep the service and its web page up afterwards, until Ctrl-C",
+    )
     demo.set_defaults(func=run_demo)
 
 
@@ -212,7 +218,9 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
         )
     if not args.timeout > 0:
         raise UsageError(f"--timeout must be > 0 s, got {args.timeout}")
-    return DemoOptions(Path(args.out), resolution_m, points, args.seed, args.timeout, PUBLISH_HZ)
+    return DemoOptions(
+        Path(args.out), resolution_m, points, args.seed, args.timeout, PUBLISH_HZ, keep=args.keep
+    )
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -292,6 +300,11 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
     _print_metrics(client, design.id, first, watcher.latest, time.monotonic() - started)
     for path in (*survey_paths, *pictures):
         print(f"picture  {path}" if path.suffix == ".png" else f"file     {path}")
+    if options.keep:
+        _say(f"the service stays up: {url}/?site={SITE}  (Ctrl-C to stop)")
+        with contextlib.suppress(KeyboardInterrupt):
+            while all(child.proc.poll() is None for child in children):
+                time.sleep(0.5)
     return 0 if built else 1
 
 
