@@ -121,14 +121,13 @@ class JobWorker:
             return None
         survey = session.get(models.Survey, job.survey_id)
         frame = store.site_frame(site)
-        current = store.survey_map(survey, frame)
+        current = store.survey_map(survey, frame, self._db.survey_maps)
         if design.original_survey_id is None:
             design.original_survey_id = survey.id
             original = current
         else:
-            original = store.survey_map(
-                session.get(models.Survey, design.original_survey_id), frame
-            )
+            original_row = session.get(models.Survey, design.original_survey_id)
+            original = store.survey_map(original_row, frame, self._db.survey_maps)
         try:
             result = self._engine.compute(design.spec, original, current)
         except ValueError as exc:

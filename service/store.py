@@ -18,6 +18,7 @@ from service.events import JOBS_CHANNEL, add_event, lock_site, notify
 from service.progress import progress_of
 from service.storage import models
 from service.storage.blobs import pack_array, unpack_array
+from service.storage.map_cache import MapCache
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
@@ -77,8 +78,18 @@ def latest_survey(session: Session, site_id: int) -> models.Survey | None:
     return session.execute(stmt.limit(1)).scalar_one_or_none()
 
 
-def survey_map(survey: models.Survey, frame: MapFrame) -> ElevationMap:
-    return ElevationMap(frame, unpack_array(survey.z_zlib, survey.z_sha256, "<f4", frame.shape))
+def survey_map(
+    survey: models.Survey, frame: MapFrame, cache: MapCache | None = None
+) -> ElevationMap:
+    """The survey's map; from the cache of committed maps when given, else the checked blob."""
+    if cache is not None and (hit := cache.get(survey.id)) is not None and hit.frame == frame:
+        return hit
+    elevation = ElevationMap(
+        frame, unpack_array(survey.z_zlib, survey.z_sha256, "<f4", frame.shape)
+    )
+    if cache is not None:
+        cache.put(survey.id, elevation)
+    return elevation
 
 
 def desired_map(revision: models.Revision, frame: MapFrame) -> ElevationMap:

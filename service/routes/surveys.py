@@ -131,7 +131,9 @@ def _accept(
                     )
                 )
                 session.flush()
-            return survey_public(survey, site, jobs), False
+            public = survey_public(survey, site, jobs)
+        ctx.db.survey_maps.put(survey.id, decoded.elevation)  # committed: safe to remember
+        return public, False
     except IntegrityError:
         if key is None:
             raise

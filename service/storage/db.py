@@ -14,6 +14,8 @@ from pathlib import Path
 from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from service.storage.map_cache import MapCache
+
 SQLITE_BUSY_TIMEOUT_MS = 30_000
 MIGRATION_LOCK_ID = 0x656D62616E6B  # "embank": serialises migrations of several processes
 
@@ -33,6 +35,7 @@ class Database:
                 url, pool_size=pool_size, max_overflow=20, pool_pre_ping=True
             )
             self.read_engine = self.write_engine
+        self.survey_maps = MapCache()
         self._write = sessionmaker(self.write_engine, expire_on_commit=False)
         self._read = sessionmaker(self.read_engine, expire_on_commit=False)
 
