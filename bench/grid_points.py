@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -215,7 +216,12 @@ def main() -> int:
         print(
             "ratio = baseline seconds / case seconds; baseline = scipy binned_statistic_2d mean at 0.1 m"
         )
+        load_before = os.getloadavg()[0]
         results = {case: _spawn(case, args, laz) for case in CASES}
+        print(
+            f"load average (1 min) on this shared machine: {load_before:.1f} before, "
+            f"{os.getloadavg()[0]:.1f} after the cases (2 cores)"
+        )
         baseline_s = results[("memory", "scipy-binned-mean", 0.1)]["seconds"]
         print(
             f"{'source':6s} {'stat':18s} {'res':>7s}  {'time':>9s}  {'rate':>13s}  {'peak RSS':>10s}  ratio"
