@@ -81,6 +81,17 @@ def test_page_shows_a_new_revision_live_after_a_survey_upload(open_service, brow
         browser,
         "return document.getElementById('progress-revision').textContent.includes('revision 2');",
     )
+    # a click on the northern quarter of a map moves the section there (row 0 is south)
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    canvas = browser.find_element("id", "current-map")
+    ActionChains(browser).move_to_element_with_offset(
+        canvas, 0, -canvas.size["height"] // 4
+    ).click().perform()
+    rows = z.shape[0]
+    label = browser.find_element("id", "section-label").text
+    row = int(label.split(",")[0].removeprefix("row "))
+    assert abs(row - round(0.75 * rows)) <= 2, label
     events = browser.find_element("id", "events").text
     assert "revision" in events and "survey" in events
     shot = tmp_path / "site-page.png"
@@ -108,3 +119,17 @@ def test_page_without_a_token_asks_for_one(secured_service, browser):
     browser.get(f"{url}/")
     message = wait_for(browser, "#message:not([hidden])")
     assert "token" in message.text
+
+
+def test_page_of_a_site_without_designs_says_so(open_service, browser):
+    from terrain.frame import MapFrame
+
+    with DesignClient(open_service) as client:
+        name = f"empty-{uuid.uuid4().hex[:6]}"
+        client.create_site(name, MapFrame(0.0, 0.0, 1.0, 3, 4))
+    browser.get(f"{open_service}/?site={name}")
+    wait_until(
+        browser, "return document.getElementById('progress-text').textContent === 'no design yet';"
+    )
+    assert browser.find_element("id", "site-select").get_attribute("value") == name
+    assert browser.find_element("id", "message").get_attribute("hidden") is not None
