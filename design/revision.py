@@ -109,7 +109,8 @@ def _compose(original: ElevationMap, model, solution) -> tuple[ElevationMap, np.
     z.ravel()[model.flat] = z_band.astype(np.float32)
     part = np.zeros(original.frame.shape, dtype=np.uint8)
     part.ravel()[model.flat] = part_band
-    return original.with_z(z), part
+    z.flags.writeable = False  # handed over: ElevationMap keeps it without a copy
+    return ElevationMap(original.frame, z), part
 
 
 def _volumes_by_part(original: ElevationMap, desired: ElevationMap, model, part_var):
@@ -162,13 +163,22 @@ def build_model(spec: EmbankmentSpec, original: ElevationMap):
 
 
 def cached_section_model(spec: EmbankmentSpec, original: ElevationMap, spec_key: str | None):
-    """build_model, memoised on (spec, original map) so later surveys of one design reuse it."""
+    """build_model, memoised on (spec, original map) so later surveys of one design reuse it.
+
+    The key holds a sample of the heights; a hit is confirmed bit for bit against the
+    original map kept in the cache (cheaper than hashing every height).
+    """
     if spec_key is None:
         return build_model(spec, original)
-    digest = hashlib.blake2b(original.z_m.tobytes(), digest_size=16).hexdigest()
-    return _memo(
-        _MODEL_CACHE, (spec_key, original.frame, digest), lambda: build_model(spec, original)
-    )
+    bits = original.z_m.ravel().view(np.uint32)
+    sample = bits[:: max(1, bits.size // 4096)].tobytes()
+    key = (spec_key, original.frame, hashlib.blake2b(sample, digest_size=16).hexdigest())
+    entry = _memo(_MODEL_CACHE, key, lambda: (original, *build_model(spec, original)))
+    if entry[0] is not original and not np.array_equal(entry[0].z_m.ravel().view(np.uint32), bits):
+        entry = (original, *build_model(spec, original))
+        with _LOCK:
+            _MODEL_CACHE[key] = entry
+    return entry[1], entry[2]
 
 
 def _memo(cache: OrderedDict, key, make):

@@ -81,3 +81,15 @@ def test_reported_volumes_are_those_of_the_desired_map(site, first_revision):
     cut, fill = cut_fill_m3(site, first_revision.desired)
     assert first_revision.volumes["cut_m3"] == pytest.approx(cut, rel=1e-9)
     assert first_revision.volumes["fill_m3"] == pytest.approx(fill, rel=1e-9)
+
+
+def test_one_changed_height_off_the_cache_sample_is_noticed(site, spec_doc, first_revision):
+    z = site.z_m.copy()
+    stride = max(1, z.size // 4096)
+    line = first_revision.design_line_xy
+    row, col = site.frame.index_of(*line[len(line) // 2])
+    flat = int(row) * site.frame.cols + int(col)
+    flat += 1 if flat % stride == 0 else 0  # a cell the cache key does not sample
+    z.ravel()[flat] += 2.0
+    r = compute_revision(spec_doc, site.with_z(z), site.with_z(z))
+    assert not r.desired.equals(first_revision.desired)
