@@ -274,7 +274,6 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
     _say(f"service  {url}  (pid {service.proc.pid}; the web page: {url}/?site={SITE})")
     client = DesignClient(url)
     cleanups.append(client.close)
-    token = client.create_token("admin", ["*"], label="demo")
     survey_paths = _survey(client, options)
     design = client.create_design(SITE, EXAMPLE_SPEC, name="s-curve")
     first = client.latest_revision(SITE, design.id)
@@ -282,7 +281,7 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
         f"design   {design.id}: revision 1 balanced with {first.free_parameter} = {first.free_value:.3f}"
     )
     watcher = _watch_progress(rosbridge, cleanups)
-    _ensure_revisions_reach_ros(client, url, token, rosbridge, design.id, cleanups)
+    _wait_published(client)
     worker_argv = embank_argv(
         "worker",
         "--rosbridge",
@@ -358,31 +357,16 @@ def _watch_progress(rosbridge: str, cleanups: list) -> ProgressWatch:
     return watch
 
 
-def _ensure_revisions_reach_ros(
-    client, url: str, token: str, rosbridge: str, design_id: int, cleanups: list
-) -> None:
-    """If the service does not publish revisions over its ROS link itself, feed them from here."""
-    import threading
-
-    deadline = time.monotonic() + 3.0
+def _wait_published(client, *, timeout_s: float = 30.0) -> None:
+    """Wait until the service's ROS link has published a revision (it does after each commit)."""
+    deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if _ros_status(client).get("published", 0) > 0:
             return
         time.sleep(0.2)
-    from bridge.service_link import ServiceRosLink
-    from clients.revision_feed import RevisionFeed
-
-    link = ServiceRosLink(
-        rosbridge, site=SITE, submit_survey=lambda _map: None
-    )  # the service takes maps in
-    link.start()
-    cleanups.append(link.stop)
-    stop_feed = threading.Event()
-    feed = RevisionFeed(url, token=token, site=SITE, link=link, design_id=design_id)
-    thread = threading.Thread(target=feed.run, args=(stop_feed,), name="revision-feed", daemon=True)
-    thread.start()
-    cleanups.append(lambda: (stop_feed.set(), thread.join(10)))
-    _say("ros      revisions go out through a feed beside the service (REST + SSE -> ROS)")
+    raise RuntimeError(
+        f"the service published no revision over ROS within {timeout_s:.0f} s: {_ros_status(client)}"
+    )
 
 
 def _ros_status(client) -> dict:
