@@ -41,6 +41,7 @@ class DesignPackageEngine:
     def parse(self, spec_doc: dict) -> dict:
         from design.spec import parse_spec
 
+        _refuse_server_paths(spec_doc)
         parse_spec(spec_doc)
         return spec_summary(spec_doc)
 
@@ -77,6 +78,17 @@ class DesignPackageEngine:
                 current=current,
             )
         raise ValueError(f"picture kind must be cutfill, error or section, got {kind!r}")
+
+
+def _refuse_server_paths(spec_doc: dict) -> None:
+    """Mesh plans come inline over the API: a "path" would read a file of the server."""
+    plans = spec_doc.get("plans") if isinstance(spec_doc, dict) else None
+    for i, plan in enumerate(plans if isinstance(plans, list) else []):
+        if isinstance(plan, dict) and "path" in plan:
+            raise ValueError(
+                f"plans[{i}].path: the service reads no files of its own; send the mesh inline "
+                "as vertices [[x, y, z], ...] and faces [[i, j, k], ...]"
+            )
 
 
 def _mid_station_m(line_xy) -> float:

@@ -146,3 +146,40 @@ def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
             np.testing.assert_array_equal(z, desired_npy)
     finally:
         restarted.stop()
+
+
+def test_mesh_plans_come_inline_and_server_paths_are_refused(tmp_path):
+    server = start_server(
+        f"sqlite:///{tmp_path / 'mesh.db'}", design_engine="service.engine:DesignPackageEngine"
+    )
+    frame = {"origin_x_m": 0.0, "origin_y_m": 0.0, "resolution_m": 0.5, "rows": 20, "cols": 20}
+    try:
+        with _client(server) as c:
+            c.post("/v1/sites", json={"name": "plans", "frame": frame}).raise_for_status()
+            flat = np.full((20, 20), 100.0, np.float32)
+            c.post(
+                "/v1/sites/plans/surveys", content=_npy(flat), params={"format": "npy"}
+            ).raise_for_status()
+            by_path = {"kind": "mesh_plans", "plans": [{"name": "p", "path": "/etc/passwd"}]}
+            r = c.post("/v1/sites/plans/designs", json={"name": "x", "spec": by_path})
+            assert r.status_code == 422 and "plans[0].path" in r.json()["detail"]
+            # A 1 m high square mound, inline: 4 corner vertices at 101 m and 2 faces.
+            square = {
+                "name": "mound",
+                "vertices": [[2, 2, 101], [8, 2, 101], [8, 8, 101], [2, 8, 101]],
+                "faces": [[0, 1, 2], [0, 2, 3]],
+            }
+            inline = {"kind": "mesh_plans", "plans": [square]}
+            r = c.post("/v1/sites/plans/designs", json={"name": "x", "spec": inline})
+            # 6 m x 6 m x 1 m of fill with nothing to cut: it cannot balance, and says by how much.
+            assert r.status_code == 422, r.text
+            assert "cannot balance" in r.json()["detail"] and "+36.000 m3" in r.json()["detail"]
+            assert c.get("/v1/sites/plans/designs").json() == []
+    finally:
+        server.stop()
+
+
+def _npy(z: np.ndarray) -> bytes:
+    out = io.BytesIO()
+    np.save(out, z)
+    return out.getvalue()
