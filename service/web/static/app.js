@@ -81,6 +81,7 @@ async function selectDesign(id) {
   state.design = Number(id); state.revisions = [];
   rememberInUrl();
   $("timeline").tBodies[0].innerHTML = "";
+  $("volumes").innerHTML = "";
   await loadDesigns();
   await refreshDesign();
 }
@@ -103,6 +104,7 @@ async function refreshDesign() {
   const after = state.revisions.length ? state.revisions[state.revisions.length - 1].number : 0;
   const fresh = await api(`${designPath()}/revisions?after=${after}`);
   for (const r of fresh) addRevision(r, after > 0);
+  Maps.timeline($("volumes"), state.revisions);
   const latest = state.revisions[state.revisions.length - 1];
   if (!latest) { $("progress-text").textContent = "no revision yet"; return; }
   $("maps-revision").textContent = `revision ${latest.number}`;

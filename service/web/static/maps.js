@@ -122,5 +122,36 @@ const Maps = (() => {
     for (const [name, values] of series) add("path", { class: name, d: path(xs, values, sx, sy) });
   }
 
-  return { decode, range, draw, legend, rowAt, section };
+  // cut and fill [m3] of each revision (x = revision number), as two SVG polylines
+  function timeline(svg, revisions) {
+    const W = 800, H = 140, L = 50, B = 22, T = 10, R = 10;
+    svg.innerHTML = "";
+    if (!revisions.length) return;
+    const ns = "http://www.w3.org/2000/svg";
+    const add = (tag, attrs, text) => {
+      const e = document.createElementNS(ns, tag);
+      for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+      if (text !== undefined) e.textContent = text;
+      svg.appendChild(e);
+    };
+    const nums = revisions.map((r) => r.number);
+    const series = [["cut", revisions.map((r) => r.volumes.cut_m3)], ["fill", revisions.map((r) => r.volumes.fill_m3)]];
+    const all = series.flatMap(([, v]) => v).filter((v) => typeof v === "number");
+    if (!all.length) return;
+    const lo = Math.min(0, ...all), hi = Math.max(...all) * 1.05 || 1;
+    const n0 = nums[0], n1 = nums[nums.length - 1];
+    const sx = (n) => L + (n1 > n0 ? (n - n0) / (n1 - n0) : 0.5) * (W - L - R);
+    const sy = (v) => T + (1 - (v - lo) / (hi - lo)) * (H - T - B);
+    add("line", { class: "axis", x1: L, y1: H - B, x2: W - R, y2: H - B });
+    add("text", { x: 2, y: T + 10 }, `${hi.toFixed(1)} m\u00b3`);
+    add("text", { x: 2, y: H - B }, `${lo.toFixed(1)} m\u00b3`);
+    add("text", { x: L, y: H - 5 }, `revision ${n0}`);
+    add("text", { x: W - R - 80, y: H - 5 }, `revision ${n1}`);
+    for (const [name, values] of series) {
+      add("path", { class: name, d: path(nums, values.map((v) => (typeof v === "number" ? v : NaN)), sx, sy) });
+      values.forEach((v, i) => typeof v === "number" && add("circle", { class: name, cx: sx(nums[i]), cy: sy(v), r: 3 }));
+    }
+  }
+
+  return { decode, range, draw, legend, rowAt, section, timeline };
 })();

@@ -77,6 +77,7 @@ def test_page_shows_a_new_revision_live_after_a_survey_upload(open_service, brow
     wait_until(browser, "return document.getElementById('cutfill-picture').naturalWidth > 0;")
     wait_until(browser, "return document.getElementById('error-picture').naturalWidth > 0;")
     wait_until(browser, "return document.querySelectorAll('#section path.desired').length === 1;")
+    wait_until(browser, "return document.querySelectorAll('#volumes circle.fill').length === 2;")
     wait_until(
         browser,
         "return document.getElementById('progress-revision').textContent.includes('revision 2');",
