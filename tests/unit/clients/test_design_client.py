@@ -105,6 +105,8 @@ def test_desired_map_is_the_same_in_every_map_format(client, built):
         as_json.z_m, client.desired_map(name, design.id, format="tif").z_m, equal_nan=True
     )
     assert client.desired_map(name, design.id, format="png")[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<LandXML" in client.desired_map(name, design.id, format="landxml")[:2000]
+    assert client.desired_map(name, design.id, format="glb")[:4] == b"glTF"
     assert client.picture(name, design.id, "section")[:8] == b"\x89PNG\r\n\x1a\n"
 
 
