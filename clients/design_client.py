@@ -236,11 +236,10 @@ class DesignClient:
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
-            # long-poll: returns as soon as a revision above `after` exists
-            params = {"after": after, "timeout": max(1, min(int(left), 30))}
-            fresh = self._json("GET", base, params=params, timeout=params["timeout"] + 30)
-            if fresh:
-                return RevisionPublic.model_validate(fresh[-1])
+            # long-poll: returns as soon as a revision above `after` exists; then ask for the
+            # latest again (the list is paged, its last entry need not be the newest)
+            params = {"after": after, "timeout": max(1, min(int(left), 30)), "limit": 1}
+            self._json("GET", base, params=params, timeout=params["timeout"] + 30)
 
     @overload
     def desired_map(
