@@ -25,24 +25,23 @@ def progress_of(original: ElevationMap, current: ElevationMap, desired: Elevatio
     all three, clipped to [0, 1] (1 when nothing is to move); mean_error_m is the mean
     absolute error of current along the desired surface's normal (paper Sect. 4).
     """
-    error = error_map_m(current, desired)
-    known = ~np.isnan(error)
-    mean_error = float(np.abs(error[known]).mean()) if known.any() else None
-    o = original.z_m.astype(np.float64)
-    c = current.z_m.astype(np.float64)
-    d = desired.z_m.astype(np.float64)
-    all_known = ~(np.isnan(o) | np.isnan(c) | np.isnan(d))
-    total = float(np.abs(d - o)[all_known].sum())
+    error = np.abs(normal_error_m(current, desired))
+    known = np.isfinite(error)
+    error_cells = int(np.count_nonzero(known))
+    mean_error = float(np.sum(error, where=known) / error_cells) if error_cells else None
+    # float32 differences; NaN wherever one of the three heights is unknown.
+    to_move = np.abs(desired.z_m - original.z_m)
+    left = np.abs(desired.z_m - current.z_m)
+    all_known = np.isfinite(to_move) & np.isfinite(left)
     if not all_known.any():
         moved = None
-    elif total <= 1e-9:
-        moved = 1.0
     else:
-        remaining = float(np.abs(d - c)[all_known].sum())
-        moved = min(1.0, max(0.0, 1.0 - remaining / total))
+        total = float(np.sum(to_move, where=all_known, dtype=np.float64))
+        remaining = float(np.sum(left, where=all_known, dtype=np.float64))
+        moved = 1.0 if total <= 1e-9 else min(1.0, max(0.0, 1.0 - remaining / total))
     if mean_error is not None and not math.isfinite(mean_error):
         mean_error = None
-    return Progress(moved, mean_error, int(known.sum()))
+    return Progress(moved, mean_error, error_cells)
 
 
 def error_map_m(current: ElevationMap, desired: ElevationMap) -> np.ndarray:

@@ -7,6 +7,7 @@ design's row lock, together with its events (``add_revision``).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime
 
 import numpy as np
@@ -21,6 +22,8 @@ from service.storage.blobs import pack_array, unpack_array
 from service.storage.map_cache import MapCache
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
+
+_PACKERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="embank-pack")
 
 
 def site_frame(site: models.Site) -> MapFrame:
@@ -166,9 +169,11 @@ def add_revision(
     part = np.asarray(result.part, dtype=np.uint8)
     if part.shape != frame.shape:
         part = np.zeros(frame.shape, dtype=np.uint8)
-    progress = progress_of(original, current, desired)
-    d_zlib, d_sha = pack_array(desired.z_m, "<f4")
+    # zlib and sha256 release the GIL: compress while the progress is computed.
+    packing = _PACKERS.submit(pack_array, desired.z_m, "<f4")
     p_zlib, p_sha = pack_array(part, "u1")
+    progress = progress_of(original, current, desired)
+    d_zlib, d_sha = packing.result()
     number = design.last_number + 1
     revision = models.Revision(
         design_id=design.id,
