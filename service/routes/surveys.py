@@ -11,7 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-from schemas.service import SurveyPublic, SurveySource
+from schemas.service import JobPublic, SurveyPublic, SurveySource
 from service import store
 from service.auth import Principal
 from service.context import Context, get_context, get_principal
@@ -191,6 +191,28 @@ def get_survey(
     with ctx.db.read() as session:
         row = store.get_site(session, site)
         return survey_public(store.get_survey(session, row, survey_id), row)
+
+
+@router.get("/{survey_id}/jobs", response_model=list[JobPublic])
+def get_survey_jobs(
+    site: str,
+    survey_id: SurveyId,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> list[JobPublic]:
+    """The revision jobs this survey queued: pending, done, or failed with the reason."""
+    who.require("read", site)
+    with ctx.db.read() as session:
+        survey = store.get_survey(session, store.get_site(session, site), survey_id)
+        jobs = session.execute(
+            select(models.Job).where(models.Job.survey_id == survey.id).order_by(models.Job.id)
+        )
+        return [
+            JobPublic(
+                id=j.id, design_id=j.design_id, survey_id=j.survey_id, state=j.state, error=j.error
+            )
+            for j in jobs.scalars()
+        ]
 
 
 @router.get(

@@ -7,6 +7,7 @@ import threading
 import time
 
 import httpx
+import numpy as np
 from helpers import PAD, make_site, ramp_map, upload
 
 
@@ -145,3 +146,31 @@ def test_sse_resumes_after_last_event_id(admin, site_name):
     ) as r:
         resumed = [line for line in r.iter_lines() if line.startswith("id:")]
     assert resumed == [lines[2]]
+
+
+def test_a_survey_the_design_cannot_use_fails_its_job_by_name(admin, site_name):
+    make_site(admin, site_name)
+    upload(admin, site_name, ramp_map())
+    small_pad = {"min_x_m": 0.0, "min_y_m": 0.0, "max_x_m": 2.0, "max_y_m": 2.0}
+    design_id = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": small_pad}}
+    ).json()["id"]
+    holes = ramp_map()
+    z = holes.z_m.copy()
+    z[:2, :2] = np.nan  # exactly the pad's cells are unknown in this survey
+    survey = upload(admin, site_name, holes.with_z(z)).json()
+    url = f"/v1/sites/{site_name}/surveys/{survey['id']}/jobs"
+    deadline = time.monotonic() + 20
+    while (jobs := admin.get(url).json())[0]["state"] == "pending":
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    assert jobs == [
+        {
+            "id": survey["jobs"][0],
+            "design_id": design_id,
+            "survey_id": survey["id"],
+            "state": "failed",
+            "error": "the design cannot be recomputed: pad covers no known cell of the survey",
+        }
+    ]
+    assert admin.get(f"/v1/sites/{site_name}/designs/{design_id}").json()["latest_revision"] == 1
