@@ -116,7 +116,10 @@ class LookaheadPolicy:
     """
 
     theta_plus_m: float = 0.05
-    theta_minus_m: float = 0.0
+    # Asymmetric thresholds: dumps stop 2 cm below the surface, cuts 5 cm above it. The
+    # paper's suggestion theta- = 0 measured 17 % fewer hours than `paper` at a lower error
+    # on s-curve seed 0; -0.02 m measured 34 % fewer at a lower error (docs/fabrication.md).
+    theta_minus_m: float = -0.02
     stroke_box_m: float = 1.5  # about the bucket width x stroke length of one dig
     reposition_cost_m3: float = 0.25
     drive_cost_m3_per_m: float = 0.035
