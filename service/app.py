@@ -20,6 +20,7 @@ from service.errors import PROBLEM_BASE, ServiceError, StartupError
 from service.events import EventHub
 from service.jobs import JobWorker
 from service.latest_cache import LatestCache
+from service.limits import BodySizeLimitMiddleware
 from service.logs import RequestContextMiddleware, configure_logging
 from service.metrics import Metrics
 from service.settings import Settings
@@ -101,6 +102,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.state.worker = worker
     _install_problem_handlers(app)
     _include_routes(app)
+    app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_upload_bytes)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
     app.openapi = lambda: _openapi(app)
     return app

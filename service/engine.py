@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import importlib
+import threading
 from typing import Any, Protocol
 
 from terrain.elevation_map import ElevationMap
@@ -36,7 +37,15 @@ def load_engine(path: str) -> DesignEngine:
 
 
 class DesignPackageEngine:
-    """The real engine: design.spec, design.revision, design.exports, design.pictures."""
+    """The real engine: design.spec, design.revision, design.exports, design.pictures.
+
+    compute runs one at a time per process: design.revision keeps a small module cache of
+    station fields that is not meant for concurrent use (the worker and a design-creating
+    request may compute at once).
+    """
+
+    def __init__(self) -> None:
+        self._compute_lock = threading.Lock()
 
     def parse(self, spec_doc: dict) -> dict:
         from design.spec import parse_spec
@@ -48,7 +57,8 @@ class DesignPackageEngine:
     def compute(self, spec_doc: dict, original: ElevationMap, current: ElevationMap) -> Any:
         from design.revision import compute_revision
 
-        return compute_revision(spec_doc, original, current)
+        with self._compute_lock:
+            return compute_revision(spec_doc, original, current)
 
     def export(self, kind: str, desired: ElevationMap, part, design_line_xy) -> bytes:
         from design import exports

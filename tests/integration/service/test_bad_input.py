@@ -211,3 +211,11 @@ def test_idempotency_key_stores_a_retried_upload_once(client, site_name):
     )
     assert_problem(other, 422, "different upload")
     assert survey_count(client, site_name) == 1
+
+
+def test_any_declared_body_over_the_limit_is_413_before_it_is_read(client, site_name):
+    big = json.dumps({"name": "x", "spec": {"pad": PAD, "padding": "x" * MAX_UPLOAD}})
+    r = client.post(
+        f"/v1/sites/{site_name}/designs", content=big, headers={"Content-Type": "application/json"}
+    )
+    assert_problem(r, 413, "exceeds the limit of 100,000 bytes")
