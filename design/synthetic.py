@@ -65,3 +65,50 @@ def s_curve_spec_doc(line_xy: np.ndarray | None = None) -> dict:
         "rebalance": {"locked_parts": ["swale", "front_face"]},
         "extent": {"max_offset_m": 8.0, "terrain_smoothing_m": 1.0},
     }
+
+
+def partially_built_map(
+    original, revision, *, built_share: float = 2 / 3, lost_share: float = 0.05
+):
+    """A current map mid-build (Sect. 4.1): the end of the line built, some soil lost.
+
+    The cells of the last built_share of the line (the paper built from the northern end)
+    are at the design. Of the soil dug there and not placed there, lost_share of the
+    design's cut soil (as placed volume) is gone and the rest lies on a heap in the frame
+    corner farthest from the line. Returns (current map, lost placed volume m3).
+    """
+    from design.line import station_offset
+    from design.parts import Part
+    from terrain.volumes import cut_fill_m3
+
+    swell = revision.volumes["swell_factor"]
+    field = station_offset(original.frame, revision.design_line_xy)
+    built = (field.s_m >= (1 - built_share) * field.length_m) & (revision.part != Part.OUTSIDE)
+    z = np.where(built, revision.desired.z_m, original.z_m).astype(np.float64)
+    lost_m3 = lost_share * revision.volumes["cut_m3"] * swell
+    area = original.frame.cell_area_m2
+    cut, fill = cut_fill_m3(original, original.with_z(z))
+    heap_m3 = swell * cut - fill - lost_m3  # dug, not placed, not lost
+    if heap_m3 < 0:  # the build placed more than it dug: the loss shows in its fill
+        fill_cells = built & (revision.desired.z_m > original.z_m + 0.05)
+        z[fill_cells] += heap_m3 / (fill_cells.sum() * area)
+    else:
+        heap = _corner_block(original.frame, revision.design_line_xy, side_m=4.0)
+        z[heap] += heap_m3 / (heap.sum() * area)
+    return original.with_z(z), lost_m3
+
+
+def _corner_block(frame, line_xy: np.ndarray, *, side_m: float) -> np.ndarray:
+    """Cells of a side_m square, 1 m in from the frame corner farthest from the line."""
+    x, y = frame.cell_centers()
+    corners = [
+        (frame.origin_x_m, frame.origin_y_m),
+        (frame.max_x_m, frame.origin_y_m),
+        (frame.origin_x_m, frame.max_y_m),
+        (frame.max_x_m, frame.max_y_m),
+    ]
+    far = max(corners, key=lambda c: np.hypot(line_xy[:, 0] - c[0], line_xy[:, 1] - c[1]).min())
+    sx = 1.0 if far[0] == frame.origin_x_m else -1.0
+    sy = 1.0 if far[1] == frame.origin_y_m else -1.0
+    u, v = sx * (x - far[0]), sy * (y - far[1])
+    return (u >= 1.0) & (u <= 1.0 + side_m) & (v >= 1.0) & (v <= 1.0 + side_m)

@@ -49,7 +49,10 @@ def run_design(args: argparse.Namespace) -> int:
     original = _read(args.terrain, "--terrain")
     current = _read(args.current, "--current") if args.current else original
     result = _revise(spec_doc, original, current, spec_path.parent)
-    files = _render(result, original, current, args.station, exports)
+    previous = None
+    if current is not original:  # the first design, for the Fig. 17 comparison
+        previous = _revise(spec_doc, original, original, spec_path.parent).desired
+    files = _render(result, original, current, args.station, exports, previous=previous)
     _write_all(Path(args.output), files)
     v = result.volumes
     state = "balanced" if result.balanced else "NOT balanced"
@@ -85,8 +88,12 @@ def _revise(spec_doc, original, current, base_dir):
         raise UsageError(f"invalid design: {exc}") from None
 
 
-def _render(result, original, current, station_m, exports) -> dict[str, bytes]:
-    """All output files as bytes, computed before anything is written."""
+def _render(result, original, current, station_m, exports, *, previous=None) -> dict[str, bytes]:
+    """All output files as bytes, computed before anything is written.
+
+    With a previous design, the default section station is where the design changed most
+    (the section of paper Fig. 17); otherwise the middle of the line.
+    """
     import json
 
     from design import exports as ex
@@ -97,7 +104,9 @@ def _render(result, original, current, station_m, exports) -> dict[str, bytes]:
     desired = result.desired
     dz = ex.cut_fill_map(original, desired)
     length = line_length_m(result.design_line_xy)
-    station = 0.5 * length if station_m is None else station_m
+    station = station_m
+    if station is None:
+        station = 0.5 * length if previous is None else _largest_change_m(result, previous)
     if not 0 <= station <= length:
         raise UsageError(f"--station must lie in [0, {length:.2f}] m, got {station}")
     files = {
@@ -111,6 +120,7 @@ def _render(result, original, current, station_m, exports) -> dict[str, bytes]:
             result.design_line_xy,
             station_m=station,
             current=None if current is original else current,
+            previous=previous,
         ),
     }
     for fmt in exports:
@@ -121,6 +131,17 @@ def _render(result, original, current, station_m, exports) -> dict[str, bytes]:
         else:
             files[f"desired.{fmt}"] = ex.mesh_bytes(desired, fmt)
     return files
+
+
+def _largest_change_m(result, previous) -> float:
+    """Station of the cell where the design moved most from the previous one."""
+    import numpy as np
+    from shapely.geometry import LineString, Point
+
+    change = np.nan_to_num(np.abs(result.desired.z_m - previous.z_m))
+    row, col = np.unravel_index(int(np.argmax(change)), change.shape)
+    x, y = result.desired.frame.position_of(row, col)
+    return float(LineString(result.design_line_xy).project(Point(float(x), float(y))))
 
 
 def _write_all(outdir, files: dict[str, bytes]) -> None:
