@@ -3,6 +3,8 @@
 import copy
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from design.balance import within_tolerance
 from design.revision import compute_revision
@@ -93,3 +95,30 @@ def test_one_changed_height_off_the_cache_sample_is_noticed(site, spec_doc, firs
     z.ravel()[flat] += 2.0
     r = compute_revision(spec_doc, site.with_z(z), site.with_z(z))
     assert not r.desired.equals(first_revision.desired)
+
+
+@pytest.fixture(scope="module")
+def coarse_site():
+    from design.synthetic import sloping_site
+
+    return sloping_site(resolution_m=0.25)
+
+
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    swell=st.floats(1.0, 1.3),
+    face_deg=st.floats(25.0, 40.0),
+    depth_m=st.floats(0.3, 0.6),
+)
+def test_any_reasonable_section_balances_within_tolerance(coarse_site, swell, face_deg, depth_m):
+    from design.synthetic import s_curve_spec_doc
+
+    doc = s_curve_spec_doc()
+    doc["soil"]["swell_factor"] = swell
+    doc["front_face"]["slope_deg"] = face_deg
+    doc["swale"]["depth_m"] = depth_m
+    r = compute_revision(doc, coarse_site, coarse_site)
+    assert r.balanced, r.message
+    assert _balanced_volumes(r, swell)
