@@ -151,3 +151,35 @@ def ramp_frame() -> dict:
     from helpers import FRAME
 
     return dict(FRAME)
+
+
+def test_insecure_dev_lets_requests_without_a_token_act_as_admin(tmp_path):
+    from conftest import RunningServer
+
+    url = f"sqlite:///{tmp_path / 'dev.db'}"
+    server = RunningServer(
+        Settings(database_url=url, insecure_dev=True, design_engine="standin_engine:StandinEngine")
+    )
+    try:
+        with httpx.Client(base_url=server.url) as c:
+            assert (
+                c.post("/v1/sites", json={"name": "demo", "frame": ramp_frame()}).status_code == 201
+            )
+            assert (
+                c.post("/v1/tokens", json={"role": "viewer", "sites": ["demo"]}).status_code == 201
+            )
+            # A token, when given, still counts: a viewer stays a viewer.
+            viewer = c.post("/v1/tokens", json={"role": "viewer", "sites": ["demo"]}).json()[
+                "token"
+            ]
+            r = c.post(
+                "/v1/sites",
+                json={"name": "demo2", "frame": ramp_frame()},
+                headers={"Authorization": f"Bearer {viewer}"},
+            )
+            assert r.status_code == 403
+            assert (
+                c.get("/v1/sites", headers={"Authorization": "Bearer emb_wrong"}).status_code == 401
+            )
+    finally:
+        server.stop()
