@@ -19,7 +19,9 @@ def register(subparsers) -> None:
     parser.add_argument("--current", help="current survey map mid-build: re-balance against it")
     parser.add_argument("-o", "--output", required=True, help="output directory")
     parser.add_argument(
-        "--station", type=float, help="station [m] of the section picture (default: mid line)"
+        "--station",
+        type=float,
+        help="station [m] of the section picture (default: mid line; with --current where the design changed most)",
     )
     parser.add_argument(
         "--export",
