@@ -60,6 +60,15 @@ def run_case(
     source: str, stat: str, resolution_m: float, points: int, repeats: int, laz: str
 ) -> dict:
     """One case in this (fresh) process: median seconds over repeats and the peak RSS."""
+    import importlib
+
+    # imports are not part of the timed work (only what this case needs: they count in RSS)
+    needs = {"laz": ["laspy", "pyproj", "terrain.gridding", "terrain.io.las"]}
+    for module in needs.get(
+        source, ["scipy.stats" if stat.startswith("scipy") else "terrain.gridding"]
+    ):
+        importlib.import_module(module)
+
     xyz = _survey(points) if source == "memory" else None
     seconds = []
     for _ in range(repeats):
@@ -177,12 +186,13 @@ def _print_row(case, result, points: int, baseline_s: float | None) -> None:
     verdict = (
         ""
         if target is None
-        else (f"target {target:g}: met" if mpts >= target else f"target {target:g}: MISSED")
+        else f"target {target:g}: " + ("met" if mpts >= target else "MISSED") + " (median)"
     )
     ratio = f"{baseline_s / result['seconds']:5.1f}x" if baseline_s else "   - "
+    best = points / min(result["runs"]) / 1e6
     print(
         f"{source:6s} {stat:18s} {res:5.2f} m  {result['seconds']:7.2f} s  {mpts:6.1f} M pts/s  "
-        f"{result['peak_rss_mb']:7.0f} MB  {ratio}  {verdict}"
+        f"{best:6.1f}  {result['peak_rss_mb']:7.0f} MB  {ratio}  {verdict}"
     )
 
 
@@ -224,7 +234,8 @@ def main() -> int:
         )
         baseline_s = results[("memory", "scipy-binned-mean", 0.1)]["seconds"]
         print(
-            f"{'source':6s} {'stat':18s} {'res':>7s}  {'time':>9s}  {'rate':>13s}  {'peak RSS':>10s}  ratio"
+            f"{'source':6s} {'stat':18s} {'res':>7s}  {'median':>9s}  {'rate':>13s}  {'best':>6s}  "
+            f"{'peak RSS':>10s}  ratio"
         )
         for case in CASES:
             _print_row(case, results[case], args.points, baseline_s)
