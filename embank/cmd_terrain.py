@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 
@@ -103,24 +104,16 @@ def _check_grid_args(args: argparse.Namespace) -> None:
             raise UsageError(f"--crs {args.crs!r} is not a coordinate reference system") from exc
 
 
-class _usage_errors:
+@contextlib.contextmanager
+def _usage_errors(name: str):
     """Turn the domain's ValueErrors (bad file, bad points, too many cells) into UsageError."""
+    from embank.cli import UsageError
 
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, kind, exc, tb) -> bool:
-        from embank.cli import UsageError
-
-        if exc is not None and isinstance(exc, ValueError):
-            message = str(exc)
-            if self.name not in message:
-                message = f"{self.name}: {message}"
-            raise UsageError(message) from exc
-        return False
+    try:
+        yield
+    except ValueError as exc:
+        message = str(exc)
+        raise UsageError(message if name in message else f"{name}: {message}") from exc
 
 
 def _gridder(source, args: argparse.Namespace):
