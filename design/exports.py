@@ -20,7 +20,32 @@ import numpy as np
 from terrain.elevation_map import ElevationMap
 
 MESH_FORMATS = ("obj", "stl", "ply", "glb")
+EXPORT_FORMATS = (*MESH_FORMATS, "landxml", "compas", "tif")
+# file name suffix and media type of each export, for downloads
+EXPORT_FILES = {
+    "obj": (".obj", "model/obj"),
+    "stl": (".stl", "model/stl"),
+    "ply": (".ply", "application/octet-stream"),
+    "glb": (".glb", "model/gltf-binary"),
+    "landxml": (".xml", "application/xml"),
+    "compas": (".compas.json", "application/json"),
+    "tif": (".tif", "image/tiff"),
+}
 LANDXML_NS = "http://www.landxml.org/schema/LandXML-1.2"
+
+
+def export_bytes(surface: ElevationMap, fmt: str, *, name: str = "desired") -> bytes:
+    """The surface in any export format of EXPORT_FORMATS, as a file's content."""
+    fmt = fmt.lower().lstrip(".")
+    if fmt == "landxml":
+        return landxml_bytes(surface, name=name)
+    if fmt == "compas":
+        return compas_mesh_json(surface).encode()
+    if fmt == "tif":
+        return geotiff_bytes(surface)
+    if fmt not in MESH_FORMATS:
+        raise ValueError(f"fmt must be one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
+    return mesh_bytes(surface, fmt)
 
 
 def cut_fill_map(original: ElevationMap, desired: ElevationMap) -> ElevationMap:

@@ -126,12 +126,7 @@ def _render(result, original, current, station_m, exports, *, previous=None) -> 
         ),
     }
     for fmt in exports:
-        if fmt == "landxml":
-            files["desired.xml"] = ex.landxml_bytes(desired)
-        elif fmt == "compas":
-            files["desired.compas.json"] = ex.compas_mesh_json(desired).encode()
-        else:
-            files[f"desired.{fmt}"] = ex.mesh_bytes(desired, fmt)
+        files["desired" + ex.EXPORT_FILES[fmt][0]] = ex.export_bytes(desired, fmt)
     return files
 
 

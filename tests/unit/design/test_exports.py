@@ -99,3 +99,14 @@ def test_cut_fill_map_and_geotiff_bytes(surface):
     np.testing.assert_allclose(dz.z_m[surface.valid_mask], 0.5)
     assert np.isnan(dz.z_m[0, 0])
     assert map_from_bytes(geotiff_bytes(raised), "tif").equals(raised)
+
+
+@pytest.mark.parametrize("fmt", ["obj", "stl", "ply", "glb", "landxml", "compas", "tif"])
+def test_every_export_format_gives_bytes(surface, fmt):
+    from design.exports import EXPORT_FILES, export_bytes
+
+    data = export_bytes(surface, fmt)
+    assert isinstance(data, bytes) and len(data) > 100
+    assert fmt in EXPORT_FILES
+    with pytest.raises(ValueError, match="fmt must be one of"):
+        export_bytes(surface, "dxf")
