@@ -95,11 +95,17 @@ class EventHub:
     def poke_jobs(self) -> None:
         self.job_wakeup.set()
 
-    async def wait(self, timeout_s: float) -> None:
-        """Return at the next poke or after timeout_s, whichever comes first."""
+    async def wait(self, timeout_s: float, *, since_version: int | None = None) -> None:
+        """Return at the next poke or after timeout_s; at once if a poke came after since_version.
+
+        Read ``version`` before reading the table and pass it here: a poke between that read
+        and this wait is then not missed.
+        """
         event = asyncio.Event()
         entry = (asyncio.get_running_loop(), event)
         with self._lock:
+            if since_version is not None and self._version != since_version:
+                return
             self._waiters.add(entry)
         try:
             with contextlib.suppress(TimeoutError):

@@ -74,6 +74,7 @@ async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_
     last_beat = time.monotonic()
     yield "retry: 2000\n\n"
     while True:
+        version = ctx.hub.version
         rows = await run_in_threadpool(_read, ctx, site_id, after)
         for event_id, kind, payload in rows:
             after = event_id
@@ -87,7 +88,7 @@ async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_
             last_beat = time.monotonic()
             yield ": keep-alive\n\n"
         if not rows:
-            await ctx.hub.wait(1.0)
+            await ctx.hub.wait(1.0, since_version=version)
 
 
 def _read(ctx: Context, site_id: int, after: int) -> list[tuple[int, str, dict]]:

@@ -44,11 +44,12 @@ async def list_revisions(
     who.require("read", site)
     deadline = time.monotonic() + timeout
     while True:
+        version = ctx.hub.version
         found = await run_in_threadpool(_revisions_after, ctx, site, design_id, after, limit)
         remaining = deadline - time.monotonic()
         if found or remaining <= 0:
             return found
-        await ctx.hub.wait(min(remaining, 1.0))
+        await ctx.hub.wait(min(remaining, 1.0), since_version=version)
 
 
 def _revisions_after(
@@ -209,7 +210,7 @@ def _picture(ctx: Context, kind: str, maps: dict) -> bytes:
 def _engine_call(fn, *args, **kwargs) -> bytes:
     try:
         return fn(*args, **kwargs)
-    except (ImportError, AttributeError, NotImplementedError) as exc:
+    except (ImportError, NotImplementedError) as exc:
         raise NotAcceptable(
             f"this representation is not available in this installation: {exc}"
         ) from None
