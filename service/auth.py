@@ -13,6 +13,7 @@ viewer      read only
 from __future__ import annotations
 
 import hashlib
+import re
 import secrets
 import threading
 import time
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 
 from sqlalchemy import select
 
+from schemas.service import SITE_SCOPE_PATTERN
 from service.errors import Forbidden, Unauthorized
 from service.storage import models
 from service.storage.db import Database
@@ -72,8 +74,8 @@ def create_token(db: Database, *, role: str, sites: list[str], label: str = "") 
     """Store a new token (its hash) and return (id, secret); the secret is not kept."""
     if role not in ROLES:
         raise ValueError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
-    if not sites or any(not s for s in sites):
-        raise ValueError(f"sites must name at least one site or '*', got {sites!r}")
+    if not sites or any(not re.fullmatch(SITE_SCOPE_PATTERN, s) for s in sites):
+        raise ValueError(f"sites must be site names (letters, digits, _ . -) or '*', got {sites!r}")
     secret = new_token_secret()
     with db.write() as session:
         row = models.Token(

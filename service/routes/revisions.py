@@ -150,6 +150,13 @@ def get_desired(
     """The desired map of a revision: JSON, GeoTIFF, NPY, LandXML, OBJ/STL/GLB mesh or a PNG."""
     who.require("read", site)
     fmt = negotiate(format, request.headers.get("accept"), DESIRED_FORMATS)
+    etag = f'"d{design_id}-r{number}-{fmt}"'  # a revision never changes: its files neither
+    if request.headers.get("if-none-match", "").strip() in (etag, "*"):
+        with ctx.db.read() as session:  # still 404 for a revision that does not exist
+            store.get_revision(
+                session, store.get_design(session, store.get_site(session, site), design_id), number
+            )
+        return Response(status_code=304, headers={"ETag": etag})
     maps = _revision_maps(ctx, site, design_id, number)
     if fmt in MAP_FORMATS and fmt != "png":
         data = encode_map(maps["desired"], fmt)
@@ -159,7 +166,11 @@ def get_desired(
         data = _engine_call(
             ctx.engine.export, fmt, maps["desired"], maps["part"], maps["design_line_xy"]
         )
-    return Response(data, media_type=MEDIA[fmt], headers={"ETag": etag_of(design_id, number)})
+    return Response(
+        data,
+        media_type=MEDIA[fmt],
+        headers={"ETag": etag, "Cache-Control": "private, max-age=86400"},
+    )
 
 
 @router.get(

@@ -174,3 +174,20 @@ def test_a_survey_the_design_cannot_use_fails_its_job_by_name(admin, site_name):
         }
     ]
     assert admin.get(f"/v1/sites/{site_name}/designs/{design_id}").json()["latest_revision"] == 1
+
+
+def test_desired_downloads_of_an_immutable_revision_answer_304_on_their_etag(admin, site_name):
+    design_id = _design(admin, site_name)
+    url = f"/v1/sites/{site_name}/designs/{design_id}/revisions/1/desired"
+    first = admin.get(url, params={"format": "npy"})
+    assert first.status_code == 200 and first.headers["etag"] == f'"d{design_id}-r1-npy"'
+    again = admin.get(
+        url, params={"format": "npy"}, headers={"If-None-Match": first.headers["etag"]}
+    )
+    assert again.status_code == 304 and again.content == b""
+    other_format = admin.get(
+        url, params={"format": "json"}, headers={"If-None-Match": first.headers["etag"]}
+    )
+    assert other_format.status_code == 200
+    missing = admin.get(url.replace("/1/", "/9/"), headers={"If-None-Match": "*"})
+    assert missing.status_code == 404
