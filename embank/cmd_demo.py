@@ -150,6 +150,14 @@ def start_service(
     return child, url
 
 
+def start_secured_service(db_url: str, *, log_dir: Path) -> tuple[Child, str, str]:
+    """`embank serve` that needs tokens, with a fresh admin token: (child, URL, token)."""
+    argv = embank_argv("token", "create", "--role", "admin", "--site", "*", "--db", db_url)
+    done = subprocess.run(argv, check=True, capture_output=True, text=True, timeout=120)
+    child, url = start_service(db_url, log_dir=log_dir, secure=True)
+    return child, url, done.stdout.strip()
+
+
 # --- the command ----------------------------------------------------------------------
 SITE = "s-curve"
 SITE_SIZE_M = (36.0, 30.0)  # x, y: the S-curve case of design/synthetic.py

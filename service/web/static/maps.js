@@ -92,6 +92,17 @@ const Maps = (() => {
     return d;
   }
 
+  // add(tag, attrs, text) appends an SVG element to svg
+  function adder(svg) {
+    const ns = "http://www.w3.org/2000/svg";
+    return (tag, attrs, text) => {
+      const e = document.createElementNS(ns, tag);
+      for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+      if (text !== undefined) e.textContent = text;
+      svg.appendChild(e);
+    };
+  }
+
   // heights of current and desired along x at one row, as SVG polylines with axes
   function section(svg, current, desired, row) {
     const W = 800, H = 260, L = 50, B = 24, T = 10, R = 10;
@@ -106,13 +117,7 @@ const Maps = (() => {
     if (hi - lo < 0.5) { const m = (hi + lo) / 2; lo = m - 0.25; hi = m + 0.25; }
     const sx = (x) => L + ((x - xs[0]) / (xs[xs.length - 1] - xs[0] || 1)) * (W - L - R);
     const sy = (z) => T + (1 - (z - lo) / (hi - lo)) * (H - T - B);
-    const ns = "http://www.w3.org/2000/svg";
-    const add = (tag, attrs, text) => {
-      const e = document.createElementNS(ns, tag);
-      for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
-      if (text !== undefined) e.textContent = text;
-      svg.appendChild(e);
-    };
+    const add = adder(svg);
     add("line", { class: "axis", x1: L, y1: H - B, x2: W - R, y2: H - B });
     add("line", { class: "axis", x1: L, y1: T, x2: L, y2: H - B });
     add("text", { x: 2, y: T + 10 }, `${hi.toFixed(2)} m`);
@@ -127,13 +132,7 @@ const Maps = (() => {
     const W = 800, H = 140, L = 50, B = 22, T = 10, R = 10;
     svg.innerHTML = "";
     if (!revisions.length) return;
-    const ns = "http://www.w3.org/2000/svg";
-    const add = (tag, attrs, text) => {
-      const e = document.createElementNS(ns, tag);
-      for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
-      if (text !== undefined) e.textContent = text;
-      svg.appendChild(e);
-    };
+    const add = adder(svg);
     const nums = revisions.map((r) => r.number);
     const series = [["cut", revisions.map((r) => r.volumes.cut_m3)], ["fill", revisions.map((r) => r.volumes.fill_m3)]];
     const all = series.flatMap(([, v]) => v).filter((v) => typeof v === "number");

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from embank.cmd_demo import embank_argv, start_service, stop
+from embank.cmd_demo import start_secured_service, start_service, stop
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -67,11 +67,6 @@ def open_service(tmp_path_factory):
 def secured_service(tmp_path_factory):
     """(URL, admin token) of a service that needs tokens."""
     folder = tmp_path_factory.mktemp("web-secured")
-    db_url = f"sqlite:///{folder / 'embank.db'}"
-    argv = embank_argv("token", "create", "--role", "admin", "--site", "*", "--db", db_url)
-    token = subprocess.run(
-        argv, check=True, capture_output=True, text=True, timeout=60
-    ).stdout.strip()
-    child, url = start_service(db_url, log_dir=folder, secure=True)
+    child, url, token = start_secured_service(f"sqlite:///{folder / 'embank.db'}", log_dir=folder)
     yield url, token
     stop(child)
