@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import socket
 import sys
-import threading
-import time
 import uuid
 from pathlib import Path
 
@@ -13,20 +10,9 @@ import httpx
 import pytest
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))  # the stand-in engine, importable by name like in a subprocess
+sys.path.insert(0, str(HERE))  # svc_helpers and the stand-in engine, by name
 
-PG_ADMIN_DSN = "postgresql://postgres@127.0.0.1:5432/test"
-ENGINE = "standin_engine:StandinEngine"
-
-
-def postgres_available() -> bool:
-    try:
-        import psycopg
-
-        with psycopg.connect(PG_ADMIN_DSN, connect_timeout=2):
-            return True
-    except Exception:
-        return False
+from svc_helpers import PG_ADMIN_DSN, postgres_available, start_server  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -47,58 +33,6 @@ def pg_url():
 @pytest.fixture(scope="session")
 def sqlite_url(tmp_path_factory):
     return f"sqlite:///{tmp_path_factory.mktemp('svc') / 'embank.db'}"
-
-
-def free_socket() -> socket.socket:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(("127.0.0.1", 0))
-    return sock
-
-
-class RunningServer:
-    """create_app(settings) served by uvicorn in a thread on a loopback socket."""
-
-    def __init__(self, settings):
-        import uvicorn
-
-        from service.app import create_app
-
-        self.app = create_app(settings)
-        self.sock = free_socket()
-        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
-        config = uvicorn.Config(self.app, log_level="warning", access_log=False, lifespan="on")
-        self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(
-            target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
-        )
-        self.thread.start()
-        deadline = time.monotonic() + 15
-        while not self.server.started:
-            if time.monotonic() > deadline or not self.thread.is_alive():
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=15)
-        self.sock.close()
-
-
-def start_server(url: str, **overrides):
-    from service.auth import create_token
-    from service.settings import Settings
-    from service.storage.db import Database
-
-    db = Database(url)
-    db.migrate()
-    _, admin = create_token(db, role="admin", sites=["*"], label="tests")
-    db.dispose()
-    options = {"design_engine": ENGINE, "poll_interval_s": 0.05, "token_cache_s": 0.0, **overrides}
-    settings = Settings(database_url=url, **options)
-    server = RunningServer(settings)
-    server.admin_token = admin
-    return server
 
 
 @pytest.fixture(scope="session", params=["sqlite", "postgres"])

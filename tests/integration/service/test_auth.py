@@ -6,7 +6,7 @@ import hashlib
 
 import httpx
 import pytest
-from helpers import PAD, make_site, ramp_map, upload
+from svc_helpers import PAD, make_site, ramp_map, upload
 
 from service.auth import create_token
 from service.errors import StartupError
@@ -148,17 +148,19 @@ def test_service_refuses_to_start_without_an_admin_token(tmp_path):
 
 
 def ramp_frame() -> dict:
-    from helpers import FRAME
+    from svc_helpers import FRAME
 
     return dict(FRAME)
 
 
 def test_insecure_dev_lets_requests_without_a_token_act_as_admin(tmp_path):
-    from conftest import RunningServer
+    from svc_helpers import RunningServer
 
     url = f"sqlite:///{tmp_path / 'dev.db'}"
     server = RunningServer(
-        Settings(database_url=url, insecure_dev=True, design_engine="standin_engine:StandinEngine")
+        Settings(
+            database_url=url, insecure_dev=True, design_engine="svc_standin_engine:StandinEngine"
+        )
     )
     try:
         with httpx.Client(base_url=server.url) as c:

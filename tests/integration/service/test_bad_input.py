@@ -7,8 +7,7 @@ import json
 import httpx
 import numpy as np
 import pytest
-from conftest import start_server
-from helpers import FRAME, PAD, make_site, map_json, npy_bytes, ramp_map, upload
+from svc_helpers import FRAME, PAD, make_site, map_json, npy_bytes, ramp_map, start_server, upload
 
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame

@@ -8,8 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
-from conftest import RunningServer
-from helpers import PAD, make_site, ramp_map, upload
+from svc_helpers import PAD, RunningServer, make_site, ramp_map, upload
 
 UPLOADS = 16
 

@@ -14,8 +14,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from conftest import HERE, free_socket
-from helpers import PAD, make_site, map_json, ramp_map
+from svc_helpers import HERE, PAD, free_socket, make_site, map_json, ramp_map
 
 from schemas.maps import MapPayload
 
@@ -25,7 +24,7 @@ EMBANK = [sys.executable, "-m", "embank"]
 def _env() -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), env.get("PYTHONPATH", "")])
-    env["EMBANK_DESIGN_ENGINE"] = "standin_engine:StandinEngine"
+    env["EMBANK_DESIGN_ENGINE"] = "svc_standin_engine:StandinEngine"
     env["EMBANK_POLL_INTERVAL_S"] = "0.05"
     return env
 

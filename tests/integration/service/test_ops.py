@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import logging
 
-from helpers import PAD, make_site, ramp_map, upload
+from svc_helpers import PAD, make_site, ramp_map, upload
 
 from service.logs import JsonFormatter
 
@@ -65,7 +65,7 @@ def test_request_id_is_echoed_and_logged_as_json(admin):
 
 def test_readyz_reports_an_unreachable_ros_bridge(tmp_path):
     import httpx
-    from conftest import free_socket, start_server
+    from svc_helpers import free_socket, start_server
 
     sock = free_socket()
     port = sock.getsockname()[1]

@@ -8,7 +8,7 @@ import time
 
 import httpx
 import numpy as np
-from helpers import PAD, make_site, ramp_map, upload
+from svc_helpers import PAD, make_site, ramp_map, upload
 
 
 def _design(admin, site: str) -> int:

@@ -10,7 +10,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from conftest import start_server
+from svc_helpers import start_server
 
 from design.synthetic import sloping_site
 from schemas.maps import MapPayload

@@ -9,8 +9,7 @@ import time
 import httpx
 import numpy as np
 import pytest
-from conftest import start_server
-from helpers import FRAME, PAD, make_site, ramp_map, upload
+from svc_helpers import FRAME, PAD, make_site, ramp_map, start_server, upload
 
 
 def _wait(predicate, deadline_s: float = 20.0) -> bool:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from helpers import PAD, make_site, ramp_map, upload, wait_revision
+from svc_helpers import PAD, make_site, ramp_map, upload, wait_revision
 
 
 def test_design_rebalances_on_every_survey(admin, site_name):
