@@ -194,10 +194,10 @@ def register(subparsers) -> None:
         "--out", default="demo-out", help="folder for the database, logs and pictures"
     )
     demo.add_argument(
-        "--small", action="store_true", help="coarse and fast: 0.25 m cells (for tests)"
+        "--small", action="store_true", help="coarse and fast: 0.4 m cells (for tests)"
     )
     demo.add_argument(
-        "--resolution", type=float, default=None, help="cell size in m (0.1; 0.25 with --small)"
+        "--resolution", type=float, default=None, help="cell size in m (0.1; 0.4 with --small)"
     )
     demo.add_argument("--points", type=int, default=None, help="survey points (15 per cell)")
     demo.add_argument("--seed", type=int, default=0, help="seed of the survey and the simulator")
@@ -215,7 +215,7 @@ def register(subparsers) -> None:
 def options_from_args(args: argparse.Namespace) -> DemoOptions:
     from embank.cli import UsageError
 
-    resolution_m = args.resolution if args.resolution is not None else (0.25 if args.small else 0.1)
+    resolution_m = args.resolution if args.resolution is not None else (0.4 if args.small else 0.1)
     if not 0.05 <= resolution_m <= 0.5:
         raise UsageError(f"--resolution must lie between 0.05 and 0.5 m, got {resolution_m}")
     cells = round(SITE_SIZE_M[0] / resolution_m) * round(SITE_SIZE_M[1] / resolution_m)
