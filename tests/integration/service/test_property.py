@@ -1,4 +1,5 @@
-"""Property-based run over the exported OpenAPI document: no request gets a 5xx.
+"""Property-based run over the exported OpenAPI document: no request gets a 5xx, and every
+4xx is an RFC 9457 problem+json whose status matches and whose detail is not empty.
 
 Schemathesis generates requests for every operation (valid and invalid ones); they go over
 a real socket to the running service. Bounded: a few hundred examples in all.
@@ -12,6 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 EXAMPLES_PER_OPERATION = 15
+PROBLEM = "application/problem+json"
 SKIP = {("GET", "/v1/sites/{site}/events")}  # an endless stream, tested in test_polling.py
 
 
