@@ -391,7 +391,7 @@ def _follow(
     with tqdm(
         total=100, unit="%", bar_format="moved {bar:20} {n:3.0f}% | {desc} [{elapsed}]"
     ) as bar:
-        while time.monotonic() < deadline:
+        while True:
             for child in children:
                 _check_alive(child)
             progress = client.progress(SITE, design_id)
@@ -409,6 +409,8 @@ def _follow(
             settled = settled + 1 if done and not _jobs_pending(client) else 0
             if settled >= 3:
                 return True
+            if time.monotonic() >= deadline:
+                break
             time.sleep(1.0)
     print(
         f"embank demo: the loop did not settle within the time limit (revision {progress.revision})",

@@ -92,6 +92,18 @@ def test_ctrl_c_stops_every_process_the_demo_started(tmp_path):
     assert not any(alive(pid) for pid in pids)
 
 
+@pytest.mark.slow
+def test_a_loop_that_does_not_settle_in_time_exits_1_and_still_stops_everything(tmp_path):
+    out = tmp_path / "demo-out"
+    proc = demo(out, "--timeout", "1")
+    printed, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1, printed
+    assert "did not settle within the time limit" in printed
+    assert "mean |error| overall [m]" in printed  # the table of what was reached
+    pids = child_pids(printed)
+    assert len(pids) == 3 and not any(alive(pid) for pid in pids)
+
+
 def test_demo_refuses_a_bad_resolution_before_starting_anything(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "d"), "--resolution", "5"]) == 2
     assert "--resolution" in capsys.readouterr().err
