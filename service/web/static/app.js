@@ -46,7 +46,8 @@ async function loadDesigns() {
   const tbody = $("designs").tBodies[0];
   tbody.innerHTML = "";
   for (const d of designs) {
-    const tr = row(tbody, [d.id, d.name, d.state, d.latest_revision]);
+    const locked = (d.locked_parts || []).join(", ").replace(/_/g, " ");
+    const tr = row(tbody, [d.id, d.name, d.state, d.swell_factor ?? "", locked, d.latest_revision]);
     tr.dataset.design = d.id;
     tr.classList.toggle("selected", d.id === state.design);
     tr.onclick = () => selectDesign(d.id);
