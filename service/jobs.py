@@ -19,7 +19,7 @@ import threading
 import time
 from datetime import UTC, datetime
 
-from sqlalchemy import exists, select
+from sqlalchemy import exists, select, update
 from sqlalchemy.orm import Session, aliased
 
 from service import store
@@ -115,7 +115,6 @@ class JobWorker:
             .with_for_update(key_share=True)
         ).scalar_one()
         site = session.get(models.Site, job.site_id)
-        job.attempts += 1
         if design.state != "active":
             _finish(job, "done", "skipped: the design is archived")
             return None
@@ -167,10 +166,15 @@ class JobWorker:
 
 
 def claim_job(session: Session) -> models.Job | None:
-    """The oldest pending job whose design has no older pending job, locked for this transaction."""
+    """The oldest pending job whose design has no older pending job, claimed for this transaction.
+
+    PostgreSQL: ``SELECT ... FOR NO KEY UPDATE SKIP LOCKED``, other workers pass over it.
+    SQLite: ``UPDATE ... WHERE state = 'pending' RETURNING`` under the BEGIN IMMEDIATE writer lock.
+    Either way the claim counts an attempt, and all of it is undone if the transaction is.
+    """
     older = aliased(models.Job)
-    stmt = (
-        select(models.Job)
+    oldest = (
+        select(models.Job.id)
         .where(
             models.Job.state == "pending",
             ~exists().where(
@@ -183,8 +187,23 @@ def claim_job(session: Session) -> models.Job | None:
         .limit(1)
     )
     if session.get_bind().dialect.name == "postgresql":
-        stmt = stmt.with_for_update(skip_locked=True, key_share=True, of=models.Job)
-    return session.execute(stmt).scalar_one_or_none()
+        job_id = session.execute(
+            oldest.with_for_update(skip_locked=True, key_share=True, of=models.Job)
+        ).scalar_one_or_none()
+        if job_id is not None:
+            session.execute(
+                update(models.Job)
+                .where(models.Job.id == job_id)
+                .values(attempts=models.Job.attempts + 1)
+            )
+    else:
+        job_id = session.execute(
+            update(models.Job)
+            .where(models.Job.id == oldest.scalar_subquery(), models.Job.state == "pending")
+            .values(attempts=models.Job.attempts + 1)
+            .returning(models.Job.id)
+        ).scalar_one_or_none()
+    return None if job_id is None else session.get(models.Job, job_id)
 
 
 def _finish(job: models.Job, state: str, error: str | None) -> None:
