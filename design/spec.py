@@ -191,7 +191,7 @@ def parse_spec(doc: dict, *, base_dir: str | Path | None = None) -> EmbankmentSp
     line_xy = parse_line(doc.get("design_line"))
     section = _parse_section(doc)
     _check_section(section, soil)
-    balance = _parse_balance(doc.get("balance", {}), section)
+    balance = _parse_balance(doc.get("balance", {}), section, soil)
     locked = _parse_locked(doc.get("rebalance", {}), balance)
     extent = doc.get("extent", {})
     max_offset_m = _number(extent, "extent", "max_offset_m", 15.0)
@@ -325,7 +325,7 @@ def _check_section(section: CrossSection, soil: Soil) -> None:
             raise SpecError(field, f"must be >= 0, got {low:g}")
 
 
-def _parse_balance(obj, section: CrossSection) -> Balance:
+def _parse_balance(obj, section: CrossSection, soil: Soil) -> Balance:
     if not isinstance(obj, dict):
         raise SpecError("balance", f"must be an object, got {type(obj).__name__}")
     free = obj.get("free_parameter", "crest.height_m")
@@ -338,7 +338,13 @@ def _parse_balance(obj, section: CrossSection) -> Balance:
             "balance.free_parameter",
             f"{free} is a table; a free parameter must be a number or a sine",
         )
-    bounds = obj.get("bounds", DEFAULT_BOUNDS[free])
+    default = DEFAULT_BOUNDS[free]
+    amplitude = abs(getattr(section, SECTION_FIELDS[free]).amplitude)
+    if free == "back_face.slope_deg":  # never steeper than the soil holds
+        default = (default[0], soil.max_slope_deg - amplitude)
+    if free == "crest.height_m":  # never below the terrain at the line
+        default = (max(default[0], amplitude), default[1])
+    bounds = obj.get("bounds", default)
     if not (isinstance(bounds, list | tuple) and len(bounds) == 2):
         raise SpecError("balance.bounds", f"must be [low, high], got {bounds!r}")
     low, high = (_number({"v": b}, "balance.bounds", "v") for b in bounds)
@@ -348,6 +354,16 @@ def _parse_balance(obj, section: CrossSection) -> Balance:
         raise SpecError("balance.bounds", f"slopes must stay in (0, 90) deg, got {low} .. {high}")
     if free.endswith("_m") and low < 0:
         raise SpecError("balance.bounds", f"must be >= 0, got {low}")
+    if free == "back_face.slope_deg" and high + amplitude > soil.max_slope_deg:
+        raise SpecError(
+            "balance.bounds",
+            f"let the back_face reach {high + amplitude:g} deg, steeper than "
+            f"soil.max_slope_deg {soil.max_slope_deg:g}",
+        )
+    if free == "crest.height_m" and low - amplitude < 0:
+        raise SpecError(
+            "balance.bounds", f"let the crest height reach {low - amplitude:g} m; it must stay >= 0"
+        )
     enabled = obj.get("enabled", True)
     if not isinstance(enabled, bool):
         raise SpecError("balance.enabled", f"must be true or false, got {enabled!r}")

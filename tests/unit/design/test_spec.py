@@ -115,3 +115,16 @@ def test_unknown_fields_are_refused_so_typos_do_not_fall_back_to_defaults(spec_d
     with pytest.raises(SpecError) as info:
         parse_spec({"design_line": [[0, 0], [5, 0]], "swell_factor": 1.1})
     assert info.value.field == "swell_factor"
+
+
+def test_free_parameter_bounds_keep_faces_within_the_soil_and_the_crest_above_ground(spec_doc):
+    doc = _with(spec_doc, "balance", {"free_parameter": "back_face.slope_deg"})
+    assert parse_spec(doc).balance.bounds == (5.0, 40.0)  # default: up to soil.max_slope_deg
+    doc = _with(spec_doc, "balance", {"free_parameter": "back_face.slope_deg", "bounds": [10, 45]})
+    with pytest.raises(SpecError, match="back_face reach 45 deg, steeper than") as info:
+        parse_spec(doc)
+    assert info.value.field == "balance.bounds"
+    doc = _with(spec_doc, "balance", {"bounds": [0.05, 2.0]})  # the crest sine has amplitude 0.1
+    with pytest.raises(SpecError, match="crest height reach -0.05 m"):
+        parse_spec(doc)
+    assert parse_spec(_with(spec_doc, "balance", {})).balance.bounds == (0.1, 3.0)
