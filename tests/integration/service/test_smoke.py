@@ -20,3 +20,51 @@ def test_design_rebalances_on_every_survey(admin, site_name):
     second = wait_revision(admin, site_name, design["id"], 2)
     assert second["cause"] == "survey"
     assert abs(second["free_value"] - 3.5) < 1e-6
+
+
+def test_progress_is_complete_when_the_survey_matches_the_desired_map(admin, site_name):
+    import numpy as np
+
+    from schemas.maps import MapPayload
+
+    make_site(admin, site_name)
+    upload(admin, site_name, ramp_map())
+    design_id = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "pad", "spec": {"pad": PAD}}
+    ).json()["id"]
+    base = f"/v1/sites/{site_name}/designs/{design_id}"
+    halfway = admin.get(f"{base}/progress").json()
+    assert halfway["revision"] == 1 and halfway["moved_share"] == 0.0
+    desired = MapPayload.model_validate_json(
+        admin.get(f"{base}/revisions/1/desired").content
+    ).to_domain()
+    assert np.allclose(desired.z_m, 2.5)
+    upload(admin, site_name, desired)  # the excavator built it exactly
+    wait_revision(admin, site_name, design_id, 2)
+    done = admin.get(f"{base}/progress").json()
+    assert done == {
+        "design_id": design_id,
+        "revision": 2,
+        "survey_id": done["survey_id"],
+        "moved_share": 1.0,
+        "mean_error_m": 0.0,
+        "error_cells": 20,
+    }
+    error = MapPayload.model_validate_json(
+        admin.get(f"{base}/progress/error-map").content
+    ).to_domain()
+    assert np.array_equal(error.z_m, np.zeros((4, 5), np.float32))
+
+
+def test_archived_designs_get_no_new_revisions(admin, site_name):
+    make_site(admin, site_name)
+    upload(admin, site_name, ramp_map())
+    design_id = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "pad", "spec": {"pad": PAD}}
+    ).json()["id"]
+    r = admin.patch(f"/v1/sites/{site_name}/designs/{design_id}", json={"state": "archived"})
+    assert r.status_code == 200 and r.json()["state"] == "archived"
+    survey = upload(admin, site_name, ramp_map(offset_m=1.0)).json()
+    assert survey["jobs"] == []
+    assert admin.get(f"/v1/sites/{site_name}/designs", params={"state": "active"}).json() == []
+    assert admin.get(f"/v1/sites/{site_name}/designs/{design_id}").json()["latest_revision"] == 1
