@@ -181,3 +181,53 @@ def test_token_create_refuses_a_bad_database_url(tmp_path):
     )
     assert out.returncode == 2 and "cannot open the database" in out.stderr
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_two_serve_processes_on_one_postgres_share_jobs_and_events(request, site_name):
+    db_url = request.getfixturevalue("pg_url")
+    headers = {"Authorization": f"Bearer {_token_in_process(db_url)}"}
+    (proc_a, url_a), (proc_b, url_b) = _serve(db_url), _serve(db_url)
+    try:
+        with (
+            httpx.Client(base_url=url_a, headers=headers, timeout=30) as a,
+            httpx.Client(base_url=url_b, headers=headers, timeout=30) as b,
+        ):
+            make_site(a, site_name)
+            design_id = b.post(
+                f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+            ).json()["id"]
+            for i in range(6):  # uploads alternate between the processes
+                client = (a, b)[i % 2]
+                r = client.post(
+                    f"/v1/sites/{site_name}/surveys",
+                    content=map_json(ramp_map(offset_m=float(i))),
+                    headers={"Content-Type": "application/json"},
+                )
+                assert r.status_code == 201
+            numbers = []
+            deadline = time.monotonic() + 30
+            while len(numbers) < 6 and time.monotonic() < deadline:
+                got = b.get(
+                    f"/v1/sites/{site_name}/designs/{design_id}/revisions",
+                    params={"after": len(numbers), "timeout": 10},
+                ).json()
+                numbers += [r["number"] for r in got]
+            assert numbers == [1, 2, 3, 4, 5, 6]
+            with a.stream(
+                "GET", f"/v1/sites/{site_name}/events", params={"after": 0, "max_events": 18}
+            ) as r:
+                kinds = [
+                    line.split(":", 1)[1].strip()
+                    for line in r.iter_lines()
+                    if line.startswith("event:")
+                ]
+            assert (
+                kinds.count("survey") == 6
+                and kinds.count("revision") == 6
+                and kinds.count("progress") == 6
+            )
+    finally:
+        for proc in (proc_a, proc_b):
+            proc.send_signal(signal.SIGTERM)
+        for proc in (proc_a, proc_b):
+            proc.wait(timeout=20)
