@@ -314,7 +314,10 @@ class Mission:
                 spec.bucket_volume_m3,
                 float(self.rng.normal(0.0, spec.tool_sigma_m)),
             )
+            # A grading-only experiment grades; otherwise the policy may ask for a pass.
             mode = self.config.stroke_mode
+            if mode == "dig" and target.mode is not None:
+                mode = target.mode
             result = site.stroke(stroke, self._stroke_desired_m, mode=mode, rng=self.rng)
             self.clock.add(
                 "grade" if mode == "grade" else "dig",

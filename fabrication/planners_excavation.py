@@ -17,7 +17,8 @@ class PlannerError(ValueError):
 
 @dataclass(frozen=True)
 class PlanPoint:
-    """A planned cell: its index, centre [m], score, and whether it is a fallback spot."""
+    """A planned cell: its index, centre [m], score, whether it is a fallback spot, and
+    the stroke a policy wants there ("dig", "grade", or None for the mission's default)."""
 
     row: int
     col: int
@@ -25,6 +26,7 @@ class PlanPoint:
     y_m: float
     score: float
     fallback: bool = False
+    mode: str | None = None
 
 
 def error_map_m(actual: ElevationMap, desired: ElevationMap) -> np.ndarray:

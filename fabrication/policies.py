@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from fabrication.driving_path import DrivingPath, end_pose
 from fabrication.machine import MachineSpec, Pose2
 from fabrication.planners_dump import dump_point
 from fabrication.planners_excavation import PlanPoint, error_map_m, excavation_point
-from fabrication.soil import SoilParams, Stroke, dig
+from fabrication.soil import SoilParams, Stroke, dig, grade
 from terrain.elevation_map import ElevationMap
 
 
@@ -115,10 +115,10 @@ class LookaheadPolicy:
     ``backward_factor`` times a metre forward.
     """
 
-    theta_plus_m: float = 0.05
-    # Asymmetric thresholds: dumps stop 2 cm below the surface, cuts 5 cm above it. The
-    # paper's suggestion theta- = 0 measured 17 % fewer hours than `paper` at a lower error
-    # on s-curve seed 0; -0.02 m measured 34 % fewer at a lower error (docs/fabrication.md).
+    # Narrower thresholds than the paper's +-0.05 m: the simulated strokes and grading
+    # passes make finishing cheap, so the machine can afford to finish closer to the design
+    # (the measurements behind the choice are in docs/fabrication.md).
+    theta_plus_m: float = 0.03
     theta_minus_m: float = -0.02
     stroke_box_m: float = 1.5  # about the bucket width x stroke length of one dig
     reposition_cost_m3: float = 0.25
@@ -167,7 +167,14 @@ class LookaheadPolicy:
         drive = self._drive_cost_m3(ctx)
         estimate = np.where(selected, box_m3 - drive + 1e-3 * ctx.observed.z_m, -np.inf)
         best, best_value = None, -np.inf
-        for row, col in _spread_top(estimate, self.lookahead_candidates, min_cells=5):
+        picks = _spread_top(estimate, self.lookahead_candidates, min_cells=5)
+        # The paper's own choice (Eq. 3 on the biggest blob) is always one of the candidates.
+        paper = excavation_point(
+            ctx.observed, ctx.desired, candidates=candidates, theta_plus_m=self.theta_plus_m
+        )
+        if paper is not None:
+            picks.append((paper.row, paper.col))
+        for row, col in picks:
             point = _plan_point(ctx, row, col, estimate[row, col])
             pose = (
                 ctx.pose
@@ -179,9 +186,22 @@ class LookaheadPolicy:
             yield_m3 = predicted_stroke_m3(ctx, pose, point)
             value = min(yield_m3, cap) - drive[row, col]
             if yield_m3 >= self.stop_volume_m3 and value > best_value:
-                best, best_value = point, value
-        if best is None or (from_here and best_value < 0.2 * cap):
+                best, best_value = replace(point, mode="dig"), value
+            # A grading pass spreads a mound into the hollows around it without a dump:
+            # soil put in place in 20 s instead of a 30 s dig and dump cycle.
+            spread_m3, left_m3 = predicted_grade_m3(ctx, pose, point)
+            value = 1.5 * spread_m3 + 0.5 * left_m3 - drive[row, col]
+            if spread_m3 >= self.stop_volume_m3 and value > best_value:
+                best, best_value = replace(point, mode="grade"), value
+        if from_here and (best is None or best_value < 0.2 * cap):
             return None
+        if best is None:
+            # None of the simulated strokes brings soil (the excess lies where no stroke
+            # from the path reaches it well): the paper's planner still finds a blob.
+            fallback = PaperPolicy(
+                theta_plus_m=self.theta_plus_m, stop_volume_m3=self.stop_volume_m3
+            )
+            return fallback.excavation_target(ctx)
         return best
 
     def dump_target(self, ctx: PlanContext, bucket_xy_m, placed_m3: float) -> PlanPoint:
@@ -245,6 +265,33 @@ def predicted_stroke_m3(ctx: PlanContext, pose: Pose2, point: PlanPoint) -> floa
     z = np.where(np.isnan(z), ctx.desired.z_m, z)
     result = dig(z, z, ctx.stroke_desired_m, ctx.observed.frame, stroke, _NO_LOSS)
     return result.cut_bank_m3
+
+
+def predicted_grade_m3(ctx: PlanContext, pose: Pose2, point: PlanPoint) -> tuple[float, float]:
+    """(m3 spread into hollows, m3 left in the bucket) of a grading pass, on the machine's map."""
+    z, stroke = _predict_inputs(ctx, pose, point)
+    result = grade(z, z, ctx.stroke_desired_m, ctx.observed.frame, stroke, _NO_LOSS)
+    win = result.window
+    moved = float(
+        np.clip(z[win] - result.z_m[win], 0.0, None).sum() * ctx.observed.frame.cell_area_m2
+    )
+    return moved - result.bucket_bank_m3, result.bucket_bank_m3
+
+
+def _predict_inputs(ctx: PlanContext, pose: Pose2, point: PlanPoint):
+    spec = ctx.spec
+    r = pose.distance_to(point.x_m, point.y_m)
+    stroke = Stroke(
+        (point.x_m, point.y_m),
+        (pose.x_m, pose.y_m),
+        spec.bucket_width_m,
+        min(spec.stroke_length_m, max(r - spec.reach_min_m, 0.3)),
+        spec.max_cut_depth_m,
+        spec.bucket_volume_m3,
+        0.0,
+    )
+    z = ctx.observed.z_m.astype(np.float64)
+    return np.where(np.isnan(z), ctx.desired.z_m, z), stroke
 
 
 _NO_LOSS = SoilParams(swell_factor=1.0, loss_fraction=0.0)

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+
+from fabrication.driving_path import DrivingPath
+from fabrication.machine import MachineSpec, Pose2
+from fabrication.policies import LookaheadPolicy, PaperPolicy, PlanContext, predicted_stroke_m3
+from fabrication.soil import SoilParams, Stroke, dig
+from terrain.elevation_map import ElevationMap
+from terrain.frame import MapFrame
+
+FRAME = MapFrame(0.0, 0.0, 0.1, 100, 120)  # 12 m x 10 m
+SPEC = MachineSpec()
+
+
+def _context(z):
+    """Machine on a straight path along y = 1 m; everything above y = 3 m is worked."""
+    x_m, y_m = FRAME.cell_centers()
+    mask = y_m > 3.0
+    desired = np.zeros(FRAME.shape)
+    path = DrivingPath(np.array([[0.0, 1.0], [12.0, 1.0]]))
+    return PlanContext(
+        ElevationMap(FRAME, z),
+        ElevationMap(FRAME, desired),
+        mask,
+        mask,
+        np.where(mask, x_m, np.nan),
+        path,
+        Pose2(6.0, 1.0, 0.0),
+        6.0,
+        SPEC,
+        (0.5, 0.5),
+        np.where(mask, desired, np.nan),
+    )
+
+
+def _two_piles():
+    z = np.zeros(FRAME.shape)
+    z[60, 40] = 1.0  # a tall single cell (0.01 m3) at (4.05, 6.05)
+    z[50:70, 70:90] = 0.3  # a wide low pile (1.2 m3) at x 7..9, y 5..7
+    return z
+
+
+def test_paper_takes_the_biggest_blob_and_lookahead_the_best_stroke():
+    ctx = _context(_two_piles())
+    paper = PaperPolicy(alpha_deg=0.0).excavation_target(ctx)
+    assert 70 <= paper.col < 90  # the biggest blob, not the tall cell
+    look = LookaheadPolicy().excavation_target(ctx)
+    assert 70 <= look.col < 90 and look.mode == "dig"
+
+
+def test_predicted_stroke_is_the_simulated_dig_on_the_map():
+    ctx = _context(_two_piles())
+    point = LookaheadPolicy().excavation_target(ctx)
+    predicted = predicted_stroke_m3(ctx, ctx.pose, point)
+    r = ctx.pose.distance_to(point.x_m, point.y_m)
+    stroke = Stroke(
+        (point.x_m, point.y_m),
+        (6.0, 1.0),
+        SPEC.bucket_width_m,
+        min(SPEC.stroke_length_m, r - SPEC.reach_min_m),
+        SPEC.max_cut_depth_m,
+        SPEC.bucket_volume_m3,
+        0.0,
+    )
+    z = _two_piles()
+    res = dig(
+        z, z, ctx.stroke_desired_m, FRAME, stroke, SoilParams(swell_factor=1.0, loss_fraction=0.0)
+    )
+    assert predicted == pytest.approx(res.cut_bank_m3, rel=1e-6) and 0.1 < predicted <= 0.5 + 1e-9
+
+
+def test_nothing_left_means_no_target():
+    ctx = _context(np.full(FRAME.shape, 0.005))
+    assert PaperPolicy().excavation_target(ctx) is None
+    assert LookaheadPolicy().excavation_target(ctx) is None
