@@ -15,7 +15,12 @@ from pathlib import Path
 
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
-from terrain.io.errors import MissingFileError, TerrainIOError, UnsupportedFormatError
+from terrain.io.errors import (
+    CorruptFileError,
+    MissingFileError,
+    TerrainIOError,
+    UnsupportedFormatError,
+)
 
 RASTER_FORMATS = ("tif", "asc", "npz", "npy")
 _ALIASES = {"tif": "tif", "tiff": "tif", "geotiff": "tif", "asc": "asc", "npz": "npz", "npy": "npy"}
@@ -86,7 +91,7 @@ def read_map(path: str | os.PathLike, *, frame: MapFrame | None = None) -> Eleva
         from terrain.io.geotiff import read_geotiff
 
         if path.stat().st_size == 0:
-            return map_from_bytes(b"", "tif")
+            raise CorruptFileError(f"{path} is empty (0 bytes)")
         return read_geotiff(name, name=name)
     data = path.read_bytes()
     if fmt == "asc":
@@ -128,7 +133,6 @@ def write_map(elevation: ElevationMap, path: str | os.PathLike) -> Path:
 
 def _asc_from_bytes(data: bytes, *, name: str, crs: str | None) -> ElevationMap:
     from terrain.io.ascii_grid import ascii_grid_from_text
-    from terrain.io.errors import CorruptFileError
 
     if not data.strip():
         raise CorruptFileError(f"{name} is empty")

@@ -136,3 +136,47 @@ def test_write_into_missing_folder_leaves_nothing(tmp_path):
     with pytest.raises(MissingFileError):
         write_map(_map(), tmp_path / "no" / "map.tif")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix", [".tif", ".asc", ".npz"])
+def test_empty_file_is_corrupt_and_named(tmp_path, suffix):
+    path = tmp_path / f"empty{suffix}"
+    path.write_bytes(b"")
+    with pytest.raises(CorruptFileError, match="empty"):
+        read_map(path)
+
+
+def test_foreign_int16_geotiff_with_nodata_reads_as_nan(tmp_path):
+    import rasterio
+    from affine import Affine
+
+    data = np.array([[1, -32768], [3, 4]], dtype=np.int16)  # north row first
+    profile = {"driver": "GTiff", "width": 2, "height": 2, "count": 1, "dtype": "int16"}
+    transform = Affine(2.0, 0.0, 100.0, 0.0, -2.0, 204.0)
+    with rasterio.open(
+        tmp_path / "dem.tif", "w", **profile, nodata=-32768, transform=transform, crs="EPSG:32632"
+    ) as dst:
+        dst.write(data, 1)
+    elevation = read_map(tmp_path / "dem.tif")
+    assert (
+        elevation.frame.origin_x_m,
+        elevation.frame.origin_y_m,
+        elevation.frame.resolution_m,
+    ) == (100.0, 200.0, 2.0)
+    assert elevation.frame.crs == "EPSG:32632"
+    assert np.array_equal(
+        elevation.z_m, np.array([[3, 4], [1, np.nan]], np.float32), equal_nan=True
+    )
+
+
+def test_rotated_geotiff_is_refused(tmp_path):
+    import rasterio
+    from affine import Affine
+
+    profile = {"driver": "GTiff", "width": 2, "height": 2, "count": 1, "dtype": "float32"}
+    with rasterio.open(
+        tmp_path / "rot.tif", "w", **profile, transform=Affine(1, 0.5, 0, 0.5, -1, 10)
+    ) as dst:
+        dst.write(np.zeros((2, 2), np.float32), 1)
+    with pytest.raises(CorruptFileError, match="north-up"):
+        read_map(tmp_path / "rot.tif")
