@@ -1,5 +1,8 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from terrain import ElevationMap, MapFrame
 from terrain.io import (
@@ -180,3 +183,20 @@ def test_rotated_geotiff_is_refused(tmp_path):
         dst.write(np.zeros((2, 2), np.float32), 1)
     with pytest.raises(CorruptFileError, match="north-up"):
         read_map(tmp_path / "rot.tif")
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    fmt=st.sampled_from(["tif", "asc", "npz"]),
+    origin=st.tuples(*[st.floats(-1e6, 1e7, allow_nan=False, allow_infinity=False)] * 2),
+    resolution_m=st.floats(1e-3, 100.0),
+    z=arrays(
+        np.float32,
+        st.tuples(st.integers(1, 6), st.integers(1, 6)),
+        elements=st.floats(-1e4, 1e4, width=32) | st.just(np.float32(np.nan)),
+    ),
+)
+def test_write_then_read_is_exact_for_any_map(fmt, origin, resolution_m, z):
+    frame = MapFrame(origin[0], origin[1], resolution_m, *z.shape)
+    original = ElevationMap(frame, z)
+    assert map_from_bytes(map_to_bytes(original, fmt), fmt).equals(original)
