@@ -87,8 +87,15 @@ def run_serve(args: argparse.Namespace) -> int:
         raise UsageError(
             f"cannot open the database {settings.database_url!r}: {str(exc).splitlines()[0]}"
         ) from None
+    # Open SSE streams never end by themselves: give them 5 s at shutdown, then close them.
     uvicorn.run(
-        app, host=args.host, port=args.port, log_config=None, access_log=False, lifespan="on"
+        app,
+        host=args.host,
+        port=args.port,
+        log_config=None,
+        access_log=False,
+        lifespan="on",
+        timeout_graceful_shutdown=5,
     )
     return 0
 

@@ -231,3 +231,33 @@ def test_two_serve_processes_on_one_postgres_share_jobs_and_events(request, site
             proc.send_signal(signal.SIGTERM)
         for proc in (proc_a, proc_b):
             proc.wait(timeout=20)
+
+
+def test_sigterm_closes_open_event_streams_and_exits(tmp_path, site_name):
+    db_url = f"sqlite:///{tmp_path / 'term.db'}"
+    headers = {"Authorization": f"Bearer {_token_in_process(db_url)}"}
+    proc, url = _serve(db_url)
+    ended = threading.Event()
+    try:
+        with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+            make_site(c, site_name)
+
+        def listen():
+            try:
+                with httpx.stream(
+                    "GET", f"{url}/v1/sites/{site_name}/events", headers=headers, timeout=60
+                ) as r:
+                    for _ in r.iter_lines():
+                        pass
+            except httpx.HTTPError:
+                pass
+            ended.set()
+
+        threading.Thread(target=listen, daemon=True).start()
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) in (0, -signal.SIGTERM)  # 5 s of grace for the stream
+        assert ended.wait(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
