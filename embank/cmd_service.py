@@ -63,6 +63,12 @@ def _settings(args: argparse.Namespace, **extra):
         raise UsageError(f"setting {'.'.join(map(str, first['loc']))}: {first['msg']}") from None
 
 
+def _database_error(url: str, exc: Exception):
+    from embank.cli import UsageError
+
+    return UsageError(f"cannot open the database {url!r}: {str(exc).splitlines()[0]}")
+
+
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
     from sqlalchemy.exc import ArgumentError, OperationalError
@@ -84,9 +90,7 @@ def run_serve(args: argparse.Namespace) -> int:
     except StartupError as exc:
         raise UsageError(str(exc)) from None
     except (ArgumentError, OperationalError) as exc:
-        raise UsageError(
-            f"cannot open the database {settings.database_url!r}: {str(exc).splitlines()[0]}"
-        ) from None
+        raise _database_error(settings.database_url, exc) from None
     # Open SSE streams never end by themselves: give them 5 s at shutdown, then close them.
     uvicorn.run(
         app,
@@ -115,9 +119,7 @@ def run_token_create(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     except (ArgumentError, OperationalError) as exc:
-        raise UsageError(
-            f"cannot open the database {settings.database_url!r}: {str(exc).splitlines()[0]}"
-        ) from None
+        raise _database_error(settings.database_url, exc) from None
     db.dispose()
     print(secret)
     return 0

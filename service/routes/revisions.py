@@ -194,24 +194,29 @@ def get_picture(
 
 
 def _revision_maps(ctx: Context, site: str, design_id: DesignId, number: int) -> dict:
+    """The maps of one revision, with the survey that caused it as 'current'."""
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
         revision = store.get_revision(session, design, number)
-        frame = store.site_frame(site_row)
         survey = session.get(models.Survey, revision.survey_id)
-        original_row = (
-            session.get(models.Survey, design.original_survey_id)
-            if design.original_survey_id
-            else survey
-        )
-        return {
-            "desired": store.desired_map(revision, frame),
-            "part": store.part_array(revision, frame),
-            "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
-            "current": store.survey_map(survey, frame),
-            "original": store.survey_map(original_row, frame),
-        }
+        return _maps(ctx, session, site_row, design, revision, survey)
+
+
+def _maps(ctx: Context, session, site_row, design, revision, current_survey) -> dict:
+    """desired, part, design line, current and original maps for pictures and progress."""
+    frame = store.site_frame(site_row)
+    original = (
+        session.get(models.Survey, design.original_survey_id) if design.original_survey_id else None
+    )
+    cache = ctx.db.survey_maps
+    return {
+        "desired": store.desired_map(revision, frame),
+        "part": store.part_array(revision, frame),
+        "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
+        "current": store.survey_map(current_survey, frame, cache),
+        "original": store.survey_map(original or current_survey, frame, cache),
+    }
 
 
 def _picture(ctx: Context, kind: str, maps: dict) -> bytes:
@@ -272,6 +277,7 @@ def get_error_map(
 
 
 def _latest_maps(ctx: Context, site: str, design_id: int) -> tuple[int, int, dict]:
+    """(revision number, survey id, maps) of the latest revision against the latest survey."""
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
@@ -279,13 +285,4 @@ def _latest_maps(ctx: Context, site: str, design_id: int) -> tuple[int, int, dic
             raise NotFound(f"design {design_id} has no revision yet")
         revision = store.get_revision(session, design, design.last_number)
         survey = store.latest_survey(session, site_row.id)
-        frame = store.site_frame(site_row)
-        original = session.get(models.Survey, design.original_survey_id)
-        maps = {
-            "desired": store.desired_map(revision, frame),
-            "part": store.part_array(revision, frame),
-            "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
-            "current": store.survey_map(survey, frame),
-            "original": store.survey_map(original, frame),
-        }
-        return revision.number, survey.id, maps
+        return revision.number, survey.id, _maps(ctx, session, site_row, design, revision, survey)

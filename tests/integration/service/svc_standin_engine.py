@@ -7,23 +7,11 @@ terrain outside it as surveyed; ``{"impossible": true}`` never balances.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from design.result import RevisionResult
+
 PAD_KEYS = ("min_x_m", "min_y_m", "max_x_m", "max_y_m")
-
-
-@dataclass(frozen=True)
-class StandinResult:
-    desired: object
-    part: np.ndarray
-    design_line_xy: np.ndarray
-    volumes: dict
-    free_parameter: str
-    free_value: float
-    balanced: bool
-    imbalance_m3: float
 
 
 class StandinEngine:
@@ -38,7 +26,7 @@ class StandinEngine:
             raise ValueError("pad.max_x_m and pad.max_y_m must exceed the minimum corner")
         return {"kind": "pad"}
 
-    def compute(self, spec_doc, original, current) -> StandinResult:
+    def compute(self, spec_doc, original, current) -> RevisionResult:
         self.parse(spec_doc)
         pad = spec_doc["pad"]
         swell = float(spec_doc.get("swell_factor", 1.0))
@@ -60,7 +48,7 @@ class StandinEngine:
         fill = float(np.clip(desired - z, 0, None)[inside].sum() * area)
         imbalance = fill - swell * cut
         impossible = bool(spec_doc.get("impossible"))
-        return StandinResult(
+        return RevisionResult(
             desired=current.with_z(desired),
             part=inside.astype(np.uint8) * 3,
             design_line_xy=np.array(
