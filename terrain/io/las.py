@@ -50,9 +50,15 @@ def _chunks(path: Path, count: int, chunk_points: int) -> Iterator[np.ndarray]:
     import laspy
 
     backends = laspy.LazBackend.detect_available()
+    # layered LAZ (point formats 6-10) lets us skip decompressing everything but x, y, z
+    xyz_only = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z
     read = 0
     try:
-        with laspy.open(str(path), laz_backend=backends[0] if backends else None) as reader:
+        with laspy.open(
+            str(path),
+            laz_backend=backends[0] if backends else None,
+            decompression_selection=xyz_only,
+        ) as reader:
             scales = reader.header.scales
             offsets = reader.header.offsets
             for points in reader.chunk_iterator(chunk_points):

@@ -124,3 +124,21 @@ def test_text_file_without_points_and_binary_text(tmp_path):
     (tmp_path / "w.xyz").write_text("1 2\n3 4\n")
     with pytest.raises(CorruptFileError, match="x y z"):
         open_points(tmp_path / "w.xyz")
+
+
+def test_laz_with_many_fields_reads_only_but_exactly_xyz(tmp_path):
+    import laspy
+
+    rng = np.random.default_rng(4)
+    n = 20_000
+    header = laspy.LasHeader(point_format=7, version="1.4")
+    header.scales = np.array([0.001, 0.001, 0.001])
+    header.offsets = np.array([0.0, 0.0, 0.0])
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = rng.random(n) * 50, rng.random(n) * 50, rng.random(n) * 5
+    las.intensity = rng.integers(0, 65535, n, dtype=np.uint16)
+    las.gps_time = rng.random(n) * 1e5
+    las.red = rng.integers(0, 65535, n, dtype=np.uint16)
+    las.write(tmp_path / "rich.laz")
+    expected = np.column_stack([las.x, las.y, las.z])
+    assert np.array_equal(read_points(tmp_path / "rich.laz").xyz_m, expected)
