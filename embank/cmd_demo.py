@@ -167,8 +167,15 @@ PROGRESS_TOPIC = "/excavator/progress"
 # one excavator map every 5 s: each becomes a survey and a re-balance ("design feedback per
 # dig cycle or rarer", Sect. 2.3); faster only makes the machine re-plan instead of dig
 PUBLISH_HZ = 0.2
-# the paper's S-curve (Sect. 4.1, FACTS.md): cut, fill, mean error per cell overall, machine hours
-PAPER = {"cut_m3": 30.60, "fill_m3": 32.20, "error_m": 0.056, "hours": 6.0}
+# the paper's S-curve (Sect. 4.1, FACTS.md): cut, fill, mean error per cell overall and on the
+# concave first part, machine hours
+PAPER = {
+    "cut_m3": 30.60,
+    "fill_m3": 32.20,
+    "error_m": 0.056,
+    "first_half_error_m": 0.038,
+    "hours": 6.0,
+}
 
 
 @dataclass(frozen=True)
@@ -474,12 +481,29 @@ def _part_errors(client, design_id: int, final) -> dict[str, float]:
     result = compute_revision(design.spec, original, basis)
     current = built_surface(client, design_id)
     part = np.asarray(result.part)
-    errors = {"overall": mean_abs_error_m(current, result.desired, mask=part != Part.OUTSIDE)}
+    footprint = part != Part.OUTSIDE
+    errors = {"overall": mean_abs_error_m(current, result.desired, mask=footprint)}
     for p in (Part.SWALE, Part.FRONT_FACE, Part.CREST, Part.BACK_FACE):
         errors[p.name.lower().replace("_", " ")] = mean_abs_error_m(
             current, result.desired, mask=part == p
         )
+    # the paper reports the first (concave) part of the S apart from the whole (Sect. 4.1)
+    first_half = footprint & (_station_share(result.desired.frame, result.design_line_xy) < 0.5)
+    errors["first half of the line"] = mean_abs_error_m(current, result.desired, mask=first_half)
+    errors["second half of the line"] = mean_abs_error_m(
+        current, result.desired, mask=footprint & ~first_half
+    )
     return errors
+
+
+def _station_share(frame, line_xy):
+    """Share 0..1 of the design line's length at the closest point to each cell centre."""
+    import shapely
+
+    x_m, y_m = frame.cell_centers()
+    points = shapely.points(x_m.ravel(), y_m.ravel())
+    line = shapely.LineString(line_xy)
+    return shapely.line_locate_point(line, points, normalized=True).reshape(frame.shape)
 
 
 def _print_metrics(client, design_id: int, first, worker: dict, wall_s: float) -> None:
@@ -504,7 +528,11 @@ def _print_metrics(client, design_id: int, first, worker: dict, wall_s: float) -
         (first.free_parameter + " [m]", _f(first.free_value, 3), _f(final.free_value, 3), ""),
         ("mean |error| overall [m]", "", _f(errors.pop("overall"), 3), _f(PAPER["error_m"], 3)),
     ]
-    rows += [(f"  {name} [m]", "", _f(value, 3), "") for name, value in errors.items()]
+    paper_first = _f(PAPER["first_half_error_m"], 3)
+    rows += [
+        (f"  {name} [m]", "", _f(value, 3), paper_first if name.startswith("first") else "")
+        for name, value in errors.items()
+    ]
     rows += [
         ("moved, bank [m3]", "", _f(worker.get("volume_moved_m3")), ""),
         ("lost on the way [m3]", "", _f(worker.get("lost_m3")), ""),

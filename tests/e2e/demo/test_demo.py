@@ -61,6 +61,7 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
         "mean |error| overall [m]",
         "swale [m]",
         "front face [m]",
+        "first half of the line [m]",
         "dig cycles",
         "machine hours",
     ):
