@@ -20,10 +20,27 @@ def test_pack_unpack_round_trip_keeps_nan_bit_for_bit():
 
 def test_a_flipped_byte_fails_the_checksum():
     blob, sha = pack_array(np.arange(6, dtype=np.float32).reshape(2, 3), "<f4")
-    raw = bytearray(zlib.decompress(blob))
+    raw = bytearray(zlib.decompress(blob[1:]))
     raw[5] ^= 0x01
     with pytest.raises(BlobCorrupted, match="sha256"):
-        unpack_array(zlib.compress(bytes(raw)), sha, "<f4", (2, 3))
+        unpack_array(blob[:1] + zlib.compress(bytes(raw)), sha, "<f4", (2, 3))
+
+
+def test_bytes_are_shuffled_by_position_before_compression():
+    z = np.array([[1.0, 2.0]], dtype="<f4")
+    blob, _ = pack_array(z, "<f4")
+    a, b = z.astype("<f4").tobytes()[:4], z.astype("<f4").tobytes()[4:]
+    assert blob[:1] == b"\x01"
+    assert zlib.decompress(blob[1:]) == bytes([a[0], b[0], a[1], b[1], a[2], b[2], a[3], b[3]])
+
+
+def test_plain_zlib_blobs_of_the_first_layout_still_read():
+    z = np.array([[0.5, np.nan]], dtype="<f4")
+    raw = z.tobytes()
+    import hashlib
+
+    back = unpack_array(zlib.compress(raw), hashlib.sha256(raw).hexdigest(), "<f4", (1, 2))
+    assert back.tobytes() == raw
 
 
 def test_garbage_and_wrong_sizes_are_refused():
