@@ -277,38 +277,18 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
     from clients.design_client import DesignClient
 
     started = time.monotonic()
-    relay_port = free_port()
-    children.append(spawn("relay", embank_argv("relay", "--port", str(relay_port)), log_dir=logs))
-    wait_tcp_ready(relay_port, timeout_s=30, child=children[-1])
-    rosbridge = f"ws://127.0.0.1:{relay_port}"
-    _say(f"relay    {rosbridge}  (pid {children[-1].proc.pid})")
-    db_url = f"sqlite:///{(options.out / 'embank.db').resolve()}"
-    ros = ("--rosbridge", rosbridge, "--ros-site", SITE)
-    service, url = start_service(db_url, log_dir=logs, extra=ros)
-    children.append(service)
-    _say(f"service  {url}  (pid {service.proc.pid}; the web page: {url}/?site={SITE})")
+    url, rosbridge = _start_relay_and_service(options, logs, children)
     client = DesignClient(url)
     cleanups.append(client.close)
     survey_paths = _survey(client, options)
     design = client.create_design(SITE, EXAMPLE_SPEC, name="s-curve")
     first = client.latest_revision(SITE, design.id)
     _say(
-        f"design   {design.id}: revision 1 balanced with {first.free_parameter} = {first.free_value:.3f}"
+        f"design   {design.id}: revision 1 balanced, {first.free_parameter} = {first.free_value:.3f}"
     )
     watcher = _watch_progress(rosbridge, cleanups)
     _wait_published(client)
-    worker_argv = embank_argv(
-        "worker",
-        "--rosbridge",
-        rosbridge,
-        "--sim",
-        "--publish-hz",
-        str(options.publish_hz),
-        "--seed",
-        str(options.seed),
-    )
-    children.append(spawn("worker", worker_argv, log_dir=logs))
-    _say(f"worker   simulated excavator on ROS  (pid {children[-1].proc.pid})")
+    _start_worker(options, rosbridge, logs, children)
     built = _follow(client, design.id, watcher, children, deadline=started + options.timeout_s)
     pictures = _pictures(client, design.id, first.number, options.out)
     _print_metrics(client, design.id, first, watcher.latest, time.monotonic() - started)
@@ -320,6 +300,32 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
             while all(child.proc.poll() is None for child in children):
                 time.sleep(0.5)
     return 0 if built else 1
+
+
+def _start_relay_and_service(
+    options: DemoOptions, logs: Path, children: list[Child]
+) -> tuple[str, str]:
+    """The relay and the service (with its ROS link to the relay), ready: (service URL, rosbridge URL)."""
+    relay_port = free_port()
+    children.append(spawn("relay", embank_argv("relay", "--port", str(relay_port)), log_dir=logs))
+    wait_tcp_ready(relay_port, timeout_s=30, child=children[-1])
+    rosbridge = f"ws://127.0.0.1:{relay_port}"
+    _say(f"relay    {rosbridge}  (pid {children[-1].proc.pid})")
+    db_url = f"sqlite:///{(options.out / 'embank.db').resolve()}"
+    ros = ("--rosbridge", rosbridge, "--ros-site", SITE)
+    service, url = start_service(db_url, log_dir=logs, extra=ros)
+    children.append(service)
+    _say(f"service  {url}  (pid {service.proc.pid}; the web page: {url}/?site={SITE})")
+    return url, rosbridge
+
+
+def _start_worker(options: DemoOptions, rosbridge: str, logs: Path, children: list[Child]) -> None:
+    hz, seed = str(options.publish_hz), str(options.seed)
+    argv = embank_argv(
+        "worker", "--rosbridge", rosbridge, "--sim", "--publish-hz", hz, "--seed", seed
+    )
+    children.append(spawn("worker", argv, log_dir=logs))
+    _say(f"worker   simulated excavator on ROS  (pid {children[-1].proc.pid})")
 
 
 def _survey(client, options: DemoOptions) -> tuple[Path, ...]:
