@@ -4,13 +4,14 @@
 
 For a COMPAS / Grasshopper user in Rhino 8 (CPython 3): open this file in the Script Editor
 or a Grasshopper Python 3 component. The ``# r:`` line above lets Rhino install the
-packages; the embank code is taken from a clone of this repository (set EMBANK_REPO below or
-in the environment). Outside Rhino it runs as a plain script and prints the mesh size::
+packages; the embank code is taken from a clone of this repository (the ``repo`` input or
+EMBANK_REPO; by default the folder above this file). Outside Rhino it runs as a plain script and prints the mesh size::
 
     EMBANK_URL=http://127.0.0.1:8000 EMBANK_TOKEN=emb_... python examples/compas_grasshopper.py
 
-In Grasshopper the component's output ``a`` is the desired surface as a Rhino mesh and
-``b`` the design's latest volumes.
+In Grasshopper, component inputs named ``url``, ``token``, ``site``, ``survey``, ``design``,
+``step`` and ``repo`` take the place of the environment variables; the output ``a`` is the
+desired surface as a Rhino mesh and ``b`` the design's latest volumes.
 """
 
 from __future__ import annotations
@@ -19,13 +20,24 @@ import os
 import sys
 from pathlib import Path
 
-EMBANK_REPO = os.environ.get("EMBANK_REPO", str(Path(__file__).resolve().parent.parent))
-URL = os.environ.get("EMBANK_URL", "http://127.0.0.1:8000")
-TOKEN = os.environ.get("EMBANK_TOKEN") or None
-SITE = os.environ.get("EMBANK_SITE", "s-curve")
-SURVEY = os.environ.get("EMBANK_SURVEY", "")  # a .laz/.las/.ply/.tif/.npy/.json survey; empty: none
-DESIGN_ID = int(os.environ.get("EMBANK_DESIGN", "0") or 0)  # 0: the site's newest design
-MESH_STEP = int(os.environ.get("EMBANK_MESH_STEP", "2"))  # every 2nd cell keeps Rhino responsive
+
+def _setting(component_input: str, variable: str, default: str) -> str:
+    """A Grasshopper component input of that name wins, then the environment, then the default."""
+    value = globals().get(component_input)
+    return str(value) if value not in (None, "") else os.environ.get(variable, default)
+
+
+# a Grasshopper component runs this text without __file__: give it the `repo` input there
+_HERE = Path(globals().get("__file__", "examples/x.py")).resolve().parent
+EMBANK_REPO = _setting("repo", "EMBANK_REPO", str(_HERE.parent))
+URL = _setting("url", "EMBANK_URL", "http://127.0.0.1:8000")
+TOKEN = _setting("token", "EMBANK_TOKEN", "") or None
+SITE = _setting("site", "EMBANK_SITE", "s-curve")
+SURVEY = _setting(
+    "survey", "EMBANK_SURVEY", ""
+)  # a .laz/.las/.ply/.tif/.npy/.json survey; empty: none
+DESIGN_ID = int(_setting("design", "EMBANK_DESIGN", "0") or 0)  # 0: the site's newest design
+MESH_STEP = int(_setting("step", "EMBANK_MESH_STEP", "2"))  # every 2nd cell keeps Rhino responsive
 
 if EMBANK_REPO not in sys.path:
     sys.path.insert(0, EMBANK_REPO)
