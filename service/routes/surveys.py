@@ -104,7 +104,9 @@ async def _read_limited(request: Request, limit: int) -> bytes:
 def _accept(
     ctx: Context, site_name: str, body: bytes, fmt: str, *, source, taken_at, key
 ) -> tuple[SurveyPublic, bool]:
-    request_hash = hashlib.sha256(b"|".join([fmt.encode(), source.encode(), body])).hexdigest()
+    request_hash = None
+    if key is not None:  # what a retry must repeat to be the same upload
+        request_hash = hashlib.sha256(b"|".join([fmt.encode(), source.encode(), body])).hexdigest()
     with ctx.db.read() as session:
         site = store.get_site(session, site_name)
         frame = store.site_frame(site)
