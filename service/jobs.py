@@ -5,11 +5,11 @@ insert it with the next number, mark the job done, commit. A crash before the co
 all of it back and the job is pending again, so a revision is never half-written.
 
 Claiming: the oldest pending job whose design has no older pending job (so a design's
-revisions follow its surveys in order). PostgreSQL: ``FOR NO KEY UPDATE SKIP LOCKED``, so several
-processes each take a different design; the design row is then locked ``FOR NO KEY UPDATE`` (which does not
-block inserts whose foreign keys point at it) while
-its number is assigned. SQLite: the transaction starts with ``BEGIN IMMEDIATE``, the single
-writer, so the claim cannot race.
+revisions follow its surveys in order). PostgreSQL: ``FOR NO KEY UPDATE SKIP LOCKED``, so
+several processes each take a different design; the design row is then locked ``FOR NO KEY
+UPDATE`` (which does not block inserts whose foreign keys point at it) while its number is
+assigned. SQLite: ``UPDATE ... RETURNING`` inside ``BEGIN IMMEDIATE``, the single writer, so
+the claim cannot race. A job that fails unexpectedly is retried up to MAX_ATTEMPTS times.
 """
 
 from __future__ import annotations
