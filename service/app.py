@@ -43,17 +43,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     configure_logging(settings.log_level)
     db = Database(settings.database_url)
     db.migrate()
-    if not settings.insecure_dev and not has_admin_token(db):
-        db.dispose()
-        raise StartupError(
-            "the database holds no admin token: create one with `embank token create --role admin "
-            "--site '*'` or start with --insecure-dev for a demo"
-        )
-    if settings.rosbridge_url and not settings.rosbridge_site:
-        db.dispose()
-        raise StartupError(
-            "a rosbridge URL needs the site whose maps go over ROS (--ros-site / EMBANK_ROSBRIDGE_SITE)"
-        )
+    _check_startup(settings, db)
     hub = EventHub(db, poll_interval_s=settings.poll_interval_s)
     metrics = Metrics()
     ctx = Context(
@@ -106,6 +96,21 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
     app.openapi = lambda: _openapi(app)
     return app
+
+
+def _check_startup(settings: Settings, db: Database) -> None:
+    """Raise StartupError (after closing the database) for a configuration that must not run."""
+    problem = None
+    if not settings.insecure_dev and not has_admin_token(db):
+        problem = (
+            "the database holds no admin token: create one with `embank token create --role admin "
+            "--site '*'` or start with --insecure-dev for a demo"
+        )
+    elif settings.rosbridge_url and not settings.rosbridge_site:
+        problem = "a rosbridge URL needs the site whose maps go over ROS (--ros-site / EMBANK_ROSBRIDGE_SITE)"
+    if problem is not None:
+        db.dispose()
+        raise StartupError(problem)
 
 
 def _openapi(app: FastAPI) -> dict:
