@@ -24,6 +24,7 @@ class Database:
     """The engines of one database URL and sessions on them."""
 
     def __init__(self, url: str, *, pool_size: int = 10):
+        url = normalized_url(url)
         self.url = url
         self.is_sqlite = url.startswith("sqlite")
         self.is_postgres = url.startswith("postgresql")
@@ -79,6 +80,14 @@ class Database:
         self.write_engine.dispose()
         if self.read_engine is not self.write_engine:
             self.read_engine.dispose()
+
+
+def normalized_url(url: str) -> str:
+    """A PostgreSQL URL without a driver gets psycopg (3), the driver this project installs."""
+    for prefix in ("postgresql://", "postgres://"):
+        if url.startswith(prefix):
+            return "postgresql+psycopg://" + url[len(prefix) :]
+    return url
 
 
 def _sqlite_engine(url: str, *, immediate: bool) -> Engine:
