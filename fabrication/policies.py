@@ -2,12 +2,17 @@
 
 * ``paper``: the paper's planners as published (Sect. 3.1 and 3.2, Eqs. 1 to 5): biggest
   blob, progression plane, symmetric thresholds theta+ = -theta-, dump blobs >= 0.1 m3.
-* ``lookahead``: this project's policy, aimed at the weaknesses the paper names. It keeps
-  a work front along the driving path and finishes what the arm reaches from where the
-  machine stands before driving on (order work along the path, no returns to finished
-  parts for blobs too small to matter); it fills the bucket with several strokes from one
-  stand before a dump (plans more than one stroke per cycle); and it uses theta- = 0 as the
-  paper suggests, dumping only where the missing volume can take most of a bucket.
+* ``lookahead``: this project's policy, aimed at the weaknesses the paper names
+  (returns to finished parts, long drives, partly filled buckets, symmetric thresholds).
+  For each decision it simulates, on the machine's own map and from the pose it would work
+  from, a dig stroke and a grading pass at the ten best candidate attack points plus the
+  paper's own Eq. 3 pick, and takes the one that puts the most soil in place for the
+  driving it costs (a repositioning counts like 0.25 m3 of work, each metre 0.035 m3,
+  driving back to finished parts three times dearer; a grading pass that spreads a mound
+  into the hollows beside it saves the dump cycle). It takes a second stroke from the same
+  stand while the bucket is under 70 % full, dumps only where the missing volume around
+  the spot takes most of the load (Eq. 5 on those spots, driving priced in), and uses the
+  thresholds theta+ = 0.04 m, theta- = -0.02 m.
 """
 
 from __future__ import annotations
@@ -118,7 +123,7 @@ class LookaheadPolicy:
     # Narrower thresholds than the paper's +-0.05 m: the simulated strokes and grading
     # passes make finishing cheap, so the machine can afford to finish closer to the design
     # (the measurements behind the choice are in docs/fabrication.md).
-    theta_plus_m: float = 0.03
+    theta_plus_m: float = 0.04
     theta_minus_m: float = -0.02
     stroke_box_m: float = 1.5  # about the bucket width x stroke length of one dig
     reposition_cost_m3: float = 0.25
@@ -130,6 +135,9 @@ class LookaheadPolicy:
     strokes_per_dump: int = 2
     bucket_full_share: float = 0.7
     lookahead_candidates: int = 10  # strokes simulated per decision
+    # A stroke that would move less than this is not worth its 20 s: the machine leaves
+    # tiny errors on finished parts instead of returning for them (Sect. 3.1).
+    min_stroke_m3: float = 0.05
     name: str = "lookahead"
 
     def _drive_cost_m3(self, ctx: PlanContext, *, dump: bool = False) -> np.ndarray:
@@ -185,13 +193,13 @@ class LookaheadPolicy:
                 continue
             yield_m3 = predicted_stroke_m3(ctx, pose, point)
             value = min(yield_m3, cap) - drive[row, col]
-            if yield_m3 >= self.stop_volume_m3 and value > best_value:
+            if yield_m3 >= self.min_stroke_m3 and value > best_value:
                 best, best_value = replace(point, mode="dig"), value
             # A grading pass spreads a mound into the hollows around it without a dump:
             # soil put in place in 20 s instead of a 30 s dig and dump cycle.
             spread_m3, left_m3 = predicted_grade_m3(ctx, pose, point)
             value = 1.5 * spread_m3 + 0.5 * left_m3 - drive[row, col]
-            if spread_m3 >= self.stop_volume_m3 and value > best_value:
+            if spread_m3 >= self.min_stroke_m3 and value > best_value:
                 best, best_value = replace(point, mode="grade"), value
         if from_here and (best is None or best_value < 0.2 * cap):
             return None
@@ -199,7 +207,7 @@ class LookaheadPolicy:
             # None of the simulated strokes brings soil (the excess lies where no stroke
             # from the path reaches it well): the paper's planner still finds a blob.
             fallback = PaperPolicy(
-                theta_plus_m=self.theta_plus_m, stop_volume_m3=self.stop_volume_m3
+                theta_plus_m=self.theta_plus_m, stop_volume_m3=self.min_stroke_m3
             )
             return fallback.excavation_target(ctx)
         return best
