@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Path, Response
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
-from schemas.service import SiteCreate, SitePublic, TokenCreate, TokenPublic
+from schemas.service import MAX_ID, SiteCreate, SitePublic, TokenCreate, TokenPublic
 from service import store
 from service.auth import ALL_SITES, Principal, create_token
 from service.context import Context, get_context, get_principal
-from service.errors import Conflict, Unprocessable
+from service.errors import Conflict, NotFound, Unprocessable
 from service.storage import models
 from service.views import site_public
 from terrain.frame import FrameError
@@ -28,6 +28,22 @@ def post_token(
     return TokenPublic(
         id=token_id, role=body.role, sites=body.sites, label=body.label, token=secret
     )
+
+
+@router.delete("/tokens/{token_id}", status_code=204, tags=["auth"])
+def revoke_token(
+    token_id: int = Path(ge=1, le=MAX_ID),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """Revoke a token (admin only); every process stops accepting it within token_cache_s."""
+    who.require("admin")
+    with ctx.db.write() as session:
+        row = session.get(models.Token, token_id)
+        if row is None:
+            raise NotFound(f"token {token_id} does not exist")
+        row.revoked = True
+    return Response(status_code=204)
 
 
 @router.get("/sites", response_model=list[SitePublic])

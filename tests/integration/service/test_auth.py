@@ -185,3 +185,13 @@ def test_insecure_dev_lets_requests_without_a_token_act_as_admin(tmp_path):
             )
     finally:
         server.stop()
+
+
+def test_a_revoked_token_gets_401(server, admin):
+    r = admin.post("/v1/tokens", json={"role": "viewer", "sites": ["*"]}).json()
+    with _client(server, r["token"]) as c:
+        assert c.get("/v1/sites").status_code == 200
+        assert c.delete(f"/v1/tokens/{r['id']}").status_code == 403  # a viewer cannot revoke
+        assert admin.delete(f"/v1/tokens/{r['id']}").status_code == 204
+        assert c.get("/v1/sites").status_code == 401  # token_cache_s is 0 in these tests
+    assert admin.delete("/v1/tokens/999999").status_code == 404

@@ -14,7 +14,10 @@ from hypothesis import strategies as st
 
 EXAMPLES_PER_OPERATION = 15
 PROBLEM = "application/problem+json"
-SKIP = {("GET", "/v1/sites/{site}/events")}  # an endless stream, tested in test_polling.py
+SKIP = {
+    ("GET", "/v1/sites/{site}/events"),  # an endless stream, tested in test_polling.py
+    ("DELETE", "/v1/tokens/{token_id}"),  # would revoke the tokens of later tests; see test_auth.py
+}
 
 
 def _operations(url: str):
