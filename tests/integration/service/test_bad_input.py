@@ -134,6 +134,8 @@ def test_survey_in_a_crs_that_cannot_be_reprojected_is_refused(client, site_name
         ("application/json", json.dumps({"frame": FRAME, "z_b64": "%%%"}).encode(), ("base64",)),
         ("application/x-npy", b"\x93NUMPY garbage", ("npy",)),
         ("image/tiff", b"II*\x00 not really a tiff", ("tif",)),
+        ("application/vnd.laszip", b"LASF but not really", ("laz", "point cloud")),
+        ("application/x-ply", b"ply\nformat nonsense\n", ("ply", "point cloud")),
     ],
 )
 def test_malformed_files_are_refused(client, site_name, content_type, body, words):
