@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from embank.cmd_demo import start_secured_service, start_service, stop
+from embank.processes import start_secured_service, start_service, stop
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")

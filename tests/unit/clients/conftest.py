@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from embank.cmd_demo import start_secured_service, start_service, stop
+from embank.processes import start_secured_service, start_service, stop
 
 
 @pytest.fixture(scope="session")
