@@ -153,3 +153,11 @@ def test_line_outside_the_map_and_bad_files_exit_2(site_tif, tmp_path):
         == 2
     )
     assert not (tmp_path / "o").exists()
+
+
+def test_station_off_the_line_exits_2_and_writes_nothing(site_tif, tmp_path, capsys):
+    out = tmp_path / "out"
+    args = ["design", str(EXAMPLES / "s-curve.json"), "--terrain", str(site_tif), "-o", str(out)]
+    assert main([*args, "--station", "99"]) == 2
+    assert "--station must lie in [0, " in capsys.readouterr().err
+    assert not out.exists()
