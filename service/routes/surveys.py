@@ -72,8 +72,8 @@ async def post_survey(
     fmt = upload_format(request.headers.get("content-type"), format)
     body = await _read_limited(request, ctx.settings.max_upload_bytes)
     taken = taken_at or datetime.now(UTC)
-    if taken.tzinfo is None:
-        taken = taken.replace(tzinfo=UTC)
+    # Stored in UTC: SQLite keeps no offset, so a local time would read back shifted.
+    taken = taken.replace(tzinfo=UTC) if taken.tzinfo is None else taken.astimezone(UTC)
     survey, replayed = await run_in_threadpool(
         _accept, ctx, site, body, fmt, source=source, taken_at=taken, key=idempotency_key
     )

@@ -68,3 +68,13 @@ def test_archived_designs_get_no_new_revisions(admin, site_name):
     assert survey["jobs"] == []
     assert admin.get(f"/v1/sites/{site_name}/designs", params={"state": "active"}).json() == []
     assert admin.get(f"/v1/sites/{site_name}/designs/{design_id}").json()["latest_revision"] == 1
+
+
+def test_taken_at_with_an_offset_reads_back_as_the_same_instant_in_utc(admin, site_name):
+    make_site(admin, site_name)
+    survey = upload(
+        admin, site_name, ramp_map(), taken_at="2021-06-01T10:00:00+02:00", source="drone"
+    ).json()
+    again = admin.get(f"/v1/sites/{site_name}/surveys/{survey['id']}").json()
+    assert again["taken_at"] in ("2021-06-01T08:00:00Z", "2021-06-01T08:00:00+00:00")
+    assert again["source"] == "drone"
