@@ -330,18 +330,20 @@ class DesignClient:
                 return
 
 
-def parse_sse(lines) -> Iterator[Event]:
-    """Events from the lines of a text/event-stream (WHATWG HTML, server-sent events).
+def sse_fields(lines) -> Iterator[tuple[str | None, str, str]]:
+    """(id, event type, data) of each event in the lines of a text/event-stream (WHATWG HTML,
+    server-sent events), all as text.
 
-    Comment lines (":" first) are skipped; ``data`` lines of one event are joined by newlines
-    and decoded as JSON (kept as ``{"text": ...}`` when they are not JSON).
+    Comment lines (":" first) are skipped; ``data`` lines of one event are joined by newlines;
+    an ``id`` holds for the following events until the next one; an event without data lines
+    and an unterminated last event are dropped.
     """
     event_id, kind, data = None, "message", []
     for raw in lines:
         line = raw.rstrip("\r")
         if not line:
             if data:
-                yield Event(event_id, kind, _json_or_text("\n".join(data)))
+                yield event_id, kind, "\n".join(data)
             kind, data = "message", []
             continue
         if line.startswith(":"):
@@ -352,8 +354,21 @@ def parse_sse(lines) -> Iterator[Event]:
             data.append(value)
         elif field == "event":
             kind = value
-        elif field == "id" and value.isdigit():
-            event_id = int(value)
+        elif field == "id":
+            event_id = value
+
+
+def parse_sse(lines) -> Iterator[Event]:
+    """Events from the lines of a text/event-stream (see ``sse_fields``).
+
+    The id is the last numeric one (ids that are not digits are passed over); the data is
+    decoded as JSON (kept as ``{"text": ...}`` when it is not JSON).
+    """
+    event_id = None
+    for raw_id, kind, data in sse_fields(lines):
+        if raw_id is not None and raw_id.isdigit():
+            event_id = int(raw_id)
+        yield Event(event_id, kind, _json_or_text(data))
 
 
 def _json_or_text(text: str) -> dict[str, Any]:

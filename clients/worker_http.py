@@ -19,32 +19,12 @@ import time
 
 import numpy as np
 
+from clients.design_client import sse_fields
 from clients.worker_sim import SimExcavator, soil_changed
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
 LOGGER = logging.getLogger("clients.worker_http")
-
-
-def parse_sse(lines):
-    """Yield (id, event, data) for each Server-Sent Event in an iterable of text lines."""
-    event_id, event, data = None, "message", []
-    for line in lines:
-        if not line:
-            if data:
-                yield event_id, event, "\n".join(data)
-            event, data = "message", []
-            continue
-        if line.startswith(":"):
-            continue
-        name, _, value = line.partition(":")
-        value = value[1:] if value.startswith(" ") else value
-        if name == "id":
-            event_id = value
-        elif name == "event":
-            event = value
-        elif name == "data":
-            data.append(value)
 
 
 class HttpWorker:
@@ -147,7 +127,7 @@ class HttpWorker:
                 with self.http.stream(
                     "GET", f"/v1/sites/{self.site}/events", headers=headers, timeout=None
                 ) as r:
-                    for event_id, event, data in parse_sse(r.iter_lines()):
+                    for event_id, event, data in sse_fields(r.iter_lines()):
                         last_id = event_id or last_id
                         if event == "revision":
                             doc = json.loads(data)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import threading
 
-from clients.worker_http import HttpWorker, parse_sse
+from clients.design_client import sse_fields as parse_sse
+from clients.worker_http import HttpWorker
 from clients.worker_sim import SimExcavator
 
 from .conftest import Service, make_site, wait_until
