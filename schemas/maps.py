@@ -11,16 +11,43 @@ import binascii
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
 
-class FramePayload(BaseModel):
-    """A regular grid: lower-left corner of cell (0, 0), cell size and size in cells."""
+def refuse_nul(value, path: str = ""):
+    """Raise ValueError naming the field when a string anywhere in value holds a NUL character.
+
+    Text columns of PostgreSQL cannot store NUL, and no name, label or CRS needs one.
+    """
+    if isinstance(value, str):
+        if "\x00" in value:
+            raise ValueError(f"{path or 'value'} contains a NUL character")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            refuse_nul(key, f"{path}.{key}" if path else str(key))
+            refuse_nul(item, f"{path}.{key}" if path else str(key))
+    elif isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            refuse_nul(item, f"{path}[{i}]")
+    return value
+
+
+class NoNulModel(BaseModel):
+    """An input model whose strings (at any depth) hold no NUL character."""
 
     model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_nul(cls, data):
+        return refuse_nul(data)
+
+
+class FramePayload(NoNulModel):
+    """A regular grid: lower-left corner of cell (0, 0), cell size and size in cells."""
 
     origin_x_m: float = Field(
         allow_inf_nan=False, description="x of the lower-left corner of cell (0, 0) [m]"

@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
-from schemas.maps import FramePayload
+from schemas.maps import FramePayload, NoNulModel
 
 Role = Literal["admin", "designer", "excavator", "viewer"]
 SurveySource = Literal["drone", "excavator", "manual"]
@@ -18,8 +18,8 @@ MAX_ID = 2**62  # ids are 64-bit signed integers in both databases
 MAX_NUMBER = 2**31 - 1  # revision numbers are 32-bit
 
 
-class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class _In(NoNulModel):
+    """What comes in: no unknown fields, no NUL characters."""
 
 
 class Problem(BaseModel):

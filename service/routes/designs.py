@@ -12,7 +12,7 @@ from service import store
 from service.auth import Principal
 from service.context import Context, get_context, get_principal
 from service.errors import DesignRejected
-from service.routes.params import DesignId
+from service.routes.params import DesignId, SiteName
 from service.storage import models
 from service.views import design_public
 
@@ -21,7 +21,7 @@ router = APIRouter(prefix="/v1/sites/{site}/designs", tags=["designs"])
 
 @router.post("", status_code=201, response_model=DesignPublic)
 def post_design(
-    site: str,
+    site: SiteName,
     body: DesignCreate,
     response: Response,
     ctx: Context = Depends(get_context),
@@ -89,7 +89,7 @@ def _catch_up(session, site_row: models.Site, design: models.Design, basis_id: i
 
 @router.get("", response_model=list[DesignPublic])
 def list_designs(
-    site: str,
+    site: SiteName,
     state: Literal["active", "archived"] | None = None,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -109,7 +109,7 @@ def list_designs(
 
 @router.get("/{design_id}", response_model=DesignPublic)
 def get_design(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -122,7 +122,7 @@ def get_design(
 
 @router.patch("/{design_id}", response_model=DesignPublic)
 def patch_design(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     body: DesignPatch,
     ctx: Context = Depends(get_context),

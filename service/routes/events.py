@@ -14,6 +14,7 @@ from service import store
 from service.auth import Principal
 from service.context import Context, get_context, get_principal
 from service.events import events_after
+from service.routes.params import SiteName
 from service.storage import models
 
 router = APIRouter(prefix="/v1/sites/{site}", tags=["events"])
@@ -26,7 +27,7 @@ HEARTBEAT_S = 15.0
     responses={200: {"content": {"text/event-stream": {}}, "description": "an SSE stream"}},
 )
 async def stream_events(
-    site: str,
+    site: SiteName,
     request: Request,
     after: int | None = Query(
         default=None, ge=0, le=2**62, description="resume after this event id"

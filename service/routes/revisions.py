@@ -17,7 +17,7 @@ from service.context import Context, get_context, get_principal
 from service.errors import NotAcceptable, NotFound
 from service.maps_out import DESIRED_FORMATS, MAP_FORMATS, MEDIA, encode_map, negotiate
 from service.progress import error_map_m, progress_of
-from service.routes.params import DesignId, RevisionNumber
+from service.routes.params import DesignId, RevisionNumber, SiteName
 from service.storage import models
 from service.views import etag_of, revision_public
 from terrain.elevation_map import ElevationMap
@@ -28,7 +28,7 @@ MAX_LONG_POLL_S = 60.0
 
 @router.get("/revisions", response_model=list[RevisionPublic])
 async def list_revisions(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     after: int = Query(
         default=0, ge=0, le=2**31 - 1, description="only revisions with a number above this"
@@ -74,7 +74,7 @@ def _revisions_after(
     responses={304: {"description": "unchanged since the ETag in If-None-Match"}},
 )
 async def latest_revision(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     if_none_match: str | None = Header(default=None),
     ctx: Context = Depends(get_context),
@@ -120,7 +120,7 @@ def _revision_summary(ctx: Context, site: str, design_id: int, number: int) -> R
 
 @router.get("/revisions/{number}", response_model=RevisionPublic)
 def get_revision(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     number: RevisionNumber,
     ctx: Context = Depends(get_context),
@@ -138,7 +138,7 @@ def get_revision(
     responses={200: {"content": {MEDIA[f]: {} for f in DESIRED_FORMATS}}},
 )
 def get_desired(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     number: RevisionNumber,
     request: Request,
@@ -179,7 +179,7 @@ def get_desired(
     responses={200: {"content": {"image/png": {}}}},
 )
 def get_picture(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     number: RevisionNumber,
     kind: Literal["cutfill", "error", "section"],
@@ -234,7 +234,7 @@ def _engine_call(fn, *args, **kwargs) -> bytes:
 
 @router.get("/progress", response_model=ProgressPublic)
 def get_progress(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -259,7 +259,7 @@ def get_progress(
     responses={200: {"content": {MEDIA[f]: {} for f in MAP_FORMATS}}},
 )
 def get_error_map(
-    site: str,
+    site: SiteName,
     design_id: DesignId,
     request: Request,
     format: Literal["json", "tif", "tiff", "npy", "png"] | None = None,

@@ -11,6 +11,7 @@ from service import store
 from service.auth import ALL_SITES, Principal, create_token
 from service.context import Context, get_context, get_principal
 from service.errors import Conflict, NotFound, Unprocessable
+from service.routes.params import SiteName
 from service.storage import models
 from service.views import site_public
 from terrain.frame import FrameError
@@ -110,7 +111,7 @@ def post_site(
 
 @router.get("/sites/{site}", response_model=SitePublic)
 def get_site(
-    site: str, ctx: Context = Depends(get_context), who: Principal = Depends(get_principal)
+    site: SiteName, ctx: Context = Depends(get_context), who: Principal = Depends(get_principal)
 ) -> SitePublic:
     who.require("read", site)
     with ctx.db.read() as session:

@@ -18,7 +18,7 @@ from service.context import Context, get_context, get_principal
 from service.errors import PayloadTooLarge, Unprocessable
 from service.maps_in import decode_survey, upload_format
 from service.maps_out import MAP_FORMATS, MEDIA, encode_map, negotiate
-from service.routes.params import SurveyId
+from service.routes.params import SiteName, SurveyId
 from service.storage import models
 from service.views import survey_public
 
@@ -55,7 +55,7 @@ UPLOAD_BODY = {
     },
 )
 async def post_survey(
-    site: str,
+    site: SiteName,
     request: Request,
     response: Response,
     source: SurveySource = "manual",
@@ -69,6 +69,10 @@ async def post_survey(
 ) -> SurveyPublic:
     """Upload a survey; every active design of the site gets a new revision from it."""
     who.require("upload_survey", site)
+    if idempotency_key is not None and not (
+        idempotency_key.isascii() and idempotency_key.isprintable()
+    ):
+        raise Unprocessable("Idempotency-Key must be printable ASCII")
     fmt = upload_format(request.headers.get("content-type"), format)
     body = await _read_limited(request, ctx.settings.max_upload_bytes)
     taken = taken_at or datetime.now(UTC)
@@ -165,7 +169,7 @@ def _replay(session, site: models.Site, key: str, request_hash: str) -> SurveyPu
 
 @router.get("", response_model=list[SurveyPublic])
 def list_surveys(
-    site: str,
+    site: SiteName,
     limit: int = Query(default=100, ge=1, le=1000),
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -184,7 +188,7 @@ def list_surveys(
 
 @router.get("/{survey_id}", response_model=SurveyPublic)
 def get_survey(
-    site: str,
+    site: SiteName,
     survey_id: SurveyId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -197,7 +201,7 @@ def get_survey(
 
 @router.get("/{survey_id}/jobs", response_model=list[JobPublic])
 def get_survey_jobs(
-    site: str,
+    site: SiteName,
     survey_id: SurveyId,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
@@ -223,7 +227,7 @@ def get_survey_jobs(
     responses={200: {"content": {MEDIA[f]: {} for f in MAP_FORMATS if f != "png"}}},
 )
 def get_survey_map(
-    site: str,
+    site: SiteName,
     survey_id: SurveyId,
     request: Request,
     format: Literal["json", "tif", "tiff", "npy"] | None = None,

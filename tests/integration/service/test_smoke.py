@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from svc_helpers import PAD, make_site, ramp_map, upload, wait_revision
+from svc_helpers import FRAME, PAD, make_site, ramp_map, upload, wait_revision
 
 
 def test_design_rebalances_on_every_survey(admin, site_name):
@@ -78,3 +78,28 @@ def test_taken_at_with_an_offset_reads_back_as_the_same_instant_in_utc(admin, si
     again = admin.get(f"/v1/sites/{site_name}/surveys/{survey['id']}").json()
     assert again["taken_at"] in ("2021-06-01T08:00:00Z", "2021-06-01T08:00:00+00:00")
     assert again["source"] == "drone"
+
+
+def test_nul_characters_are_refused_by_name_not_by_the_database(admin, site_name):
+    make_site(admin, site_name)
+    cases = [
+        (f"/v1/sites/{site_name}/designs", {"name": "a\x00b", "spec": {"pad": PAD}}, "name"),
+        (
+            f"/v1/sites/{site_name}/designs",
+            {"name": "ok", "spec": {"pad": PAD, "note": "\x00"}},
+            "spec.note",
+        ),
+        (
+            "/v1/sites",
+            {"name": site_name + "-2", "frame": dict(FRAME, crs="\x00"), "description": ""},
+            "crs",
+        ),
+        ("/v1/tokens", {"role": "viewer", "sites": ["*"], "label": "\x00"}, "label"),
+    ]
+    for url, body, field in cases:
+        r = admin.post(url, json=body)
+        assert (
+            r.status_code == 422 and "NUL" in r.json()["detail"] and field in r.json()["detail"]
+        ), r.text
+    assert admin.get(f"/v1/sites/{site_name}/designs").json() == []
+    assert admin.get("/v1/sites/bad%20name").status_code == 422
