@@ -25,12 +25,10 @@ class RevisionFeed(HttpWorker):
         self.fed: list[int] = []
 
     def run(self, stop: threading.Event) -> int:
-        frame = self.frame()
-        design = self._wait_for_design(stop)
-        if design is None:
+        followed = self._follow_active_design(stop)
+        if followed is None:
             return 0
-        self._newest = int(design["latest_revision"])
-        threading.Thread(target=self._listen, args=(design["id"], stop), daemon=True).start()
+        frame, design = followed
         fed = 0
         while not stop.is_set():
             if self._newest > fed:

@@ -152,13 +152,22 @@ class HttpWorker:
             stop.wait(1.0)
         return None
 
-    def run(self, stop: threading.Event) -> int:
+    def _follow_active_design(self, stop: threading.Event) -> tuple[MapFrame, dict] | None:
+        """(site frame, active design) once the design has a revision, with the event stream
+        followed from then on; None when stopped before."""
         frame = self.frame()
         design = self._wait_for_design(stop)
         if design is None:
-            return 0
+            return None
         self._newest = int(design["latest_revision"])
         threading.Thread(target=self._listen, args=(design["id"], stop), daemon=True).start()
+        return frame, design
+
+    def run(self, stop: threading.Event) -> int:
+        followed = self._follow_active_design(stop)
+        if followed is None:
+            return 0
+        frame, design = followed
         held, next_upload, dirty = 0, 0.0, False
         while not stop.is_set():
             if self._newest > held:
