@@ -8,24 +8,16 @@ import io
 import json
 import socket
 import threading
-import time
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 
+from tests.support.polling import wait_until
+
 EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "s-curve.json"
 FRAME = {"origin_x_m": 0.0, "origin_y_m": 0.0, "resolution_m": 0.1, "rows": 130, "cols": 140}
-
-
-def wait_until(predicate, *, deadline_s: float = 10.0, poll_s: float = 0.05) -> bool:
-    end = time.monotonic() + deadline_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return bool(predicate())
 
 
 class Service:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from embank.processes import start_secured_service, start_service, stop
+from tests.support import services
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -57,16 +57,10 @@ def browser():
 @pytest.fixture(scope="session")
 def open_service(tmp_path_factory):
     """Base URL of an --insecure-dev service."""
-    folder = tmp_path_factory.mktemp("web-open")
-    child, url = start_service(f"sqlite:///{folder / 'embank.db'}", log_dir=folder)
-    yield url
-    stop(child)
+    yield from services.open_service(tmp_path_factory, "web-open")
 
 
 @pytest.fixture(scope="session")
 def secured_service(tmp_path_factory):
     """(URL, admin token) of a service that needs tokens."""
-    folder = tmp_path_factory.mktemp("web-secured")
-    child, url, token = start_secured_service(f"sqlite:///{folder / 'embank.db'}", log_dir=folder)
-    yield url, token
-    stop(child)
+    yield from services.secured_service(tmp_path_factory, "web-secured")

@@ -6,21 +6,15 @@ so every client of every test shares it; each test opens its own Ros connections
 
 from __future__ import annotations
 
-import time
+import functools
 
 import pytest
 
 from bridge.relay import RelayThread
+from tests.support import polling
 
-
-def wait_until(predicate, *, deadline_s: float = 10.0, poll_s: float = 0.02) -> bool:
-    """Poll predicate until it holds or the deadline passes; returns its last value."""
-    end = time.monotonic() + deadline_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return bool(predicate())
+# the tests here poll a local relay: every 20 ms rather than the shared helper's 50 ms
+wait_until = functools.partial(polling.wait_until, poll_s=0.02)
 
 
 @pytest.fixture(scope="session")
