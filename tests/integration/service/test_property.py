@@ -7,7 +7,6 @@ a real socket to the running service. Bounded: a few hundred examples in all.
 
 from __future__ import annotations
 
-import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -28,10 +27,7 @@ def _operations(url: str):
             yield operation
 
 
-@pytest.mark.parametrize("backend", ["sqlite"])
-def test_no_generated_request_gets_a_server_error(server, backend):
-    if server.backend != backend:
-        pytest.skip("one backend is enough for the generated run")
+def test_no_generated_request_gets_a_server_error(server):
     headers = {"Authorization": f"Bearer {server.admin_token}"}
     failures = []
     for operation in _operations(server.url):
