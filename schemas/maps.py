@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import math
 from typing import Literal
 
 import numpy as np
@@ -17,33 +18,38 @@ from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
 
-def refuse_nul(value, path: str = ""):
-    """Raise ValueError naming the field when a string anywhere in value holds a NUL character.
+def check_storable(value, path: str = ""):
+    """Raise ValueError naming the field of a NUL character or a non-finite number at any depth.
 
-    Text columns of PostgreSQL cannot store NUL, and no name, label or CRS needs one.
+    Text columns of PostgreSQL cannot store NUL, JSON has no Infinity (1e400 parses to one),
+    and no name, label, CRS or spec value needs either.
     """
     if isinstance(value, str):
         if "\x00" in value:
             raise ValueError(f"{path or 'value'} contains a NUL character")
+    elif isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{path or 'value'} must be a finite number, got {value!r}")
     elif isinstance(value, dict):
         for key, item in value.items():
-            refuse_nul(key, f"{path}.{key}" if path else str(key))
-            refuse_nul(item, f"{path}.{key}" if path else str(key))
+            where = f"{path}.{key}" if path else str(key)
+            check_storable(key, where)
+            check_storable(item, where)
     elif isinstance(value, list | tuple):
         for i, item in enumerate(value):
-            refuse_nul(item, f"{path}[{i}]")
+            check_storable(item, f"{path}[{i}]")
     return value
 
 
 class NoNulModel(BaseModel):
-    """An input model whose strings (at any depth) hold no NUL character."""
+    """An input model whose strings hold no NUL and whose numbers are finite, at any depth."""
 
     model_config = ConfigDict(extra="forbid")
 
     @model_validator(mode="before")
     @classmethod
     def _no_nul(cls, data):
-        return refuse_nul(data)
+        return check_storable(data)
 
 
 class FramePayload(NoNulModel):

@@ -103,3 +103,12 @@ def test_nul_characters_are_refused_by_name_not_by_the_database(admin, site_name
         ), r.text
     assert admin.get(f"/v1/sites/{site_name}/designs").json() == []
     assert admin.get("/v1/sites/bad%20name").status_code == 422
+
+
+def test_numbers_too_large_for_json_are_refused_by_name(admin, site_name):
+    make_site(admin, site_name)
+    body = '{"name": "d", "spec": {"pad": {"min_x_m": 0, "min_y_m": 0, "max_x_m": 5, "max_y_m": 4}, "k": 1e400}}'
+    r = admin.post(
+        f"/v1/sites/{site_name}/designs", content=body, headers={"Content-Type": "application/json"}
+    )
+    assert r.status_code == 422 and "spec.k must be a finite number" in r.json()["detail"], r.text
