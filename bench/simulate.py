@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
+
+# Run as a script, bench/ comes first on sys.path and bench/design.py would shadow the
+# design package.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 
 def cycles_per_s(policy: str, cycles: int, seed: int) -> float:

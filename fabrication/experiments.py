@@ -177,7 +177,8 @@ def corner(
         piles = truck_piles(original, heights[k], seed=seed + 1000 * k).z_m - original.z_m
         mission.site.deliver(piles.astype(np.float64))
         desired, part, line = plan_design(original, heights, k)
-        mission.set_design(desired, part, line)
+        # Finished plans stay workable: soil the new plan pushes onto them is taken back.
+        mission.set_design(desired, part, line, extra_work_mask=part == 3)
         result.eval_part = np.where(part > 0, 2, 0).astype(np.uint8)
         result.revisions.append(
             (

@@ -100,8 +100,20 @@ class Mission:
         self.site.scan(self.rng)
 
     # --- design ---------------------------------------------------------------------------
-    def set_design(self, desired: ElevationMap, part, design_line_xy) -> None:
-        """Adopt a new revision: re-plan the path and masks on it; the soil stays."""
+    def set_design(
+        self,
+        desired: ElevationMap,
+        part,
+        design_line_xy,
+        *,
+        extra_work_mask: np.ndarray | None = None,
+    ) -> None:
+        """Adopt a new revision: re-plan the path and masks on it; the soil stays.
+
+        extra_work_mask : optional bool (rows, cols), cells outside the worked parts the
+            machine may still dig and dump on when in reach (finished plans of a sequence);
+            they neither place the driving path nor count in the mission's error.
+        """
         if not desired.frame.same_grid(self.site.frame):
             raise MissionError("the desired map must lie on the site's grid")
         part = np.asarray(part, dtype=np.uint8)
@@ -132,8 +144,15 @@ class Mission:
             line = face_line_xy(worked_xy, downhill)
             self.path = plan_driving_path(line, worked_xy[::7], self.site.spec, **options)
         dist = distance_to_path_m(self.path.xy_m, x_m, y_m)
-        self.dig_mask = self.worked_mask & (dist <= self.site.spec.reach_max_m)
-        self.dump_mask = (
+        extra = (
+            np.zeros(part.shape, dtype=bool)
+            if extra_work_mask is None
+            else np.asarray(extra_work_mask, dtype=bool) & desired.valid_mask
+        )
+        if extra.shape != part.shape:
+            raise MissionError(f"extra_work_mask has shape {extra.shape}, the map has {part.shape}")
+        self.dig_mask = (self.worked_mask | extra) & (dist <= self.site.spec.reach_max_m)
+        self.dump_mask = extra & (dist <= self.site.spec.dump_reach_max_m) | (
             np.isin(part, self.config.dump_parts)
             & desired.valid_mask
             & (dist <= self.site.spec.dump_reach_max_m)
