@@ -26,7 +26,7 @@ import numpy as np
 from bridge.path import PATH_TYPE, line_from_path_msg
 from bridge.ros_client import STRING_TYPE, RosClient
 from bridge.tiles import DEFAULT_MAX_MESSAGE_BYTES, ReceivedMap
-from clients.worker_sim import SimExcavator, soil_changed
+from clients.worker_sim import SimExcavator, dig_once
 from terrain.elevation_map import ElevationMap
 
 LOGGER = logging.getLogger("clients.worker")
@@ -171,12 +171,9 @@ class RosWorker:
             design = self._take_design()
             if design is not None:
                 self._adopt(*design)
-            stepped = False
-            if self.machine.active and not (self.max_cycles and self.cycles >= self.max_cycles):
-                report = self.machine.step()
-                self.cycles += 1
-                stepped = True
-                dirty = dirty or soil_changed(report)
+            stepped, moved = dig_once(self.machine, cycles=self.cycles, max_cycles=self.max_cycles)
+            self.cycles += int(stepped)
+            dirty = dirty or moved
             due = time.monotonic() >= next_publish
             if (due or (dirty and not self.machine.active)) and self.publish_state(map_too=dirty):
                 next_publish, dirty = time.monotonic() + self.period_s, False

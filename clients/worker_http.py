@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from clients.design_client import sse_fields
-from clients.worker_sim import SimExcavator, soil_changed
+from clients.worker_sim import SimExcavator, dig_once
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
@@ -173,12 +173,9 @@ class HttpWorker:
             if self._newest > held:
                 held = self._newest
                 self.adopt(design, held, frame)
-            stepped = False
-            if self.machine.active and not (self.max_cycles and self.cycles >= self.max_cycles):
-                report = self.machine.step()
-                self.cycles += 1
-                stepped = True
-                dirty = dirty or soil_changed(report)
+            stepped, moved = dig_once(self.machine, cycles=self.cycles, max_cycles=self.max_cycles)
+            self.cycles += int(stepped)
+            dirty = dirty or moved
             # Upload only a changed map: an idle machine must not make the service churn.
             if dirty and (time.monotonic() >= next_upload or not self.machine.active):
                 self.upload(self.machine.observed_map())

@@ -42,6 +42,14 @@ def soil_changed(report) -> bool:
     return report is not None and (report.dug_bank_m3 > 0 or report.placed_m3 > 0)
 
 
+def dig_once(machine: SimExcavator, *, cycles: int, max_cycles: int) -> tuple[bool, bool]:
+    """One dig cycle of an active machine that has not run max_cycles (0: no limit) yet:
+    (whether it stepped, whether soil moved)."""
+    if not machine.active or (max_cycles and cycles >= max_cycles):
+        return False, False
+    return True, soil_changed(machine.step())
+
+
 class SimExcavator:
     """One simulated machine: adopt designs, step dig cycles, report what it sees."""
 
