@@ -91,11 +91,8 @@ async def post_survey(
 
 
 async def _read_limited(request: Request, limit: int) -> bytes:
-    declared = request.headers.get("content-length")
-    if declared and declared.isdigit() and int(declared) > limit:
-        raise PayloadTooLarge(
-            f"the upload of {int(declared):,} bytes exceeds the limit of {limit:,} bytes"
-        )
+    """The body, counted as it streams in (a declared Content-Length is checked in front,
+    by service.limits); chunked uploads over the limit stop here."""
     chunks, size = [], 0
     async for chunk in request.stream():
         size += len(chunk)

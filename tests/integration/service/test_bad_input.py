@@ -220,3 +220,15 @@ def test_any_declared_body_over_the_limit_is_413_before_it_is_read(client, site_
         f"/v1/sites/{site_name}/designs", content=big, headers={"Content-Type": "application/json"}
     )
     assert_problem(r, 413, "exceeds the limit of 100,000 bytes")
+
+
+def test_a_chunked_upload_over_the_limit_is_413_as_it_streams(client, site_name):
+    make_site(client, site_name)
+    chunks = (b"0" * 40_000 for _ in range(4))  # no Content-Length: sent chunked
+    r = client.post(
+        f"/v1/sites/{site_name}/surveys",
+        content=chunks,
+        headers={"Content-Type": "application/x-npy"},
+    )
+    assert_problem(r, 413, "exceeds the limit of 100,000 bytes")
+    assert survey_count(client, site_name) == 0
