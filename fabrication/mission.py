@@ -119,6 +119,14 @@ class Mission:
         part = np.asarray(part, dtype=np.uint8)
         if part.shape != desired.frame.shape:
             raise MissionError(f"part has shape {part.shape}, the map has {desired.frame.shape}")
+        extra = np.zeros(part.shape, dtype=bool)
+        if extra_work_mask is not None:
+            extra = np.asarray(extra_work_mask, dtype=bool)
+            if extra.shape != part.shape:
+                raise MissionError(
+                    f"extra_work_mask has shape {extra.shape}, the map has {part.shape}"
+                )
+            extra = extra & desired.valid_mask
         self.desired, self.part = desired, part
         self.design_line_xy = np.asarray(design_line_xy, dtype=np.float64)
         self.worked_mask = np.isin(part, WORKED_PARTS) & desired.valid_mask
@@ -144,13 +152,6 @@ class Mission:
             line = face_line_xy(worked_xy, downhill)
             self.path = plan_driving_path(line, worked_xy[::7], self.site.spec, **options)
         dist = distance_to_path_m(self.path.xy_m, x_m, y_m)
-        extra = (
-            np.zeros(part.shape, dtype=bool)
-            if extra_work_mask is None
-            else np.asarray(extra_work_mask, dtype=bool) & desired.valid_mask
-        )
-        if extra.shape != part.shape:
-            raise MissionError(f"extra_work_mask has shape {extra.shape}, the map has {part.shape}")
         self.dig_mask = (self.worked_mask | extra) & (dist <= self.site.spec.reach_max_m)
         self.dump_mask = extra & (dist <= self.site.spec.dump_reach_max_m) | (
             np.isin(part, self.config.dump_parts)

@@ -81,6 +81,16 @@ def test_set_design_keeps_the_soil(small):
     assert np.array_equal(site.z_m, z_before) and not mission.done
     with pytest.raises(MissionError, match="part"):
         mission.set_design(design.desired, np.zeros((2, 2)), design.design_line_xy)
+    with pytest.raises(MissionError, match="extra_work_mask"):
+        mission.set_design(
+            design.desired,
+            design.part,
+            design.design_line_xy,
+            extra_work_mask=np.zeros((2, 2), bool),
+        )
+    extra = design.part == Part.CREST
+    mission.set_design(design.desired, design.part, design.design_line_xy, extra_work_mask=extra)
+    assert (mission.dig_mask & extra).any() and not (mission.worked_mask & extra).any()
     empty = np.full(design.part.shape, Part.OUTSIDE, dtype=np.uint8)
     with pytest.raises(MissionError, match="swale or front-face"):
         mission.set_design(design.desired, empty, design.design_line_xy)
