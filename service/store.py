@@ -167,8 +167,8 @@ def add_revision(
     if not desired.frame.same_grid(frame):
         desired = desired.resampled_to(frame)
     part = np.asarray(result.part, dtype=np.uint8)
-    if part.shape != frame.shape:
-        part = np.zeros(frame.shape, dtype=np.uint8)
+    if part.shape != frame.shape:  # an engine on another grid: its labels do not carry over
+        part = np.zeros(frame.shape, dtype=np.uint8)  # all Part.OUTSIDE
     # zlib and sha256 release the GIL: compress while the progress is computed.
     packing = _PACKERS.submit(pack_array, desired.z_m, "<f4")
     p_zlib, p_sha = pack_array(part, "u1")
