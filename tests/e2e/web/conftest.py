@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.support import services
+from tests.support.services import open_service, secured_service  # noqa: F401 (fixtures)
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -52,15 +52,3 @@ def browser():
     driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
     yield driver
     driver.quit()
-
-
-@pytest.fixture(scope="session")
-def open_service(tmp_path_factory):
-    """Base URL of an --insecure-dev service."""
-    yield from services.open_service(tmp_path_factory, "web-open")
-
-
-@pytest.fixture(scope="session")
-def secured_service(tmp_path_factory):
-    """(URL, admin token) of a service that needs tokens."""
-    yield from services.secured_service(tmp_path_factory, "web-secured")

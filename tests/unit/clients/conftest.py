@@ -4,16 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from tests.support import services
+from tests.support.services import open_service, secured_service  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="session")
-def service_url(tmp_path_factory):
+def service_url(open_service):  # noqa: F811 (the imported fixture)
     """Base URL of one --insecure-dev service shared by the client tests."""
-    yield from services.open_service(tmp_path_factory, "client-service")
-
-
-@pytest.fixture(scope="session")
-def secured_service(tmp_path_factory):
-    """(URL, admin token) of a service that needs tokens."""
-    yield from services.secured_service(tmp_path_factory, "client-secured")
+    return open_service
