@@ -8,8 +8,9 @@ points (4, as grid_map_pcl) stay NaN for every statistic; nothing is filled here
 
 Streaming: PointGridder.add(chunk) accumulates, finish() builds the map. "mean", "min"
 and "max" keep per-cell accumulators only; "median" and "lowest-cluster" keep a cell
-index (int32) and a height (float32, relative to the first point) per point, 8 bytes a
-point, and sort once at the end (terrain.clusters).
+index and a height (float32, relative to the first point) per point, packed losslessly
+into one uint64 key (terrain.clusters.cell_height_keys), 8 bytes a point, and sort the
+keys once at the end.
 
 Points keep the CRS their file declares (points_crs). When the frame has another CRS the
 points are reprojected horizontally with pyproj (heights kept); points without a CRS are
@@ -23,7 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from terrain.clusters import lowest_cluster_mean, median_per_cell, sort_by_cell_then_height
+from terrain.clusters import (
+    MAX_KEY_CELLS,
+    cell_height_keys,
+    lowest_cluster_mean,
+    median_per_cell,
+    sort_by_cell_then_height,
+    split_keys,
+)
 from terrain.elevation_map import ElevationMap
 from terrain.frame import DEFAULT_MAX_CELLS, MapFrame
 from terrain.reproject import Reprojection
@@ -117,7 +125,9 @@ class PointGridder:
         elif stat in ("min", "max"):
             self._extreme = np.full(n, np.inf if stat == "min" else -np.inf)
         else:
-            self._cells: list[np.ndarray] = []
+            self._keys: list[np.ndarray] = []  # uint64 (cell, float32 height), one per add
+            self._keys_filled = 0  # keys written into self._keys[-1]
+            self._cells: list[np.ndarray] = []  # beyond MAX_KEY_CELLS: cells and heights
             self._heights: list[np.ndarray] = []
         self._result: ElevationMap | None = None
 
@@ -127,8 +137,14 @@ class PointGridder:
             raise GriddingError("the gridder is finished; start a new PointGridder")
         points = _checked_points(points_xyz)
         self._points_read += points.shape[0]
+        keyed = self.stat in ("median", "lowest-cluster") and self._count.size <= MAX_KEY_CELLS
+        if keyed:  # the blocks write their keys into one array per chunk: no concatenation
+            self._keys.append(np.empty(points.shape[0], np.uint64))
+            self._keys_filled = 0
         for start in range(0, points.shape[0], _BLOCK_POINTS):
             self._add_block(points[start : start + _BLOCK_POINTS])
+        if keyed and self._keys_filled < points.shape[0]:  # points outside the frame
+            self._keys[-1] = self._keys[-1][: self._keys_filled].copy()
 
     def _add_block(self, points: np.ndarray) -> None:
         x, y = self._reprojection.xy(points[:, 0], points[:, 1])
@@ -142,7 +158,8 @@ class PointGridder:
 
     def _accumulate(self, cell: np.ndarray, z: np.ndarray) -> None:
         n = self.frame.cell_count
-        self._count += np.bincount(cell, minlength=n)
+        if self.stat in ("mean", "min", "max"):  # the others count at finish, from the sort
+            self._count += np.bincount(cell, minlength=n)
         if self.stat == "mean":
             self._sum += np.bincount(cell, weights=z, minlength=n)
         elif self.stat == "min":
@@ -152,8 +169,15 @@ class PointGridder:
         else:
             if self._z_ref is None:
                 self._z_ref = float(z[0])  # float32 heights relative to it keep ~1 um
-            self._cells.append(cell.astype(np.int32 if n < 2**31 else np.int64))
-            self._heights.append((z - self._z_ref).astype(np.float32))
+            heights = (z - self._z_ref).astype(np.float32)
+            if n <= MAX_KEY_CELLS:
+                stop = self._keys_filled + cell.size
+                out = self._keys[-1][self._keys_filled : stop]
+                cell_height_keys(cell, heights, n_cells=n, out=out)
+                self._keys_filled = stop
+            else:
+                self._cells.append(cell.astype(np.int64))
+                self._heights.append(heights)
 
     def finish(self) -> ElevationMap:
         """The map of the statistic; NaN where a cell has too few points."""
@@ -174,11 +198,7 @@ class PointGridder:
                 return np.where(enough, self._sum / self._count, np.nan)
         if self.stat in ("min", "max"):
             return np.where(enough, self._extreme, np.nan)
-        cells = _concatenate(self._cells, np.int32)
-        heights = _concatenate(self._heights, np.float32)
-        self._cells, self._heights = [], []
-        cell_sorted, z_sorted = sort_by_cell_then_height(cells, heights, n_cells=n)
-        del cells, heights
+        cell_sorted, z_sorted = self._sorted_points()
         if self.stat == "median":
             return median_per_cell(cell_sorted, z_sorted, n_cells=n, min_points=self.min_points)
         return lowest_cluster_mean(
@@ -188,6 +208,25 @@ class PointGridder:
             min_points=self.min_points,
             tolerance_m=self.cluster_tolerance_m,
         )
+
+    def _sorted_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cells and float32 heights of all points, ordered by cell then height."""
+        n = self.frame.cell_count
+        if n <= MAX_KEY_CELLS:
+            keys = _concatenate(self._keys, np.uint64)
+            self._keys = []
+            keys.sort()  # integer values: no argsort + gather
+            cell_sorted, z_sorted = split_keys(keys)
+        else:
+            cells = _concatenate(self._cells, np.int64)
+            heights = _concatenate(self._heights, np.float32)
+            self._cells, self._heights = [], []
+            cell_sorted, z_sorted = sort_by_cell_then_height(cells, heights, n_cells=n)
+        if cell_sorted.size:  # points per cell: the run lengths of the sorted cells
+            starts = np.flatnonzero(cell_sorted[1:] != cell_sorted[:-1]) + 1
+            starts = np.concatenate(([0], starts))
+            self._count[cell_sorted[starts]] = np.diff(starts, append=cell_sorted.size)
+        return cell_sorted, z_sorted
 
     def summary(self) -> GridSummary:
         """Counts of points and cells; call after finish()."""
@@ -274,7 +313,9 @@ def _checked_points(points_xyz: np.ndarray) -> np.ndarray:
         raise GriddingError(f"points must have shape (N, 3), got {points.shape}")
     if points.dtype.kind not in "fiu":
         raise GriddingError(f"points must be numbers, got dtype {points.dtype}")
-    if points.dtype.kind == "f":
+    # a finite sum means every coordinate is finite (NaN and inf propagate); only when it is
+    # not (a bad value, or an overflow of huge ones) count the bad ones: one pass, no mask
+    if points.dtype.kind == "f" and not np.isfinite(np.sum(points, dtype=np.float64)):
         bad = points.size - int(np.count_nonzero(np.isfinite(points)))
         if bad:
             raise GriddingError(f"the points hold {bad:,} NaN or infinite coordinates")
