@@ -5,7 +5,10 @@ array) and end to end from a LAZ file (read chunk by chunk with laspy + lazrs, a
 `embank grid` does). Each case runs in a fresh subprocess so its peak RSS
 (resource.getrusage) is its own; the time is the median of --repeats runs. The baseline,
 measured in the same run on the same points, is scipy.stats.binned_statistic_2d (mean),
-and GDAL's `gdal_grid -a average` when gdal_grid is installed (Debian gdal-bin).
+and GDAL's `gdal_grid -a average` when gdal_grid is installed (Debian gdal-bin). The case
+`lowest-cluster-f64key` is the previous lowest-cluster algorithm (int32 cells + float32
+heights, one float64 sort key `cell + height fraction`, decoded after the sort), kept here
+as a same-run baseline for the uint64-key sort that replaced it.
 
 Targets on the 2-core machine: mean >= 20 M points/s from memory, lowest-cluster
 >= 5 M points/s, LAZ end to end >= 2 M points/s; figures are printed even when missed.
@@ -37,6 +40,7 @@ CASES = [
     ("memory", "mean", 0.05),
     ("memory", "lowest-cluster", 0.1),
     ("memory", "lowest-cluster", 0.05),
+    ("memory", "lowest-cluster-f64key", 0.1),
     ("memory", "scipy-binned-mean", 0.1),
     ("laz", "mean", 0.1),
     ("laz", "lowest-cluster", 0.1),
@@ -77,6 +81,8 @@ def run_case(
             valid = _grid_laz(laz, stat, resolution_m)
         elif stat == "scipy-binned-mean":
             valid = _scipy_mean(xyz, resolution_m)
+        elif stat == "lowest-cluster-f64key":
+            valid = _previous_lowest_cluster(xyz, resolution_m)
         else:
             from terrain.gridding import grid_points
 
@@ -112,6 +118,51 @@ def _scipy_mean(xyz, resolution_m: float) -> float:
     bins_y = np.arange(y.min(), y.max() + resolution_m, resolution_m)
     result = binned_statistic_2d(y, x, z, "mean", bins=[bins_y, bins_x])
     return float(np.isfinite(result.statistic).mean())
+
+
+def _previous_lowest_cluster(xyz, resolution_m: float) -> float:
+    """The lowest-cluster pipeline before the uint64 keys: float64 key sort, then decode."""
+    import numpy as np
+
+    from terrain.gridding import _cell_index, bounds_of_points, frame_for_bounds
+
+    for _ in range(2):  # as grid_points did then: a NaN/inf count for the bounds, one for add
+        assert np.count_nonzero(np.isfinite(xyz)) == xyz.size
+    frame = frame_for_bounds(bounds_of_points(xyz), resolution_m=resolution_m)
+    n, z_ref = frame.cell_count, float(xyz[0, 2])
+    count = np.zeros(n, np.int64)
+    cells, heights = [], []
+    for start in range(0, xyz.shape[0], 1 << 20):
+        block = xyz[start : start + (1 << 20)]
+        cell, _ = _cell_index(frame, block[:, 0], block[:, 1])
+        count += np.bincount(cell, minlength=n)
+        cells.append(cell.astype(np.int32))
+        heights.append((block[:, 2] - z_ref).astype(np.float32))
+    cell, z = np.concatenate(cells), np.concatenate(heights)
+    del cells, heights
+    z_min = float(z.min())
+    scale = max(float(z.max()) - z_min, 1e-12) * (1.0 + 1e-9 + n * 2.0**-50)
+    key = np.subtract(z, z_min, dtype=np.float64)
+    key *= 1.0 / scale
+    key += cell
+    del cell, z
+    key.sort()
+    cell_sorted = key.astype(np.int64)
+    key -= cell_sorted
+    key *= scale
+    key += z_min
+    breaks = np.diff(cell_sorted) != 0
+    breaks |= np.diff(key) > 0.05
+    starts = np.flatnonzero(np.concatenate(([True], breaks)))
+    sizes = np.diff(np.append(starts, cell_sorted.size))
+    sums = np.add.reduceat(key, starts)
+    big = sizes >= 4
+    big_cells = cell_sorted[starts[big]]
+    first = np.ones(big_cells.size, dtype=bool)
+    first[1:] = big_cells[1:] != big_cells[:-1]
+    out = np.full(n, np.nan)
+    out[big_cells[first]] = sums[big][first] / sizes[big][first] + z_ref
+    return float(np.isfinite(out.astype(np.float32)).mean())
 
 
 def _write_laz(points: int, path: Path) -> float:
@@ -191,7 +242,7 @@ def _print_row(case, result, points: int, baseline_s: float | None) -> None:
     ratio = f"{baseline_s / result['seconds']:5.1f}x" if baseline_s else "   - "
     best = points / min(result["runs"]) / 1e6
     print(
-        f"{source:6s} {stat:18s} {res:5.2f} m  {result['seconds']:7.2f} s  {mpts:6.1f} M pts/s  "
+        f"{source:6s} {stat:21s} {res:5.2f} m  {result['seconds']:7.2f} s  {mpts:6.1f} M pts/s  "
         f"{best:6.1f}  {result['peak_rss_mb']:7.0f} MB  {ratio}  {verdict}"
     )
 
@@ -234,11 +285,17 @@ def main() -> int:
         )
         baseline_s = results[("memory", "scipy-binned-mean", 0.1)]["seconds"]
         print(
-            f"{'source':6s} {'stat':18s} {'res':>7s}  {'median':>9s}  {'rate':>13s}  {'best':>6s}  "
+            f"{'source':6s} {'stat':21s} {'res':>7s}  {'median':>9s}  {'rate':>13s}  {'best':>6s}  "
             f"{'peak RSS':>10s}  ratio"
         )
         for case in CASES:
             _print_row(case, results[case], args.points, baseline_s)
+        previous_s = results[("memory", "lowest-cluster-f64key", 0.1)]["seconds"]
+        ours_s = results[("memory", "lowest-cluster", 0.1)]["seconds"]
+        print(
+            f"lowest-cluster 0.1 m from memory: {previous_s / ours_s:.2f}x the previous "
+            "float64-key sort (lowest-cluster-f64key) in this run"
+        )
         gdal = _gdal_grid(args.points, folder, 0.1)
         if gdal is None:
             print("gdal_grid: not installed (Debian gdal-bin); no GDAL comparison in this run")
