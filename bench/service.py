@@ -18,6 +18,7 @@ import argparse
 import asyncio
 import io
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -223,7 +224,7 @@ def p(values: list[float], q: float) -> float:
 
 def make_databases() -> dict[str, tuple[str, callable]]:
     tmp = tempfile.mkdtemp(prefix="embank-bench-")
-    out = {"sqlite": (f"sqlite:///{tmp}/bench.db", lambda: None)}
+    out = {"sqlite": (f"sqlite:///{tmp}/bench.db", lambda: shutil.rmtree(tmp, ignore_errors=True))}
     try:
         import psycopg
 
