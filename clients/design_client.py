@@ -298,8 +298,7 @@ class DesignClient:
         if fmt == "json":
             return MapPayload.model_validate_json(data).to_domain()
         if fmt == "npy":
-            z = np.load(io.BytesIO(data), allow_pickle=False)
-            return ElevationMap(self.site(site).frame.to_domain(), z)
+            return map_from_npy(data, self.site(site).frame.to_domain())
         if fmt == "tif":
             from terrain.io import map_from_bytes
 
@@ -379,6 +378,18 @@ def _json_or_text(text: str) -> dict[str, Any]:
     return value if isinstance(value, dict) else {"value": value}
 
 
+def npy_bytes(z_m: np.ndarray) -> bytes:
+    """Heights z[row, col] as the service's npy body: little-endian float32, no pickles."""
+    out = io.BytesIO()
+    np.save(out, np.asarray(z_m, dtype="<f4"), allow_pickle=False)
+    return out.getvalue()
+
+
+def map_from_npy(data: bytes, frame: MapFrame) -> ElevationMap:
+    """An npy body of the service (heights z[row, col]) as a map on frame."""
+    return ElevationMap(frame, np.load(io.BytesIO(data), allow_pickle=False))
+
+
 def _survey_body(survey) -> tuple[bytes, str]:
     if isinstance(survey, ElevationMap):
         return MapPayload.from_domain(survey).model_dump_json().encode(), "application/json"
@@ -387,9 +398,7 @@ def _survey_body(survey) -> tuple[bytes, str]:
             raise SurveyFileError(
                 f"survey array must be 2-D heights z[row, col], got shape {survey.shape}"
             )
-        out = io.BytesIO()
-        np.save(out, np.asarray(survey, dtype="<f4"), allow_pickle=False)
-        return out.getvalue(), "application/x-npy"
+        return npy_bytes(survey), "application/x-npy"
     path = Path(survey)
     media = SURVEY_SUFFIXES.get(path.suffix.lower())
     if media is None:

@@ -11,16 +11,14 @@ at ``publish_hz``, which makes the service re-balance: revisions flow both ways.
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import threading
 import time
 
-import numpy as np
-
-from clients.design_client import sse_fields
+from clients.design_client import map_from_npy, npy_bytes, sse_fields
 from clients.worker_sim import SimExcavator, dig_once
+from schemas.maps import FramePayload
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 
@@ -67,14 +65,10 @@ class HttpWorker:
         return r
 
     def _npy_map(self, path: str, frame: MapFrame) -> ElevationMap:
-        z = np.load(io.BytesIO(self._get(path, format="npy").content))
-        return ElevationMap(frame, z)
+        return map_from_npy(self._get(path, format="npy").content, frame)
 
     def frame(self) -> MapFrame:
-        f = self._get("").json()["frame"]
-        return MapFrame(
-            f["origin_x_m"], f["origin_y_m"], f["resolution_m"], f["rows"], f["cols"], f.get("crs")
-        )
+        return FramePayload.model_validate(self._get("").json()["frame"]).to_domain()
 
     def design(self) -> dict | None:
         designs = self._get("/designs", state="active").json()
@@ -83,12 +77,10 @@ class HttpWorker:
         return designs[0] if designs else None
 
     def upload(self, observed: ElevationMap) -> None:
-        buf = io.BytesIO()
-        np.save(buf, np.asarray(observed.z_m, dtype=np.float32))
         r = self.http.post(
             f"/v1/sites/{self.site}/surveys",
             params={"source": "excavator", "format": "npy"},
-            content=buf.getvalue(),
+            content=npy_bytes(observed.z_m),
             headers={"Content-Type": "application/x-npy"},
         )
         r.raise_for_status()
