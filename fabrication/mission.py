@@ -127,11 +127,11 @@ class Mission:
                     f"extra_work_mask has shape {extra.shape}, the map has {part.shape}"
                 )
             extra = extra & desired.valid_mask
-        self.desired, self.part = desired, part
-        self.design_line_xy = np.asarray(design_line_xy, dtype=np.float64)
-        self.worked_mask = np.isin(part, WORKED_PARTS) & desired.valid_mask
-        if not self.worked_mask.any():
+        worked = np.isin(part, WORKED_PARTS) & desired.valid_mask
+        if not worked.any():
             raise MissionError("the design has no swale or front-face cell to work")
+        self.desired, self.part, self.worked_mask = desired, part, worked
+        self.design_line_xy = np.asarray(design_line_xy, dtype=np.float64)
         x_m, y_m = self.site.frame.cell_centers()
         worked_xy = np.column_stack([x_m[self.worked_mask], y_m[self.worked_mask]])
         foot = (part != Part.OUTSIDE) & desired.valid_mask
