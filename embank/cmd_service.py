@@ -70,12 +70,12 @@ def _database_error(url: str, exc: Exception):
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    import uvicorn
     from sqlalchemy.exc import ArgumentError, OperationalError
 
     from embank.cli import UsageError
     from service.app import create_app
     from service.errors import StartupError
+    from service.serving import serve
 
     if not 0 < args.port < 65536:
         raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
@@ -91,17 +91,8 @@ def run_serve(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     except (ArgumentError, OperationalError) as exc:
         raise _database_error(settings.database_url, exc) from None
-    # Open SSE streams never end by themselves: give them 5 s at shutdown, then close them.
-    uvicorn.run(
-        app,
-        host=args.host,
-        port=args.port,
-        log_config=None,
-        access_log=False,
-        lifespan="on",
-        timeout_graceful_shutdown=5,
-    )
-    return 0
+    # SIGTERM ends open SSE streams and long-polls at once, then exits 0 (service.serving).
+    return serve(app, host=args.host, port=args.port)
 
 
 def run_token_create(args: argparse.Namespace) -> int:

@@ -76,6 +76,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         try:
             yield
         finally:
+            hub.close_streams()  # a server that does not call it earlier (service.serving)
             worker.stop()
             hub.stop()
             if ctx.ros_link is not None:

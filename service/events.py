@@ -74,6 +74,7 @@ class EventHub:
         self._waiters: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
         self.job_wakeup = threading.Event()
         self._stop = threading.Event()
+        self._closing = threading.Event()
         self._thread: threading.Thread | None = None
         self.listening = False
 
@@ -95,8 +96,24 @@ class EventHub:
     def poke_jobs(self) -> None:
         self.job_wakeup.set()
 
+    # --- shutting down ------------------------------------------------------------------
+    def close_streams(self) -> None:
+        """The server is shutting down: wake every waiter, and make SSE streams and long-polls end.
+
+        Called when the server begins to stop (``service.serving``), before it waits for open
+        connections, and again at lifespan shutdown; idempotent.
+        """
+        self._closing.set()
+        self.poke()
+
+    @property
+    def closing(self) -> bool:
+        """True once close_streams was called: open streams and long-polls return."""
+        return self._closing.is_set()
+
     async def wait(self, timeout_s: float, *, since_version: int | None = None) -> None:
-        """Return at the next poke or after timeout_s; at once if a poke came after since_version.
+        """Return at the next poke or after timeout_s; at once if a poke came after since_version
+        or the hub is closing.
 
         Read ``version`` before reading the table and pass it here: a poke between that read
         and this wait is then not missed.
@@ -104,6 +121,8 @@ class EventHub:
         event = asyncio.Event()
         entry = (asyncio.get_running_loop(), event)
         with self._lock:
+            if self._closing.is_set():
+                return
             if since_version is not None and self._version != since_version:
                 return
             self._waiters.add(entry)

@@ -83,8 +83,8 @@ async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_
             sent += 1
             if max_events is not None and sent >= max_events:
                 return
-        if await request.is_disconnected():
-            return
+        if ctx.hub.closing or await request.is_disconnected():
+            return  # the server is stopping (a clean end of the stream) or the client left
         if time.monotonic() - last_beat > HEARTBEAT_S:
             last_beat = time.monotonic()
             yield ": keep-alive\n\n"

@@ -47,8 +47,8 @@ async def list_revisions(
         version = ctx.hub.version
         found = await run_in_threadpool(_revisions_after, ctx, site, design_id, after, limit)
         remaining = deadline - time.monotonic()
-        if found or remaining <= 0:
-            return found
+        if found or remaining <= 0 or ctx.hub.closing:
+            return found  # at shutdown like a timeout: the client polls again elsewhere
         await ctx.hub.wait(min(remaining, 1.0), since_version=version)
 
 

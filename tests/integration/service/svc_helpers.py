@@ -46,12 +46,13 @@ class RunningServer:
         import uvicorn
 
         from service.app import create_app
+        from service.serving import server_for
 
         self.app = create_app(settings)
         self.sock = free_socket()
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
         config = uvicorn.Config(self.app, log_level="warning", access_log=False, lifespan="on")
-        self.server = uvicorn.Server(config)
+        self.server = server_for(self.app, config)  # stop() ends open SSE streams, as serve does
         self.thread = threading.Thread(
             target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
         )

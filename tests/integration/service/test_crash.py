@@ -233,31 +233,62 @@ def test_two_serve_processes_on_one_postgres_share_jobs_and_events(request, site
             proc.wait(timeout=20)
 
 
-def test_sigterm_closes_open_event_streams_and_exits(tmp_path, site_name):
+def test_sigterm_ends_open_event_streams_and_long_polls_and_exits_0(tmp_path, site_name):
+    """SIGTERM with an SSE stream and a long-poll open: both get a complete response (the
+    stream ends, it is not cut by uvicorn's graceful-shutdown timeout) and the process exits
+    0. The 10 s bound is a correctness bound (without the fix the stream never ends)."""
     db_url = f"sqlite:///{tmp_path / 'term.db'}"
     headers = {"Authorization": f"Bearer {_token_in_process(db_url)}"}
     proc, url = _serve(db_url)
-    ended = threading.Event()
+    outcome: dict[str, object] = {}
+    opened = threading.Barrier(3)
     try:
         with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
             make_site(c, site_name)
+            design_id = c.post(
+                f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+            ).json()["id"]
 
         def listen():
             try:
                 with httpx.stream(
                     "GET", f"{url}/v1/sites/{site_name}/events", headers=headers, timeout=60
                 ) as r:
-                    for _ in r.iter_lines():
-                        pass
-            except httpx.HTTPError:
-                pass
-            ended.set()
+                    lines = r.iter_lines()
+                    assert next(lines) == "retry: 2000"
+                    opened.wait()
+                    outcome["sse"] = [r.status_code, *lines]
+            except httpx.HTTPError as exc:
+                outcome["sse"] = exc
 
-        threading.Thread(target=listen, daemon=True).start()
-        time.sleep(0.5)
+        def long_poll():
+            opened.wait()
+            try:
+                r = httpx.get(
+                    f"{url}/v1/sites/{site_name}/designs/{design_id}/revisions",
+                    params={"after": 0, "timeout": 30},
+                    headers=headers,
+                    timeout=60,
+                )
+                outcome["poll"] = (r.status_code, r.json())
+            except httpx.HTTPError as exc:
+                outcome["poll"] = exc
+
+        threads = [threading.Thread(target=f, daemon=True) for f in (listen, long_poll)]
+        for t in threads:
+            t.start()
+        opened.wait(timeout=10)
+        time.sleep(0.3)  # the long-poll request is in the server
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=20) in (0, -signal.SIGTERM)  # 5 s of grace for the stream
-        assert ended.wait(timeout=5)
+        deadline = time.monotonic() + 10
+        while proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() == 0
+        for t in threads:
+            t.join(timeout=5)
+        assert outcome["sse"] == [200, ""]  # a clean end after the retry line's blank line
+        assert outcome["poll"] == (200, [])  # answered like a timeout
     finally:
         if proc.poll() is None:
             proc.kill()
+            proc.wait()
