@@ -1,13 +1,18 @@
 """What `embank demo` shows at the end: the metrics table beside the paper's, and the pictures.
 
 The table compares revision 1 and the final revision with the paper's S-curve (Sect. 4.1):
-volumes, the free parameter, the mean error per part of the embankment and per half of the
-line, the machine's work. The pictures are the service's renderings of the revisions and a
-shaded height picture of the survey and of the built surface.
+volumes, the free parameter, the mean error, the machine's work. The error is the one
+`embank simulate` reports (fabrication/report.py, whose functions it calls): along the
+desired surface's normal, overall over the worked parts (swale and front face), and per
+part for every part, the crest and back face marked as not finished by the machine
+(placed by dumping, out of the arm's reach, Sect. 3 and Fig. 9). The pictures are the
+service's renderings of the revisions and a shaded height picture of the survey and of
+the built surface.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 # the paper's S-curve (Sect. 4.1, FACTS.md): cut, fill, mean error per cell overall and on the
@@ -57,34 +62,88 @@ def _write(path: Path, data: bytes) -> Path:
     return path
 
 
-def _part_errors(client, site: str, design_id: int, final) -> dict[str, float]:
-    """Mean |normal error| of the latest survey per part of the final revision (and overall)."""
+@dataclass(frozen=True)
+class _BuiltSite:
+    """The built surface in the place of the simulator's true ground."""
+
+    ground: object  # ElevationMap
+
+    def ground_map(self):
+        return self.ground
+
+
+@dataclass(frozen=True)
+class _BuiltMission:
+    site: _BuiltSite
+    desired: object  # ElevationMap
+    part: object  # ndarray uint8
+
+
+@dataclass(frozen=True)
+class _BuiltResult:
+    """The fields of fabrication's ExperimentResult that its report's error functions read
+    (``evaluation_parts``, ``final_errors_m``), filled from the service's maps."""
+
+    mission: _BuiltMission
+    eval_part: object = None
+
+
+@dataclass(frozen=True)
+class PartErrors:
+    """Mean |normal error| [m] as ``embank simulate`` reports it (fabrication/report.py):
+    ``overall_m`` over the worked parts (swale and front face), ``by_part_m`` for every part
+    with cells, the two halves of the line over the worked parts; ``worked_cells`` counted."""
+
+    overall_m: float
+    by_part_m: dict
+    first_half_m: float
+    second_half_m: float
+    worked_cells: int
+    resolution_m: float
+
+
+def _mean_abs_m(err, cells) -> float:
+    """Mean |err| over ``cells``, as build_report's; cells the excavator's map and the drone
+    survey both leave unknown (NaN) are left out."""
+    import numpy as np
+
+    values = np.abs(err[cells])
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if values.size else float("nan")
+
+
+def _part_errors(client, site: str, design_id: int, final) -> PartErrors:
+    """The built surface's errors against the final revision, on fabrication's footprint."""
     import numpy as np
 
     from design.parts import Part
     from design.revision import compute_revision
-    from terrain.metrics import mean_abs_error_m
+    from fabrication.mission import WORKED_PARTS
+    from fabrication.report import evaluation_parts, final_errors_m
 
     design = client.design(site, design_id)
     original = client.survey_map(site, design.original_survey_id)
     basis = client.survey_map(site, final.survey_id)
     # the service's revision, recomputed here for its part layer (same code, same inputs)
     result = compute_revision(design.spec, original, basis)
-    current = built_surface(client, site, design_id)
-    part = np.asarray(result.part)
-    footprint = part != Part.OUTSIDE
-    errors = {"overall": mean_abs_error_m(current, result.desired, mask=footprint)}
-    for p in (Part.SWALE, Part.FRONT_FACE, Part.CREST, Part.BACK_FACE):
-        errors[p.name.lower().replace("_", " ")] = mean_abs_error_m(
-            current, result.desired, mask=part == p
-        )
+    built = built_surface(client, site, design_id)
+    mission = _BuiltMission(_BuiltSite(built), result.desired, np.asarray(result.part))
+    measured = _BuiltResult(mission)
+    part = evaluation_parts(measured)
+    err = final_errors_m(measured)  # along the desired surface's normal (Sect. 4)
+    worked = np.isin(part, WORKED_PARTS)
+    by_part = {p: _mean_abs_m(err, part == p) for p in Part if p is not Part.OUTSIDE}
+    by_part = {p: v for p, v in by_part.items() if (part == p).any()}
     # the paper reports the first (concave) part of the S apart from the whole (Sect. 4.1)
-    first_half = footprint & (_station_share(result.desired.frame, result.design_line_xy) < 0.5)
-    errors["first half of the line"] = mean_abs_error_m(current, result.desired, mask=first_half)
-    errors["second half of the line"] = mean_abs_error_m(
-        current, result.desired, mask=footprint & ~first_half
+    first = _station_share(result.desired.frame, result.design_line_xy) < 0.5
+    return PartErrors(
+        overall_m=_mean_abs_m(err, worked),
+        by_part_m=by_part,
+        first_half_m=_mean_abs_m(err, worked & first),
+        second_half_m=_mean_abs_m(err, worked & ~first),
+        worked_cells=int(worked.sum()),
+        resolution_m=result.desired.frame.resolution_m,
     )
-    return errors
 
 
 def _station_share(frame, line_xy):
@@ -95,6 +154,51 @@ def _station_share(frame, line_xy):
     points = shapely.points(x_m.ravel(), y_m.ravel())
     line = shapely.LineString(line_xy)
     return shapely.line_locate_point(line, points, normalized=True).reshape(frame.shape)
+
+
+# parts the machine does not finish: placed by dumping, out of the arm's reach (Sect. 3, Fig. 9)
+NOT_WORKED_NOTE = "(dumped, out of reach)"
+
+
+def _error_rows(errors: PartErrors, worker: dict) -> list[tuple[str, str, str, str]]:
+    """The error rows: overall over the worked parts, then every part, then the halves."""
+    from fabrication.mission import WORKED_PARTS
+
+    paper = _f(PAPER["error_m"], 3)
+    rows = [
+        ("mean |error| overall [m]", "", _f(errors.overall_m, 3), paper),
+        ("  same, on the simulator's true ground [m]", "", _f(worker.get("mean_error_m"), 3), ""),
+    ]
+    for part, value in errors.by_part_m.items():
+        label = f"  {part.key.replace('_', ' ')} [m]"
+        if part not in WORKED_PARTS:
+            label = f"{label} {NOT_WORKED_NOTE}"
+        rows.append((label, "", _f(value, 3), ""))
+    rows += [
+        (
+            "  first half of the line [m]",
+            "",
+            _f(errors.first_half_m, 3),
+            _f(PAPER["first_half_error_m"], 3),
+        ),
+        ("  second half of the line [m]", "", _f(errors.second_half_m, 3), ""),
+    ]
+    return rows
+
+
+def _notes(errors: PartErrors) -> tuple[str, ...]:
+    return (
+        "mean |error|: along the desired surface's normal, of the built surface (the excavator's",
+        "  map over the drone survey) against the final revision, over the worked parts (swale",
+        f"  and front face: {errors.worked_cells:,} cells at {errors.resolution_m} m), as `embank simulate`",
+        "  measures it (fabrication/report.py); the halves of the line are over the worked parts",
+        "  too (the paper's 0.038 m is its concave first part). The true-ground row is the",
+        "  simulated worker's own figure, the one `embank simulate` reports.",
+        f"{NOT_WORKED_NOTE}: the crest and the back face are not finished by the machine; they",
+        "  are placed by dumping, out of the arm's reach (paper Sect. 3, Fig. 9). They count in",
+        "  the volumes, not in the overall error.",
+        "paper: the S-curve of Sect. 4.1 (cut, fill, mean error per cell, 6 h of machine time).",
+    )
 
 
 def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s: float) -> None:
@@ -117,14 +221,7 @@ def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s
             _f(PAPER["fill_m3"]),
         ),
         (first.free_parameter + " [m]", _f(first.free_value, 3), _f(final.free_value, 3), ""),
-        ("mean |error| overall [m]", "", _f(errors.pop("overall"), 3), _f(PAPER["error_m"], 3)),
-    ]
-    paper_first = _f(PAPER["first_half_error_m"], 3)
-    rows += [
-        (f"  {name} [m]", "", _f(value, 3), paper_first if name.startswith("first") else "")
-        for name, value in errors.items()
-    ]
-    rows += [
+        *_error_rows(errors, worker),
         ("moved, bank [m3]", "", _f(worker.get("volume_moved_m3")), ""),
         ("lost on the way [m3]", "", _f(worker.get("lost_m3")), ""),
         ("dig cycles", "", str(worker.get("cycles", "")), ""),
@@ -141,6 +238,8 @@ def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s
                 for i, (cell, w) in enumerate(zip(row, widths, strict=True))
             )
         )
+    print()
+    print("\n".join(_notes(errors)))
     print()
 
 

@@ -42,6 +42,14 @@ def alive(pid: int) -> bool:
     return state not in ("Z", "X")  # a zombie has exited
 
 
+def table_value(printed: str, label: str) -> float:
+    """The final-revision column of the table row that starts with ``label``."""
+    for line in printed.splitlines():
+        if line.startswith(label):
+            return float(line[len(label) :].split()[0])
+    raise AssertionError(f"no row {label!r} in:\n{printed}")
+
+
 def demo(out: Path, *extra: str, **popen) -> subprocess.Popen:
     argv = [sys.executable, "-m", "embank", "demo", "--small", "--out", str(out), *extra]
     return subprocess.Popen(
@@ -59,13 +67,22 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
         "cut (bank) [m3]",
         "fill (placed) [m3]",
         "mean |error| overall [m]",
-        "swale [m]",
-        "front face [m]",
-        "first half of the line [m]",
+        "  same, on the simulator's true ground [m]",
+        "  swale [m]",
+        "  front face [m]",
+        "  crest [m] (dumped, out of reach)",
+        "  back face [m] (dumped, out of reach)",
+        "  first half of the line [m]",
         "dig cycles",
         "machine hours",
     ):
         assert row in printed
+    # overall is the mean over the worked parts only (swale and front face, as `embank
+    # simulate`): a cell-weighted mean of the two, so it lies between them
+    overall = table_value(printed, "mean |error| overall [m]")
+    worked = [table_value(printed, f"  {part} [m]") for part in ("swale", "front face")]
+    assert min(worked) <= overall <= max(worked)
+    assert "crest and the back face are not finished by the machine" in printed
     for name in PICTURES:
         assert f"picture  {out / name}" in printed
         assert (out / name).read_bytes()[:8] == PNG
