@@ -7,10 +7,20 @@ Swell convention (everywhere in this project): placed (fill) volume = swell_fact
 * available = max(Tc - max(D, T0), 0)                loose soil above the design (placed earlier)
             + swell * max(min(Tc, T0) - D, 0)        bank soil still to dig, swollen
 
-plus the loose soil max(Tc - T0, 0) lying outside the design. imbalance = needed - available
+plus, outside the footprint (where the design is the terrain, D = T0), the net Tc - T0: loose
+soil lying there counts, and so does (negatively) a hole there. imbalance = needed - available
 (> 0: soil missing). On a first survey (Tc = T0) this is fill - swell x cut; soil lost during
 the build (cut, but on the map nowhere) raises it, which the free parameter absorbs (Sect. 4.1).
 Balanced when |imbalance| <= max(0.1 % of the needed volume, 0.01 m3).
+
+Survey noise: the current map is a LiDAR map with a few cm of zero-mean noise n on every
+cell. Summing only the positive part max(Tc - T0, 0) off the footprint would count
+E[max(n, 0)] = sigma / sqrt(2 pi) of phantom loose soil per cell (1.2 cm at sigma = 3 cm, some
+m3 on a site), so off the footprint the sum is net: E[n] = 0. On the footprint the budget is
+linear in Tc except at the kinks Tc = T0 of cut cells not yet dug (slope 1 above, swell below)
+and Tc = D of cut cells dug to the design (swell above, 1 below); each leaves a bias of
++-(swell - 1) sigma / sqrt(2 pi) per cell (0.6 mm at swell 1.05, sigma 3 cm), of opposite signs
+for the two, which is the physics of the swell factor and is kept.
 """
 
 from __future__ import annotations
@@ -67,13 +77,18 @@ def cell_budget_m3(
 
 
 def _budget(design_z, in_design, t0, tc, known, *, swell_factor, cell_area_m2):
-    """The budget of cells whose unknown heights are zeroed in t0 and tc (known marks the rest)."""
+    """The budget of cells whose unknown heights are zeroed in t0 and tc (known marks the rest).
+
+    Off the footprint dz = t0, so loose - holes there is the net sum of tc - t0 (module docstring).
+    """
     dz = np.where(known, design_z, 0.0)  # unknown terrain: the cell counts zero
-    needed = np.maximum(dz - tc, 0.0)
-    needed = float(needed.sum() if in_design.all() else needed[in_design != 0].sum())
+    short = np.maximum(dz - tc, 0.0)  # soil to place; off the footprint: a hole below the terrain
+    total_short = float(short.sum())
+    needed = total_short if in_design.all() else float(short[in_design != 0].sum())
+    holes = total_short - needed
     loose = float(np.maximum(tc - np.maximum(dz, t0), 0.0).sum())
     bank = float(np.maximum(np.minimum(tc, t0) - dz, 0.0).sum())
-    return needed * cell_area_m2, (loose + swell_factor * bank) * cell_area_m2
+    return needed * cell_area_m2, (loose - holes + swell_factor * bank) * cell_area_m2
 
 
 def soil_budget_m3(

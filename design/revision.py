@@ -243,9 +243,12 @@ def soil_state(original: ElevationMap, current: ElevationMap, model, swell: floa
     t0_band = model.t0_band
     tc_band = current.z_m.ravel()[model.flat].astype(np.float64)
     tc_band = np.where(np.isnan(tc_band), t0_band, tc_band)
-    loose_all = moved_so_far_m3(original, current)[1] / area
-    loose_band = float(np.fmax(tc_band - t0_band, 0.0).sum())
-    loose = max(loose_all - loose_band, 0.0) * area
+    # off the band the design is the terrain: the net change there (heaps minus holes) is
+    # soil on site; a net sum, since the positive part alone would count sigma / sqrt(2 pi)
+    # of phantom soil per cell of zero-mean survey noise (design.balance docstring)
+    cut_all, fill_all = moved_so_far_m3(original, current)
+    net_band = float(np.nansum(tc_band - t0_band))
+    off_band_m3 = fill_all - cut_all - net_band * area
     static = np.ones(model.flat.size, dtype=bool)
     static[model.var] = False
     fixed_needed, fixed_available = cell_budget_m3(
@@ -263,7 +266,7 @@ def soil_state(original: ElevationMap, current: ElevationMap, model, swell: floa
         np.where(known, tc_var, 0.0),
         known,
         fixed_needed,
-        fixed_available + loose,
+        fixed_available + off_band_m3,
         swell,
         area,
     )

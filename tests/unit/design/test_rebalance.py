@@ -84,3 +84,40 @@ def test_with_the_crest_width_free_the_whole_front_face_stays(site, build):
         cells = first.part == part
         assert np.array_equal(cells, again.part == part)
         assert np.array_equal(first.desired.z_m[cells], again.desired.z_m[cells])
+
+
+# Survey noise (the machine's LiDAR map): zero-mean Gaussian, sigma 3 cm, on every cell of the
+# 36 m x 30 m site at 0.1 m (N = 108 000 cells of 0.01 m2). Bound of the crest height shift:
+# * the net sums leave no bias off the footprint; on it, the swell kinks of cut cells leave
+#   at most (swell - 1) sigma / sqrt(2 pi) = 0.6 mm per cell, over < 100 m2 of cut: <= 0.06 m3;
+# * the random part of the soil sum has a std of at most swell sigma sqrt(N) x 0.01 m2 = 0.10 m3;
+# * the imbalance changes by about 83 m3 per m of crest height here (d imbalance / d height),
+# so 4 std + bias = 0.47 m3 -> 5.7 mm: the bound is 6 mm. The positive part summed off the
+# band (the earlier accounting) counted sigma / sqrt(2 pi) x ~700 m2 = 8 m3 of phantom soil.
+NOISE_SIGMA_M = 0.03
+NOISE_BOUND_M = 0.006
+
+
+def _noisy(elevation_map, seed):
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(0.0, NOISE_SIGMA_M, elevation_map.frame.shape)
+    return elevation_map.with_z(elevation_map.z_m + noise)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_survey_noise_does_not_bias_the_rebalance(site, build, seed):
+    r0, current, r1, _ = build
+    noisy = compute_revision(_doc(), site, _noisy(current, seed))
+    assert noisy.balanced
+    assert noisy.free_value == pytest.approx(r1.free_value, abs=NOISE_BOUND_M)
+    assert noisy.free_value < r0.free_value - 0.01  # the loss still lowers the crest
+    for part in (Part.SWALE, Part.FRONT_FACE):
+        cells = noisy.part == part  # locked: as in the first design, bit for bit
+        assert np.array_equal(noisy.desired.z_m[cells], r0.desired.z_m[cells])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_noise_on_an_unbuilt_site_keeps_the_first_crest(site, first_revision, seed):
+    again = compute_revision(_doc(), site, _noisy(site, seed))
+    assert again.balanced
+    assert again.free_value == pytest.approx(first_revision.free_value, abs=NOISE_BOUND_M)
