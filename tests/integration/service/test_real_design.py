@@ -88,8 +88,10 @@ def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
             ]
             rev1 = c.get(f"/v1/sites/s-curve/designs/{design['id']}/revisions/latest").json()
             assert rev1["number"] == 1 and rev1["balanced"]
-            # Soil lost under the machine (Sect. 4.1): 5 cm less everywhere; the design re-balances.
-            lower = MapPayload.from_domain(ground.with_z(ground.z_m - 0.05)).model_dump_json()
+            # Soil lost under the machine (Sect. 4.1): 1 cm less everywhere, 10.8 m3 over the
+            # 30 m x 36 m site (design counts soil lost off the footprint since 91ea770: 5 cm,
+            # 54 m3, is more than the 30 m3 design has); the design re-balances, lower.
+            lower = MapPayload.from_domain(ground.with_z(ground.z_m - 0.01)).model_dump_json()
             r = c.post(
                 "/v1/sites/s-curve/surveys",
                 content=lower,
@@ -101,7 +103,7 @@ def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
                 params={"after": 1, "timeout": 30},
             ).json()
             assert [v["number"] for v in revs] == [2]
-            assert revs[0]["balanced"] and revs[0]["free_value"] != rev1["free_value"]
+            assert revs[0]["balanced"] and revs[0]["free_value"] < rev1["free_value"], revs[0]
             base = f"/v1/sites/s-curve/designs/{design['id']}/revisions/2"
             downloads = {
                 fmt: c.get(f"{base}/desired", params={"format": fmt})
