@@ -4,7 +4,8 @@
     python examples/make_examples.py --site site.tif # also the synthetic sloping site (design.synthetic)
 
 The corner (paper Sect. 4.2, Fig. 18): a two-faced embankment whose faces (2:3, 33.7 deg)
-meet at a convex corner at (14, 12); each face is one plan, split along the mitre line.
+meet at a convex corner at (14, 12); each face is one plan, split along the mitre line
+(the diagonal through the corner): face 1 holds the eastern leg, face 2 the northern one.
 """
 
 from __future__ import annotations
@@ -38,11 +39,17 @@ def corner_plan(face: int) -> tuple[np.ndarray, np.ndarray]:
     vertices = np.c_[x.ravel(), y.ravel(), z.ravel()]
     idx = np.arange(a.size).reshape(a.shape)
     q00, q01, q10, q11 = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
-    # mitre: face 1 keeps quads with u <= a (south of the diagonal), face 2 those with u > a
-    mid_a = 0.5 * (a[:-1, :-1] + a[:-1, 1:])
-    mid_u = 0.5 * (u[:-1, :-1] + u[1:, :-1])
-    keep = mid_u <= mid_a if face == 1 else mid_u > mid_a
-    tris = np.r_[np.c_[q00[keep], q01[keep], q11[keep]], np.c_[q00[keep], q11[keep], q10[keep]]]
+    # mitre (the diagonal u = a, through the corner): each face keeps the side nearer its own
+    # toe, u <= a in its own (along, inward) coordinates, so face 1 covers x - 14 >= y - 12
+    # and face 2 (x and y swapped) y - 12 >= x - 14; they share the diagonal edge only.
+    # Quads wholly below the diagonal give both triangles; a quad on it (same row and column
+    # index) only its lower triangle (q00, q01, q11), whose hypotenuse is the mitre.
+    i, j = np.indices(q00.shape)
+    below, on = i < j, i == j
+    tris = np.r_[
+        np.c_[q00[below | on], q01[below | on], q11[below | on]],
+        np.c_[q00[below], q11[below], q10[below]],
+    ]
     if face == 2:
         tris = tris[:, ::-1]  # keep counter-clockwise seen from above after swapping x and y
     return vertices, tris
