@@ -130,7 +130,8 @@ class ProgressPublic(BaseModel):
     revision: int
     survey_id: int
     moved_share: float = Field(
-        description="1 - remaining |desired - current| / total |desired - original|"
+        description="volume moved toward the design / volume it needs, on its footprint, "
+        "ignoring per-cell changes below 0.05 m (docs/service.md)"
     )
     mean_error_m: float | None
     error_cells: int = Field(

@@ -172,7 +172,7 @@ def add_revision(
     # zlib and sha256 release the GIL: compress while the progress is computed.
     packing = _PACKERS.submit(pack_array, desired.z_m, "<f4")
     p_zlib, p_sha = pack_array(part, "u1")
-    progress = progress_of(original, current, desired)
+    progress = progress_of(original, current, desired, part)
     d_zlib, d_sha = packing.result()
     number = design.last_number + 1
     revision = models.Revision(

@@ -242,7 +242,7 @@ def get_progress(
     """Progress of the latest revision against the site's latest survey."""
     who.require("read", site)
     revision, survey_id, maps = _latest_maps(ctx, site, design_id)
-    progress = progress_of(maps["original"], maps["current"], maps["desired"])
+    progress = progress_of(maps["original"], maps["current"], maps["desired"], maps["part"])
     return ProgressPublic(
         design_id=design_id,
         revision=revision,

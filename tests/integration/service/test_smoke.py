@@ -56,6 +56,35 @@ def test_progress_is_complete_when_the_survey_matches_the_desired_map(admin, sit
     assert np.array_equal(error.z_m, np.zeros((4, 5), np.float32))
 
 
+def test_moved_share_counts_the_footprint_only_and_ignores_survey_noise(admin, site_name):
+    """Pad on x in [0, 3] of the z = x ramp (level 1.5): a survey half-way there on the pad,
+    with survey noise and a spoil heap beside it, has moved half of the pad's volume."""
+    import numpy as np
+    import pytest
+
+    from terrain.elevation_map import ElevationMap
+
+    make_site(admin, site_name)
+    original = ramp_map()
+    upload(admin, site_name, original)
+    pad = {**PAD, "max_x_m": 3.0}
+    design_id = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "pad", "spec": {"pad": pad}}
+    ).json()["id"]
+    x = original.z_m  # z = x at the cell centres
+    on_pad = x < 3.0
+    half_way = np.where(on_pad, (x + 1.5) / 2, x)
+    rng = np.random.default_rng(7)
+    half_way = half_way + np.where(on_pad, 0.0, rng.uniform(-0.04, 0.04, x.shape))
+    half_way[0, 4] += 1.0  # a spoil heap beside the pad
+    upload(admin, site_name, ElevationMap(original.frame, half_way.astype(np.float32)))
+    second = wait_revision(admin, site_name, design_id, 2)
+    assert abs(second["free_value"] - 1.5) < 1e-6  # the half-way pad still balances at 1.5
+    assert second["moved_share"] == pytest.approx(0.5, abs=1e-6)
+    progress = admin.get(f"/v1/sites/{site_name}/designs/{design_id}/progress").json()
+    assert progress["moved_share"] == pytest.approx(0.5, abs=1e-6)
+
+
 def test_archived_designs_get_no_new_revisions(admin, site_name):
     make_site(admin, site_name)
     upload(admin, site_name, ramp_map())
