@@ -187,18 +187,23 @@ def _error_rows(errors: PartErrors, worker: dict) -> list[tuple[str, str, str, s
 
 
 def _notes(errors: PartErrors) -> tuple[str, ...]:
-    return (
-        "mean |error|: along the desired surface's normal, of the built surface (the excavator's",
-        "  map over the drone survey) against the final revision, over the worked parts (swale",
-        f"  and front face: {errors.worked_cells:,} cells at {errors.resolution_m} m), as `embank simulate`",
-        "  measures it (fabrication/report.py); the halves of the line are over the worked parts",
-        "  too (the paper's 0.038 m is its concave first part). The true-ground row is the",
-        "  simulated worker's own figure, the one `embank simulate` reports.",
-        f"{NOT_WORKED_NOTE}: the crest and the back face are not finished by the machine; they",
-        "  are placed by dumping, out of the arm's reach (paper Sect. 3, Fig. 9). They count in",
-        "  the volumes, not in the overall error.",
+    """The notes under the table, one wrapped paragraph each."""
+    import textwrap
+
+    paragraphs = (
+        "mean |error|: along the desired surface's normal, of the built surface (the"
+        " excavator's map over the drone survey) against the final revision, over the worked"
+        f" parts (swale and front face: {errors.worked_cells:,} cells at"
+        f" {errors.resolution_m} m), as `embank simulate` measures it (fabrication/report.py);"
+        " the halves of the line are over the worked parts too (the paper's 0.038 m is its"
+        " concave first part). The true-ground row is the simulated worker's own figure, the"
+        " one `embank simulate` reports.",
+        f"{NOT_WORKED_NOTE}: the crest and the back face are not finished by the machine; they"
+        " are placed by dumping, out of the arm's reach (paper Sect. 3, Fig. 9). They count in"
+        " the volumes, not in the overall error.",
         "paper: the S-curve of Sect. 4.1 (cut, fill, mean error per cell, 6 h of machine time).",
     )
+    return tuple(textwrap.fill(text, width=90, subsequent_indent="  ") for text in paragraphs)
 
 
 def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s: float) -> None:
