@@ -119,9 +119,15 @@ def s_curve(
             return
         state["rebalanced"] = True
         new = compute_revision(spec, original, current_map(mission, original))
+        # For the record only: the same re-balance on the true ground at this moment.
+        truth = compute_revision(spec, original, original.with_z(mission.site.z_m))
         mission.set_design(new.desired, new.part, new.design_line_xy)
         result.revisions.append(
-            (mission.cycles, f"{new.message}: crest.height_m = {new.free_value:.3f} m")
+            (
+                mission.cycles,
+                f"{new.message}: crest.height_m = {new.free_value:.3f} m on the machine's map"
+                f" ({truth.free_value:.3f} m on the true ground)",
+            )
         )
 
     _loop(result, on_cycle, hooks=(rebalance,), max_cycles=max_cycles)

@@ -3,6 +3,13 @@ plus the bucket's trace (paper Sect. 2.3, item 3: proprioceptive bucket tracing)
 
 Cells within range and in line of sight of the sensor get a noisy measurement fused into
 the map; cells hidden behind the embankment (or out of range) keep their stale value.
+
+The machine also knows what it did itself (Sect. 2.3, item 3: the excavation map fuses
+proprioceptive sensing): the cells its bucket passed take the traced height, and each dump
+enters the map as the mound the machine's own soil model predicts (the bucket's bank m3 x
+swell at the dump spot, relaxed to the angle of repose) until a scan of those cells
+replaces it. Without this, dump cells hidden behind the embankment stay stale and the map
+reads low where the machine has put soil.
 """
 
 from __future__ import annotations
@@ -11,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fabrication.soil import window_around
+from fabrication.relax import relax_around
+from fabrication.soil import SoilParams, dump, window_around
 from terrain.frame import MapFrame
 
 
@@ -111,3 +119,30 @@ def trace_bucket(
     block[touched] = (truth + noise)[touched]
     out[window] = block
     return out
+
+
+def fuse_dump(
+    observed_m: np.ndarray,
+    frame: MapFrame,
+    *,
+    x_m: float,
+    y_m: float,
+    bucket_bank_m3: float,
+    soil: SoilParams,
+    relax_radius_m: float,
+) -> np.ndarray:
+    """The machine's forward model of its own dump, fused into its map; a new array.
+
+    The same mound the soil model places (``soil.dump``: swell x bucket_bank_m3 as a cone
+    at (x, y)) is added to the observed heights and relaxed to the angle of repose on the
+    same window the simulator relaxes (``relax_around`` with relax_radius_m). Relaxation
+    conserves sum(z), so the map's volume over that window grows by exactly the placed
+    m3. The prediction stays until a scan of those cells replaces it.
+
+    Parameters
+    ----------
+    observed_m : float64 ndarray (rows, cols), the machine's map (no NaN in the window).
+    bucket_bank_m3 : bank m3 the bucket empties.
+    """
+    out, _ = dump(observed_m, frame, x_m=x_m, y_m=y_m, bucket_bank_m3=bucket_bank_m3, params=soil)
+    return relax_around(out, frame, x_m=x_m, y_m=y_m, radius_m=relax_radius_m, params=soil)

@@ -368,7 +368,9 @@ class Mission:
         a1 = math.atan2(bucket_xy[1] - site.pose.y_m, bucket_xy[0] - site.pose.x_m)
         a2 = math.atan2(point.y_m - site.pose.y_m, point.x_m - site.pose.x_m)
         swing = abs(math.remainder(a2 - a1, 2 * math.pi))
-        placed = site.dump(point.x_m, point.y_m, spoil=point.fallback)
+        placed = site.dump(
+            point.x_m, point.y_m, spoil=point.fallback, relax_radius_m=self.config.relax_radius_m
+        )
         self.clock.add("dump", spec.dump_time_s + spec.swing_time_s_per_rad * swing)
         site.relax(point.x_m, point.y_m, self.config.relax_radius_m)
         return placed, (point.x_m, point.y_m), point.fallback, driven

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fabrication.machine import MachineSpec, Pose2
-from fabrication.mapping import LidarParams, scan, trace_bucket
+from fabrication.mapping import LidarParams, fuse_dump, scan, trace_bucket
 from fabrication.relax import relax_around
 from fabrication.soil import SoilParams, Stroke, StrokeResult, dig, dump, grade
 from terrain.elevation_map import ElevationMap
@@ -110,11 +110,26 @@ class SimSite:
         )
         return result
 
-    def dump(self, x_m: float, y_m: float, *, spoil: bool = False) -> float:
-        """Empty the bucket as a mound at (x, y); returns the placed m3 (swell x bank)."""
+    def dump(
+        self, x_m: float, y_m: float, *, spoil: bool = False, relax_radius_m: float = 1.5
+    ) -> float:
+        """Empty the bucket as a mound at (x, y); returns the placed m3 (swell x bank).
+
+        The machine knows what it dumped and where: its map gets the predicted mound
+        (``mapping.fuse_dump``, relaxed on relax_radius_m) until a scan replaces it.
+        """
         bank = self.bucket_bank_m3
         self.z_m, _ = dump(
             self.z_m, self.frame, x_m=x_m, y_m=y_m, bucket_bank_m3=bank, params=self.soil
+        )
+        self.observed_m = fuse_dump(
+            self.observed_m,
+            self.frame,
+            x_m=x_m,
+            y_m=y_m,
+            bucket_bank_m3=bank,
+            soil=self.soil,
+            relax_radius_m=relax_radius_m,
         )
         placed = bank * self.soil.swell_factor
         if spoil:

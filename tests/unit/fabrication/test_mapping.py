@@ -48,3 +48,35 @@ def test_noise_is_fused():
     )
     changed = out[out != 0]
     assert abs(np.std(changed) - 0.015) < 0.002  # gain 0.5 halves the measurement noise
+
+
+def test_a_dump_behind_the_embankment_enters_the_map_as_the_predicted_mound():
+    from fabrication.mapping import fuse_dump
+    from fabrication.relax import relax_around
+    from fabrication.soil import SoilParams, dump
+
+    z = _wall_ground()
+    soil = SoilParams()
+    observed = z.copy()  # the machine's map before the dump: right, and stale behind the wall
+    # The dump spot x = 15 m lies in the wall's shadow seen from x = 5 m.
+    win, mask = visible_mask(z, FRAME, x_m=5.0, y_m=5.0, params=PARAMS)
+    seen = np.zeros(FRAME.shape, bool)
+    seen[win] = mask
+    assert not seen[40:61, 135:166].any()
+    out = fuse_dump(
+        observed, FRAME, x_m=15.0, y_m=5.0, bucket_bank_m3=0.4, soil=soil, relax_radius_m=1.5
+    )
+    placed_m3 = 0.4 * soil.swell_factor
+    added_m3 = (out - observed).sum() * FRAME.cell_area_m2
+    assert abs(added_m3 - placed_m3) <= 1e-9 * placed_m3
+    changed = out != observed
+    assert not changed[seen].any()  # only the hidden block around the spot changed
+    # It is the simulator's own mound: dump then relax on the same window.
+    truth, _ = dump(z, FRAME, x_m=15.0, y_m=5.0, bucket_bank_m3=0.4, params=soil)
+    truth = relax_around(truth, FRAME, x_m=15.0, y_m=5.0, radius_m=1.5, params=soil)
+    np.testing.assert_array_equal(out, truth)
+    # A later scan from where the dump is in sight replaces the prediction (gain 1).
+    rescanned = scan(
+        out, truth, FRAME, x_m=15.0, y_m=8.0, params=PARAMS, rng=np.random.default_rng(0)
+    )
+    np.testing.assert_array_equal(rescanned[48:53, 148:153], truth[48:53, 148:153])
