@@ -138,73 +138,96 @@ def station_offset(
     cum = np.r_[0.0, np.cumsum(seg_len)]
     start_seg, raster_dist2 = _nearest_segment_raster(frame, window, line_xy, seg_len)
     shape = start_seg.shape
+    n_cells = shape[0] * shape[1]
     active = None
     if max_offset_m is not None:  # the raster is within res/sqrt(2) of the line
         reach_cells = max_offset_m / res + 1.5
         active = np.flatnonzero(raster_dist2.ravel() <= reach_cells * reach_cells)
-    cols, rows = np.meshgrid(np.arange(c0, c1), np.arange(r0, r1))
-    px = frame.origin_x_m + (cols.ravel() + 0.5) * res
-    py = frame.origin_y_m + (rows.ravel() + 0.5) * res
-    j = start_seg.ravel()
-    if active is not None:
-        px, py, j = px[active], py[active], j[active]
-    j, d2, along, lateral = _descend(line_xy, seg, seg_len, j, px, py)
-    length_j = seg_len[j]
+    out = [np.empty(n_cells) if active is None else np.full(n_cells, np.nan) for _ in range(3)]
+    table = _segment_table(line_xy, seg, seg_len)
+    start_seg = start_seg.ravel()
+    n_todo = n_cells if active is None else active.size
+    # cells are independent: in chunks, so the temporaries stay in the CPU cache
+    for lo in range(0, n_todo, _CHUNK_CELLS):
+        hi = min(lo + _CHUNK_CELLS, n_todo)
+        cell = np.arange(lo, hi) if active is None else active[lo:hi]
+        cell_row, cell_col = np.divmod(cell, c1 - c0)
+        px = frame.origin_x_m + ((cell_col + c0) + 0.5) * res
+        py = frame.origin_y_m + ((cell_row + r0) + 0.5) * res
+        j, d2, along, lateral = _descend(table, np.take(start_seg, cell), px, py)
+        for values, target in zip(_station(table, cum, j, d2, along, lateral), out, strict=True):
+            if active is None:
+                target[lo:hi] = values
+            else:
+                target[cell] = values
+    return StationField(window, *(v.reshape(shape) for v in out), float(cum[-1]))
+
+
+_CHUNK_CELLS = 1 << 14  # cells per chunk of station_offset
+
+
+def _segment_table(line_xy, seg, seg_len):
+    """(n_seg, 5): start x, start y, unit direction x, y, length per segment (one row gather)."""
+    return np.ascontiguousarray(
+        np.stack(
+            [line_xy[:-1, 0], line_xy[:-1, 1], seg[:, 0] / seg_len, seg[:, 1] / seg_len, seg_len],
+            axis=1,
+        )
+    )
+
+
+def _station(table, cum, j, d2, along, lateral):
+    """(s, d, e) of points from their final segment j and their measures to it."""
+    length_j = table[j, 4]
+    n_seg = table.shape[0]
     before = (j == 0) & (along < 0)
-    after = (j == len(seg_len) - 1) & (along > length_j)
+    after = (j == n_seg - 1) & (along > length_j)
+    s_m = np.take(cum, j) + np.minimum(np.maximum(along, 0.0), length_j)
+    e_m = np.zeros(j.size)
+    e_m[before] = -along[before]
+    e_m[after] = along[after] - length_j[after]
+    d_m = np.sqrt(d2)
+    np.copysign(d_m, lateral, out=d_m)
     overshoot = before | after
-    s_m = cum[j] + np.minimum(np.maximum(along, 0.0), length_j)
-    e_m = np.where(before, -along, np.where(after, along - length_j, 0.0))
-    d_m = np.where(overshoot, lateral, np.copysign(np.sqrt(d2), lateral))
-    out = []
-    for values in (s_m, d_m, e_m):
-        if active is None:
-            out.append(values.reshape(shape))
-        else:
-            full = np.full(shape[0] * shape[1], np.nan)
-            full[active] = values
-            out.append(full.reshape(shape))
-    return StationField(window, *out, float(cum[-1]))
+    d_m[overshoot] = lateral[overshoot]
+    return s_m, d_m, e_m
 
 
-def _descend(line_xy, seg, seg_len, j, px, py):
+def _measure(table, j, cx, cy):
+    """(squared distance, along, lateral) of points (cx, cy) to their segments j."""
+    ax, ay, ux, uy, length = np.take(table, j, axis=0).T
+    dx = cx - ax
+    dy = cy - ay
+    along = dx * ux
+    along += dy * uy
+    lateral = dx * uy
+    lateral -= dy * ux
+    beyond = np.minimum(along, 0.0)
+    beyond += np.maximum(along - length, 0.0)  # along - clip(along, 0, length), exactly
+    beyond *= beyond
+    d2 = lateral * lateral
+    d2 += beyond
+    return d2, along, lateral
+
+
+def _descend(table, j, px, py):
     """Step each point's segment index to a neighbour while that one is strictly nearer.
 
     Returns (j, squared distance, along, lateral) of each point to its final segment; along
     is measured from the segment's start, lateral > 0 right of the line (embankment side).
     """
-    n_seg = len(seg_len)
-    # per segment: start x, start y, unit direction x, y, length (one gather per candidate)
-    table = [
-        np.ascontiguousarray(c)
-        for c in (
-            line_xy[:-1, 0],
-            line_xy[:-1, 1],
-            seg[:, 0] / seg_len,
-            seg[:, 1] / seg_len,
-            seg_len,
-        )
-    ]
-
-    def measure(j, cx, cy):
-        ax, ay, ux, uy, length = (c[j] for c in table)
-        dx, dy = cx - ax, cy - ay
-        along = dx * ux + dy * uy
-        lateral = dx * uy - dy * ux
-        beyond = along - np.minimum(np.maximum(along, 0.0), length)
-        return lateral * lateral + beyond * beyond, along, lateral
-
-    j = j.copy()
-    d2, along, lateral = measure(j, px, py)
+    n_seg = table.shape[0]
+    j = j.astype(np.intp)  # a copy
+    d2, along, lateral = _measure(table, j, px, py)
     ever_moved = np.zeros(j.size, dtype=bool)
     cells = None  # all points in the first pass
     for _ in range(4 * n_seg):
         jc = j if cells is None else j[cells]
         cx, cy = (px, py) if cells is None else (px[cells], py[cells])
-        d2_c = d2 if cells is None else measure(jc, cx, cy)[0]
+        d2_c = d2 if cells is None else _measure(table, jc, cx, cy)[0]
         step = np.zeros(jc.size, dtype=np.int64)
         for k in (-1, 1):
-            d2_k = measure(np.minimum(np.maximum(jc + k, 0), n_seg - 1), cx, cy)[0]
+            d2_k = _measure(table, np.clip(jc + k, 0, n_seg - 1), cx, cy)[0]
             better = d2_k < d2_c
             step[better] = k
             d2_c = np.where(better, d2_k, d2_c)
@@ -216,7 +239,7 @@ def _descend(line_xy, seg, seg_len, j, px, py):
         ever_moved[idx] = True
         cells = idx
     fix = np.flatnonzero(ever_moved)
-    d2[fix], along[fix], lateral[fix] = measure(j[fix], px[fix], py[fix])
+    d2[fix], along[fix], lateral[fix] = _measure(table, j[fix], px[fix], py[fix])
     return j, d2, along, lateral
 
 
@@ -255,7 +278,12 @@ def _nearest_segment_raster(frame, window, line_xy, seg_len):
     labels = np.full((r1 - r0, c1 - c0), -1, dtype=np.int64)
     labels[row[inside], col[inside]] = seg_id[inside]
     idx = ndimage.distance_transform_edt(labels < 0, return_distances=False, return_indices=True)
-    rows = np.arange(r1 - r0)[:, None]
-    cols = np.arange(c1 - c0)[None, :]
-    dist2 = (idx[0] - rows) ** 2 + (idx[1] - cols) ** 2
-    return labels[idx[0], idx[1]], dist2
+    idx_row, idx_col = idx[0], idx[1]  # int32
+    nearest = idx_row * np.int32(c1 - c0)
+    nearest += idx_col
+    dist2 = idx_row - np.arange(r1 - r0, dtype=idx.dtype)[:, None]
+    dist2 *= dist2
+    d_col = idx_col - np.arange(c1 - c0, dtype=idx.dtype)[None, :]
+    d_col *= d_col
+    dist2 += d_col
+    return np.take(labels.ravel(), nearest), dist2

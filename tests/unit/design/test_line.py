@@ -104,3 +104,73 @@ def test_bad_lines_are_refused_naming_the_field(line, words):
     with pytest.raises(SpecError, match=words) as info:
         parse_line(line)
     assert info.value.field.startswith("design_line")
+
+
+def _brute_force_candidates(line, px, py):
+    """Per point and segment: (squared distance, station, signed lateral, overshoot), the reference."""
+    a, b = line[:-1], line[1:]
+    seg = b - a
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.r_[0.0, np.cumsum(length)]
+    ux, uy = seg[:, 0] / length, seg[:, 1] / length
+    dx, dy = px[:, None] - a[:, 0], py[:, None] - a[:, 1]
+    along = dx * ux + dy * uy
+    lateral = dx * uy - dy * ux
+    clipped = np.clip(along, 0.0, length)
+    d2 = lateral**2 + (along - clipped) ** 2
+    last = len(length) - 1
+    overshoot = np.zeros_like(along)
+    overshoot[:, 0] = np.maximum(-along[:, 0], 0.0)
+    overshoot[:, last] = np.maximum(along[:, last] - length[last], 0.0)
+    return d2, cum[:-1] + clipped, lateral, overshoot
+
+
+def test_fast_field_equals_the_brute_force_reference_near_a_curved_line():
+    # a radius 12 m arc of 61 vertices, its apex vertex on the column of cell centres x = 20.125
+    # (so the cells of that column inside the arc are equidistant to the two apex segments)
+    frame = MapFrame(0.0, -4.0, 0.25, 112, 161)  # the band's window is the whole frame
+    t = np.linspace(0.0, np.pi, 61)
+    line = np.c_[20.125 - 12.0 * np.cos(t), 4.0 + 12.0 * np.sin(t)]
+    line[30, 0] = 20.125
+    field = station_offset(frame, line, max_offset_m=8.0)
+    assert field.window == (0, 112, 0, 161)
+    whole = station_offset(frame, line)
+    x, y = frame.cell_centers()
+    rng = np.random.default_rng(11)
+    rows, cols = rng.integers(0, 112, 3000), rng.integers(0, 161, 3000)
+    apex_col = int(round((20.125 - 0.125) / 0.25))
+    assert x[0, apex_col] == 20.125
+    apex_rows = np.flatnonzero((y[:, 0] > 16.5) & (y[:, 0] < 23.5))  # 1 to 7.5 m inside the apex
+    rows, cols = np.r_[rows, apex_rows], np.r_[cols, np.full(apex_rows.size, apex_col)]
+    px, py = x[rows, cols], y[rows, cols]
+    d2, s_ref, lateral, overshoot = _brute_force_candidates(line, px, py)
+    best = np.argmin(d2, axis=1)
+    pick = np.arange(px.size)
+    dist_ref = np.sqrt(d2[pick, best])
+    near = dist_ref < 7.5  # within the line's reach (radius 12 m) and the band
+    assert near.sum() > 1000
+    order = np.sort(d2, axis=1)
+    tie = order[:, 1] - order[:, 0] <= 1e-9
+    on_apex = cols == apex_col
+    assert (tie & near & on_apex & (overshoot[pick, best] == 0)).sum() >= 20
+    for f in (field, whole):
+        s_m, d_m, e_m = f.s_m[rows, cols], f.d_m[rows, cols], f.e_m[rows, cols]
+        past = overshoot[pick, best] > 0
+        # the distance is the reference's to float rounding (ties: two formulas of one length)
+        ok = near & ~past
+        np.testing.assert_allclose(np.abs(d_m[ok]), dist_ref[ok], rtol=0, atol=1e-12)
+        assert np.all(e_m[ok] == 0.0)
+        # a unique nearest segment: station and sign are the reference's bit for bit
+        unique = ok & ~tie
+        np.testing.assert_array_equal(s_m[unique], s_ref[pick, best][unique])
+        np.testing.assert_array_equal(np.sign(d_m[unique]), np.sign(lateral[pick, best][unique]))
+        # equidistant to two segments: the station of one of them, to rounding
+        for i in np.flatnonzero(ok & tie):
+            candidates = s_ref[i][d2[i] <= order[i, 0] + 1e-9]
+            assert np.min(np.abs(candidates - s_m[i])) <= 1e-12
+        # beyond the ends: overshoot along the end segment, lateral offset from its line
+        ends = near & past
+        assert ends.sum() > 20
+        np.testing.assert_array_equal(e_m[ends], overshoot[pick, best][ends])
+        np.testing.assert_array_equal(d_m[ends], lateral[pick, best][ends])
+        np.testing.assert_array_equal(s_m[ends], s_ref[pick, best][ends])
