@@ -32,6 +32,22 @@ def _tan(slope_deg):
     return np.tan(np.radians(slope_deg))
 
 
+def _pick(value, index):
+    """value[index] of a per-cell array; a scalar (a parameter constant along s) as it is."""
+    return value if np.ndim(value) == 0 else value[index]
+
+
+def _values_at(parameter, s_m):
+    """A parameter at stations s_m: a float64 scalar where it is constant along s.
+
+    Every use is elementwise (broadcast), so the scalar gives the same bits as the full
+    array of it would, without building and reading that array.
+    """
+    if not parameter.is_table and parameter.amplitude == 0.0:
+        return np.float64(parameter.base)
+    return parameter.at(s_m)
+
+
 def swale_side(terrain_z, d_m, e_m, z0_m, *, depth_m, bottom_m, tan_side):
     """(z, part) of cells with d < 0: swale bottom (exact), then the side slope (cut only)."""
     z_bottom = z0_m - depth_m
@@ -78,7 +94,7 @@ class EmbankmentCells:
 
     def subset(self, keep: np.ndarray) -> EmbankmentCells:
         """The same for the cells where keep is True."""
-        values = {k: (None if v is None else v[keep]) for k, v in vars(self).items()}
+        values = {k: (None if v is None else _pick(v, keep)) for k, v in vars(self).items()}
         return EmbankmentCells(**values)
 
     def surface(self, *, height_m=None, width_m=None, tan_back=None, labels: bool = True):
@@ -124,7 +140,8 @@ def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np
     terrain_z : (n,) terrain heights [m], NaN = unknown.
     d_m, e_m : (n,) signed offset and overshoot past the line ends [m].
     z0_m : (n,) terrain height at the design line at each cell's station [m].
-    p : spec field name -> (n,) value, for every field of design.spec.SECTION_FIELDS.
+    p : spec field name -> (n,) value (or a scalar for all cells), for every field of
+        design.spec.SECTION_FIELDS.
 
     Returns
     -------
@@ -135,7 +152,7 @@ def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np
     part = np.empty(d_m.shape, dtype=np.uint8)
     left = d_m < 0
     for mask, is_left in ((left, True), (~left, False)):
-        q = {k: v[mask] for k, v in p.items()}
+        q = {k: _pick(v, mask) for k, v in p.items()}
         args = (terrain_z[mask], d_m[mask], e_m[mask], z0_m[mask])
         if is_left:
             z_side, part_side = swale_side(
@@ -188,7 +205,7 @@ class SectionModel:
             self,
             var=self.var[keep],
             cells=self.cells.subset(keep),
-            var_modulation=self.var_modulation[keep],
+            var_modulation=_pick(self.var_modulation, keep),
         )
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -207,15 +224,15 @@ def build_section_model(
 ) -> SectionModel:
     """Precompute the per-cell parameters of a spec on the band cells and the static cells."""
     free = spec.balance.free_parameter
-    params = {field: spec.parameter(field).at(s_m) for field in SECTION_FIELDS}
+    params = {field: _values_at(spec.parameter(field), s_m) for field in SECTION_FIELDS}
     base = spec.parameter(free).base
     modulation = params[free] - base
     static_z, static_part = evaluate_section(terrain_z, d_m, e_m, z0_m, params)
     right = np.flatnonzero(d_m >= 0)
-    q = {k: v[right] for k, v in params.items()}
+    q = {k: _pick(v, right) for k, v in params.items()}
     cells = EmbankmentCells.of(terrain_z[right], d_m[right], e_m[right], z0_m[right], q, free=free)
     model = SectionModel(
-        band_flat, static_z, static_part, terrain_z, right, cells, free, modulation[right]
+        band_flat, static_z, static_part, terrain_z, right, cells, free, _pick(modulation, right)
     )
     # var: the embankment-side cells inside the largest footprint, but not on the front face
     # below the lowest crest (those never change: the front face is only truncated)
