@@ -105,6 +105,17 @@ class DesignPublic(BaseModel):
     latest_revision: int = Field(description="0 before the first revision")
 
 
+ERROR_DOC = (
+    "{what} [m] of {survey} against the desired map, along the desired surface's normal "
+    "(paper Sect. 4), over the design's worked parts: swale and front face (for mesh plans "
+    "every footprint cell); null when no such cell is known"
+)
+BY_PART_DOC = (
+    "mean |error| [m] of {survey} along the desired surface's normal, per part of the "
+    "design ('swale', 'front_face', 'crest', 'back_face') that has a known cell"
+)
+
+
 class RevisionPublic(BaseModel):
     design_id: int
     number: int
@@ -119,7 +130,16 @@ class RevisionPublic(BaseModel):
     balanced: bool
     imbalance_m3: float
     mean_error_m: float | None = Field(
-        description="mean |normal error| of the causing survey against the desired map"
+        description=ERROR_DOC.format(what="mean |error|", survey="the causing survey")
+    )
+    mean_error_by_part_m: dict[str, float] = Field(
+        default_factory=dict, description=BY_PART_DOC.format(survey="the causing survey")
+    )
+    p95_abs_error_m: float | None = Field(
+        None,
+        description=ERROR_DOC.format(
+            what="95th percentile of |error|", survey="the causing survey"
+        ),
     )
     moved_share: float | None = Field(description="share of the design's volume already moved")
     etag: str
@@ -133,9 +153,19 @@ class ProgressPublic(BaseModel):
         description="volume moved toward the design / volume it needs, on its footprint, "
         "ignoring per-cell changes below 0.05 m (docs/service.md)"
     )
-    mean_error_m: float | None
+    mean_error_m: float | None = Field(
+        description=ERROR_DOC.format(what="mean |error|", survey="the latest survey")
+    )
+    mean_error_by_part_m: dict[str, float] = Field(
+        default_factory=dict, description=BY_PART_DOC.format(survey="the latest survey")
+    )
+    p95_abs_error_m: float | None = Field(
+        None,
+        description=ERROR_DOC.format(what="95th percentile of |error|", survey="the latest survey"),
+    )
     error_cells: int = Field(
-        description="cells where both the survey and the desired map are known"
+        description="cells of the worked parts (swale, front face) where both the survey and "
+        "the desired map are known: the cells mean_error_m and p95_abs_error_m average over"
     )
 
 

@@ -11,23 +11,32 @@ with need = desired - original and change = current - original (heights in m):
 Cut and fill both count (bank volume, the swell factor does not enter). Soil moved the wrong
 way counts 0, beyond the target at most the need (the error shows the overshoot). Changes
 outside the footprint (noise of the excavator's map, spoil heaps) do not count.
+
+The error is the paper's (Sect. 4): |current - desired| along the desired surface's normal
+(terrain.metrics), over the cells the excavator works, WORKED_PARTS (swale and front face;
+a mesh plan labels every footprint cell FRONT_FACE, design/mesh_plan.py, so there it is the
+whole footprint), as the fabrication simulator's reports measure it. Cells off the design
+do not dilute it. mean_error_by_part_m gives the same mean per part present.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from design.parts import Part
 from terrain.elevation_map import ElevationMap
-from terrain.metrics import normal_error_m
+from terrain.metrics import mean_abs_error_m, normal_error_m, p95_abs_error_m
 
 # Per-cell height changes below this count as survey noise, not digging: the excavator's map
 # moves by a few cm on every cell between surveys, while a bucket load changes its cells by
 # decimetres. 0.05 m is about the paper's mean build error per cell (0.056 m, Sect. 4).
 MOVED_NOISE_FLOOR_M = 0.05
+
+# The parts the excavator works (design/parts.py; paper Sect. 3): the error is measured there.
+WORKED_PARTS = (Part.SWALE, Part.FRONT_FACE)
 
 
 @dataclass(frozen=True)
@@ -35,6 +44,18 @@ class Progress:
     moved_share: float | None
     mean_error_m: float | None
     error_cells: int
+    mean_error_by_part_m: dict[str, float] = field(default_factory=dict)
+    p95_abs_error_m: float | None = None
+
+
+@dataclass(frozen=True)
+class BuildError:
+    """The paper's error (Sect. 4) of a survey against a desired map over the worked parts."""
+
+    mean_error_m: float | None
+    p95_abs_error_m: float | None
+    error_cells: int
+    mean_error_by_part_m: dict[str, float]
 
 
 def progress_of(
@@ -60,25 +81,91 @@ def progress_of(
     -------
     Progress
         moved_share as in the module docstring (1.0 when the footprint needs nothing, None
-        when no footprint cell is known in all three maps); mean_error_m is the mean absolute
-        error of current along the desired surface's normal over every known cell (paper
-        Sect. 4).
+        when no footprint cell is known in all three maps); the error fields as in
+        build_error_of.
     """
     part = np.asarray(part)
     if part.shape != desired.frame.shape:
         raise ValueError(f"part must have the grid's shape {desired.frame.shape}, got {part.shape}")
     if not (noise_floor_m >= 0 and math.isfinite(noise_floor_m)):
         raise ValueError(f"noise_floor_m must be a finite number >= 0, got {noise_floor_m}")
-    error = np.abs(normal_error_m(current, desired))
-    known = np.isfinite(error)
-    error_cells = int(np.count_nonzero(known))
-    mean_error = float(np.sum(error, where=known) / error_cells) if error_cells else None
-    if mean_error is not None and not math.isfinite(mean_error):
-        mean_error = None
+    error = build_error_of(current, desired, part)
     moved = moved_share_of(
         original.z_m, current.z_m, desired.z_m, part != Part.OUTSIDE, noise_floor_m=noise_floor_m
     )
-    return Progress(moved, mean_error, error_cells)
+    return Progress(
+        moved,
+        error.mean_error_m,
+        error.error_cells,
+        error.mean_error_by_part_m,
+        error.p95_abs_error_m,
+    )
+
+
+def build_error_of(current: ElevationMap, desired: ElevationMap, part: np.ndarray) -> BuildError:
+    """Mean and 95th percentile |normal error| over the worked parts, and the mean per part.
+
+    Parameters
+    ----------
+    current, desired : ElevationMap
+        The survey and the desired map, on one grid.
+    part : ndarray of shape (rows, cols)
+        Part labels (design.parts.Part).
+
+    Returns
+    -------
+    BuildError
+        mean_error_m and p95_abs_error_m over the WORKED_PARTS cells known in both maps (None
+        when there is none), error_cells their count, mean_error_by_part_m the mean per part
+        name ('swale', 'front_face', 'crest', 'back_face') for each part with a known cell.
+    """
+    if not current.frame.same_grid(desired.frame):
+        raise ValueError("current and desired must lie on the same grid")
+    part = np.asarray(part)
+    if part.shape != desired.frame.shape:
+        raise ValueError(f"part must have the grid's shape {desired.frame.shape}, got {part.shape}")
+    window = _window(part != Part.OUTSIDE)
+    if window is None:
+        return BuildError(None, None, 0, {})
+    a, d, p = current.z_m[window], desired.z_m[window], part[window]
+    res = desired.frame.resolution_m
+    worked = np.isin(p, WORKED_PARTS)
+    by_part = {}
+    for label in Part:
+        cells = p == label
+        if label is not Part.OUTSIDE and cells.any():
+            value = _finite(mean_abs_error_m(a, d, mask=cells, resolution_m=res))
+            if value is not None:
+                by_part[label.key] = value
+    return BuildError(
+        _finite(mean_abs_error_m(a, d, mask=worked, resolution_m=res)),
+        _finite(p95_abs_error_m(a, d, mask=worked, resolution_m=res)),
+        int(np.count_nonzero(worked & np.isfinite(a) & np.isfinite(d))),
+        by_part,
+    )
+
+
+def _window(footprint: np.ndarray) -> tuple[slice, slice] | None:
+    """The footprint's bounding box grown by one cell (clipped to the grid), None if empty.
+
+    The normal error of a footprint cell needs only its direct neighbours (central
+    differences), so the metrics on this window equal those on the whole grid: a window edge
+    is either the grid's edge or a cell off the footprint. It keeps a small design on a large
+    site cheap.
+    """
+    rows = np.flatnonzero(footprint.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(footprint.any(axis=0))
+    n_rows, n_cols = footprint.shape
+    return (
+        slice(max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, n_rows)),
+        slice(max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, n_cols)),
+    )
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
 
 
 def moved_share_of(

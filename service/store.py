@@ -191,6 +191,8 @@ def add_revision(
         balanced=bool(result.balanced),
         imbalance_m3=float(result.imbalance_m3),
         mean_error_m=progress.mean_error_m,
+        p95_abs_error_m=progress.p95_abs_error_m,
+        mean_error_by_part_m=dict(progress.mean_error_by_part_m),
         moved_share=progress.moved_share,
     )
     session.add(revision)
@@ -203,7 +205,13 @@ def add_revision(
         session,
         site.id,
         "progress",
-        {**base, "moved_share": progress.moved_share, "mean_error_m": progress.mean_error_m},
+        {
+            **base,
+            "moved_share": progress.moved_share,
+            "mean_error_m": progress.mean_error_m,
+            "mean_error_by_part_m": dict(progress.mean_error_by_part_m),
+            "p95_abs_error_m": progress.p95_abs_error_m,
+        },
     )
     return revision
 

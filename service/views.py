@@ -81,6 +81,8 @@ def revision_public(revision: models.Revision) -> RevisionPublic:
         balanced=revision.balanced,
         imbalance_m3=revision.imbalance_m3,
         mean_error_m=revision.mean_error_m,
+        mean_error_by_part_m=revision.mean_error_by_part_m or {},
+        p95_abs_error_m=revision.p95_abs_error_m,
         moved_share=revision.moved_share,
         etag=etag_of(revision.design_id, revision.number),
     )

@@ -249,6 +249,8 @@ def get_progress(
         survey_id=survey_id,
         moved_share=progress.moved_share if progress.moved_share is not None else 0.0,
         mean_error_m=progress.mean_error_m,
+        mean_error_by_part_m=dict(progress.mean_error_by_part_m),
+        p95_abs_error_m=progress.p95_abs_error_m,
         error_cells=progress.error_cells,
     )
 

@@ -106,6 +106,8 @@ class Revision(Base):
     balanced: Mapped[bool] = mapped_column(Boolean)
     imbalance_m3: Mapped[float] = mapped_column(Float)
     mean_error_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    p95_abs_error_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    mean_error_by_part_m: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     moved_share: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from design.parts import Part
 from design.result import RevisionResult
 
 PAD_KEYS = ("min_x_m", "min_y_m", "max_x_m", "max_y_m")
@@ -50,7 +51,7 @@ class StandinEngine:
         impossible = bool(spec_doc.get("impossible"))
         return RevisionResult(
             desired=current.with_z(desired),
-            part=inside.astype(np.uint8) * 3,
+            part=inside.astype(np.uint8) * Part.FRONT_FACE,  # the pad is worked
             design_line_xy=np.array(
                 [[pad["min_x_m"], pad["min_y_m"]], [pad["max_x_m"], pad["max_y_m"]]]
             ),

@@ -48,6 +48,8 @@ def test_progress_is_complete_when_the_survey_matches_the_desired_map(admin, sit
         "survey_id": done["survey_id"],
         "moved_share": 1.0,
         "mean_error_m": 0.0,
+        "mean_error_by_part_m": {"front_face": 0.0},
+        "p95_abs_error_m": 0.0,
         "error_cells": 20,
     }
     error = MapPayload.model_validate_json(
@@ -83,6 +85,36 @@ def test_moved_share_counts_the_footprint_only_and_ignores_survey_noise(admin, s
     assert second["moved_share"] == pytest.approx(0.5, abs=1e-6)
     progress = admin.get(f"/v1/sites/{site_name}/designs/{design_id}/progress").json()
     assert progress["moved_share"] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_error_is_averaged_over_the_pad_not_the_whole_site(admin, site_name):
+    """Pad on x in [0, 3] (12 of the 20 cells): a survey 2 m high off the pad and 2 m +- 0.1 m
+    in a checkerboard on it. The pad balances at 2 m, so the desired map is flat at 2 m and the
+    error is 0.1 m on each pad cell and 0 off it: the mean is 0.1 m, not 12/20 of it."""
+    import numpy as np
+    import pytest
+
+    from terrain.elevation_map import ElevationMap
+
+    make_site(admin, site_name)
+    original = ramp_map()
+    upload(admin, site_name, original)
+    pad = {**PAD, "max_x_m": 3.0}
+    design_id = admin.post(
+        f"/v1/sites/{site_name}/designs", json={"name": "pad", "spec": {"pad": pad}}
+    ).json()["id"]
+    rows, cols = np.indices(original.z_m.shape)
+    checker = np.where((rows + cols) % 2 == 0, 0.1, -0.1)
+    survey = np.where(original.z_m < 3.0, 2.0 + checker, 2.0).astype(np.float32)
+    upload(admin, site_name, ElevationMap(original.frame, survey))
+    second = wait_revision(admin, site_name, design_id, 2)
+    assert abs(second["free_value"] - 2.0) < 1e-6
+    progress = admin.get(f"/v1/sites/{site_name}/designs/{design_id}/progress").json()
+    for summary in (second, progress):
+        assert summary["mean_error_m"] == pytest.approx(0.1, abs=1e-6)
+        assert summary["p95_abs_error_m"] == pytest.approx(0.1, abs=1e-6)
+        assert summary["mean_error_by_part_m"] == {"front_face": pytest.approx(0.1, abs=1e-6)}
+    assert progress["error_cells"] == 12
 
 
 def test_archived_designs_get_no_new_revisions(admin, site_name):

@@ -1,4 +1,5 @@
-"""Progress: share of volume moved (over the footprint, above the noise floor) and normal error."""
+"""Progress: share of volume moved (over the footprint, above the noise floor) and normal error
+(over the worked parts, per part and its 95th percentile)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,13 @@ import numpy as np
 import pytest
 
 from design.parts import Part
-from service.progress import MOVED_NOISE_FLOOR_M, progress_of
+from service.progress import MOVED_NOISE_FLOOR_M, build_error_of, progress_of
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
+from terrain.metrics import mean_abs_error_m, p95_abs_error_m
 
 FRAME = MapFrame(0.0, 0.0, 1.0, 2, 2)
-EVERYWHERE = np.full((2, 2), Part.CREST, np.uint8)
+EVERYWHERE = np.full((2, 2), Part.FRONT_FACE, np.uint8)
 
 
 def m(values, frame: MapFrame = FRAME) -> ElevationMap:
@@ -107,3 +109,106 @@ def test_error_is_measured_along_the_normal_of_a_sloped_desired_surface():
         1 / math.sqrt(2),
         rel_tol=1e-6,
     )
+
+
+def parted_site():
+    """A 6 x 6 flat site at 0 m; design cells: swale (0..1, 1..4), front face (2, 1..4) and
+    crest (3, 1..4). The rest of the site is off the design."""
+    frame = MapFrame(0.0, 0.0, 1.0, 6, 6)
+    part = np.zeros((6, 6), np.uint8)
+    part[0:2, 1:5] = Part.SWALE
+    part[2, 1:5] = Part.FRONT_FACE
+    part[3, 1:5] = Part.CREST
+    return frame, part
+
+
+def test_error_is_over_the_worked_parts_not_diluted_by_cells_off_the_design():
+    # Survey = desired + 0.1 m on the worked cells, + 0.3 m on the crest, + 1 m off the design.
+    frame, part = parted_site()
+    desired = np.zeros((6, 6))
+    current = np.where(part == Part.OUTSIDE, 1.0, 0.1)
+    current[part == Part.CREST] = 0.3
+    p = progress_of(m(desired, frame), m(current, frame), m(desired, frame), part)
+    tenth = float(np.float32(0.1))  # heights are float32
+    assert p.mean_error_m == tenth
+    assert p.p95_abs_error_m == tenth
+    assert p.error_cells == 12
+    assert p.mean_error_by_part_m == {
+        "swale": tenth,
+        "front_face": tenth,
+        "crest": float(np.float32(0.3)),
+    }
+
+
+def test_error_on_a_sloped_face_is_the_vertical_error_times_the_cosine_of_the_slope():
+    # desired z = tan(35 deg) x: a 3 cm vertical error is 2.46 cm along the normal (FACTS.md).
+    frame, part = parted_site()
+    x, _ = frame.cell_centers()
+    desired = m(np.tan(np.radians(35.0)) * x, frame)
+    current = desired.with_z(np.where(part == Part.OUTSIDE, desired.z_m + 1.0, desired.z_m + 0.03))
+    error = build_error_of(current, desired, part)
+    assert math.isclose(error.mean_error_m, 0.03 * math.cos(math.radians(35.0)), rel_tol=1e-4)
+    assert round(100 * error.mean_error_m, 2) == 2.46
+    assert math.isclose(error.p95_abs_error_m, error.mean_error_m, rel_tol=1e-4)
+    assert error.error_cells == 12
+
+
+def test_a_footprint_without_worked_parts_has_no_mean_but_its_parts_have_one():
+    frame, part = parted_site()
+    part[part != Part.CREST] = Part.OUTSIDE
+    flat = m(np.zeros((6, 6)), frame)
+    error = build_error_of(flat.with_z(flat.z_m + 0.25), flat, part)
+    assert error.mean_error_m is None and error.p95_abs_error_m is None
+    assert error.error_cells == 0
+    assert error.mean_error_by_part_m == {"crest": 0.25}
+    nothing = build_error_of(flat, flat, np.zeros((6, 6), np.uint8))
+    assert (nothing.mean_error_m, nothing.error_cells, nothing.mean_error_by_part_m) == (
+        None,
+        0,
+        {},
+    )
+
+
+def test_the_footprint_window_gives_the_metrics_of_the_whole_grid():
+    # A small design (with unknown cells) on a rough 40 x 50 site: cropping to the footprint
+    # must not change terrain.metrics' numbers, also where the design touches the grid's edge.
+    rng = np.random.default_rng(11)
+    frame = MapFrame(0.0, 0.0, 0.5, 40, 50)
+    desired = m(rng.normal(0.0, 1.0, (40, 50)), frame)
+    noisy = desired.z_m + rng.normal(0.0, 0.2, (40, 50)).astype(np.float32)
+    noisy[12, 20] = np.nan
+    current = desired.with_z(noisy)
+    for rows, cols in ((slice(10, 17), slice(18, 30)), (slice(0, 5), slice(44, 50))):
+        part = np.zeros((40, 50), np.uint8)
+        part[rows, cols] = rng.choice([1, 2, 3, 4], size=part[rows, cols].shape)
+        worked = (part == Part.SWALE) | (part == Part.FRONT_FACE)
+        error = build_error_of(current, desired, part)
+        assert error.mean_error_m == mean_abs_error_m(current, desired, mask=worked)
+        assert error.p95_abs_error_m == p95_abs_error_m(current, desired, mask=worked)
+        for label in (Part.SWALE, Part.FRONT_FACE, Part.CREST, Part.BACK_FACE):
+            assert error.mean_error_by_part_m[label.key] == mean_abs_error_m(
+                current, desired, mask=part == label
+            )
+
+
+def test_a_mesh_plan_is_measured_over_its_whole_footprint():
+    from design.revision import compute_revision
+
+    frame = MapFrame(0.0, 0.0, 0.5, 20, 20)
+    ground = m(np.full((20, 20), 100.0), frame)
+    square = {
+        "name": "pad",
+        "vertices": [[2, 2, 100.5], [8, 2, 100.5], [8, 8, 100.5], [2, 8, 100.5]],
+        "faces": [[0, 1, 2], [0, 2, 3]],
+    }
+    result = compute_revision({"kind": "mesh_plans", "plans": [square]}, ground, ground)
+    footprint = np.asarray(result.part) != Part.OUTSIDE
+    assert footprint.any() and not footprint.all()
+    current = result.desired.with_z(np.where(footprint, result.desired.z_m + 0.125, 7.0))
+    error = build_error_of(current, result.desired, result.part)
+    # All footprint cells count (the 0.5 m step at the pad's rim tilts the normal there).
+    everywhere = mean_abs_error_m(current, result.desired, mask=footprint)
+    assert error.mean_error_m == everywhere and 0.12 < everywhere <= 0.125
+    assert error.p95_abs_error_m == 0.125
+    assert error.error_cells == int(footprint.sum())
+    assert error.mean_error_by_part_m == {"front_face": everywhere}
