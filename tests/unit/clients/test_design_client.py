@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from clients.design_client import ApiError, DesignClient, SurveyFileError
+from design.parts import Part
+from design.revision import compute_revision
 from design.synthetic import s_curve_spec_doc, sloping_site
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
@@ -126,7 +128,12 @@ def test_latest_revision_waits_for_the_revision_of_a_new_survey(client, built):
     assert 0.0 <= progress.moved_share <= 1.0
     error = client.error_map(name, design.id)
     assert error.frame == site_map.frame
-    assert float(np.nanmean(np.abs(error.z_m))) == pytest.approx(progress.mean_error_m, rel=1e-4)
+    # The service's mean error covers the worked parts (swale, front face) of the revision;
+    # the same design engine gives the part labels here.
+    part = compute_revision(s_curve_spec_doc(), site_map, site_map.with_z(lowered)).part
+    worked = np.isin(part, [Part.SWALE, Part.FRONT_FACE])
+    worked_mean = float(np.nanmean(np.abs(error.z_m[worked])))
+    assert worked_mean == pytest.approx(progress.mean_error_m, rel=1e-4)
 
 
 def test_latest_revision_gives_none_when_nothing_newer_comes(client, built):
