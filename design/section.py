@@ -58,6 +58,14 @@ def swale_side(terrain_z, d_m, e_m, z0_m, *, depth_m, bottom_m, tan_side):
     return _combine(terrain_z, fill, cut, np.full(d_m.shape, Part.SWALE, dtype=np.uint8))
 
 
+# the free parameter -> the EmbankmentCells field it leaves open (None)
+_CELLS_FIELD = {
+    "crest.height_m": "height_m",
+    "crest.width_m": "width_m",
+    "back_face.slope_deg": "tan_back",
+}
+
+
 @dataclass(frozen=True, eq=False)
 class EmbankmentCells:
     """What the embankment side of the section needs per cell, the free parameter aside."""
@@ -104,17 +112,22 @@ class EmbankmentCells:
         tb = self.tan_back if tan_back is None else tan_back
         z_crest = self.z0_m + height
         reach = (height + self.depth_m) / self.tan_front + width  # end of the crest
-        back = z_crest - (self.d_m - reach) * tb
-        emb = np.minimum(np.minimum(self.front_m, z_crest), back)
-        fill = emb - self.e_m * tb
-        cut = np.where(self.d_m <= reach, emb + self.e_m * self.tan_side, np.inf)
+        # in place, operand for operand the expressions of the docstring (same bits)
+        back = self.d_m - reach
+        back *= tb
+        np.subtract(z_crest, back, out=back)  # z_crest - (d - reach) tb
+        emb = np.minimum(self.front_m, z_crest)
+        np.minimum(emb, back, out=emb)
+        fill = self.e_m * tb
+        np.subtract(emb, fill, out=fill)  # emb - e tb
+        cut = self.e_m * self.tan_side
+        cut += emb  # emb + e tan_side
+        cut[~(self.d_m <= reach)] = np.inf
         if not labels:
             return _combine(self.terrain_z, fill, cut, None)
-        part = np.where(
-            emb == self.front_m,
-            np.uint8(Part.FRONT_FACE),
-            np.where(emb == z_crest, np.uint8(Part.CREST), np.uint8(Part.BACK_FACE)),
-        )
+        part = np.full(emb.shape, Part.BACK_FACE, dtype=np.uint8)
+        part[emb == z_crest] = Part.CREST
+        part[emb == self.front_m] = Part.FRONT_FACE
         return _combine(self.terrain_z, fill, cut, part)
 
 
@@ -122,14 +135,20 @@ def _combine(terrain_z, fill, cut, part):
     """Fill is a max, cut a min with the terrain; where fill == cut the design replaces it.
 
     Returns (z, part) with OUTSIDE where the terrain stays, or (z, changed) when part is None.
+    fill, cut and part are consumed (overwritten).
     """
     core = fill == cut
-    z = np.where(core, fill, np.minimum(np.maximum(terrain_z, fill), cut))
-    changed = core | ((z != terrain_z) & ~np.isnan(terrain_z))
-    z = np.where(changed, z, terrain_z)
+    z = np.maximum(terrain_z, fill)
+    np.minimum(z, cut, out=z)
+    np.copyto(z, fill, where=core)
+    changed = z != terrain_z
+    changed &= ~np.isnan(terrain_z)
+    changed |= core
+    np.copyto(z, terrain_z, where=~changed)
     if part is None:
         return z, changed
-    return z, np.where(changed, part, np.uint8(Part.OUTSIDE))
+    part[~changed] = Part.OUTSIDE
+    return z, part
 
 
 def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -227,10 +246,23 @@ def build_section_model(
     params = {field: _values_at(spec.parameter(field), s_m) for field in SECTION_FIELDS}
     base = spec.parameter(free).base
     modulation = params[free] - base
-    static_z, static_part = evaluate_section(terrain_z, d_m, e_m, z0_m, params)
-    right = np.flatnonzero(d_m >= 0)
+    on_left = d_m < 0
+    left, right = np.flatnonzero(on_left), np.flatnonzero(~on_left)  # as evaluate_section
+    static_z = np.empty(d_m.shape)
+    static_part = np.empty(d_m.shape, dtype=np.uint8)
+    static_z[left], static_part[left] = swale_side(
+        terrain_z[left],
+        d_m[left],
+        e_m[left],
+        z0_m[left],
+        depth_m=_pick(params["swale.depth_m"], left),
+        bottom_m=_pick(params["swale.bottom_width_m"], left),
+        tan_side=_tan(_pick(params["swale.side_slope_deg"], left)),
+    )
     q = {k: _pick(v, right) for k, v in params.items()}
-    cells = EmbankmentCells.of(terrain_z[right], d_m[right], e_m[right], z0_m[right], q, free=free)
+    full = EmbankmentCells.of(terrain_z[right], d_m[right], e_m[right], z0_m[right], q)
+    static_z[right], static_part[right] = full.surface()  # as evaluate_section does
+    cells = replace(full, **{_CELLS_FIELD[free]: None})
     model = SectionModel(
         band_flat, static_z, static_part, terrain_z, right, cells, free, _pick(modulation, right)
     )
@@ -241,7 +273,7 @@ def build_section_model(
     widest, narrowest = (
         (min(low, base), max(high, base)) if gentle else (max(high, base), min(low, base))
     )
-    _, part_widest = model.surface_var(widest)
+    _, in_widest = model.surface_var(widest, labels=False)
     _, part_narrowest = model.surface_var(narrowest)
     fixed_face = (part_narrowest == Part.FRONT_FACE) & (e_m[right] == 0)
-    return model.subset((part_widest != Part.OUTSIDE) & ~fixed_face)
+    return model.subset(in_widest & ~fixed_face)
