@@ -229,37 +229,13 @@ def plan_design(original: ElevationMap, heights, active: int):
 
 
 def _plans_heights(doc: dict, original: ElevationMap) -> list[np.ndarray]:
-    """Desired heights of each plan (NaN outside it), rasterised from the example's meshes.
-
-    When the two plans overlap (examples/corner-plan-2.obj of this tree lies inside plan 1:
-    both keep the same side of the mitre), the plans are rebuilt from the numbers the
-    example states (corner (14, 12), 10 m legs, profile u = 0, 1.2, 3.2, 4.8 m to
-    z = 0, 0.8, 0.8, 0 m over 449.8 m, mitre u = a) by ``corner_plans_heights``.
-    """
+    """Desired heights of each plan (NaN outside it), rasterised from the example's meshes
+    (face 1 the eastern leg, face 2 the northern one, sharing the mitre's diagonal)."""
     from design.mesh_plan import rasterize_mesh
     from design.spec import parse_spec
 
     spec = parse_spec(doc, base_dir=EXAMPLES)
-    heights = [rasterize_mesh(original.frame, p.vertices_m, p.faces) for p in spec.plans]
-    overlap = (~np.isnan(heights[0]) & ~np.isnan(heights[-1])).sum()
-    if len(heights) == 2 and overlap > 0.01 * (~np.isnan(heights[-1])).sum():
-        return corner_plans_heights(original)
-    return heights
-
-
-def corner_plans_heights(
-    original: ElevationMap, *, corner_xy=(14.0, 12.0), leg_m: float = 10.0, base_m: float = 449.8
-) -> list[np.ndarray]:
-    """Face 1 (toe along y = 12, facing south) and face 2 (toe along x = 14, facing west),
-    split along the mitre line through the corner (Sect. 4.2, Fig. 18)."""
-    x_m, y_m = original.frame.cell_centers()
-    ax, ay = x_m - corner_xy[0], y_m - corner_xy[1]
-    profile_u, profile_z = (0.0, 1.2, 3.2, 4.8), (0.0, 0.8, 0.8, 0.0)
-    one = (ax >= 0) & (ax <= leg_m) & (ay >= 0) & (ay <= profile_u[-1]) & (ay <= ax)
-    two = (ay >= 0) & (ay <= leg_m) & (ax >= 0) & (ax <= profile_u[-1]) & (ax < ay)
-    z1 = np.where(one, base_m + np.interp(ay, profile_u, profile_z), np.nan)
-    z2 = np.where(two, base_m + np.interp(ax, profile_u, profile_z), np.nan)
-    return [z1, z2]
+    return [rasterize_mesh(original.frame, p.vertices_m, p.faces) for p in spec.plans]
 
 
 def truck_piles(
@@ -269,6 +245,7 @@ def truck_piles(
     seed: int,
     pile_m3: float = 4.0,
     extra_share: float = 1.03,
+    edge_margin_m: float = 2.0,
 ) -> ElevationMap:
     """A plan's fill volume dumped by a truck as piles on the plan, relaxed (the soil of
     Sect. 4.2 was "loose soil dumped from a truck")."""
@@ -276,9 +253,19 @@ def truck_piles(
 
     frame = original.frame
     rng = np.random.default_rng(seed)
+    from scipy import ndimage
+
     dz = np.clip(np.nan_to_num(plan_z - original.z_m, nan=0.0), 0.0, None)
     total = extra_share * float(dz.sum() * frame.cell_area_m2)
-    covered = np.flatnonzero(dz.ravel() > 0.9 * dz.max())
+    # The truck tips its loads on the crest, clear of the plan's edges: a pile of pile_m3
+    # relaxed at 40 deg spreads (3 V / (pi tan 40 deg))^(1/3) = 1.7 m from its centre for
+    # 4 m3, so centres keep edge_margin_m from the plan's edge and the soil stays on the
+    # plan (tipped at the edge, 1 to 4 m3 of a plan's 21.7 m3 slid off it, out of the
+    # machine's worked part, and the plan could not be finished).
+    edge_m = ndimage.distance_transform_edt(~np.isnan(plan_z)) * frame.resolution_m
+    covered = np.flatnonzero(((dz > 0.9 * dz.max()) & (edge_m >= edge_margin_m)).ravel())
+    if covered.size == 0:
+        covered = np.flatnonzero(dz.ravel() > 0.9 * dz.max())
     count = max(1, int(round(total / pile_m3)))
     centres = rng.choice(covered, size=count, replace=False)
     x_m, y_m = frame.cell_centers()
