@@ -5,7 +5,8 @@
 Two ways to grow the map: "finer", the same 36 m x 30 m synthetic slope at finer and finer
 resolution, so the footprint grows with the map (the hard case); "larger", a larger site
 at 5 cm around the same 20 m S-curve (the footprint stays). The line has 200 vertices. Prints
-each stage's time, the whole revision cold (station field computed) and warm (the field
+each stage's time ("station field": the band of cells within 8 m, design.line.station_band),
+the whole revision cold (station band and section model built) and warm (both
 cached, as for every later survey of one design), and a baseline measured in the same run:
 the brute-force station field over all 200 segments (at the smallest size only).
 Target: a balanced revision of a 1 M-cell map in <= 0.1 s.
@@ -27,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from design import revision as rv  # noqa: E402
 from design.balance import solve_balance  # noqa: E402
-from design.line import station_offset  # noqa: E402
+from design.line import station_band, station_offset  # noqa: E402
 from design.section import build_section_model  # noqa: E402
 from design.spec import parse_spec  # noqa: E402
 from design.synthetic import SITE_SIZE_M, s_curve_line, s_curve_spec_doc, sloping_site  # noqa: E402
@@ -62,16 +63,15 @@ def stages(doc, site, repeat):
     frame = site.frame
     fig = {}
     fig["station field"] = median_s(
-        lambda: station_offset(frame, spec.line_xy, max_offset_m=8.0), repeat
+        lambda: station_band(frame, spec.line_xy, max_offset_m=8.0), repeat
     )
-    field = station_offset(frame, spec.line_xy, max_offset_m=8.0)
+    band = station_band(frame, spec.line_xy, max_offset_m=8.0)
 
     def band_and_z0():
-        flat, s, d, e = rv.band_cells(frame, field, 8.0)
         line = rv.reference_heights(site, spec.line_xy, smoothing_m=1.0)
-        return flat, s, d, e, np.interp(s, *line)
+        return band.flat, band.s_m, band.d_m, band.e_m, np.interp(band.s_m, *line)
 
-    fig["band + z0"] = median_s(band_and_z0, repeat)
+    fig["z0"] = median_s(band_and_z0, repeat)
     flat, s, d, e, z0 = band_and_z0()
     t0 = site.z_m.ravel()[flat].astype(np.float64)
     fig["section model"] = median_s(
@@ -129,11 +129,12 @@ def run_size(
         f"  revision cold      {cold_s * 1e3:8.1f} ms   (balanced={result.balanced}, h={result.free_value:.4f} m)"
     )
     print(f"  revision warm      {warm_s * 1e3:8.1f} ms   (section model cached: a later survey)")
-    if frame.cell_count == 1_000_000 or abs(frame.cell_count - 1_000_000) < 10_000:
-        verdict = "met" if min(cold_s, warm_s) <= 0.1 else "MISSED"
-        print(
-            f"  target <= 100 ms for a balanced 1 M-cell revision: {verdict} (cold {cold_s * 1e3:.0f} ms, warm {warm_s * 1e3:.0f} ms)"
-        )
+    if abs(frame.cell_count - 1_000_000) < 10_000:
+        for name, seconds in (("cold", cold_s), ("warm", warm_s)):
+            verdict = "met" if seconds <= 0.1 else "MISSED"
+            print(
+                f"  target <= 100 ms, balanced 1 M-cell revision {name}: {verdict} ({seconds * 1e3:.0f} ms)"
+            )
     full_s = median_s(lambda: station_offset(frame, line), repeat)
     print(f"  station field, whole map {full_s * 1e3:8.1f} ms")
     if baseline:

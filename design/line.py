@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy import ndimage
@@ -132,38 +133,108 @@ def station_offset(
     line_xy = np.asarray(line_xy, dtype=np.float64)
     window = _window(frame, line_xy, max_offset_m)
     r0, r1, c0, c1 = window
-    res = frame.resolution_m
+    n_cells = (r1 - r0) * (c1 - c0)
+    fill = np.empty if max_offset_m is None else partial(np.full, fill_value=np.nan)
+    out = [fill(n_cells) for _ in range(3)]
+    segments = _segments(line_xy)
+    for cell, values in _field_chunks(frame, window, line_xy, segments, max_offset_m):
+        for target, v in zip(out, values, strict=True):
+            target[cell] = v
+    length_m = float(segments[2][-1])
+    return StationField(window, *(v.reshape(r1 - r0, c1 - c0) for v in out), length_m)
+
+
+@dataclass(frozen=True, eq=False)
+class StationBand:
+    """s, d, e of the band cells: within max_offset_m of the line (|d| and e), row-major.
+
+    flat : int64 flat indices of the cells into the whole frame.
+    """
+
+    flat: np.ndarray
+    s_m: np.ndarray
+    d_m: np.ndarray
+    e_m: np.ndarray
+    length_m: float
+
+
+def station_band(frame: MapFrame, line_xy: np.ndarray, *, max_offset_m: float) -> StationBand:
+    """station_offset of the cells with |d| <= max_offset_m and e <= max_offset_m only.
+
+    The same values as station_offset(frame, line_xy, max_offset_m=max_offset_m) at those
+    cells, without its window-sized arrays (on a fine grid most of the cost of building
+    them is the fresh memory itself).
+
+    Returns
+    -------
+    StationBand with (n,) arrays in row-major order of the cells.
+    """
+    line_xy = np.asarray(line_xy, dtype=np.float64)
+    window = _window(frame, line_xy, max_offset_m)
+    r0, _, c0, c1 = window
+    parts = []
+    segments = _segments(line_xy)
+    length_m = float(segments[2][-1])
+    for cell, (s_m, d_m, e_m) in _field_chunks(frame, window, line_xy, segments, max_offset_m):
+        keep = np.abs(d_m) <= max_offset_m
+        keep &= e_m <= max_offset_m
+        rows, cols = np.divmod(cell[keep], c1 - c0)
+        parts.append(((rows + r0) * frame.cols + (cols + c0), s_m[keep], d_m[keep], e_m[keep]))
+    if not parts:
+        return StationBand(*(np.empty(0, dtype=t) for t in (np.int64, float, float, float)), 0.0)
+    return StationBand(*(np.concatenate(column) for column in zip(*parts, strict=True)), length_m)
+
+
+_CHUNK_CELLS = 1 << 15  # cells per chunk of the station field: its temporaries stay in cache
+
+
+def _segments(line_xy):
+    """(segment vectors, segment lengths, cumulative length at the vertices)."""
     seg = np.diff(line_xy, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.r_[0.0, np.cumsum(seg_len)]
-    start_seg, raster_dist2 = _nearest_segment_raster(frame, window, line_xy, seg_len)
-    shape = start_seg.shape
-    n_cells = shape[0] * shape[1]
-    active = None
+    return seg, seg_len, np.r_[0.0, np.cumsum(seg_len)]
+
+
+def _field_chunks(frame, window, line_xy, segments, max_offset_m):
+    """Yield (window flat indices, (s, d, e)) per chunk of evaluated cells.
+
+    The cells evaluated are those of the window within about max_offset_m of the line
+    (all of them for None), in row-major order; each is independent of the others.
+    """
+    r0, r1, c0, c1 = window
+    res = frame.resolution_m
+    seg, seg_len, cum = segments
+    labels, idx = _nearest_marked_cell(frame, window, line_xy, seg_len)
+    n_cols = c1 - c0
+    reach2 = None
     if max_offset_m is not None:  # the raster is within res/sqrt(2) of the line
         reach_cells = max_offset_m / res + 1.5
-        active = np.flatnonzero(raster_dist2.ravel() <= reach_cells * reach_cells)
-    out = [np.empty(n_cells) if active is None else np.full(n_cells, np.nan) for _ in range(3)]
+        reach2 = reach_cells * reach_cells
     table = _segment_table(line_xy, seg, seg_len)
-    start_seg = start_seg.ravel()
-    n_todo = n_cells if active is None else active.size
-    # cells are independent: in chunks, so the temporaries stay in the CPU cache
-    for lo in range(0, n_todo, _CHUNK_CELLS):
-        hi = min(lo + _CHUNK_CELLS, n_todo)
-        cell = np.arange(lo, hi) if active is None else active[lo:hi]
-        cell_row, cell_col = np.divmod(cell, c1 - c0)
+    flat_labels = labels.ravel()
+    block_rows = max(1, _CHUNK_CELLS // n_cols)
+    for ra in range(0, r1 - r0, block_rows):
+        rb = min(ra + block_rows, r1 - r0)
+        idx_row, idx_col = idx[0, ra:rb], idx[1, ra:rb]  # int32
+        if reach2 is None:
+            cell = np.arange(ra * n_cols, rb * n_cols)
+            nearest = idx_row.ravel().astype(np.int64) * n_cols + idx_col.ravel()
+        else:
+            dist2 = idx_row - np.arange(ra, rb, dtype=idx.dtype)[:, None]
+            dist2 *= dist2
+            d_col = idx_col - np.arange(n_cols, dtype=idx.dtype)[None, :]
+            d_col *= d_col
+            dist2 += d_col
+            local = np.flatnonzero(dist2.ravel() <= reach2)
+            if local.size == 0:
+                continue
+            cell = local + ra * n_cols
+            nearest = idx_row.ravel()[local].astype(np.int64) * n_cols + idx_col.ravel()[local]
+        cell_row, cell_col = np.divmod(cell, n_cols)
         px = frame.origin_x_m + ((cell_col + c0) + 0.5) * res
         py = frame.origin_y_m + ((cell_row + r0) + 0.5) * res
-        j, d2, along, lateral = _descend(table, np.take(start_seg, cell), px, py)
-        for values, target in zip(_station(table, cum, j, d2, along, lateral), out, strict=True):
-            if active is None:
-                target[lo:hi] = values
-            else:
-                target[cell] = values
-    return StationField(window, *(v.reshape(shape) for v in out), float(cum[-1]))
-
-
-_CHUNK_CELLS = 1 << 14  # cells per chunk of station_offset
+        j, d2, along, lateral = _descend(table, np.take(flat_labels, nearest), px, py)
+        yield cell, _station(table, cum, j, d2, along, lateral)
 
 
 def _segment_table(line_xy, seg, seg_len):
@@ -258,8 +329,10 @@ def _window(
     return r0, max(r1, r0 + 1), c0, max(c1, c0 + 1)
 
 
-def _nearest_segment_raster(frame, window, line_xy, seg_len):
-    """(segment index of the nearest marked cell, squared distance to it in cells) per window cell."""
+def _nearest_marked_cell(frame, window, line_xy, seg_len):
+    """(labels, idx): the rasterised line and, per window cell, the (row, col) of its nearest
+    marked cell (Euclidean feature transform, int32); labels holds the segment index of the
+    marked cells (int32, -1 elsewhere)."""
     r0, r1, c0, c1 = window
     res = frame.resolution_m
     steps = np.maximum(1, np.ceil(seg_len / (0.5 * res)).astype(np.int64))
@@ -275,15 +348,7 @@ def _nearest_segment_raster(frame, window, line_xy, seg_len):
     inside = (row >= 0) & (row < r1 - r0) & (col >= 0) & (col < c1 - c0)
     if not inside.any():
         raise ValueError("line_xy does not cross the frame")
-    labels = np.full((r1 - r0, c1 - c0), -1, dtype=np.int64)
+    labels = np.full((r1 - r0, c1 - c0), -1, dtype=np.int32)
     labels[row[inside], col[inside]] = seg_id[inside]
     idx = ndimage.distance_transform_edt(labels < 0, return_distances=False, return_indices=True)
-    idx_row, idx_col = idx[0], idx[1]  # int32
-    nearest = idx_row * np.int32(c1 - c0)
-    nearest += idx_col
-    dist2 = idx_row - np.arange(r1 - r0, dtype=idx.dtype)[:, None]
-    dist2 *= dist2
-    d_col = idx_col - np.arange(c1 - c0, dtype=idx.dtype)[None, :]
-    d_col *= d_col
-    dist2 += d_col
-    return np.take(labels.ravel(), nearest), dist2
+    return labels, idx

@@ -19,7 +19,7 @@ import numpy as np
 
 from design.balance import SoilState, cell_budget_m3, solve_balance
 from design.errors import SpecError
-from design.line import StationField, station_offset
+from design.line import StationBand, station_band
 from design.parts import Part
 from design.result import RevisionResult
 from design.section import build_section_model
@@ -143,8 +143,8 @@ def _spec_key(spec_doc: dict, base_dir) -> str | None:
 def build_model(spec: EmbankmentSpec, original: ElevationMap):
     """The section model of a spec on the original terrain (station field, band, z0, static cells)."""
     frame = original.frame
-    field = cached_station_field(frame, spec.line_xy, spec.max_offset_m)
-    band_flat, s_m, d_m, e_m = band_cells(frame, field, spec.max_offset_m)
+    band = cached_station_band(frame, spec.line_xy, spec.max_offset_m)
+    band_flat, s_m, d_m, e_m = band.flat, band.s_m, band.d_m, band.e_m
     z0_line = reference_heights(original, spec.line_xy, smoothing_m=spec.terrain_smoothing_m)
     z0 = np.interp(s_m, z0_line[0], z0_line[1])
     t0 = original.z_m.ravel()[band_flat].astype(np.float64)
@@ -195,21 +195,13 @@ def _memo(cache: OrderedDict, key, make):
     return value
 
 
-def cached_station_field(frame, line_xy: np.ndarray, max_offset_m: float) -> StationField:
-    """station_offset, memoised on (frame, line, max_offset) across revisions of one design."""
+def cached_station_band(frame, line_xy: np.ndarray, max_offset_m: float) -> StationBand:
+    """station_band, memoised on (frame, line, max_offset) across revisions of one design.
+
+    The band: the cells within max_offset_m of the line (|d| and e), with their s, d, e.
+    """
     key = (frame, np.asarray(line_xy).tobytes(), max_offset_m)
-    return _memo(
-        _FIELD_CACHE, key, lambda: station_offset(frame, line_xy, max_offset_m=max_offset_m)
-    )
-
-
-def band_cells(frame, field: StationField, max_offset_m: float):
-    """Flat indices and (s, d, e) of the window cells within max_offset_m of the line."""
-    inside = (np.abs(field.d_m) <= max_offset_m) & (field.e_m <= max_offset_m)
-    r0, _, c0, _ = field.window
-    rows, cols = np.nonzero(inside)
-    flat = (rows + r0) * frame.cols + (cols + c0)
-    return flat, field.s_m[inside], field.d_m[inside], field.e_m[inside]
+    return _memo(_FIELD_CACHE, key, lambda: station_band(frame, line_xy, max_offset_m=max_offset_m))
 
 
 def reference_heights(original: ElevationMap, line_xy: np.ndarray, *, smoothing_m: float):

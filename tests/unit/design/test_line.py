@@ -5,7 +5,7 @@ import pytest
 from shapely.geometry import LineString, Point
 
 from design.errors import SpecError
-from design.line import line_length_m, parse_line, smooth_line, station_offset
+from design.line import line_length_m, parse_line, smooth_line, station_band, station_offset
 from terrain.frame import MapFrame
 
 
@@ -174,3 +174,21 @@ def test_fast_field_equals_the_brute_force_reference_near_a_curved_line():
         np.testing.assert_array_equal(e_m[ends], overshoot[pick, best][ends])
         np.testing.assert_array_equal(d_m[ends], lateral[pick, best][ends])
         np.testing.assert_array_equal(s_m[ends], s_ref[pick, best][ends])
+
+
+def test_station_band_is_the_window_field_at_the_cells_within_the_offset():
+    frame = MapFrame(-1.0, 2.0, 0.2, 150, 210)
+    t = np.linspace(0.0, 1.5 * np.pi, 80)
+    line = np.c_[20.0 - 10.0 * np.cos(t), 16.0 + 10.0 * np.sin(t)]  # crosses the frame edge
+    for max_offset_m in (0.7, 4.0):
+        field = station_offset(frame, line, max_offset_m=max_offset_m)
+        band = station_band(frame, line, max_offset_m=max_offset_m)
+        inside = (np.abs(field.d_m) <= max_offset_m) & (field.e_m <= max_offset_m)
+        rows, cols = np.nonzero(inside)
+        r0, _, c0, _ = field.window
+        np.testing.assert_array_equal(band.flat, (rows + r0) * frame.cols + cols + c0)
+        assert band.flat.dtype == np.int64
+        for name in ("s_m", "d_m", "e_m"):
+            np.testing.assert_array_equal(getattr(band, name), getattr(field, name)[inside])
+        assert band.length_m == field.length_m
+        assert band.flat.size > 1000
