@@ -243,28 +243,36 @@ def build_section_model(
 ) -> SectionModel:
     """Precompute the per-cell parameters of a spec on the band cells and the static cells."""
     free = spec.balance.free_parameter
-    params = {field: _values_at(spec.parameter(field), s_m) for field in SECTION_FIELDS}
     base = spec.parameter(free).base
-    modulation = params[free] - base
     on_left = d_m < 0
     left, right = np.flatnonzero(on_left), np.flatnonzero(~on_left)  # as evaluate_section
     static_z = np.empty(d_m.shape)
     static_part = np.empty(d_m.shape, dtype=np.uint8)
+    s_left = s_m[left]  # each side evaluates the parameters it uses, at its own cells
+
+    def swale(field):
+        return _values_at(spec.parameter(field), s_left)
+
     static_z[left], static_part[left] = swale_side(
         terrain_z[left],
         d_m[left],
         e_m[left],
         z0_m[left],
-        depth_m=_pick(params["swale.depth_m"], left),
-        bottom_m=_pick(params["swale.bottom_width_m"], left),
-        tan_side=_tan(_pick(params["swale.side_slope_deg"], left)),
+        depth_m=swale("swale.depth_m"),
+        bottom_m=swale("swale.bottom_width_m"),
+        tan_side=_tan(swale("swale.side_slope_deg")),
     )
-    q = {k: _pick(v, right) for k, v in params.items()}
+    s_right = s_m[right]
+    q = {
+        field: _values_at(spec.parameter(field), s_right)
+        for field in SECTION_FIELDS
+        if field != "swale.bottom_width_m"
+    }
     full = EmbankmentCells.of(terrain_z[right], d_m[right], e_m[right], z0_m[right], q)
     static_z[right], static_part[right] = full.surface()  # as evaluate_section does
     cells = replace(full, **{_CELLS_FIELD[free]: None})
     model = SectionModel(
-        band_flat, static_z, static_part, terrain_z, right, cells, free, _pick(modulation, right)
+        band_flat, static_z, static_part, terrain_z, right, cells, free, q[free] - base
     )
     # var: the embankment-side cells inside the largest footprint, but not on the front face
     # below the lowest crest (those never change: the front face is only truncated)
