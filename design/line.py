@@ -213,6 +213,8 @@ def _field_chunks(frame, window, line_xy, segments, max_offset_m):
     table = _segment_table(line_xy, seg, seg_len)
     flat_labels = labels.ravel()
     block_rows = max(1, _CHUNK_CELLS // n_cols)
+    # squared cell distances in int32 unless a window side could overflow it (> 32767 cells)
+    dist_type = np.int32 if max(r1 - r0, n_cols) < 32_768 else np.int64
     for ra in range(0, r1 - r0, block_rows):
         rb = min(ra + block_rows, r1 - r0)
         idx_row, idx_col = idx[0, ra:rb], idx[1, ra:rb]  # int32
@@ -220,9 +222,9 @@ def _field_chunks(frame, window, line_xy, segments, max_offset_m):
             cell = np.arange(ra * n_cols, rb * n_cols)
             nearest = idx_row.ravel().astype(np.int64) * n_cols + idx_col.ravel()
         else:
-            dist2 = idx_row - np.arange(ra, rb, dtype=idx.dtype)[:, None]
+            dist2 = idx_row.astype(dist_type) - np.arange(ra, rb, dtype=dist_type)[:, None]
             dist2 *= dist2
-            d_col = idx_col - np.arange(n_cols, dtype=idx.dtype)[None, :]
+            d_col = idx_col.astype(dist_type) - np.arange(n_cols, dtype=dist_type)[None, :]
             d_col *= d_col
             dist2 += d_col
             local = np.flatnonzero(dist2.ravel() <= reach2)
