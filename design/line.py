@@ -137,7 +137,7 @@ def station_offset(
     fill = np.empty if max_offset_m is None else partial(np.full, fill_value=np.nan)
     out = [fill(n_cells) for _ in range(3)]
     segments = _segments(line_xy)
-    for cell, values in _field_chunks(frame, window, line_xy, segments, max_offset_m):
+    for cell, _, values in _field_chunks(frame, window, line_xy, segments, max_offset_m):
         for target, v in zip(out, values, strict=True):
             target[cell] = v
     length_m = float(segments[2][-1])
@@ -171,18 +171,25 @@ def station_band(frame: MapFrame, line_xy: np.ndarray, *, max_offset_m: float) -
     """
     line_xy = np.asarray(line_xy, dtype=np.float64)
     window = _window(frame, line_xy, max_offset_m)
-    r0, _, c0, c1 = window
-    parts = []
+    r0, r1, c0, c1 = window
     segments = _segments(line_xy)
-    length_m = float(segments[2][-1])
-    for cell, (s_m, d_m, e_m) in _field_chunks(frame, window, line_xy, segments, max_offset_m):
+    # room for every window cell; the pages past the band's end are never touched
+    size = (r1 - r0) * (c1 - c0)
+    flat = np.empty(size, dtype=np.int64)
+    out = [np.empty(size) for _ in range(3)]
+    n = 0
+    chunks = _field_chunks(frame, window, line_xy, segments, max_offset_m)
+    for _, (rows, cols), (s_m, d_m, e_m) in chunks:
         keep = np.abs(d_m) <= max_offset_m
         keep &= e_m <= max_offset_m
-        rows, cols = np.divmod(cell[keep], c1 - c0)
-        parts.append(((rows + r0) * frame.cols + (cols + c0), s_m[keep], d_m[keep], e_m[keep]))
-    if not parts:
-        return StationBand(*(np.empty(0, dtype=t) for t in (np.int64, float, float, float)), 0.0)
-    return StationBand(*(np.concatenate(column) for column in zip(*parts, strict=True)), length_m)
+        k = np.flatnonzero(keep)
+        end = n + k.size
+        np.multiply(np.take(rows, k) + r0, frame.cols, out=flat[n:end])
+        flat[n:end] += np.take(cols, k) + c0
+        for target, values in zip(out, (s_m, d_m, e_m), strict=True):
+            np.take(values, k, out=target[n:end])
+        n = end
+    return StationBand(flat[:n], *(v[:n] for v in out), float(segments[2][-1]))
 
 
 _CHUNK_CELLS = 1 << 15  # cells per chunk of the station field: its temporaries stay in cache
@@ -196,7 +203,7 @@ def _segments(line_xy):
 
 
 def _field_chunks(frame, window, line_xy, segments, max_offset_m):
-    """Yield (window flat indices, (s, d, e)) per chunk of evaluated cells.
+    """Yield (window flat indices, (window rows, cols), (s, d, e)) per chunk of evaluated cells.
 
     The cells evaluated are those of the window within about max_offset_m of the line
     (all of them for None), in row-major order; each is independent of the others.
@@ -236,7 +243,7 @@ def _field_chunks(frame, window, line_xy, segments, max_offset_m):
         px = frame.origin_x_m + ((cell_col + c0) + 0.5) * res
         py = frame.origin_y_m + ((cell_row + r0) + 0.5) * res
         j, d2, along, lateral = _descend(table, np.take(flat_labels, nearest), px, py)
-        yield cell, _station(table, cum, j, d2, along, lateral)
+        yield cell, (cell_row, cell_col), _station(table, cum, j, d2, along, lateral)
 
 
 def _segment_table(line_xy, seg, seg_len):
