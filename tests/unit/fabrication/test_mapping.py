@@ -80,3 +80,16 @@ def test_a_dump_behind_the_embankment_enters_the_map_as_the_predicted_mound():
         out, truth, FRAME, x_m=15.0, y_m=8.0, params=PARAMS, rng=np.random.default_rng(0)
     )
     np.testing.assert_array_equal(rescanned[48:53, 148:153], truth[48:53, 148:153])
+
+
+def test_the_sites_dump_puts_the_placed_volume_into_the_machines_map():
+    from fabrication.site import SimSite
+    from terrain.elevation_map import ElevationMap
+
+    site = SimSite(ElevationMap(FRAME, _wall_ground()), lidar=PARAMS)
+    site.bucket_bank_m3 = 0.3
+    before = site.observed_m.copy()
+    placed_m3 = site.dump(15.0, 5.0, relax_radius_m=1.5)
+    added_m3 = (site.observed_m - before).sum() * FRAME.cell_area_m2
+    assert placed_m3 == 0.3 * site.soil.swell_factor
+    assert abs(added_m3 - placed_m3) <= 1e-9 * placed_m3
