@@ -295,31 +295,38 @@ def _descend(table, j, px, py):
 
     Returns (j, squared distance, along, lateral) of each point to its final segment; along
     is measured from the segment's start, lateral > 0 right of the line (embankment side).
+
+    The first pass tries both neighbours (the one before wins a tie of the two). A point that
+    moved never turns back: the segment it came from is farther than the one it is on, so
+    later passes try the next segment in its direction only, and the measures of the
+    segment it moved to are those that won (one formula, so the same bits as measuring
+    again).
     """
     n_seg = table.shape[0]
     j = j.astype(np.intp)  # a copy
     d2, along, lateral = _measure(table, j, px, py)
-    ever_moved = np.zeros(j.size, dtype=bool)
-    cells = None  # all points in the first pass
-    for _ in range(4 * n_seg):
-        jc = j if cells is None else j[cells]
-        cx, cy = (px, py) if cells is None else (px[cells], py[cells])
-        d2_c = d2 if cells is None else _measure(table, jc, cx, cy)[0]
-        step = np.zeros(jc.size, dtype=np.int64)
-        for k in (-1, 1):
-            d2_k = _measure(table, np.clip(jc + k, 0, n_seg - 1), cx, cy)[0]
-            better = d2_k < d2_c
-            step[better] = k
-            d2_c = np.where(better, d2_k, d2_c)
-        moved = np.flatnonzero(step)
-        if moved.size == 0:
-            break
-        idx = moved if cells is None else cells[moved]
-        j[idx] += step[moved]
-        ever_moved[idx] = True
-        cells = idx
-    fix = np.flatnonzero(ever_moved)
-    d2[fix], along[fix], lateral[fix] = _measure(table, j[fix], px[fix], py[fix])
+    step = np.zeros(j.size, dtype=np.intp)
+    for k in (-1, 1):  # d2, along, lateral: of the nearest so far
+        d2_k, along_k, lateral_k = _measure(table, np.clip(j + k, 0, n_seg - 1), px, py)
+        better = d2_k < d2
+        step[better] = k
+        d2[better], along[better], lateral[better] = (
+            d2_k[better],
+            along_k[better],
+            lateral_k[better],
+        )
+    cells = np.flatnonzero(step)
+    direction = step[cells]
+    j[cells] += direction
+    while cells.size:
+        candidate = j[cells] + direction
+        valid = (candidate >= 0) & (candidate < n_seg)  # a clamped candidate is no better
+        cells, direction, candidate = cells[valid], direction[valid], candidate[valid]
+        d2_k, along_k, lateral_k = _measure(table, candidate, px[cells], py[cells])
+        better = d2_k < d2[cells]
+        cells, direction = cells[better], direction[better]
+        j[cells] = candidate[better]
+        d2[cells], along[cells], lateral[cells] = d2_k[better], along_k[better], lateral_k[better]
     return j, d2, along, lateral
 
 
