@@ -81,11 +81,17 @@ class EmbankmentCells:
     height_m: np.ndarray | None  # None where it is the free parameter
     width_m: np.ndarray | None
     tan_back: np.ndarray | None
+    # precomputed per cell, the same in every evaluation: terrain known, e tan(side), e tan(back)
+    known: np.ndarray | None = None
+    e_tan_side: np.ndarray | None = None
+    e_tan_back: np.ndarray | None = None  # of the spec's back slope
 
     @classmethod
     def of(cls, terrain_z, d_m, e_m, z0_m, p: dict, *, free: str | None = None) -> EmbankmentCells:
         tan_front = _tan(p["front_face.slope_deg"])
         depth = p["swale.depth_m"]
+        tan_side = _tan(p["swale.side_slope_deg"])
+        tan_back = None if free == "back_face.slope_deg" else _tan(p["back_face.slope_deg"])
         return cls(
             terrain_z,
             d_m,
@@ -94,10 +100,13 @@ class EmbankmentCells:
             depth,
             (z0_m - depth) + d_m * tan_front,
             tan_front,
-            _tan(p["swale.side_slope_deg"]),
+            tan_side,
             None if free == "crest.height_m" else p["crest.height_m"],
             None if free == "crest.width_m" else p["crest.width_m"],
-            None if free == "back_face.slope_deg" else _tan(p["back_face.slope_deg"]),
+            tan_back,
+            ~np.isnan(terrain_z),
+            e_m * tan_side,
+            None if tan_back is None else e_m * tan_back,
         )
 
     def subset(self, keep: np.ndarray) -> EmbankmentCells:
@@ -118,31 +127,37 @@ class EmbankmentCells:
         np.subtract(z_crest, back, out=back)  # z_crest - (d - reach) tb
         emb = np.minimum(self.front_m, z_crest)
         np.minimum(emb, back, out=emb)
-        fill = self.e_m * tb
-        np.subtract(emb, fill, out=fill)  # emb - e tb
-        cut = self.e_m * self.tan_side
-        cut += emb  # emb + e tan_side
+        if tan_back is None and self.e_tan_back is not None:
+            fill = emb - self.e_tan_back
+        else:
+            fill = self.e_m * tb
+            np.subtract(emb, fill, out=fill)  # emb - e tb
+        if self.e_tan_side is not None:
+            cut = emb + self.e_tan_side
+        else:
+            cut = self.e_m * self.tan_side
+            cut += emb  # emb + e tan_side
         cut[~(self.d_m <= reach)] = np.inf
         if not labels:
-            return _combine(self.terrain_z, fill, cut, None)
+            return _combine(self.terrain_z, fill, cut, None, known=self.known)
         part = np.full(emb.shape, Part.BACK_FACE, dtype=np.uint8)
         part[emb == z_crest] = Part.CREST
         part[emb == self.front_m] = Part.FRONT_FACE
-        return _combine(self.terrain_z, fill, cut, part)
+        return _combine(self.terrain_z, fill, cut, part, known=self.known)
 
 
-def _combine(terrain_z, fill, cut, part):
+def _combine(terrain_z, fill, cut, part, *, known=None):
     """Fill is a max, cut a min with the terrain; where fill == cut the design replaces it.
 
     Returns (z, part) with OUTSIDE where the terrain stays, or (z, changed) when part is None.
-    fill, cut and part are consumed (overwritten).
+    fill, cut and part are consumed (overwritten); known: ~isnan(terrain_z) if at hand.
     """
     core = fill == cut
     z = np.maximum(terrain_z, fill)
     np.minimum(z, cut, out=z)
     np.copyto(z, fill, where=core)
     changed = z != terrain_z
-    changed &= ~np.isnan(terrain_z)
+    changed &= ~np.isnan(terrain_z) if known is None else known
     changed |= core
     np.copyto(z, terrain_z, where=~changed)
     if part is None:
