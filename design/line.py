@@ -162,8 +162,8 @@ def station_band(frame: MapFrame, line_xy: np.ndarray, *, max_offset_m: float) -
     """station_offset of the cells with |d| <= max_offset_m and e <= max_offset_m only.
 
     The same values as station_offset(frame, line_xy, max_offset_m=max_offset_m) at those
-    cells, without its window-sized arrays (on a fine grid most of the cost of building
-    them is the fresh memory itself).
+    cells, without its window-sized arrays (touching fresh memory is a large part of the
+    cost of those on a fine grid).
 
     Returns
     -------
@@ -192,7 +192,7 @@ def station_band(frame: MapFrame, line_xy: np.ndarray, *, max_offset_m: float) -
     return StationBand(flat[:n], *(v[:n] for v in out), float(segments[2][-1]))
 
 
-_CHUNK_CELLS = 1 << 15  # cells per chunk of the station field: its temporaries stay in cache
+_CHUNK_CELLS = 1 << 15  # window cells per row block of the station field (temporaries in cache)
 
 
 def _segments(line_xy):
