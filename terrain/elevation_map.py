@@ -88,7 +88,6 @@ class ElevationMap:
         col1 = np.minimum(col0 + 1, frame.cols - 1)
         t_row = row_f - row0
         t_col = col_f - col0
-        z = self.z_m.astype(np.float64)
         total = np.zeros(np.shape(x_m))
         weight = np.zeros(np.shape(x_m))
         for rr, cc, w in (
@@ -97,7 +96,7 @@ class ElevationMap:
             (row1, col0, t_row * (1 - t_col)),
             (row1, col1, t_row * t_col),
         ):
-            value = z[rr, cc]
+            value = self.z_m[rr, cc].astype(np.float64)  # gather, then widen: not the whole map
             known = ~np.isnan(value) & (w > 0)
             total += np.where(known, value * w, 0.0)
             weight += np.where(known, w, 0.0)
