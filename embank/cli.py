@@ -22,12 +22,18 @@ COMMAND_MODULES = (
 )
 
 
+DESCRIPTION = (
+    "Robotic embankment: grid surveys, design balanced embankments, simulate the excavator, "
+    "and run the design service, the rosbridge relay and the excavator worker."
+)
+
+
 class UsageError(Exception):
     """Bad input from the command line or its files: printed as one sentence, exit code 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="embank", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="embank", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
