@@ -262,6 +262,19 @@ class DesignClient:
         data = self._request("GET", path, params={"format": format}).content
         return self._decode_map(site, data, format)
 
+    def parts(self, site: str, design_id: int, revision: int | None = None) -> np.ndarray:
+        """The part layer of a revision (default: the latest): uint8 labels z[row, col] of
+        design/parts.py (0 outside, 1 swale, 2 front face, 3 crest, 4 back face)."""
+        number = revision if revision is not None else self._latest_number(site, design_id)
+        path = f"/v1/sites/{site}/designs/{design_id}/revisions/{number}/parts"
+        return parts_from_npy(self._request("GET", path, params={"format": "npy"}).content)
+
+    def design_line(self, site: str, design_id: int, revision: int | None = None) -> np.ndarray:
+        """The design line of a revision (default: the latest): N x 2 [x, y] in site metres."""
+        number = revision if revision is not None else self._latest_number(site, design_id)
+        path = f"/v1/sites/{site}/designs/{design_id}/revisions/{number}/line"
+        return line_from_json(self._json("GET", path))
+
     def picture(
         self, site: str, design_id: int, kind: PictureKind, revision: int | None = None
     ) -> bytes:
@@ -388,6 +401,19 @@ def npy_bytes(z_m: np.ndarray) -> bytes:
 def map_from_npy(data: bytes, frame: MapFrame) -> ElevationMap:
     """An npy body of the service (heights z[row, col]) as a map on frame."""
     return ElevationMap(frame, np.load(io.BytesIO(data), allow_pickle=False))
+
+
+def parts_from_npy(data: bytes) -> np.ndarray:
+    """The service's npy part layer as a 2-D uint8 array of labels."""
+    part = np.load(io.BytesIO(data), allow_pickle=False)
+    if part.ndim != 2 or part.dtype != np.uint8:
+        raise ValueError(f"part layer must be 2-D uint8, got {part.dtype} {part.shape}")
+    return part
+
+
+def line_from_json(doc: dict[str, Any]) -> np.ndarray:
+    """``{"design_line_xy": [[x, y], ...]}`` as an N x 2 float64 array."""
+    return np.asarray(doc["design_line_xy"], dtype=np.float64).reshape(-1, 2)
 
 
 def _survey_body(survey) -> tuple[bytes, str]:

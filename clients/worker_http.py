@@ -2,9 +2,8 @@
 
 It follows the newest revision of the site's active design: the SSE stream
 (``/v1/sites/{site}/events``, ``revision`` events) says when one appears; the desired map
-comes from ``/revisions/{n}/desired?format=npy``. The REST API serves no part mask or design
-line, so the worker recomputes them with the design package from the design's spec and the
-revision's surveys (the same deterministic computation the service ran). The machine's
+comes from ``/revisions/{n}/desired?format=npy``, its part layer from ``/revisions/{n}/parts``
+and its design line from ``/revisions/{n}/line``: the worker needs no design engine. The machine's
 current map goes back as an ``excavator`` survey (``POST /surveys?source=excavator``, npy)
 at ``publish_hz``, which makes the service re-balance: revisions flow both ways.
 """
@@ -16,7 +15,13 @@ import logging
 import threading
 import time
 
-from clients.design_client import map_from_npy, npy_bytes, sse_fields
+from clients.design_client import (
+    line_from_json,
+    map_from_npy,
+    npy_bytes,
+    parts_from_npy,
+    sse_fields,
+)
 from clients.worker_sim import SimExcavator, dig_once
 from schemas.maps import FramePayload
 from terrain.elevation_map import ElevationMap
@@ -87,20 +92,15 @@ class HttpWorker:
         self.uploaded += 1
 
     def revision_maps(self, design: dict, number: int, frame: MapFrame):
-        """(desired, part, design_line_xy, current) of a revision, part and line recomputed."""
-        from design.revision import compute_revision
-
+        """(desired, part, design_line_xy, current) of a revision, all as the service stored them."""
         d = design["id"]
-        summary = self._get(f"/designs/{d}/revisions/{number}").json()
-        desired = self._npy_map(f"/designs/{d}/revisions/{number}/desired", frame)
+        base = f"/designs/{d}/revisions/{number}"
+        summary = self._get(base).json()
+        desired = self._npy_map(f"{base}/desired", frame)
+        part = parts_from_npy(self._get(f"{base}/parts", format="npy").content)
+        line = line_from_json(self._get(f"{base}/line").json())
         current = self._npy_map(f"/surveys/{summary['survey_id']}/map", frame)
-        original_id = design.get("original_survey_id") or summary["survey_id"]
-        if original_id == summary["survey_id"]:
-            original = current
-        else:
-            original = self._npy_map(f"/surveys/{original_id}/map", frame)
-        result = compute_revision(design["spec"], original, current)
-        return desired, result.part, result.design_line_xy, current
+        return desired, part, line, current
 
     def adopt(self, design: dict, number: int, frame: MapFrame) -> None:
         """Hand revision number to the machine."""

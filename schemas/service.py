@@ -145,6 +145,12 @@ class RevisionPublic(BaseModel):
     etag: str
 
 
+class DesignLinePublic(BaseModel):
+    design_line_xy: list[list[float]] = Field(
+        description="the revision's design line: [x, y] vertices in site coordinates [m]"
+    )
+
+
 class ProgressPublic(BaseModel):
     design_id: int
     revision: int

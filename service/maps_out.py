@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import io
+
+import numpy as np
+
 from service.errors import NotAcceptable
 from terrain.elevation_map import ElevationMap
 
@@ -25,6 +29,7 @@ BY_MEDIA = {media: fmt for fmt, media in MEDIA.items()} | {
 }
 MAP_FORMATS = ("json", "tif", "npy", "png")
 DESIRED_FORMATS = ("json", "tif", "npy", "landxml", "obj", "stl", "glb", "png")
+PART_FORMATS = ("json", "npy")
 
 
 def negotiate(format_param: str | None, accept: str | None, offered: tuple[str, ...]) -> str:
@@ -71,3 +76,16 @@ def encode_map(elevation: ElevationMap, fmt: str) -> bytes:
     from terrain.io import map_to_bytes
 
     return map_to_bytes(elevation, fmt)
+
+
+def encode_parts(part: np.ndarray, frame, fmt: str) -> bytes:
+    """A part layer (uint8 labels of design/parts.py) as NPY of uint8, or the JSON map
+    payload with the labels as float32 values."""
+    if fmt == "json":
+        from schemas.maps import MapPayload
+
+        labels = ElevationMap(frame, np.asarray(part, dtype=np.float32))
+        return MapPayload.from_domain(labels).model_dump_json().encode()
+    out = io.BytesIO()
+    np.save(out, np.asarray(part, dtype=np.uint8), allow_pickle=False)
+    return out.getvalue()

@@ -1,4 +1,5 @@
-"""Revisions: list with long-poll, latest with ETag/304, one revision, desired map, pictures, progress."""
+"""Revisions: list with long-poll, latest with ETag/304, one revision, desired map, part layer,
+design line, pictures, progress."""
 
 from __future__ import annotations
 
@@ -10,12 +11,20 @@ from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 
-from schemas.service import ProgressPublic, RevisionPublic
+from schemas.service import DesignLinePublic, ProgressPublic, RevisionPublic
 from service import store
 from service.auth import Principal
 from service.context import Context, get_context, get_principal
 from service.errors import NotAcceptable, NotFound
-from service.maps_out import DESIRED_FORMATS, MAP_FORMATS, MEDIA, encode_map, negotiate
+from service.maps_out import (
+    DESIRED_FORMATS,
+    MAP_FORMATS,
+    MEDIA,
+    PART_FORMATS,
+    encode_map,
+    encode_parts,
+    negotiate,
+)
 from service.progress import error_map_m, progress_of
 from service.routes.params import DesignId, RevisionNumber, SiteName
 from service.storage import models
@@ -171,6 +180,56 @@ def get_desired(
         media_type=MEDIA[fmt],
         headers={"ETag": etag, "Cache-Control": "private, max-age=86400"},
     )
+
+
+@router.get(
+    "/revisions/{number}/parts",
+    response_class=Response,
+    responses={200: {"content": {MEDIA[f]: {} for f in PART_FORMATS}}},
+)
+def get_parts(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    request: Request,
+    format: Literal["json", "npy"] | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """The part layer of a revision (design/parts.py: 0 outside, 1 swale, 2 front face,
+    3 crest, 4 back face): NPY of uint8 labels, or the JSON map with the labels as float32."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), PART_FORMATS)
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        revision = store.get_revision(
+            session, store.get_design(session, site_row, design_id), number
+        )
+        frame = store.site_frame(site_row)
+        part = store.part_array(revision, frame)
+    return Response(
+        encode_parts(part, frame, fmt),
+        media_type=MEDIA[fmt],
+        headers={"Cache-Control": "private, max-age=86400"},  # a revision never changes
+    )
+
+
+@router.get("/revisions/{number}/line", response_model=DesignLinePublic)
+def get_line(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> DesignLinePublic:
+    """The design line of a revision: [x, y] vertices in site coordinates [m]."""
+    who.require("read", site)
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        revision = store.get_revision(session, design, number)
+        return DesignLinePublic(
+            design_line_xy=[list(map(float, xy)) for xy in revision.design_line]
+        )
 
 
 @router.get(
