@@ -53,24 +53,30 @@ def _bounds(mask, frame, margin_m=2.0):
     )
 
 
-def _save(fig, path) -> Path:
+def _png_bytes(fig) -> bytes:
     plt = _plt()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
+    return buf.getvalue()
+
+
+def _save(fig, path) -> Path:
+    data = _png_bytes(fig)
     path = Path(path)
     tmp = path.with_suffix(".png.tmp")
-    tmp.write_bytes(buf.getvalue())
+    tmp.write_bytes(data)
     os.replace(tmp, path)
     return path
 
 
-def error_map_png(result, path) -> Path:
+def _error_plan_figure(error_m, frame, *, mask, design_line_xy, title, path_xy_m=None):
+    """The error on the mask's cells in the paper's colours (Figs. 16 and 20), zoomed to it.
+
+    error_m : ndarray of shape (rows, cols), signed error along the surface normal [m].
+    """
     plt = _plt()
-    mission = result.mission
-    frame = mission.site.frame
-    worked = np.isin(evaluation_parts(result), WORKED_PARTS)
-    err = np.where(worked, final_errors_m(result), np.nan)
+    err = np.where(mask, error_m, np.nan)
     fig, ax = plt.subplots(figsize=(7, 6))
     im = ax.imshow(
         err,
@@ -81,19 +87,44 @@ def error_map_png(result, path) -> Path:
         vmax=ERROR_LIMIT_M,
         interpolation="nearest",
     )
-    ax.plot(*mission.design_line_xy.T, ":", color="0.3", lw=1, label="design line")
-    ax.plot(*mission.path.xy_m.T, "--", color="k", lw=1, label="driving path")
-    x0, x1, y0, y1 = _bounds(worked, frame)
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
+    ax.plot(*np.asarray(design_line_xy).T, ":", color="0.3", lw=1, label="design line")
+    if path_xy_m is not None:
+        ax.plot(*np.asarray(path_xy_m).T, "--", color="k", lw=1, label="driving path")
+    if mask.any():
+        x0, x1, y0, y1 = _bounds(mask, frame)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    mean = float(np.nanmean(np.abs(err)))
-    ax.set_title(f"{result.name} ({result.policy}, seed {result.seed}): mean error {mean:.3f} m")
+    ax.set_title(title)
     ax.legend(loc="lower right", fontsize=8)
     bar = fig.colorbar(im, ax=ax)
     bar.set_label("error along the surface normal [m] (yellow: missing, dark blue: excess)")
+    return fig
+
+
+def error_plan_png_bytes(error_m, frame, *, mask, design_line_xy, title) -> bytes:
+    """PNG bytes of an error map in the paper's colours over the mask's cells."""
+    mask = np.asarray(mask, dtype=bool)
+    return _png_bytes(
+        _error_plan_figure(error_m, frame, mask=mask, design_line_xy=design_line_xy, title=title)
+    )
+
+
+def error_map_png(result, path) -> Path:
+    mission = result.mission
+    worked = np.isin(evaluation_parts(result), WORKED_PARTS)
+    err = final_errors_m(result)
+    mean = float(np.nanmean(np.abs(err[worked])))
+    fig = _error_plan_figure(
+        err,
+        mission.site.frame,
+        mask=worked,
+        design_line_xy=mission.design_line_xy,
+        path_xy_m=mission.path.xy_m,
+        title=f"{result.name} ({result.policy}, seed {result.seed}): mean error {mean:.3f} m",
+    )
     return _save(fig, path)
 
 

@@ -11,6 +11,8 @@ import importlib
 import threading
 from typing import Any, Protocol
 
+import numpy as np
+
 from terrain.elevation_map import ElevationMap
 
 
@@ -73,12 +75,7 @@ class DesignPackageEngine:
         if kind == "cutfill":
             return pictures.plan_png(original, desired, design_line_xy=design_line_xy)
         if kind == "error":
-            return pictures.plan_png(
-                current,
-                desired,
-                design_line_xy=design_line_xy,
-                title="error: excess (red) and missing (blue) soil",
-            )
+            return _error_png(current, desired, part, design_line_xy)
         if kind == "section":
             return pictures.section_png(
                 original,
@@ -88,6 +85,21 @@ class DesignPackageEngine:
                 current=current,
             )
         raise ValueError(f"picture kind must be cutfill, error or section, got {kind!r}")
+
+
+def _error_png(current, desired, part, design_line_xy) -> bytes:
+    """The survey's error along the desired normal over the design's footprint, paper colours."""
+    from fabrication.pictures import error_plan_png_bytes
+    from terrain.metrics import mean_abs_error_m, normal_error_m
+
+    shape = desired.frame.shape
+    footprint = np.asarray(part) > 0 if part is not None else np.ones(shape, dtype=bool)
+    error_m = normal_error_m(current, desired)
+    mean_m = mean_abs_error_m(current, desired, mask=footprint)
+    title = f"error of the survey against the design: mean {mean_m:.3f} m over the footprint"
+    return error_plan_png_bytes(
+        error_m, desired.frame, mask=footprint, design_line_xy=design_line_xy, title=title
+    )
 
 
 def _refuse_server_paths(spec_doc: dict) -> None:
