@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import uuid
 
 import numpy as np
 import pytest
@@ -11,32 +10,12 @@ import pytest
 from clients.design_client import ApiError, DesignClient, SurveyFileError
 from design.parts import Part
 from design.revision import compute_revision
-from design.synthetic import s_curve_spec_doc, sloping_site
+from design.synthetic import s_curve_spec_doc
 from terrain.elevation_map import ElevationMap
 from terrain.frame import MapFrame
 from terrain.io import write_map
 from terrain.io.las import write_las
-
-
-def unique(prefix: str) -> str:
-    return f"{prefix}-{uuid.uuid4().hex[:8]}"
-
-
-@pytest.fixture(scope="module")
-def client(service_url):
-    with DesignClient(service_url) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
-def built(client):
-    """A site on the paper's S-curve case (0.2 m grid), one survey and one design with revision 1."""
-    site_map = sloping_site(resolution_m=0.2)
-    name = unique("s-curve")
-    client.create_site(name, site_map.frame)
-    client.upload_survey(name, site_map, source="drone")
-    design = client.create_design(name, s_curve_spec_doc(), name="s-curve")
-    return name, site_map, design
+from tests.support.names import unique
 
 
 def test_create_site_round_trips_the_frame(client):

@@ -2,39 +2,16 @@
 
 from __future__ import annotations
 
-import uuid
-
 import httpx
 import numpy as np
 import pytest
 
 from clients.design_client import ApiError, DesignClient
 from design.revision import compute_revision
-from design.synthetic import s_curve_spec_doc, sloping_site
+from design.synthetic import s_curve_spec_doc
 from schemas.maps import MapPayload
 from terrain.frame import MapFrame
-
-
-def unique(prefix: str) -> str:
-    return f"{prefix}-{uuid.uuid4().hex[:8]}"
-
-
-@pytest.fixture(scope="module")
-def client(service_url):
-    with DesignClient(service_url) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
-def built(client):
-    """A site on the S-curve case with one survey and a design whose revision 1 exists."""
-    site_map = sloping_site(resolution_m=0.2)
-    name = unique("parts")
-    client.create_site(name, site_map.frame)
-    client.upload_survey(name, site_map, source="drone")
-    spec = s_curve_spec_doc()
-    design = client.create_design(name, spec, name="s-curve")
-    return name, site_map, spec, design
+from tests.support.names import unique
 
 
 def _base(name: str, design_id: int, number: int) -> str:
@@ -42,7 +19,8 @@ def _base(name: str, design_id: int, number: int) -> str:
 
 
 def test_served_part_layer_is_the_design_engines_part(client, built):
-    name, site_map, spec, design = built
+    name, site_map, design = built
+    spec = s_curve_spec_doc()
     expected = compute_revision(spec, site_map, site_map).part
     served = client.parts(name, design.id, 1)
     assert served.dtype == np.uint8 and served.shape == site_map.frame.shape
@@ -52,7 +30,7 @@ def test_served_part_layer_is_the_design_engines_part(client, built):
 
 
 def test_part_layer_as_json_map_holds_the_labels_as_float32(client, built, service_url):
-    name, site_map, _, design = built
+    name, site_map, design = built
     r = httpx.get(service_url + _base(name, design.id, 1) + "/parts", params={"format": "json"})
     assert r.status_code == 200 and r.headers["content-type"] == "application/json"
     labels = MapPayload.model_validate_json(r.content).to_domain()
@@ -65,7 +43,8 @@ def test_part_layer_as_json_map_holds_the_labels_as_float32(client, built, servi
 
 
 def test_served_line_is_the_specs_line(client, built, service_url):
-    name, _, spec, design = built
+    name, _, design = built
+    spec = s_curve_spec_doc()
     line = client.design_line(name, design.id, 1)
     np.testing.assert_array_equal(line, np.asarray(spec["design_line"]["points"], dtype=float))
     np.testing.assert_array_equal(client.design_line(name, design.id), line)
@@ -75,7 +54,7 @@ def test_served_line_is_the_specs_line(client, built, service_url):
 
 @pytest.mark.parametrize("tail", ["/parts", "/line"])
 def test_a_missing_revision_is_a_404_problem(client, built, service_url, tail):
-    name, _, _, design = built
+    name, _, design = built
     r = httpx.get(service_url + _base(name, design.id, 99) + tail)
     assert r.status_code == 404
     assert r.headers["content-type"].startswith("application/problem+json")
