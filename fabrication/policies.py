@@ -258,19 +258,7 @@ def _plan_point(ctx: PlanContext, row: int, col: int, score: float) -> PlanPoint
 
 def predicted_stroke_m3(ctx: PlanContext, pose: Pose2, point: PlanPoint) -> float:
     """Bank m3 a dig stroke from ``pose`` at ``point`` would bring, on the machine's map."""
-    spec = ctx.spec
-    r = pose.distance_to(point.x_m, point.y_m)
-    stroke = Stroke(
-        (point.x_m, point.y_m),
-        (pose.x_m, pose.y_m),
-        spec.bucket_width_m,
-        min(spec.stroke_length_m, max(r - spec.reach_min_m, 0.3)),
-        spec.max_cut_depth_m,
-        spec.bucket_volume_m3,
-        0.0,
-    )
-    z = ctx.observed.z_m.astype(np.float64)
-    z = np.where(np.isnan(z), ctx.desired.z_m, z)
+    z, stroke = _predict_inputs(ctx, pose, point)
     result = dig(z, z, ctx.stroke_desired_m, ctx.observed.frame, stroke, _NO_LOSS)
     return result.cut_bank_m3
 
