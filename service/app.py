@@ -108,13 +108,14 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
             yield
         finally:
             hub.close_streams()  # a server that does not call it earlier (service.serving)
+            worker.ask_to_stop()
+            if isinstance(design_engine, ProcessComputeEngine):
+                design_engine.close()  # computes in its children end now, given back uncounted
             worker.stop()
             hub.stop()
             links = app.state.ctx.ros_link
             if links is not None:
                 links.stop()
-            if isinstance(design_engine, ProcessComputeEngine):
-                design_engine.close()
             db.dispose()
 
     app = FastAPI(

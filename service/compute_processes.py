@@ -13,18 +13,27 @@ runs in this process. A compute goes to the idle child that last computed the sa
 one (its section model is cached there), else to any idle child. A child that dies (a
 revision that kills its process) is replaced, and the compute raises ``ComputeCrashed``
 for the pipeline to retry or fail the job like any crash.
+
+The children end with the server: ``close`` terminates them (a compute in progress is
+abandoned, so SIGTERM ends the service within its grace period), and each child watches its
+parent and exits when the parent is gone (a SIGKILL of the server leaves no orphan: the
+pool's queues hold both pipe ends in the child, so it would otherwise wait forever).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import multiprocessing
+import os
+import signal
 import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from embank.service.engine import DesignEngine, load_engine
+from embank.service.engine import ComputeStopped, DesignEngine, load_engine
 
 _ENGINE_IN_CHILD: list[DesignEngine] = []  # the child process's own engine (one per child)
 
@@ -33,8 +42,19 @@ class ComputeCrashed(RuntimeError):
     """The child process computing a revision died (it is replaced; the job is retried)."""
 
 
+PARENT_POLL_S = 0.5  # how often a child looks whether its server still lives
+
+
 def _start_child(engine_path: str) -> None:
+    parent_pid = os.getppid()
+    threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
     _ENGINE_IN_CHILD.append(load_engine(engine_path))
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(0)
 
 
 def _compute_in_child(spec_doc: dict, original, current):
@@ -59,7 +79,16 @@ class _Child:
             initargs=(engine_path,),
         )
         self.executor.submit(_warm)
+        self._pid = self.executor.submit(os.getpid)
         self.last_key: str | None = None
+
+    def end(self) -> None:
+        """Stop the child now, a compute in progress or not."""
+        self.executor.shutdown(wait=False, cancel_futures=True)
+        pid = self._pid
+        if pid.done() and not pid.cancelled() and pid.exception() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid.result(), signal.SIGTERM)
 
 
 class ProcessComputeEngine:
@@ -71,6 +100,7 @@ class ProcessComputeEngine:
         self._path = engine_path
         self._local = load_engine(engine_path)
         self._idle = [_Child(engine_path) for _ in range(processes)]
+        self._busy: list[_Child] = []
         self._free = threading.Condition()
         self._closed = False
 
@@ -89,32 +119,48 @@ class ProcessComputeEngine:
             child.last_key = key
             return result
         except BrokenProcessPool as exc:
-            child.executor.shutdown(wait=False, cancel_futures=True)
-            child = _Child(self._path)
+            child.end()
+            if self._closed:
+                raise ComputeStopped("the service stopped during the compute") from None
+            child = self._replace(child)
             raise ComputeCrashed(f"the process computing the revision died: {exc}") from None
+        except RuntimeError:
+            if self._closed:  # shut down between the take and the submit
+                raise ComputeStopped("the service stopped before the compute") from None
+            raise
         finally:
             self._give(child)
 
     def close(self) -> None:
         with self._free:
             self._closed = True
-            children, self._idle = self._idle, []
+            children, self._idle = self._idle + self._busy, []
+            self._free.notify_all()
         for child in children:
-            child.executor.shutdown(wait=False, cancel_futures=True)
+            child.end()
+
+    def _replace(self, dead: _Child) -> _Child:
+        new = _Child(self._path)
+        with self._free:
+            self._busy[self._busy.index(dead)] = new
+        return new
 
     def _take(self, key: str) -> _Child:
         with self._free:
-            while not self._idle:
+            while not self._idle and not self._closed:
                 self._free.wait()
-            for i, child in enumerate(self._idle):
-                if child.last_key == key:
-                    return self._idle.pop(i)
-            return self._idle.pop(0)
+            if self._closed:
+                raise ComputeStopped("the service stopped before the compute")
+            same = [i for i, child in enumerate(self._idle) if child.last_key == key]
+            child = self._idle.pop(same[0] if same else 0)
+            self._busy.append(child)
+            return child
 
     def _give(self, child: _Child) -> None:
         with self._free:
+            self._busy.remove(child)
             if self._closed:
-                child.executor.shutdown(wait=False, cancel_futures=True)
+                child.end()
                 return
             self._idle.append(child)
             self._free.notify()

@@ -20,6 +20,11 @@ if TYPE_CHECKING:
     from embank.design.result import RevisionResult
 
 
+class ComputeStopped(RuntimeError):
+    """The service stopped while (or before) an engine computed: the job is given back
+    without counting the attempt (the revision did not stop its worker)."""
+
+
 class DesignEngine(Protocol):
     def parse(self, spec_doc: dict) -> dict:
         """A summary of a valid spec ({kind, swell_factor, ...}); raises a domain error

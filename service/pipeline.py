@@ -26,7 +26,7 @@ from datetime import UTC, datetime
 from sqlalchemy import delete, select
 
 from embank.service import jobs, store
-from embank.service.engine import DesignEngine
+from embank.service.engine import ComputeStopped, DesignEngine
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, SurveyImplausible
 from embank.service.events import EventHub, add_event, lock_site
 from embank.service.metrics import Metrics
@@ -51,7 +51,7 @@ class AcceptedSurvey:
 @dataclass(frozen=True)
 class Outcome:
     """How a claimed job ended: 'revised', 'refused' (with reason), 'failed', 'lost', 'retry',
-    'skipped'."""
+    'skipped', 'stopped' (the service stopped during the compute; given back)."""
 
     kind: str
     reason: str | None = None
@@ -326,6 +326,8 @@ class RevisionPipeline:
                     spec_doc=inputs.spec,
                 )
             outcome = self._store(claim, inputs, result, prepared)
+        except ComputeStopped as exc:
+            return self._stopped(claim, exc)
         except Exception as exc:
             log.exception("job %s failed unexpectedly", claim.job_id)
             return self._unexpected(claim, exc)
@@ -422,21 +424,38 @@ class RevisionPipeline:
             jobs.finish_job(job, state, reason)
         return Outcome(kind, reason)
 
+    def _stopped(self, claim: jobs.Claim, exc: ComputeStopped) -> Outcome:
+        """The service is stopping: give the job back, its attempt not counted."""
+        if not self._give_back(claim, fail_reason=None):
+            return Outcome("lost")
+        return Outcome("stopped", str(exc))
+
     def _unexpected(self, claim: jobs.Claim, exc: Exception) -> Outcome:
         """A bug or a lost database: retry until the job has used its attempts."""
         reason = f"internal error: {type(exc).__name__}: {exc}"
+        if not self._give_back(claim, fail_reason=reason):
+            return Outcome("lost")
+        return Outcome("failed", reason)
+
+    def _give_back(self, claim: jobs.Claim, *, fail_reason: str | None) -> bool:
+        """Release a held job to be claimed again (False when it is no longer held); with
+        fail_reason the attempt counts and a job out of attempts fails with it, without it
+        the attempt is not counted."""
         try:
             with self.db.write() as session:
                 job = jobs.held_job(session, claim)
                 if job is None:
-                    return Outcome("lost")
-                if job.attempts >= self.settings.max_job_attempts:
-                    jobs.fail_job(session, job, reason)
+                    return False
+                if fail_reason is None:
+                    jobs.release(job)
+                    job.attempts -= 1
+                elif job.attempts >= self.settings.max_job_attempts:
+                    jobs.fail_job(session, job, fail_reason)
                 else:
                     jobs.release(job)
         except Exception:
             log.exception("job %s could not be given back; its lease will lapse", claim.job_id)
-        return Outcome("failed", reason)
+        return True
 
 
 def _cannot_make(cause: str, exc: Exception) -> str:

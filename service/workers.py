@@ -39,10 +39,14 @@ class JobWorkers:
 
     def stop(self) -> None:
         """Finish the current jobs (a job left unfinished is redone when its lease lapses)."""
-        self._stop.set()
-        self._hub.job_wakeup.set()
+        self.ask_to_stop()
         for thread in self._threads:
             thread.join(timeout=10)
+
+    def ask_to_stop(self) -> None:
+        """No new claims from here on; the jobs in progress go on (see ``stop``)."""
+        self._stop.set()
+        self._hub.job_wakeup.set()
 
     def run_once(self, owner: str | None = None) -> bool:
         """Claim and revise at most one job; False when none is due."""

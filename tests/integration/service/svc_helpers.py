@@ -140,3 +140,11 @@ def npy_bytes(z: np.ndarray) -> bytes:
     out = io.BytesIO()
     np.save(out, z)
     return out.getvalue()
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process pid exists and is not a zombie (from /proc)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1][0] != "Z"
+    except FileNotFoundError:
+        return False

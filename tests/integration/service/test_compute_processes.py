@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 import svc_standin_engine as standin
-from svc_helpers import ENGINE, PAD, ramp_map
+from svc_helpers import ENGINE, PAD, process_alive, ramp_map
 
 from embank.design.errors import DesignError
 from embank.service.compute_processes import ComputeCrashed, ProcessComputeEngine
-from embank.service.engine import load_engine
+from embank.service.engine import ComputeStopped, load_engine
 
 
 @pytest.fixture
@@ -50,3 +56,59 @@ def test_a_child_that_dies_is_replaced(engine):
 def test_processes_must_be_positive():
     with pytest.raises(ValueError, match="processes must be >= 1, got 0"):
         ProcessComputeEngine(ENGINE, processes=0)
+
+
+def test_close_ends_a_compute_in_progress_at_once_and_says_the_service_stopped():
+    engine = ProcessComputeEngine(ENGINE, processes=1)
+    outcome: dict = {}
+
+    def compute() -> None:
+        try:
+            engine.compute({"pad": PAD, "sleep_s": 30.0}, ramp_map(), ramp_map(offset_m=0.1))
+        except ComputeStopped as exc:
+            outcome["stopped"] = str(exc)
+
+    worker = threading.Thread(target=compute)
+    worker.start()
+    time.sleep(2.0)  # the child has started and sleeps in the compute
+    started = time.monotonic()
+    engine.close()
+    worker.join(timeout=10)
+    assert not worker.is_alive()
+    assert time.monotonic() - started < 5.0  # not the 30 s of the compute
+    assert outcome == {"stopped": "the service stopped during the compute"}
+    with pytest.raises(ComputeStopped, match="stopped before the compute"):
+        engine.compute({"pad": PAD}, ramp_map(), ramp_map())
+
+
+_PARENT = """
+import sys, time
+sys.path.insert(0, {here!r})
+from embank.service.compute_processes import ProcessComputeEngine
+from svc_helpers import ENGINE, PAD, ramp_map
+engine = ProcessComputeEngine(ENGINE, processes=2)
+engine.compute({{"pad": PAD}}, ramp_map(), ramp_map(offset_m=0.1))
+import multiprocessing
+print(" ".join(str(p.pid) for p in multiprocessing.active_children()), flush=True)
+time.sleep(600)
+"""
+
+
+def test_the_children_of_a_killed_server_exit_with_it(tmp_path):
+    here = str(Path(__file__).parent)
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _PARENT.format(here=here)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        pids = [int(p) for p in parent.stdout.readline().split()]
+    finally:
+        parent.kill()
+        parent.wait()
+    assert len(pids) >= 2  # the two compute children (and the resource tracker, if any)
+    deadline = time.monotonic() + 10.0
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in pids if process_alive(pid)]
+    assert alive == []
+

@@ -15,15 +15,15 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from svc_helpers import HERE, PAD, free_socket, make_site, map_json, ramp_map
+from svc_helpers import HERE, PAD, free_socket, make_site, map_json, process_alive, ramp_map
 
 from embank.schemas.maps import MapPayload
 
 EMBANK = [sys.executable, "-m", "embank"]
 
 
-def _env() -> dict:
-    env = dict(os.environ)
+def _env(**extra: str) -> dict:
+    env = dict(os.environ, **extra)
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), env.get("PYTHONPATH", "")])
     env["EMBANK_DESIGN_ENGINE"] = "svc_standin_engine:StandinEngine"
     env["EMBANK_POLL_INTERVAL_S"] = "0.05"
@@ -32,13 +32,13 @@ def _env() -> dict:
     return env
 
 
-def _serve(db_url: str) -> tuple[subprocess.Popen, str]:
+def _serve(db_url: str, **extra_env: str) -> tuple[subprocess.Popen, str]:
     sock = free_socket()
     port = sock.getsockname()[1]
     sock.close()
     proc = subprocess.Popen(
         [*EMBANK, "serve", "--db", db_url, "--port", str(port)],
-        env=_env(),
+        env=_env(**extra_env),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -470,3 +470,73 @@ def test_sigterm_ends_open_event_streams_and_long_polls_and_exits_0(tmp_path, si
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgres"])
+def test_sigterm_during_a_compute_in_a_child_exits_at_once_and_gives_the_job_back(
+    backend, tmp_path, request, site_name
+):
+    """With 2 workers the computes run in child processes (service.compute_processes). SIGTERM
+    while one computes (a 30 s stand-in compute) ends the server with 0 within its grace
+    period, no child outlives it, and the job is pending again with its attempt not counted."""
+    from sqlalchemy import create_engine, text
+
+    db_url = (
+        f"sqlite:///{tmp_path / 'term.db'}"
+        if backend == "sqlite"
+        else request.getfixturevalue("own_pg_url")
+    )
+    headers = {"Authorization": f"Bearer {_token_in_process(db_url)}"}
+    proc, url = _serve(db_url, EMBANK_WORKERS="2")
+    try:
+        with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+            make_site(c, site_name)
+            design = c.post(
+                f"/v1/sites/{site_name}/designs",
+                json={"name": "slow", "spec": {"pad": PAD, "sleep_s": 30.0}},
+            )
+            assert design.status_code == 201, design.text  # no survey yet: nothing computed
+            r = c.post(
+                f"/v1/sites/{site_name}/surveys",
+                content=map_json(ramp_map()),
+                headers={"Content-Type": "application/json"},
+            )
+            assert r.status_code == 201, r.text
+            jobs_path = f"/v1/sites/{site_name}/surveys/{r.json()['id']}/jobs"
+            deadline = time.monotonic() + 30
+            while c.get(jobs_path).json()[0]["state"] != "running":
+                assert time.monotonic() < deadline, "the job was never claimed"
+                time.sleep(0.1)
+        time.sleep(1.0)  # the child is inside the compute
+        children = _children_of(proc.pid)
+        assert len(children) >= 2  # the two compute processes
+        started = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) == 0
+        assert time.monotonic() - started < 8.0  # not the 30 s of the compute
+        deadline = time.monotonic() + 5
+        while any(process_alive(pid) for pid in children):
+            assert time.monotonic() < deadline, "a compute process outlived its server"
+            time.sleep(0.1)
+        engine = create_engine(db_url)
+        with engine.connect() as conn:
+            job = conn.execute(text("SELECT state, attempts, lease_owner FROM jobs")).one()
+        engine.dispose()
+        assert tuple(job) == ("pending", 0, None)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=20)
+
+
+def _children_of(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(") ", 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
