@@ -374,11 +374,14 @@ def _released_rate(url: str, db, n: int, layout: str, warm: int, jobs: int) -> t
         _release(db, "id IN (SELECT min(id) FROM jobs WHERE state = 'held' GROUP BY design_id)")
         _wait_jobs(db, servers)
         cpu0 = sum(_tree_cpu_s(proc.pid) for proc, _ in servers)
+        own0 = sum(_cpu_s(proc.pid) for proc, _ in servers)
         _release(db, "true")
         started = time.perf_counter()
         _wait_jobs(db, servers)
         rate = jobs / (time.perf_counter() - started)
         cpu_s = (sum(_tree_cpu_s(proc.pid) for proc, _ in servers) - cpu0) / jobs
+        own_s = (sum(_cpu_s(proc.pid) for proc, _ in servers) - own0) / jobs
+        print(f"  of which the server processes themselves {own_s:.3f} CPU s per revision")
         with db.read() as session:
             failed = session.execute(
                 text("SELECT count(*), max(error) FROM jobs WHERE state = 'failed'")

@@ -24,7 +24,9 @@ SITE = "real-ros"
 def _records(path, topic: str) -> list[dict]:
     if not path.exists():
         return []
-    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]  # the node may be half-way through a large record
+    lines = [json.loads(line) for line in complete.splitlines() if line.strip()]
     return [r for r in lines if r["topic"] == topic]
 
 

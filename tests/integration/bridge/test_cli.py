@@ -104,7 +104,14 @@ def test_worker_process_runs_its_cycles_and_reports_back(relay, small_design):
         "worker", "--rosbridge", relay.url, "--sim", "--publish-hz", "5", "--max-cycles", "3"
     )
     try:
-        _, err = worker.communicate(timeout=120)
+        try:
+            _, err = worker.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            worker.kill()
+            _, err = worker.communicate()
+            pytest.fail(
+                f"the worker did not finish 3 cycles in 120 s; its log ends:\n{err[-3000:]}"
+            )
         assert worker.returncode == 0, err[-2000:]
         assert wait_until(lambda: progress and progress[-1]["cycles_run"] == 3)
         assert progress[-1]["revision"] == 1

@@ -111,4 +111,3 @@ def test_the_children_of_a_killed_server_exit_with_it(tmp_path):
         time.sleep(0.2)
         alive = [pid for pid in pids if process_alive(pid)]
     assert alive == []
-

@@ -170,7 +170,7 @@ def served(request, tmp_path):
     db_url = (
         f"sqlite:///{tmp_path / 'hostile.db'}"
         if request.param == "sqlite"
-        else request.getfixturevalue("pg_url")
+        else request.getfixturevalue("own_pg_url")  # no other test's server claims its jobs
     )
     token = _admin_token(db_url)
     running = Served(db_url, tmp_path)
