@@ -6,6 +6,7 @@
      +-- GridMapError (ValueError)       a grid_map_msgs/GridMap that cannot be read or written
      |    +-- TileError                  a tile or tile manifest that does not fit its map
      +-- PathError (ValueError)          a nav_msgs/Path or design line that cannot be converted
+     +-- PoseError (ValueError)          a geometry_msgs/PoseStamped or pose that cannot be converted
      +-- RelayRequestError (ValueError)  one client message the local relay cannot serve
      +-- JsonSpanError (ValueError)      a relay frame that is not one JSON object
 
@@ -30,6 +31,10 @@ class TileError(GridMapError):
 
 class PathError(BridgeError, ValueError):
     """A design line or a nav_msgs/Path message is invalid."""
+
+
+class PoseError(BridgeError, ValueError):
+    """A machine pose or a geometry_msgs/PoseStamped message is invalid."""
 
 
 class RelayRequestError(BridgeError, ValueError):

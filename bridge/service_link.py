@@ -8,6 +8,9 @@ Inside the HTTP service (created by ``create_app`` when ``settings.rosbridge_url
 * the excavator's map on ``excavator_topic`` comes in throttled (``throttle_ms``, newest
   kept) and each one is handed to ``submit_survey(map)``, which stores it as a survey with
   source "excavator" (so it triggers a re-balance like any upload);
+* with ``pose_topic`` and ``submit_pose`` given (a machine's link), each
+  geometry_msgs/PoseStamped the machine publishes there (bridge/pose.py, in the maps' frame)
+  is handed to ``submit_pose(pose)``, which stores it as the machine's pose;
 * rosbridge going away loses nothing: ``publish_revision`` queues the revision and wakes a
   publisher thread, which publishes the queue in order as soon as the link is up, and the
   newest again after every reconnect (a restarted rosbridge has lost its latched messages).
@@ -30,8 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from embank.bridge.path import PATH_TYPE, path_msg
+from embank.bridge.pose import POSE_TYPE, pose_from_msg
 from embank.bridge.ros_client import Refusal, RosClient
 from embank.bridge.tiles import DEFAULT_MAX_MESSAGE_BYTES, ReceivedMap
+from embank.fabrication.machine import Pose2
 from embank.terrain.elevation_map import ElevationMap
 
 LOGGER = logging.getLogger("embank.bridge.service_link")
@@ -82,6 +87,8 @@ class ServiceRosLink:
         desired_topic: str = "/design/desired_elevation_map",
         path_topic: str = "/design/path",
         excavator_topic: str = "/excavator/elevation_map",
+        pose_topic: str | None = None,
+        submit_pose: Callable[[Pose2], object] | None = None,
         throttle_ms: int = 1000,
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         ros_version: int = 1,
@@ -92,6 +99,8 @@ class ServiceRosLink:
     ) -> None:
         if not callable(submit_survey):
             raise ValueError("submit_survey must be callable")
+        if (pose_topic is None) != (submit_pose is None):
+            raise ValueError("give pose_topic and submit_pose together, or neither")
         if throttle_ms < 0:
             raise ValueError(f"throttle_ms must be >= 0, got {throttle_ms!r}")
         self.site = site
@@ -101,6 +110,7 @@ class ServiceRosLink:
             path_topic,
             excavator_topic,
         )
+        self.pose_topic, self.submit_pose = pose_topic, submit_pose
         self.throttle_ms = throttle_ms
         self.max_message_bytes = max_message_bytes
         self.decimals = decimals
@@ -123,6 +133,7 @@ class ServiceRosLink:
         self.published_revision: int | None = None
         self.published_design: int | None = None
         self.received = 0
+        self.poses = 0
         self.refused = 0
         self.superseded = 0
         self.last_error: str | None = None
@@ -135,6 +146,9 @@ class ServiceRosLink:
         self.client.subscribe_map(
             self.excavator_topic, self._on_excavator_map, throttle_ms=self.throttle_ms
         )
+        if self.pose_topic is not None:
+            pose_type = POSE_TYPE[self.client.ros_version]
+            self.client.subscribe(self.pose_topic, pose_type, self._on_pose)
         self._thread = threading.Thread(target=self._run, name="ros-link-publisher", daemon=True)
         self._thread.start()
         return self
@@ -167,6 +181,7 @@ class ServiceRosLink:
             "superseded": self.superseded,
             "published": self.published,
             "received": self.received,
+            "poses": self.poses,
             "site": self.site,
             "latest_revision": latest,
             "published_revision": self.published_revision,
@@ -322,3 +337,19 @@ class ServiceRosLink:
         except Exception as exc:  # the service refused it; report, keep the link up
             self.last_error = f"storing an excavator map: {exc}"
             LOGGER.exception("submit_survey failed")
+
+    # --- the machine's pose in ------------------------------------------------------------
+    def _on_pose(self, msg: dict) -> None:
+        if self.submit_pose is None:
+            return
+        try:
+            pose = pose_from_msg(msg)
+        except ValueError as exc:  # bridge.errors.PoseError
+            self.last_error = f"a pose on {self.pose_topic}: {exc}"
+            return
+        try:
+            self.submit_pose(pose)
+            self.poses += 1
+        except Exception as exc:  # the service refused it; report, keep the link up
+            self.last_error = f"storing a pose from {self.pose_topic}: {exc}"
+            LOGGER.exception("submit_pose failed")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from embank.bridge.topics import topics_of
+
 
 def register(subparsers) -> None:
     relay = subparsers.add_parser(
@@ -63,11 +65,16 @@ def register(subparsers) -> None:
         default="lookahead",
         help="planning policy (default lookahead)",
     )
-    topics = worker.add_argument_group("ROS mode topics")
-    topics.add_argument("--desired-topic", default="/design/desired_elevation_map")
-    topics.add_argument("--path-topic", default="/design/path")
-    topics.add_argument("--excavator-topic", default="/excavator/elevation_map")
-    topics.add_argument("--progress-topic", default="/excavator/progress")
+    topics = worker.add_argument_group(
+        "ROS mode topics", "each topic defaults to its name under --namespace"
+    )
+    topics.add_argument(
+        "--namespace",
+        default="",
+        help="the machine's ROS namespace (POST /machines), e.g. /heap1; default none",
+    )
+    for role, topic in topics_of("").items():
+        topics.add_argument(f"--{role}-topic", default=None, help=f"default <namespace>{topic}")
     topics.add_argument(
         "--ros-version", type=int, choices=(1, 2), default=1, help="message layout (default 1)"
     )
@@ -109,6 +116,10 @@ def run_worker(args: argparse.Namespace) -> int:
         raise UsageError(f"--publish-hz must be > 0, got {args.publish_hz}")
     if args.service and (not args.token or not args.site):
         raise UsageError("HTTP mode needs --token and --site beside --service")
+    try:
+        topics_of(args.namespace)
+    except ValueError as exc:
+        raise UsageError(f"--namespace: {exc}") from None
     from embank.worker.ros import run_from_args
 
     return run_from_args(args)

@@ -31,7 +31,8 @@ class MachinePublic(MachineCreate):
     id: int
     site: str
     topics: dict[str, str] = Field(
-        description="desired map, design line and excavator map topics of this machine"
+        description="this machine's topics by role: desired map, design line, excavator "
+        "map, pose and progress (bridge/topics.py)"
     )
 
 

@@ -1,9 +1,11 @@
 """A site's machines: storage, and one ROS link per machine under its namespace.
 
-Each machine gets ``<ns>/design/desired_elevation_map``, ``<ns>/design/path`` and
-``<ns>/excavator/elevation_map`` in its own ROS version; only revisions of its assigned
-design go to it (keyed by (design, number), in order), and each map it sends is stored as an
-"excavator" survey of the site with a ``machine_surveys`` row naming the machine.
+Each machine gets ``<ns>/design/desired_elevation_map``, ``<ns>/design/path``,
+``<ns>/excavator/elevation_map`` and ``<ns>/excavator/pose`` in its own ROS version
+(bridge/topics.py); only revisions of its assigned design go to it (keyed by (design,
+number), in order), each map it sends is stored as an "excavator" survey of the site with a
+``machine_surveys`` row naming the machine, and each pose it sends as its pose
+(``record_pose``, as ``POST .../poses`` does).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
+from embank.bridge.topics import topics_of
 from embank.schemas.machines import (
     DrivingPathPublic,
     MachineCreate,
@@ -30,14 +33,6 @@ from embank.service.storage import models
 from embank.service.views import aware
 
 log = logging.getLogger("embank.service.machines")
-
-
-def topics_of(namespace: str) -> dict[str, str]:
-    return {
-        "desired": f"{namespace}/design/desired_elevation_map",
-        "path": f"{namespace}/design/path",
-        "excavator": f"{namespace}/excavator/elevation_map",
-    }
 
 
 def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:

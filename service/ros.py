@@ -3,7 +3,9 @@
 ``start_link(ctx)`` builds the ServiceRosLink from the settings (``--rosbridge``,
 ``--ros-version``, ``--ros-max-message-bytes``, ``--ros-layers``, ``--ros-decimals``) and
 registers its counters with /metrics. Every map that comes back goes through one function,
-``survey_submitter``'s ``submit``, so the revision pipeline can take it over in one place.
+``survey_submitter``'s ``submit``, so the revision pipeline can take it over in one place;
+every pose a machine publishes goes through ``pose_submitter``'s, which stores it with
+``machines.record_pose`` as ``POST .../machines/{name}/poses`` does.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ def _link(ctx, *, site: str | None, ros_version: int, machine_id: int | None = N
     from embank.bridge.service_link import ServiceRosLink
 
     settings = ctx.settings
+    if machine_id is not None:
+        topics["submit_pose"] = pose_submitter(ctx, machine_id)
     return ServiceRosLink(
         settings.rosbridge_url,
         site=site,
@@ -74,6 +78,7 @@ class RosLinks:
                 desired_topic=topics["desired"],
                 path_topic=topics["path"],
                 excavator_topic=topics["excavator"],
+                pose_topic=topics["pose"],
             )
 
         self.machines = MachineLinks(ctx, machine_link).start()
@@ -127,6 +132,7 @@ class RosCollector:
         ("published", "revisions rosbridge accepted (no refusal within the settle time)"),
         ("refused", "ops on our topics that rosbridge refused (its status or log)"),
         ("received", "excavator maps stored as surveys"),
+        ("poses", "machine poses received (each stored unless refused)"),
         ("superseded", "queued revisions dropped while rosbridge was away (newest kept)"),
     )
 
@@ -173,6 +179,29 @@ def survey_submitter(ctx, site_name: str | None, *, machine_id: int | None = Non
             )
         except SurveyImplausible as exc:  # recorded as a survey_failed event already
             log.warning("a map from ROS on site %s was refused: %s", site_name, exc.detail)
+
+    return submit
+
+
+def pose_submitter(ctx, machine_id: int):
+    """A thread-safe callable that stores a Pose2 as the pose of machine machine_id; a pose
+    the service refuses (off the site: a pose in another frame) is logged and dropped."""
+    from pydantic import ValidationError
+
+    from embank.schemas.machines import PoseCreate
+    from embank.service import machines
+    from embank.service.errors import Unprocessable
+    from embank.service.storage import models
+
+    def submit(pose) -> None:
+        try:
+            body = PoseCreate(x_m=pose.x_m, y_m=pose.y_m, heading_rad=pose.heading_rad)
+            with ctx.db.write() as session:
+                machine = session.get(models.Machine, machine_id)
+                site = session.get(models.Site, machine.site_id)
+                machines.record_pose(session, site, machine, body)
+        except (ValidationError, Unprocessable) as exc:
+            log.warning("a pose from ROS of machine %s was refused: %s", machine_id, exc)
 
     return submit
 

@@ -5,7 +5,12 @@ elevation map (``/design/desired_elevation_map``, GridMap layers ``desired_eleva
 ``part`` and optionally ``elevation``, whole or tiled) and the design line
 (``/design/path``, nav_msgs/Path), runs the fabrication loop against the simulated
 excavator, and publishes what its sensors see on ``/excavator/elevation_map`` (latched,
-at ``publish_hz``) plus a std_msgs/String JSON progress message on ``/excavator/progress``.
+at ``publish_hz``) plus a std_msgs/String JSON progress message on ``/excavator/progress``
+and, once it has a mission, where it stands as geometry_msgs/PoseStamped on
+``/excavator/pose`` (the maps' frame; the service stores it as the machine's pose) at up to
+``pose_hz``, only when it moved. A machine
+of the service (``POST /machines``) has these topics under its namespace (``--namespace``,
+bridge/topics.py).
 A map and the line published for it share a header stamp; the worker adopts a map once its
 line is there (or after ``path_wait_s`` with the newest line it has).
 
@@ -24,6 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from embank.bridge.path import PATH_TYPE, line_from_path_msg
+from embank.bridge.pose import POSE_TYPE, pose_msg
 from embank.bridge.ros_client import STRING_TYPE, RosClient
 from embank.bridge.tiles import DEFAULT_MAX_MESSAGE_BYTES, ReceivedMap
 from embank.terrain.elevation_map import ElevationMap
@@ -64,7 +70,9 @@ class RosWorker:
         path_topic: str = "/design/path",
         excavator_topic: str = "/excavator/elevation_map",
         progress_topic: str = "/excavator/progress",
+        pose_topic: str | None = "/excavator/pose",
         publish_hz: float = 1.0,
+        pose_hz: float = 2.0,
         max_cycles: int = 0,
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         path_wait_s: float = 2.0,
@@ -72,10 +80,14 @@ class RosWorker:
     ) -> None:
         if not publish_hz > 0:
             raise ValueError(f"publish_hz must be > 0, got {publish_hz!r}")
+        if not pose_hz > 0:
+            raise ValueError(f"pose_hz must be > 0, got {pose_hz!r}")
         self.client, self.machine = client, machine
         self.desired_topic, self.path_topic = desired_topic, path_topic
         self.excavator_topic, self.progress_topic = excavator_topic, progress_topic
+        self.pose_topic = pose_topic
         self.period_s = 1.0 / publish_hz
+        self.pose_period_s = 1.0 / pose_hz
         self.max_cycles = max_cycles
         self.max_message_bytes = max_message_bytes
         self.path_wait_s = path_wait_s
@@ -87,6 +99,8 @@ class RosWorker:
         self.held: ReceivedMap | None = None
         self.cycles = 0
         self.published = 0
+        self.poses_sent = 0
+        self._pose_sent = None  # the last pose published
         self.last_error: str | None = None
 
     def start(self) -> RosWorker:
@@ -159,14 +173,28 @@ class RosWorker:
             self.published += 1
         return ok
 
+    def publish_pose(self) -> bool:
+        """Publish where the machine stands when it moved since the last pose sent (an idle
+        machine adds no poses); nothing before its first mission."""
+        pose = self.machine.pose()
+        if self.pose_topic is None or pose is None or pose == self._pose_sent:
+            return True
+        version = self.client.ros_version
+        msg = pose_msg(pose, ros_version=version, stamp_ns=self.client.next_stamp_ns())
+        if not self.client.publish(self.pose_topic, POSE_TYPE[version], msg):
+            return False
+        self._pose_sent = pose
+        self.poses_sent += 1
+        return True
+
     def run(self, stop: threading.Event) -> int:
         """Loop: adopt new designs, step dig cycles, publish at the configured rate.
 
         The map goes out only when soil moved since the last one (each map becomes a survey
         and a re-balance in the service: an idle machine must not make it churn); progress
-        goes out at every period.
+        goes out at every period, the pose at up to pose_hz when the machine moved.
         """
-        next_publish, dirty = 0.0, False
+        next_publish, next_pose, dirty = 0.0, 0.0, False
         while not stop.is_set():
             design = self._take_design()
             if design is not None:
@@ -174,15 +202,28 @@ class RosWorker:
             stepped, moved = dig_once(self.machine, cycles=self.cycles, max_cycles=self.max_cycles)
             self.cycles += int(stepped)
             dirty = dirty or moved
+            if time.monotonic() >= next_pose and self.publish_pose():
+                next_pose = time.monotonic() + self.pose_period_s
             due = time.monotonic() >= next_publish
             if (due or (dirty and not self.machine.active)) and self.publish_state(map_too=dirty):
                 next_publish, dirty = time.monotonic() + self.period_s, False
             if self.max_cycles and self.cycles >= self.max_cycles:
                 self.publish_state(map_too=dirty)
+                self.publish_pose()
                 return 0
             if not stepped:
                 stop.wait(0.05)
         return 0
+
+
+def worker_topics(args) -> dict[str, str]:
+    """The topics by role: each --<role>-topic given, else the one under --namespace."""
+    from embank.bridge.topics import topics_of
+
+    return {
+        role: getattr(args, f"{role}_topic", None) or topic
+        for role, topic in topics_of(getattr(args, "namespace", None) or "").items()
+    }
 
 
 def run_from_args(args) -> int:
@@ -218,13 +259,15 @@ def run_from_args(args) -> int:
         except KeyboardInterrupt:
             return 130
     client = RosClient(args.rosbridge, ros_version=args.ros_version).start()
+    topics = worker_topics(args)
     worker = RosWorker(
         client,
         machine,
-        desired_topic=args.desired_topic,
-        path_topic=args.path_topic,
-        excavator_topic=args.excavator_topic,
-        progress_topic=args.progress_topic,
+        desired_topic=topics["desired"],
+        path_topic=topics["path"],
+        excavator_topic=topics["excavator"],
+        progress_topic=topics["progress"],
+        pose_topic=topics["pose"],
         publish_hz=args.publish_hz,
         max_cycles=args.max_cycles,
     ).start()

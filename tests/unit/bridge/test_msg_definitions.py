@@ -1,7 +1,8 @@
 """Every message we send and read, both ROS versions, against the upstream .msg files.
 
 Sent: each GridMap (whole map and tiles, as the very text published), the design line's
-nav_msgs/Path, the tile manifest and the worker's progress (std_msgs/String). Read: our
+nav_msgs/Path, the tile manifest, the worker's progress (std_msgs/String) and its pose
+(geometry_msgs/PoseStamped). Read: our
 decoders get messages made exactly to the definition and may look up no other field.
 """
 
@@ -14,8 +15,10 @@ import pytest
 
 from embank.bridge.gridmap import GRIDMAP_TYPE, gridmap_from_msg, gridmap_msg, stamp_ns_of
 from embank.bridge.path import PATH_TYPE, line_from_path_msg, path_msg
+from embank.bridge.pose import POSE_TYPE, pose_from_msg, pose_msg
 from embank.bridge.ros_client import STRING_TYPE
 from embank.bridge.tiles import manifest_from_msg, manifest_msg, map_messages
+from embank.fabrication.machine import Pose2
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 from embank.worker.ros import progress_msg
@@ -111,3 +114,6 @@ def test_our_decoders_read_only_fields_of_the_definitions(version):
     assert stamp_ns_of(wrap(path)["header"]) == 11
     manifest = map_messages(layers, stamp_ns=1, ros_version=version).manifest
     assert manifest_from_msg(wrap(manifest_msg(manifest)))["stamp_ns"] == 1
+    pose = pose_msg(Pose2(3.5, -1.25, 0.0), ros_version=version, stamp_ns=13)
+    assert check(pose, POSE_TYPE[version], version) == []
+    assert pose_from_msg(wrap(pose)) == Pose2(3.5, -1.25, 0.0)
