@@ -39,6 +39,7 @@ from embank.clients.errors import (
     SurveyFileError,
 )
 from embank.clients.errors import DesignClientError as DesignClientError
+from embank.schemas.machines import MachinePublic, PosePublic
 from embank.schemas.maps import FramePayload, MapPayload
 from embank.schemas.service import (
     DesignPublic,
@@ -199,6 +200,28 @@ class DesignClient:
             "GET", f"/v1/sites/{site}/surveys/{survey_id}/map", params={"format": "json"}
         )
         return MapPayload.model_validate_json(response.content).to_domain()
+
+    # --- machines -----------------------------------------------------------------------
+    def create_machine(
+        self, site: str, name: str, *, design_id: int, ros_namespace: str, ros_version: int = 1
+    ) -> MachinePublic:
+        """Name a machine that builds design_id over ROS on its namespace's topics."""
+        body = {
+            "name": name,
+            "ros_namespace": ros_namespace,
+            "ros_version": ros_version,
+            "design_id": design_id,
+        }
+        return MachinePublic.model_validate(
+            self._json("POST", f"/v1/sites/{site}/machines", json=body)
+        )
+
+    def poses(self, site: str, machine: str, *, after: int = 0) -> list[PosePublic]:
+        """Where the machine has been (its newest poses after id ``after``), oldest first."""
+        path = f"/v1/sites/{site}/machines/{machine}/poses"
+        return [
+            PosePublic.model_validate(p) for p in self._json("GET", path, params={"after": after})
+        ]
 
     # --- designs and revisions ----------------------------------------------------------
     def create_design(

@@ -2,13 +2,16 @@
 
 It starts three processes: the local rosbridge relay (`embank relay`), the design service on
 SQLite (`embank serve --rosbridge ...`) and the simulated excavator worker (`embank worker
---rosbridge ... --sim`). A synthetic drone point cloud (rolling ground, 2 cm noise, 5 %
-vegetation) is written as LAZ and uploaded; the service grids it into the site's first
-survey. The S-curve design (examples/s-curve.json) gets its balanced revision 1, which goes
-to the excavator over ROS; each map the excavator publishes back becomes a survey and a
-re-balance (swale and front face locked, the crest height free; soil is lost on every dig,
-Sect. 4.1), until the machine is done with the newest revision. At the end it prints the
-metrics table, writes the pictures and stops every process it started (also on Ctrl-C).
+--rosbridge ... --sim --namespace /heap1`). A synthetic drone point cloud (rolling ground,
+2 cm noise, 5 % vegetation) is written as LAZ and uploaded; the service grids it into the
+site's first survey. The S-curve design (examples/s-curve.json) gets its balanced revision 1
+and the machine heap1 that builds it (``POST /machines``, namespace /heap1), so the revision
+goes to the excavator over ROS on /heap1/design/...; each map the excavator publishes back
+becomes a survey and a re-balance (swale and front face locked, the crest height free; soil
+is lost on every dig, Sect. 4.1), and each pose it publishes on /heap1/excavator/pose the
+machine's pose the site page draws, until the machine is done with the newest revision. At
+the end it prints the metrics table and the machine's track, writes the pictures and stops
+every process it started (also on Ctrl-C).
 
 The child processes are started and stopped by ``embank.processes``.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import sys
 import time
@@ -37,10 +41,10 @@ from embank.processes import (
 )
 
 SITE = "s-curve"
+MACHINE = "heap1"  # the machine of the demo, on ROS namespace /heap1
 SITE_SIZE_M = (36.0, 30.0)  # x, y: the S-curve case of design/synthetic.py
 EXAMPLE_SPEC = example_path("s-curve.json")
 POINTS_PER_CELL = 15  # mean survey density: well above the gridder's 4 points per cell
-PROGRESS_TOPIC = "/excavator/progress"
 # one excavator map every 5 s: each becomes a survey and a re-balance ("design feedback per
 # dig cycle or rarer", Sect. 2.3); faster only makes the machine re-plan instead of dig
 PUBLISH_HZ = 0.2
@@ -154,10 +158,13 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
     _say(
         f"design   {design.id}: revision 1 balanced, {first.free_parameter} = {first.free_value:.3f}"
     )
-    watcher = _watch_progress(rosbridge, cleanups)
+    machine = client.create_machine(SITE, MACHINE, design_id=design.id, ros_namespace=f"/{MACHINE}")
+    _say(f"machine  {machine.name} builds design {design.id} on {machine.ros_namespace}/...")
+    watcher = _watch_progress(rosbridge, machine.topics["progress"], cleanups)
     _wait_published(client)
-    _start_worker(options, rosbridge, logs, children)
+    _start_worker(options, rosbridge, machine.ros_namespace, logs, children)
     built = _follow(client, design.id, watcher, children, deadline=started + options.timeout_s)
+    _say(_track_line(client.poses(SITE, MACHINE)))
     pictures = demo_report.pictures(client, SITE, design.id, first.number, options.out)
     demo_report.print_metrics(
         client, SITE, design.id, first, watcher.latest, time.monotonic() - started
@@ -182,20 +189,34 @@ def _start_relay_and_service(
     rosbridge = f"ws://127.0.0.1:{relay_port}"
     _say(f"relay    {rosbridge}  (pid {children[-1].proc.pid})")
     db_url = f"sqlite:///{(options.out / 'embank.db').resolve()}"
-    ros = ("--rosbridge", rosbridge, "--ros-site", SITE)
+    ros = ("--rosbridge", rosbridge)
     service, url = start_service(db_url, log_dir=logs, extra=ros)
     children.append(service)
     _say(f"service  {url}  (pid {service.proc.pid}; the web page: {url}/?site={SITE})")
     return url, rosbridge
 
 
-def _start_worker(options: DemoOptions, rosbridge: str, logs: Path, children: list[Child]) -> None:
+def _start_worker(
+    options: DemoOptions, rosbridge: str, namespace: str, logs: Path, children: list[Child]
+) -> None:
     hz, seed = str(options.publish_hz), str(options.seed)
     argv = embank_argv(
-        "worker", "--rosbridge", rosbridge, "--sim", "--publish-hz", hz, "--seed", seed
-    )
+        "worker", "--rosbridge", rosbridge, "--sim", "--namespace", namespace,
+        "--publish-hz", hz, "--seed", seed,
+    )  # fmt: skip
     children.append(spawn("worker", argv, log_dir=logs))
-    _say(f"worker   simulated excavator on ROS  (pid {children[-1].proc.pid})")
+    _say(f"worker   simulated excavator on ROS {namespace}  (pid {children[-1].proc.pid})")
+
+
+def _track_line(poses) -> str:
+    """Where the machine went, as the service stored its poses from ROS."""
+    if not poses:
+        return f"track    {MACHINE}: no pose stored"
+    last = poses[-1]
+    return (
+        f"track    {MACHINE}: {len(poses)} poses over ROS, last at x {last.x_m:.2f} m, "
+        f"y {last.y_m:.2f} m, heading {math.degrees(last.heading_rad):.0f} deg"
+    )
 
 
 def _survey(client, options: DemoOptions) -> tuple[Path, ...]:
@@ -236,7 +257,7 @@ class ProgressWatch:
             self.latest = json.loads(msg.get("data") or "{}")
 
 
-def _watch_progress(rosbridge: str, cleanups: list) -> ProgressWatch:
+def _watch_progress(rosbridge: str, topic: str, cleanups: list) -> ProgressWatch:
     from embank.bridge.ros_client import STRING_TYPE, RosClient
 
     watch = ProgressWatch()
@@ -244,12 +265,12 @@ def _watch_progress(rosbridge: str, cleanups: list) -> ProgressWatch:
     cleanups.append(ros.stop)
     if not ros.wait_connected(15):
         raise RuntimeError(f"could not connect to the relay at {rosbridge}")
-    ros.subscribe(PROGRESS_TOPIC, STRING_TYPE[1], watch.on_message)
+    ros.subscribe(topic, STRING_TYPE[1], watch.on_message)
     return watch
 
 
 def _wait_published(client, *, timeout_s: float = 30.0) -> None:
-    """Wait until the service's ROS link has published a revision (it does after each commit)."""
+    """Wait until the machine's ROS link has published a revision (it does after each commit)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if _ros_status(client).get("published", 0) > 0:
@@ -261,7 +282,9 @@ def _wait_published(client, *, timeout_s: float = 30.0) -> None:
 
 
 def _ros_status(client) -> dict:
-    return client.readiness().get("checks", {}).get("ros", {})
+    """The /readyz status of the machine's ROS link."""
+    ros = client.readiness().get("checks", {}).get("ros", {})
+    return ros.get("machines", {}).get(MACHINE, {})
 
 
 def _follow(

@@ -83,6 +83,12 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
     worked = [table_value(printed, f"  {part} [m]") for part in ("swale", "front face")]
     assert min(worked) <= overall <= max(worked)
     assert "crest and back face: placed by dumping." in printed
+    # the machine's poses came over ROS and were stored: the site page draws this track
+    track = re.search(
+        r"track    heap1: (\d+) poses over ROS, last at x ([\d.]+) m, y ([\d.]+) m", printed
+    )
+    assert track is not None, printed
+    assert int(track[1]) >= 2 and 0 < float(track[2]) < 36 and 0 < float(track[3]) < 30
     for name in PICTURES:
         assert f"picture  {out / name}" in printed
         assert (out / name).read_bytes()[:8] == PNG
