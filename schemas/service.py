@@ -299,6 +299,11 @@ class PreviewPublic(BaseModel):
     desired: dict[str, Any] | None = Field(
         default=None, description="the desired map (map JSON) unless ?format=summary"
     )
+    parts: dict[str, Any] | None = Field(
+        default=None,
+        description="with ?format=json: the part layer on desired_frame (map JSON of the labels "
+        "as float32, as GET .../revisions/{n}/parts?format=json), the outlines of the parts",
+    )
 
 
 class StateSurvey(BaseModel):

@@ -15,7 +15,14 @@ from embank.service import store
 from embank.service.auth import Principal
 from embank.service.context import Context, get_context, get_principal
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable, NotFound
-from embank.service.maps_out import DESIRED_FORMATS, MEDIA, content_of, encode_map, every_step
+from embank.service.maps_out import (
+    DESIRED_FORMATS,
+    MEDIA,
+    content_of,
+    encode_map,
+    encode_parts,
+    every_step,
+)
 from embank.service.routes.params import DesignId, SiteName
 from embank.service.storage import models
 
@@ -47,9 +54,9 @@ async def preview_design(
     who: Principal = Depends(get_principal),
 ):
     """The design with the overrides (or the given spec) on the site's latest survey: volumes,
-    the balanced free value and the desired map (inline map JSON for json, none for summary,
-    else the file with the summary in the X-Embank-Preview header); ``step`` > 1 sends every
-    step-th cell of it. Nothing is stored."""
+    the balanced free value and the desired map (inline map JSON for json, with its part
+    layer; none for summary, else the file with the summary in the X-Embank-Preview header);
+    ``step`` > 1 sends every step-th cell of it. Nothing is stored."""
     who.require("read", site)
     return await run_in_threadpool(_preview, ctx, site, design_id, body, format, step)
 
@@ -72,9 +79,12 @@ def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: 
         desired_frame=FramePayload.from_domain(desired.frame),
     )
     if fmt in ("summary", "json"):
-        text = summary.model_dump_json(exclude={"desired"})
-        if fmt == "json":  # the map JSON spliced in, not parsed and dumped again
-            text = text[:-1] + ',"desired":' + encode_map(desired, "json").decode() + "}"
+        text = summary.model_dump_json(exclude={"desired", "parts"})
+        if fmt == "json":  # the map JSONs spliced in, not parsed and dumped again
+            text = text[:-1] + ',"desired":' + encode_map(desired, "json").decode()
+            if part is not None:
+                text += ',"parts":' + encode_parts(part, desired.frame, "json").decode()
+            text += "}"
         return Response(text, media_type="application/json")
     if fmt in ("tif", "npy"):
         data = encode_map(desired, fmt)
@@ -93,7 +103,7 @@ def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: 
         except (ImportError, NotImplementedError) as exc:
             raise NotAcceptable(f"this representation is not available here: {exc}") from None
     header = json.dumps(
-        json.loads(summary.model_dump_json(exclude={"desired"})), separators=(",", ":")
+        json.loads(summary.model_dump_json(exclude={"desired", "parts"})), separators=(",", ":")
     )
     return Response(data, media_type=MEDIA[fmt], headers={"X-Embank-Preview": header})
 

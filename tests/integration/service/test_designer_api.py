@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from svc_helpers import start_server
 
+from embank.terrain.parts import Part
+
 REAL = "embank.service.engine:DesignPackageEngine"
 SITE_TIF = files("embank.examples").joinpath("site.tif").read_bytes()
 SPEC = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
@@ -202,6 +204,31 @@ def test_a_preview_with_a_step_sends_every_step_th_cell_of_the_same_design(clien
     assert as_json["desired"]["frame"] == coarse_frame
     three = client.post(f"{base}/preview", json=wide, params={"step": 3, "format": "summary"})
     assert three.json()["desired_frame"]["origin_x_m"] == 0.0  # odd steps keep the origin
+
+
+def _labels(doc: dict) -> np.ndarray:
+    """The part labels of a map JSON document (float32 values, row-major)."""
+    import base64
+
+    frame = doc["frame"]
+    z = np.frombuffer(base64.b64decode(doc["z_b64"]), dtype="<f4")
+    return z.reshape(frame["rows"], frame["cols"])
+
+
+def test_a_json_preview_carries_the_part_layer_of_the_previewed_design(client, design):
+    base = f"/v1/sites/example/designs/{design['id']}"
+    same = client.post(f"{base}/preview", json={}).json()
+    saved = client.get(f"{base}/revisions/1/parts", params={"format": "json"}).json()
+    assert same["parts"]["frame"] == same["desired"]["frame"] == saved["frame"]
+    assert np.array_equal(_labels(same["parts"]), _labels(saved))  # no override: revision 1's
+    wide = {"overrides": {"crest.width_m": {"value": 1.2}}}
+    moved = _labels(client.post(f"{base}/preview", json=wide).json()["parts"])
+    crest = int(Part.CREST)
+    assert (moved == crest).sum() > (_labels(saved) == crest).sum()  # a wider crest
+    coarse = client.post(f"{base}/preview", json=wide, params={"step": 4}).json()
+    assert np.array_equal(_labels(coarse["parts"]), moved[1::4, 1::4])
+    summary = client.post(f"{base}/preview", json=wide, params={"format": "summary"}).json()
+    assert "parts" not in summary
 
 
 @pytest.mark.parametrize(
