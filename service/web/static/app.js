@@ -8,7 +8,7 @@ const state = {
   changed: null, station: null, stream: null, lastEventId: null, views: {}, shared: null,
   // the section sliders: parameter ranges, moved values, the preview shown (TUNE)
   tune: { params: [], overrides: {}, seq: 0, shownSeq: 0, inFlight: false, pending: false, movedAt: 0, timings: [] },
-  preview: null,
+  preview: null, previewParts: null, previewEdges: null,
   // the machine on the map: the revision's planned driving path, each machine's poses
   path: null, tracks: {},
 };
@@ -295,59 +295,117 @@ async function loadProgress() {
 }
 
 // --- drawing ----------------------------------------------------------------------------
+// The height scale spans every height map shown, widened to whole steps of a tenth of its
+// span or so: a preview that moves a crest by centimetres keeps the scale, and with it the
+// current map's picture and every legend as they are.
 function scales() {
   const desired = shownDesired();
-  const height = Maps.heightScale(Maps.range(state.current, desired, state.original) || [0, 1]);
-  const cutfill = state.current && desired ? Maps.difference(desired, state.current) : null;
-  return { height, cutfill, cutfillScale: Maps.cutFillScale(Maps.absMax(cutfill)), error: Maps.errorScale() };
+  const lohi = heightRange(state.current, desired, state.original) || [0, 1];
+  const cutfill = state.current && desired ? difference(desired, state.current) : null;
+  const was = state.scales || {};
+  return {
+    height: sameScale(was.height, Maps.heightScale(Maps.roundedOut(lohi, 8))), cutfill,
+    cutfillScale: sameScale(was.cutfillScale, Maps.cutFillScale(Maps.absMax(cutfill))),
+    error: sameScale(was.error, Maps.errorScale()),
+  };
 }
 
+// the [lo, hi] of the heights of maps, each map's found once
+const ranges = new WeakMap();
+function heightRange(...maps) {
+  let lo = Infinity, hi = -Infinity;
+  for (const m of maps.filter(Boolean)) {
+    if (!ranges.has(m)) ranges.set(m, Maps.range(m));
+    const r = ranges.get(m);
+    if (r) { lo = Math.min(lo, r[0]); hi = Math.max(hi, r[1]); }
+  }
+  return Number.isFinite(lo) ? [lo, hi] : null;
+}
+
+// the scale shown before when it is the same (its colour table made already), else s
+function sameScale(old, s) { return old && old.name === s.name && old.lo === s.lo && old.hi === s.hi ? old : s; }
+
+// desired - current, once per pair of maps (a redraw without a new preview makes none)
+const differences = new WeakMap();
+function difference(desired, current) {
+  const known = differences.get(desired);
+  if (known && known.current === current) return known.map;
+  const map = Maps.difference(desired, current);
+  differences.set(desired, { current, map });
+  return map;
+}
+
+// milliseconds of each step of the last drawAll (the slider's timings carry them)
+function timed(steps, name, fn) { const t0 = performance.now(), v = fn(); steps[name] = performance.now() - t0; return v; }
+
 function drawAll() {
-  const s = scales();
-  const shadeCurrent = state.current && shade(state.current);
-  const desired = shownDesired();
-  const shadeDesired = desired && shade(desired);
-  const layers = {
+  const steps = {};
+  const s = timed(steps, "scales", scales);
+  const desired = shownDesired(), saved = state.desired || desired;
+  const [shadeCurrent, shadeDesired, shadeSaved] = timed(steps, "hillshade", () => [
+    state.current && shade(state.current), desired && shade(desired), saved && shade(saved),
+  ]);
+  const previewed = state.preview && state.desired; // a preview is drawn from the saved maps
+  const savedCutfill = previewed && state.current ? difference(state.desired, state.current) : null;
+  const layers = timed(steps, "pictures", () => ({
     current: state.current && picture(state.current, s.height, shadeCurrent),
-    desired: desired && picture(desired, s.height, shadeDesired),
-    cutfill: s.cutfill && picture(s.cutfill, s.cutfillScale, shadeDesired),
-    error: state.error && picture(state.error, s.error, shadeDesired),
-  };
+    desired: desired && picture(desired, s.height, shadeDesired, previewed && { map: state.desired, shade: shadeSaved }),
+    cutfill: s.cutfill && picture(s.cutfill, s.cutfillScale, shadeDesired, savedCutfill && { map: savedCutfill, shade: shadeSaved }),
+    // the error is the survey's against the saved revision: a preview leaves it as it is
+    error: state.error && picture(state.error, s.error, shadeSaved),
+  }));
+  timed(steps, "legends", () => {
+    legend("current-legend", s.height); legend("desired-legend", s.height);
+    legend("cutfill-legend", s.cutfillScale); legend("error-legend", s.error);
+  });
   state.scales = s;
-  Maps.legend($("current-legend"), s.height);
-  Maps.legend($("desired-legend"), s.height);
-  Maps.legend($("cutfill-legend"), s.cutfillScale);
-  Maps.legend($("error-legend"), s.error);
   const sect = sectionLine();
   for (const id of MAP_IDS) {
     const v = state.views[id];
     v.layer = layers[id];
     v.emptyText = id === "current" ? "no survey yet" : state.design ? "no revision yet" : "no design yet";
     v.overlays = {
-      line: state.line, partEdges: state.partEdges, section: sect && [sect.a, sect.b], cursor: state.cursor,
+      line: state.line, partEdges: shownEdges(), section: sect && [sect.a, sect.b], cursor: state.cursor,
       changed: id === "current" ? state.changed : null, path: state.path && state.path.path_xy_m,
       machines: Object.values(state.tracks),
     };
   }
   $("desired-preview").hidden = !state.preview;
-  redraw();
-  drawSection(sect);
+  timed(steps, "views", redraw);
+  timed(steps, "section", () => drawSection(sect));
+  state.drawSteps = steps;
 }
 
-// the hillshade of a map, made once per map (a preview redraws with the current one's)
+// a legend drawn again only when its scale changed
+function legend(id, s) {
+  const el = $(id);
+  if (el.dataset.scale === s.name && Number(el.dataset.lo) === s.lo && Number(el.dataset.hi) === s.hi && el.firstChild) return;
+  Maps.legend(el, s);
+}
+
+// the hillshade of a map, made once per map; a preview's is the saved desired map's with
+// only the cells it changed (and their neighbours) shaded again
 const shades = new WeakMap();
 function shade(map) {
-  if (!shades.has(map)) shades.set(map, Maps.hillshade(map));
+  if (!shades.has(map)) {
+    const base = map === state.preview && state.desired && Maps.sameGrid(map, state.desired) && shades.get(state.desired);
+    shades.set(map, base ? Maps.hillshadeChanged(map, state.desired, base) : Maps.hillshade(map));
+  }
   return shades.get(map);
 }
 
 // a map's picture in a scale and shade, kept while they stay (a preview leaves the current
-// map's and, when the height range holds, its picture as they were)
+// map's and, while the height scale holds, its picture as they were); given base, the map
+// it was made from ({map, shade}: the saved one under a preview), and base's picture in the
+// same scale, only the cells that differ from base are painted again
 const pictures = new WeakMap();
-function picture(map, s, shadeOf) {
+function picture(map, s, shadeOf, base) {
   const key = `${s.name} ${s.lo} ${s.hi}`, kept = pictures.get(map);
   if (kept && kept.key === key && kept.shade === shadeOf) return kept.canvas;
-  const canvas = Maps.picture(map, s, shadeOf);
+  const from = base && base.map !== map && Maps.sameGrid(map, base.map) && pictures.get(base.map);
+  const canvas = from && from.key === key && from.shade === base.shade && shadeOf
+    ? Maps.pictureChanged(map, s, shadeOf, base.map, base.shade, from.canvas)
+    : Maps.picture(map, s, shadeOf);
   pictures.set(map, { key, shade: shadeOf, canvas });
   return canvas;
 }
@@ -421,10 +479,11 @@ function sectionLine() {
 // the stretch [t0, t1] of a section (P + n t) over the design's footprint, with a margin
 // of half the footprint's width on each side
 function trimToFootprint(p, n, t0, t1) {
-  if (!state.parts) return [t0, t1];
-  const step = state.parts.frame.resolution_m / 2, ts = [];
+  const parts = shownParts();
+  if (!parts) return [t0, t1];
+  const step = parts.frame.resolution_m / 2, ts = [];
   for (let t = t0; t <= t1; t += step) ts.push(t);
-  const labels = Charts.sample(state.parts, ts.map((t) => [p[0] + n[0] * t, p[1] + n[1] * t]));
+  const labels = Charts.sample(parts, ts.map((t) => [p[0] + n[0] * t, p[1] + n[1] * t]));
   const inside = ts.filter((t, i) => labels[i] > 0);
   if (!inside.length) return [t0, t1];
   const a = inside[0], b = inside[inside.length - 1], margin = Math.max(1, (b - a) / 2);
@@ -447,7 +506,7 @@ function drawSection(sect) {
     .filter(([, m]) => m).map(([name, m]) => ({ name, values: Charts.sample(m, points) }));
   const pick = $("exaggeration").value;
   const used = Charts.section(svg, {
-    distances, series, parts: state.parts ? Charts.sample(state.parts, points) : null,
+    distances, series, parts: shownParts() ? Charts.sample(shownParts(), points) : null,
     exaggeration: pick === "auto" ? "auto" : Number(pick), marker: sect.marker,
   });
   $("exaggeration-used").textContent = used
@@ -498,7 +557,7 @@ function onHover(at) {
   const num = (v, unit, sign) => (Number.isNaN(v) ? "unknown" : `${sign && v >= 0 ? "+" : ""}${v.toFixed(3)} ${unit}`);
   const desired = shownDesired();
   const cut = Math.fround(val(desired) - val(state.current));
-  const part = state.parts ? Charts.PART_NAMES[val(state.parts)] || "" : "";
+  const part = shownParts() ? Charts.PART_NAMES[val(shownParts())] || "" : "";
   el.dataset.row = cell.row; el.dataset.col = cell.col;
   el.textContent = [
     `x ${at[0].toFixed(2)} m, y ${at[1].toFixed(2)} m (row ${cell.row}, col ${cell.col})`,
@@ -579,8 +638,11 @@ async function archiveDesign() {
 // --- TUNE: section sliders -> preview -> save as a spec revision --------------------------
 // One preview in flight at a time: moves made meanwhile wait and go as one request with the
 // newest values, so answers arrive in the order sent and an older one never replaces a newer.
-const TUNE_DEBOUNCE_MS = 30;
+// No debounce: a drag's first move goes at once, the ones during its answer wait as one.
 const shownDesired = () => state.preview || state.desired;
+// the part layer and its outlines of what the desired map shows (the preview's, when it has them)
+const shownParts = () => (state.preview && state.previewParts) || state.parts;
+const shownEdges = () => (state.preview && state.previewParts ? state.previewEdges : state.partEdges);
 
 async function loadParameters() {
   try { state.tune.params = await api("/v1/spec/section-parameters"); } catch (_) { state.tune.params = []; }
@@ -591,9 +653,8 @@ function tuneText(v, unit) { return unit === "deg" ? `${v.toFixed(1)}\u00b0` : `
 // one slider per section parameter the spec gives as a number or a {value, ...} base
 function buildSliders() {
   const t = state.tune, box = $("tune-sliders"), d = designRow();
-  clearTimeout(t.timer);
-  Object.assign(t, { overrides: {}, epoch: (t.epoch || 0) + 1, pending: false, timer: null });
-  state.preview = null;
+  Object.assign(t, { overrides: {}, epoch: (t.epoch || 0) + 1, pending: false });
+  clearPreview();
   box.innerHTML = "";
   const free = d && d.spec.balance ? d.spec.balance.free_parameter : null, skipped = [];
   for (const p of d ? t.params : []) {
@@ -631,15 +692,14 @@ function onSlide(input) {
   input.parentElement.querySelector("output").textContent = tuneText(value, input.dataset.unit);
   t.movedAt = performance.now();
   $("tune-save").disabled = $("tune-reset").disabled = !Object.keys(t.overrides).length;
-  clearTimeout(t.timer);
-  t.timer = setTimeout(() => { t.timer = null; sendPreview(); }, TUNE_DEBOUNCE_MS);
+  sendPreview(); // at once, or with the newest values when the one in flight is answered
 }
 
 async function sendPreview() {
   const t = state.tune;
   if (t.inFlight) { t.pending = true; return; }
   const seq = ++t.seq, epoch = t.epoch, movedAt = t.movedAt, overrides = { ...t.overrides };
-  if (!Object.keys(overrides).length) { t.shownSeq = seq; state.preview = null; $("tune-volumes").textContent = "the saved spec"; drawAll(); return; }
+  if (!Object.keys(overrides).length) { t.shownSeq = seq; clearPreview(); $("tune-volumes").textContent = "the saved spec"; drawAll(); return; }
   t.inFlight = true; t.pending = false;
   try {
     const sent = performance.now();
@@ -647,12 +707,16 @@ async function sendPreview() {
     if (epoch !== t.epoch || seq <= t.shownSeq) return; // an answer for another spec or older than the one shown
     const answered = performance.now();
     t.shownSeq = seq;
-    state.preview = p.desired ? Maps.decode(p.desired) : null;
+    takePreview(p);
+    const decoded = performance.now();
     showPreview(p, seq, overrides);
     drawAll();
     const drawn = performance.now();
     // per move: from the newest move this request carries to its answer drawn
-    t.timings.push({ seq, ms: drawn - movedAt, waitMs: sent - movedAt, answerMs: answered - sent, drawMs: drawn - answered });
+    t.timings.push({
+      seq, ms: drawn - movedAt, waitMs: sent - movedAt, answerMs: answered - sent, drawMs: drawn - answered,
+      steps: { decode: decoded - answered, ...state.drawSteps },
+    });
     status("tune-status", "");
   } catch (e) {
     if (epoch === t.epoch && seq > t.shownSeq) status("tune-status", e.message, true);
@@ -661,6 +725,19 @@ async function sendPreview() {
     if (t.pending) sendPreview();
   }
 }
+
+// the preview's desired map and part layer; its outlines are the saved ones while its parts
+// are the saved revision's (a slope move leaves them, a width move moves them)
+function takePreview(p) {
+  const parts = p.parts ? Maps.decode(p.parts) : null;
+  state.preview = p.desired ? Maps.decode(p.desired) : null;
+  const same = (a, b) => a && b && Maps.sameGrid(a, b) && Maps.sameValues(a.z, b.z);
+  if (!parts || !state.preview) { state.previewParts = state.previewEdges = null; return; }
+  if (same(parts, state.parts)) { state.previewParts = state.parts; state.previewEdges = state.partEdges; return; }
+  if (!same(parts, state.previewParts)) { state.previewParts = parts; state.previewEdges = Maps.partEdges(parts); }
+}
+
+function clearPreview() { state.preview = state.previewParts = state.previewEdges = null; }
 
 function showPreview(p, seq, overrides) {
   const v = p.volumes, saved = latest() && latest().volumes, el = $("tune-volumes");
@@ -849,6 +926,10 @@ async function start() {
     hover: onHover, pick: onPick,
   };
   for (const id of MAP_IDS) state.views[id] = new Maps.MapView($(`${id}-map`), state.shared);
+  // a map whose box changes size without a window resize (a scrollbar coming or going) is
+  // drawn again at its new size, never shown scaled
+  const resized = new ResizeObserver((entries) => { for (const e of entries) state.views[e.target.id.replace("-map", "")].draw(); });
+  for (const id of MAP_IDS) resized.observe($(`${id}-map`));
   const query = new URLSearchParams(location.search);
   if (query.get("token")) { sessionStorage.setItem("embank-token", query.get("token")); }
   state.token = sessionStorage.getItem("embank-token") || "";

@@ -80,14 +80,16 @@ const Charts = (() => {
     add("text", { x: W - R, y: H - 8, "text-anchor": "end" }, "distance along the section A \u2192 B [m]");
     add("text", { x: 14, y: T + ph / 2, transform: `rotate(-90 14 ${T + ph / 2})`, "text-anchor": "middle" }, "height [m]");
     add("rect", { class: "frame", x: L, y: T, width: W - L - R, height: ph });
-    // parts as a coloured band under the plot
+    // parts as a coloured band under the plot, one rectangle per run of samples of one part
     if (parts) {
       const step = distances[1] - distances[0];
-      parts.forEach((p, i) => {
-        if (Number.isNaN(p)) return;
-        const x0 = Math.max(L, sx(distances[i] - step / 2)), x1 = Math.min(W - R, sx(distances[i] + step / 2) + 0.5);
+      for (let i = 0, j; i < parts.length; i = j) {
+        for (j = i + 1; j < parts.length && (parts[j] === parts[i] || (Number.isNaN(parts[j]) && Number.isNaN(parts[i]))); j++);
+        const p = parts[i];
+        if (Number.isNaN(p)) continue;
+        const x0 = Math.max(L, sx(distances[i] - step / 2)), x1 = Math.min(W - R, sx(distances[j - 1] + step / 2) + 0.5);
         add("rect", { class: `part part-${p}`, x: x0, y: T + ph + 2, width: Math.max(0, x1 - x0), height: band, fill: PART_COLOURS[p] || "#999" });
-      });
+      }
     }
     const g = add("g", { "clip-path": "url(#section-clip)" });
     for (const s of series) add("path", { class: s.name, d: pathOf(distances, s.values, sx, sy) }, undefined, g);

@@ -8,15 +8,34 @@ const Maps = (() => {
   const FONT_PX = 12;
 
   // --- decoding ------------------------------------------------------------------------
-  function decode(doc) {
-    const f = doc.frame;
-    const bin = atob(doc.z_b64);
-    const bytes = new Uint8Array(bin.length);
+  const LITTLE_ENDIAN = new Uint8Array(new Uint16Array([1]).buffer)[0] === 1;
+  function bytesOf(b64) {
+    if (Uint8Array.fromBase64) return Uint8Array.fromBase64(b64);
+    const bin = atob(b64), bytes = new Uint8Array(bin.length);
     for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
-    const view = new DataView(bytes.buffer);
-    const z = new Float32Array(f.rows * f.cols);
-    for (let i = 0; i < z.length; i++) z[i] = view.getFloat32(4 * i, true); // little-endian
+    return bytes;
+  }
+  function decode(doc) {
+    const f = doc.frame, n = f.rows * f.cols, bytes = bytesOf(doc.z_b64);
+    if (bytes.length !== 4 * n) throw new Error(`a map of ${f.rows} x ${f.cols} cells needs ${4 * n} bytes, got ${bytes.length}`);
+    // the wire's float32 are little-endian: on such a machine (all we meet) a copy, else byte by byte
+    if (LITTLE_ENDIAN) return { frame: f, z: new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + 4 * n)) };
+    const view = new DataView(bytes.buffer, bytes.byteOffset), z = new Float32Array(n);
+    for (let i = 0; i < n; i++) z[i] = view.getFloat32(4 * i, true);
     return { frame: f, z };
+  }
+
+  // two maps on one grid (their cells the same cells)
+  function sameGrid(a, b) {
+    const f = a.frame, g = b.frame;
+    return f.rows === g.rows && f.cols === g.cols && f.resolution_m === g.resolution_m && f.origin_x_m === g.origin_x_m && f.origin_y_m === g.origin_y_m;
+  }
+
+  // the same values cell by cell (NaN equal to NaN)
+  function sameValues(a, b) {
+    if (a.length !== b.length) return false;
+    for (let i = 0; i < a.length; i++) if (a[i] !== b[i] && (a[i] === a[i] || b[i] === b[i])) return false;
+    return true;
   }
 
   function difference(a, b) { // a - b, cell by cell (same frame)
@@ -33,6 +52,12 @@ const Maps = (() => {
     }
     if (!Number.isFinite(lo)) return null;
     return hi > lo ? [lo, hi] : [lo - 0.5, hi + 0.5];
+  }
+
+  // [lo, hi] widened to whole steps of about (hi - lo) / count
+  function roundedOut([lo, hi], count) {
+    const step = niceStep(hi - lo, count), d = digits(step);
+    return [Number((Math.floor(lo / step + 1e-9) * step).toFixed(d)), Number((Math.ceil(hi / step - 1e-9) * step).toFixed(d))];
   }
 
   function absMax(map) {
@@ -117,21 +142,43 @@ const Maps = (() => {
   }
 
   // --- hillshade: light from the north-west, 45 deg up; shade in [0, 1] per cell ----------
+  const AZ = (315 * Math.PI) / 180, ALT = Math.PI / 4;
+  const LX = Math.sin(AZ) * Math.cos(ALT), LY = Math.cos(AZ) * Math.cos(ALT), LZ = Math.sin(ALT);
+  // the shade of cell (r, c) from central differences (one-sided at the edges, 0 across NaN)
+  function shadeAt(z, rows, cols, res, r, c) {
+    const i = r * cols + c;
+    const e = c + 1 < cols ? i + 1 : i, w = c > 0 ? i - 1 : i, n = r + 1 < rows ? i + cols : i, s = r > 0 ? i - cols : i;
+    let zx = (z[e] - z[w]) / (2 * res), zy = (z[n] - z[s]) / (2 * res);
+    if (zx !== zx) zx = 0; // NaN
+    if (zy !== zy) zy = 0;
+    return Math.max(0, (-zx * LX - zy * LY + LZ) / Math.sqrt(zx * zx + zy * zy + 1)); // row grows north = +y
+  }
+
   function hillshade(map) {
-    const { rows, cols, resolution_m: res } = map.frame, z = map.z;
-    const out = new Float32Array(rows * cols).fill(1);
-    const az = (315 * Math.PI) / 180, alt = Math.PI / 4;
-    const lx = Math.sin(az) * Math.cos(alt), ly = Math.cos(az) * Math.cos(alt), lz = Math.sin(alt);
-    const at = (r, c) => z[Math.min(rows - 1, Math.max(0, r)) * cols + Math.min(cols - 1, Math.max(0, c))];
-    for (let r = 0; r < rows; r++) {
-      for (let c = 0; c < cols; c++) {
-        let zx = (at(r, c + 1) - at(r, c - 1)) / (2 * res), zy = (at(r + 1, c) - at(r - 1, c)) / (2 * res);
-        if (Number.isNaN(zx)) zx = 0;
-        if (Number.isNaN(zy)) zy = 0;
-        const n = Math.hypot(zx, zy, 1);
-        out[r * cols + c] = Math.max(0, (-zx * lx - zy * ly + lz) / n); // row grows north = +y
+    const { rows, cols, resolution_m: res } = map.frame, z = map.z, out = new Float32Array(rows * cols);
+    for (let r = 0; r < rows; r++) for (let c = 0; c < cols; c++) out[r * cols + c] = shadeAt(z, rows, cols, res, r, c);
+    return out;
+  }
+
+  // the cells whose height differs between two maps of one frame (NaN equal to NaN)
+  function changedCells(a, b) {
+    const out = [];
+    for (let i = 0; i < a.length; i++) if (a[i] !== b[i] && (a[i] === a[i] || b[i] === b[i])) out.push(i);
+    return out;
+  }
+
+  // the hillshade of map from the one of base (same frame): only the cells map changed and
+  // their neighbours shaded again, the same numbers as hillshade(map)
+  function hillshadeChanged(map, base, baseShade) {
+    const { rows, cols, resolution_m: res } = map.frame, out = Float32Array.from(baseShade);
+    const dirty = new Uint8Array(rows * cols);
+    for (const i of changedCells(map.z, base.z)) {
+      const r = (i / cols) | 0, c = i - r * cols;
+      for (let rr = Math.max(0, r - 1); rr <= Math.min(rows - 1, r + 1); rr++) {
+        for (let cc = Math.max(0, c - 1); cc <= Math.min(cols - 1, c + 1); cc++) dirty[rr * cols + cc] = 1;
       }
     }
+    for (let i = 0; i < dirty.length; i++) if (dirty[i]) out[i] = shadeAt(map.z, rows, cols, res, (i / cols) | 0, i % cols);
     return out;
   }
 
@@ -148,24 +195,45 @@ const Maps = (() => {
     return s.lut;
   }
 
-  function picture(map, s, shade) {
-    const { rows, cols } = map.frame;
+  // the colour of cell i into the picture's pixels (row 0 at the bottom), or clear for NaN
+  function paint(data, map, i, s, shade, table, per) {
+    const { rows, cols } = map.frame, r = (i / cols) | 0, o = 4 * ((rows - 1 - r) * cols + (i - r * cols)), v = map.z[i];
+    if (v !== v) { data[o] = data[o + 1] = data[o + 2] = data[o + 3] = 0; return; }
+    const k = shade ? 0.55 + 0.6 * shade[i] : 1;
+    const j = 3 * Math.min(LUT_STEPS, Math.max(0, Math.round((v - s.lo) * per)));
+    data[o] = table[j] * k; data[o + 1] = table[j + 1] * k; data[o + 2] = table[j + 2] * k; // clamped to 255
+    data[o + 3] = 255;
+  }
+
+  // a canvas of the pixels, which it keeps (.pixels) for a picture made from it, and the
+  // number of cells painted to make it (.painted)
+  function canvasOf(img, painted) {
     const canvas = document.createElement("canvas");
-    canvas.width = cols; canvas.height = rows;
-    const ctx = canvas.getContext("2d"), img = ctx.createImageData(cols, rows), data = img.data;
-    const table = lut(s), per = LUT_STEPS / (s.hi - s.lo);
-    for (let r = 0; r < rows; r++) {
-      for (let c = 0; c < cols; c++) {
-        const i = r * cols + c, v = map.z[i], o = 4 * ((rows - 1 - r) * cols + c);
-        if (Number.isNaN(v)) continue;
-        const k = shade ? 0.55 + 0.6 * shade[i] : 1;
-        const j = 3 * Math.min(LUT_STEPS, Math.max(0, Math.round((v - s.lo) * per)));
-        data[o] = table[j] * k; data[o + 1] = table[j + 1] * k; data[o + 2] = table[j + 2] * k; // clamped to 255
-        data[o + 3] = 255;
+    canvas.width = img.width; canvas.height = img.height;
+    canvas.getContext("2d").putImageData(img, 0, 0);
+    Object.assign(canvas, { pixels: img, painted });
+    return canvas;
+  }
+
+  function picture(map, s, shade) {
+    const { rows, cols } = map.frame, img = new ImageData(cols, rows), table = lut(s), per = LUT_STEPS / (s.hi - s.lo);
+    for (let i = 0; i < rows * cols; i++) paint(img.data, map, i, s, shade, table, per);
+    return canvasOf(img, rows * cols);
+  }
+
+  // picture(map, s, shade) made from base's picture in the same scale (baseCanvas, with
+  // baseShade): only the cells whose height or shade differ painted again
+  function pictureChanged(map, s, shade, base, baseShade, baseCanvas) {
+    const img = new ImageData(new Uint8ClampedArray(baseCanvas.pixels.data), map.frame.cols, map.frame.rows);
+    const table = lut(s), per = LUT_STEPS / (s.hi - s.lo), z = map.z, b = base.z;
+    let painted = 0;
+    for (let i = 0; i < z.length; i++) {
+      if ((z[i] !== b[i] && (z[i] === z[i] || b[i] === b[i])) || shade[i] !== baseShade[i]) {
+        paint(img.data, map, i, s, shade, table, per);
+        painted++;
       }
     }
-    ctx.putImageData(img, 0, 0);
-    return canvas;
+    return canvasOf(img, painted);
   }
 
   // cell edges as one Path2D in site metres, made once per edge list (drawn with the view's
@@ -399,7 +467,8 @@ const Maps = (() => {
   }
 
   return {
-    decode, difference, range, absMax, heightScale, cutFillScale, errorScale, legend, hillshade,
-    picture, partEdges, cellAt, MapView, fitView, ticks, label, niceStep, FONT_PX,
+    decode, sameGrid, sameValues, difference, range, roundedOut, absMax, heightScale, cutFillScale, errorScale,
+    legend, hillshade, hillshadeChanged, picture, pictureChanged, partEdges, cellAt, MapView, fitView,
+    ticks, label, niceStep, FONT_PX,
   };
 })();

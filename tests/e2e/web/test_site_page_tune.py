@@ -4,12 +4,14 @@ revision; timed per move on a demo-sized site (0.1 m cells, 36 m x 30 m, as `mak
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import statistics
 import uuid
 
 import httpx
+import numpy as np
 import pytest
 
 from embank.clients.design_client import DesignClient
@@ -36,6 +38,19 @@ IDLE_JS = (
     "return !state.tune.timer && !state.tune.inFlight && !state.tune.pending"
     " && state.tune.shownSeq === state.tune.seq;"
 )
+
+# the preview's hillshade and pictures (made from the saved ones) against the same made whole
+INCREMENTAL_JS = """
+const s = state.scales, p = state.preview, sh = shade(p), pixels = (c) => c.pixels.data;
+const equal = (a, b) => a.length === b.length && a.every((v, i) => v === b[i]);
+const cutfill = difference(p, state.current);
+return {
+  painted: picture(p, s.height, sh).painted / p.z.length,
+  shade: equal(sh, Maps.hillshade(p)),
+  desired: equal(pixels(picture(p, s.height, sh)), pixels(Maps.picture(p, s.height, sh))),
+  cutfill: equal(pixels(picture(cutfill, s.cutfillScale, sh)), pixels(Maps.picture(cutfill, s.cutfillScale, sh))),
+};
+"""
 
 
 @pytest.fixture(autouse=True)
@@ -122,6 +137,11 @@ def test_a_slider_move_previews_its_volumes_and_map_under_0_2_s(open_service, br
     assert preview_z == pytest.approx(
         browser.execute_script("return Array.from(shownDesired().z.slice(0, 5));")
     )
+    # drawn from the saved maps, only the cells the preview changed: the numbers and pixels
+    # of drawing it whole
+    same = browser.execute_script(INCREMENTAL_JS)
+    assert 0 < same.pop("painted") < 0.5  # the preview's picture: only the cells it changed
+    assert same == {"shade": True, "desired": True, "cutfill": True}
     timings = browser.execute_script("return state.tune.timings;")[-len(values) :]
     median = {k: statistics.median(t[k] for t in timings) for k in ("ms", "answerMs", "drawMs")}
     print(
@@ -133,12 +153,53 @@ def test_a_slider_move_previews_its_volumes_and_map_under_0_2_s(open_service, br
     assert all(t["ms"] >= t["answerMs"] + t["drawMs"] > 0 for t in timings)
 
 
+def _edges(parts: dict) -> set[tuple[float, ...]]:
+    """Cell edges where the part label changes, in site metres (maps.js partEdges' rule)."""
+    f = parts["frame"]
+    z = np.frombuffer(base64.b64decode(parts["z_b64"]), dtype="<f4").reshape(f["rows"], f["cols"])
+    ox, oy, res = f["origin_x_m"], f["origin_y_m"], f["resolution_m"]
+    out = set()
+    for r, c in zip(*np.nonzero(z[:, 1:] != z[:, :-1]), strict=True):
+        x = ox + (int(c) + 1) * res
+        out.add((x, oy + int(r) * res, x, oy + (int(r) + 1) * res))
+    for r, c in zip(*np.nonzero(z[1:, :] != z[:-1, :]), strict=True):
+        y = oy + (int(r) + 1) * res
+        out.add((ox + int(c) * res, y, ox + (int(c) + 1) * res, y))
+    return out
+
+
+EDGES_JS = "return state.views[arguments[0]].overlays.partEdges;"
+
+
+def test_a_width_slider_moves_the_parts_outlines_on_every_map(open_service, browser, demo_site):
+    name, design_id = demo_site
+    open_page(browser, f"{open_service}/?site={name}")
+    wait_for_revision(browser, 1)
+    width = wait_for(browser, SLIDER.format("crest.width_m.value"))
+    saved = {tuple(e) for e in browser.execute_script(EDGES_JS, "desired")}
+    base = f"{open_service}/v1/sites/{name}/designs/{design_id}"
+    assert saved == _edges(httpx.get(f"{base}/revisions/1/parts?format=json").json())
+    value = round(float(width.get_attribute("value")) + 0.4, 2)
+    browser.execute_script(MOVE_JS, SLIDER.format("crest.width_m.value"), value)
+    wait_until(browser, IDLE_JS)
+    overrides = {"crest.width_m.value": value}
+    answer = httpx.post(f"{base}/preview", json={"overrides": overrides}, timeout=60).json()
+    wider = _edges(answer["parts"])
+    assert wider != saved  # the crest's outline moved with the slider
+    for view in ("current", "desired", "cutfill", "error"):
+        assert {tuple(e) for e in browser.execute_script(EDGES_JS, view)} == wider, view
+    # the section's part band is the preview's too, and a reset brings the saved outlines back
+    assert browser.execute_script("return shownParts() === state.previewParts;")
+    browser.find_element("id", "tune-reset").click()
+    assert {tuple(e) for e in browser.execute_script(EDGES_JS, "desired")} == saved
+
+
 def test_a_fast_drag_never_shows_an_older_answer(open_service, browser, demo_site):
     name, design_id = demo_site
     open_page(browser, f"{open_service}/?site={name}")
     wait_for_revision(browser, 1)
     wait_for(browser, SLIDER.format("back_face.slope_deg"))
-    # 25 moves 60 ms apart: past the debounce, faster than an answer comes back
+    # 25 moves 20 ms apart: faster than an answer comes back (its compute alone takes longer)
     browser.execute_script(
         """
         const input = document.querySelector(arguments[0]), shown = [];
@@ -148,7 +209,7 @@ def test_a_fast_drag_never_shows_an_older_answer(open_service, browser, demo_sit
         let i = 0;
         const step = () => {
           input.value = 20 + 0.4 * i; input.dispatchEvent(new Event('input'));
-          if (++i < 25) setTimeout(step, 60);
+          if (++i < 25) setTimeout(step, 20);
         };
         step();
         """,
