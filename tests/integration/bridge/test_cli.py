@@ -60,6 +60,10 @@ def _relay(port: int) -> subprocess.Popen:
             ["worker", "--rosbridge", "ws://127.0.0.1:9", "--sim", "--publish-hz", "0"],
             "--publish-hz",
         ),
+        (
+            ["worker", "--rosbridge", "ws://127.0.0.1:9", "--sim", "--namespace", "heap1/"],
+            "--namespace: namespace must start and not end with '/', got 'heap1/'",
+        ),
     ],
 )
 def test_bad_options_exit_2_with_one_sentence(args, fragment):
