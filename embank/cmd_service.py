@@ -109,7 +109,7 @@ def run_serve(args: argparse.Namespace) -> int:
     from embank.cli import UsageError
     from embank.service.app import create_app
     from embank.service.errors import StartupError
-    from embank.service.serving import serve
+    from embank.service.serving import exit_now, serve
 
     if not 0 < args.port < 65536:
         raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
@@ -130,7 +130,7 @@ def run_serve(args: argparse.Namespace) -> int:
     except (ArgumentError, OperationalError) as exc:
         raise _database_error(settings.database_url, exc) from None
     # SIGTERM ends open SSE streams and long-polls at once, then exits 0 (service.serving).
-    return serve(app, host=args.host, port=args.port)
+    exit_now(serve(app, host=args.host, port=args.port))
 
 
 def run_token_create(args: argparse.Namespace) -> int:

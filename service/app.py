@@ -18,6 +18,7 @@ from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.service.auth import TokenVerifier, has_admin_token
 from embank.service.compute_processes import ProcessComputeEngine
 from embank.service.context import Context
+from embank.service.decodes import InProcessDecoder, ProcessDecoder
 from embank.service.engine import load_engine
 from embank.service.errors import PROBLEM_BASE, ServiceError, StartupError
 from embank.service.events import EventHub
@@ -88,6 +89,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         pipeline=pipeline,
         latest=LatestCache(hub),
         exports=_export_cache(settings),
+        decoder=_decoder(settings),
     )
     worker = JobWorkers(pipeline, hub, idle_wait_s=min(1.0, settings.poll_interval_s * 5))
 
@@ -99,6 +101,8 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         # exhaust a memory limit by making threads (RuntimeError: can't start new thread).
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.request_threads
         hub.start()
+        if isinstance(ctx.decoder, ProcessDecoder):
+            ctx.decoder.start()
         worker.start(settings.workers)
         if settings.rosbridge_url:
             links = _start_ros_links(ctx)
@@ -108,6 +112,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
             yield
         finally:
             hub.close_streams()  # a server that does not call it earlier (service.serving)
+            ctx.decoder.close()  # running decodes answer 503 now
             worker.stop()
             hub.stop()
             links = app.state.ctx.ros_link
@@ -137,6 +142,17 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
     app.openapi = lambda: _openapi(app)
     return app
+
+
+def _decoder(settings: Settings):
+    """Uploads decoded in worker processes that can be stopped, unless DECODE_PROCESSES=0."""
+    if settings.decode_processes == 0:
+        return InProcessDecoder()
+    return ProcessDecoder(
+        processes=settings.decode_processes,
+        memory_bytes=settings.decode_memory_bytes,
+        in_process_bytes=settings.decode_in_process_bytes,
+    )
 
 
 def _export_cache(settings: Settings):

@@ -10,6 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from embank.service.auth import Principal, TokenVerifier
+from embank.service.decodes import InProcessDecoder, SurveyDecoder
 from embank.service.engine import DesignEngine
 from embank.service.events import EventHub
 from embank.service.export_cache import ExportCache
@@ -35,6 +36,7 @@ class Context:
     pipeline: RevisionPipeline
     latest: LatestCache
     exports: ExportCache
+    decoder: SurveyDecoder = field(default_factory=InProcessDecoder)  # survey uploads
     ros_link: RosLinks | None = None  # set when the app starts with a rosbridge URL
     reads: SingleFlight = field(default_factory=SingleFlight)  # shared long-poll reads
 

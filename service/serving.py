@@ -4,15 +4,21 @@ uvicorn stops in this order: stop accepting, wait for open connections to finish
 ``timeout_graceful_shutdown``, then cancel them), lifespan shutdown. An SSE stream never
 finishes by itself, so the lifespan shutdown is too late to end it. ``StreamClosingServer``
 tells the event hub at the start of the shutdown instead: SSE streams end (a complete
-chunked response) and long-polls answer at once, then uvicorn closes their connections.
+chunked response) and long-polls answer at once, then uvicorn closes their connections;
+the decode workers are killed then too, so an upload being decoded answers 503 at once.
 ``timeout_graceful_shutdown`` stays as the backstop for any other slow request.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import os
 import signal
 import socket
+import sys
 import threading
+from typing import NoReturn
 
 import uvicorn
 
@@ -39,7 +45,13 @@ class StreamClosingServer(uvicorn.Server):
 
 def server_for(app, config: uvicorn.Config) -> StreamClosingServer:
     """The server of ``service.app.create_app``'s app under config."""
-    return StreamClosingServer(config, on_shutdown=app.state.ctx.hub.close_streams)
+    ctx = app.state.ctx
+
+    def on_shutdown() -> None:
+        ctx.hub.close_streams()
+        ctx.decoder.close()  # a decode in progress gets a 503 now, not at the grace's end
+
+    return StreamClosingServer(config, on_shutdown=on_shutdown)
 
 
 def serve(app, *, host: str, port: int, grace_s: float = GRACEFUL_SHUTDOWN_S) -> int:
@@ -48,6 +60,8 @@ def serve(app, *, host: str, port: int, grace_s: float = GRACEFUL_SHUTDOWN_S) ->
     uvicorn re-raises the signal it stopped on once it has restored the previous handlers;
     a do-nothing SIGTERM handler in place during the run makes that re-raise a no-op, so a
     requested stop exits 0 rather than dying of the signal (SIGINT: uvicorn.run's habit).
+    The handler stays after the run: a second SIGTERM (``embank.processes.stop`` sends one
+    1.5 s after the first) during the teardown must not turn a clean stop into rc -15.
     """
     config = uvicorn.Config(
         app,
@@ -60,14 +74,20 @@ def serve(app, *, host: str, port: int, grace_s: float = GRACEFUL_SHUTDOWN_S) ->
     )
     server = server_for(app, config)
     threading.stack_size(THREAD_STACK_BYTES)
-    previous = signal.signal(signal.SIGTERM, _stopped_by_signal)
-    try:
+    signal.signal(signal.SIGTERM, _stopped_by_signal)
+    with contextlib.suppress(KeyboardInterrupt):
         server.run()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     return 0 if server.started else STARTUP_FAILURE
+
+
+def exit_now(code: int) -> NoReturn:
+    """End the process after serve(): the lifespan closed the database, the workers and the
+    decode processes, so the interpreter's teardown (freeing every object: seconds of wall
+    time on a loaded machine, measured 3-8 s under a load of 19 at nice 19) is skipped."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _stopped_by_signal(signum, frame) -> None:

@@ -56,6 +56,21 @@ class Settings(BaseSettings):
     decode_timeout_s: float = Field(
         default=60.0, gt=0, description="decoding and gridding of one upload (422 above)"
     )
+    decode_processes: int = Field(
+        default=2,
+        ge=0,
+        description="worker processes decoding uploads, each stoppable (service.decodes); "
+        "0: in the request thread",
+    )
+    decode_memory_bytes: int = Field(
+        default=2 * 1024**3, ge=0, description="address space of one decode worker (0: no limit)"
+    )
+    decode_in_process_bytes: int = Field(
+        default=8 << 20,
+        ge=0,
+        description="NPY and map-JSON uploads this small (their bytes, and 8 bytes a site "
+        "cell) decode in the request thread",
+    )
     export_max_cells: dict[str, int] = Field(
         default_factory=lambda: dict(DEFAULT_EXPORT_MAX_CELLS),
         description='cells of a mesh/LandXML export per role, or per "role:format" (413 above)',

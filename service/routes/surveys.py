@@ -16,8 +16,8 @@ from embank.service import store
 from embank.service.auth import Principal
 from embank.service.context import Context, get_context, get_principal
 from embank.service.errors import PayloadTooLarge, Unprocessable, UnsupportedMediaType
-from embank.service.limits import Deadline, upload_limits
-from embank.service.maps_in import decode_survey, multipart_file, upload_format
+from embank.service.limits import upload_limits
+from embank.service.maps_in import multipart_file, upload_format
 from embank.service.maps_out import (
     MEDIA,
     content_disposition,
@@ -201,12 +201,13 @@ def _accept(
             replay = _replay(session, site, key, request_hash)
             if replay is not None:
                 return replay, True
-    decoded = decode_survey(
+    decoded = ctx.decoder.decode(
         body,
         fmt,
         frame,
         limits=upload_limits(ctx.settings, role),
-        deadline=Deadline(ctx.settings.decode_timeout_s, lambda: ctx.hub.closing),
+        timeout_s=ctx.settings.decode_timeout_s,
+        stopping=lambda: ctx.hub.closing,
     )
     try:
         accepted = ctx.pipeline.accept_survey(

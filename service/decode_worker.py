@@ -1,0 +1,115 @@
+"""The decode worker process: ``python -m embank.service.decode_worker FD MEMORY_BYTES``.
+
+It reads jobs from the socket FD (service.decodes.ProcessDecoder holds the other end), runs
+``maps_in.decode_survey`` on each and answers with the map or the refusal:
+
+    parent -> child   (fmt, site frame, ReadLimits, timeout_s) then the body as raw bytes
+    child -> parent   ("ready",) once, at start
+                      ("ok", frame, input_format, reprojected_from, shape) then z (float32 bytes)
+                      ("refused", ServiceError class name, detail)
+                      ("crash", traceback text)   a bug: the parent answers 500
+
+Its address space is capped at MEMORY_BYTES (RLIMIT_AS), so a decode that needs more gets a
+MemoryError (a 413), not the machine's memory. Ctrl-C is the parent's to handle (SIGINT is
+ignored here); SIGTERM and SIGKILL end it. A watchdog thread ends the process when its
+parent is gone or a job runs past its time limit plus a margin.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import signal
+import sys
+import threading
+import time
+import traceback
+from multiprocessing.connection import Connection
+
+WATCHDOG_PERIOD_S = 1.0
+ORPHAN_MARGIN_S = 5.0  # past its time limit a job is the parent's to kill; this much later, ours
+
+
+def main(argv: list[str]) -> int:
+    conn = Connection(int(argv[1]))
+    _limit_address_space(int(argv[2]))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    job_end = [float("inf")]  # monotonic time past which the running job is abandoned
+    threading.Thread(target=_watchdog, args=(os.getppid(), job_end), daemon=True).start()
+    from embank.service import maps_in  # noqa: F401 (imported before "ready")
+
+    conn.send(("ready",))
+    while True:
+        try:
+            fmt, frame, limits, timeout_s = conn.recv()
+            body = conn.recv_bytes()
+        except EOFError:
+            return 0
+        job_end[0] = time.monotonic() + timeout_s + ORPHAN_MARGIN_S
+        try:
+            _answer(conn, body, fmt, frame, limits, timeout_s)
+        except (BrokenPipeError, ConnectionResetError):
+            return 0
+        finally:
+            job_end[0] = float("inf")
+            del body
+            _release_memory()
+
+
+def _answer(conn: Connection, body: bytes, fmt: str, frame, limits, timeout_s: float) -> None:
+    import numpy as np
+
+    from embank.service.errors import ServiceError
+    from embank.service.limits import Deadline
+    from embank.service.maps_in import decode_survey
+
+    try:
+        decoded = decode_survey(body, fmt, frame, limits=limits, deadline=Deadline(timeout_s))
+    except ServiceError as exc:
+        conn.send(("refused", type(exc).__name__, exc.detail))
+        return
+    except MemoryError:
+        conn.send(("refused", "PayloadTooLarge", _memory_detail(fmt)))
+        return
+    except Exception:
+        conn.send(("crash", traceback.format_exc()))
+        return
+    z = np.ascontiguousarray(decoded.elevation.z_m, dtype=np.float32)
+    head = (decoded.elevation.frame, decoded.input_format, decoded.reprojected_from, z.shape)
+    conn.send(("ok", *head))
+    conn.send_bytes(memoryview(z).cast("B"))
+
+
+def _memory_detail(fmt: str) -> str:
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    where = "" if limit == resource.RLIM_INFINITY else f" ({limit / 2**20:,.0f} MiB"
+    where += ", decode_memory_bytes)" if where else ""
+    return f"decoding the {fmt} upload needs more memory than a decode worker may use{where}"
+
+
+def _limit_address_space(memory_bytes: int) -> None:
+    """RLIMIT_AS to memory_bytes, or the inherited hard limit when that is lower."""
+    if memory_bytes <= 0:
+        return
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    limit = memory_bytes if hard == resource.RLIM_INFINITY else min(memory_bytes, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+
+
+def _watchdog(parent_pid: int, job_end: list[float]) -> None:
+    """Exit once the parent is gone (reparented: no one reads the answer) or the job runs
+    past its limit plus a margin (the parent should have killed it by then)."""
+    while True:
+        time.sleep(WATCHDOG_PERIOD_S)
+        if os.getppid() != parent_pid or time.monotonic() > job_end[0]:
+            os._exit(3)
+
+
+def _release_memory() -> None:
+    from embank.service.memory import release_free_memory
+
+    release_free_memory()
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

@@ -1,0 +1,297 @@
+"""Uploads decoded in worker processes (service.decodes, issue 16 item 2): a decode past
+DECODE_TIMEOUT_S is killed and answered 422, a worker killed mid-decode gives a 503 and is
+replaced, SIGTERM during a decode exits 0 within the grace period, and no decode leaves a
+file behind, not even when the service is SIGKILLed.
+
+The slow upload is the review's sparse GeoTIFF at the cell limit (4000 x 4000 = 16 M cells,
+778 bytes): GDAL inflates it in C for about 2 s, holding the GIL, with no deadline check a
+thread could make, so only a process can be stopped during it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from hostile_files import cloud, las_bytes, tif_sparse
+from svc_helpers import free_socket, make_site, start_server
+
+from embank.service.decodes import KILL_MARGIN_S
+from embank.service.serving import GRACEFUL_SHUTDOWN_S
+
+SLOW_SIDE = 4000  # cells a side of the slow GeoTIFF: 16 M, the default MAX_CELLS
+SITE_FRAME = {
+    "origin_x_m": 0.0,
+    "origin_y_m": 0.0,
+    "resolution_m": 0.5,
+    "rows": 40,
+    "cols": 40,
+    "crs": None,
+}
+TIF = {"Content-Type": "image/tiff"}
+
+
+@pytest.fixture(scope="module")
+def slow_tif(tmp_path_factory) -> bytes:
+    return tif_sparse(tmp_path_factory.mktemp("tif"), SLOW_SIDE)
+
+
+@pytest.fixture(scope="module")
+def laz(tmp_path_factory) -> bytes:
+    """2000 points over a 15 x 14 m patch inside the site, z = 0.02 x."""
+    return las_bytes(tmp_path_factory.mktemp("laz"), cloud(2000), suffix=".laz", point_format=6)
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def quick_limit(request, tmp_path):
+    """A server whose decodes may take 0.5 s."""
+    url = (
+        f"sqlite:///{tmp_path / 'decode.db'}"
+        if request.param == "sqlite"
+        else request.getfixturevalue("own_pg_url")
+    )
+    server = start_server(url, decode_timeout_s=0.5, workers=0)
+    yield server
+    server.stop()
+
+
+def _client(server) -> httpx.Client:
+    headers = {"Authorization": f"Bearer {server.admin_token}"}
+    return httpx.Client(base_url=server.url, headers=headers, timeout=60)
+
+
+def _ready(server) -> None:
+    server.app.state.ctx.decoder.wait_ready(60)
+
+
+def _pids(server) -> list[int]:
+    return server.app.state.ctx.decoder.worker_pids()
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _busy_worker(pids: list[int], timeout_s: float = 20.0) -> int:
+    """The worker that has started burning CPU (the decode is under way)."""
+    start = {pid: _cpu_s(pid) for pid in pids}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for pid in pids:
+            if _cpu_s(pid) - start[pid] > 0.2:
+                return pid
+        time.sleep(0.02)
+    raise AssertionError("no decode worker got busy")
+
+
+def test_a_decode_past_the_limit_is_killed_and_answered_422_while_the_service_answers(
+    quick_limit, slow_tif, laz, site_name
+):
+    with _client(quick_limit) as c:
+        make_site(c, site_name, SITE_FRAME)
+        _ready(quick_limit)  # a worker's start is not part of the decode's time
+        before = _pids(quick_limit)
+        assert len(before) == 2
+        health: list[float] = []
+        stop = threading.Event()
+
+        def poll_health():
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                assert c.get("/healthz").status_code == 200
+                health.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+        poller = threading.Thread(target=poll_health, daemon=True)
+        poller.start()
+        t0 = time.monotonic()
+        r = c.post(f"/v1/sites/{site_name}/surveys", content=slow_tif, headers=TIF)
+        took_s = time.monotonic() - t0
+        stop.set()
+        poller.join()
+        assert r.status_code == 422, r.text
+        assert r.headers["content-type"] == "application/problem+json"
+        assert r.json()["detail"] == (
+            "decoding the tif upload took longer than the limit of 0.5 s (decode_timeout_s)"
+        )
+        assert took_s < 0.5 + KILL_MARGIN_S + 1.0, took_s  # the kill, not GDAL's 2 s
+        after = _pids(quick_limit)
+        assert len(after) == 2 and len(set(after) - set(before)) == 1  # one killed, replaced
+        assert health and max(health) < 0.5, health
+        ok = c.post(f"/v1/sites/{site_name}/surveys", content=laz, params={"format": "laz"})
+        assert ok.status_code == 201, ok.text
+
+
+def test_a_worker_killed_mid_decode_gives_503_and_is_replaced(slow_tif, laz, site_name, tmp_path):
+    server = start_server(f"sqlite:///{tmp_path / 'kill.db'}", decode_timeout_s=60, workers=0)
+    try:
+        with _client(server) as c:
+            make_site(c, site_name, SITE_FRAME)
+            answer: dict = {}
+            sender = threading.Thread(
+                target=lambda: answer.update(
+                    r=c.post(f"/v1/sites/{site_name}/surveys", content=slow_tif, headers=TIF)
+                )
+            )
+            before = _pids(server)
+            sender.start()
+            victim = _busy_worker(before)
+            os.kill(victim, signal.SIGKILL)
+            sender.join(timeout=30)
+            r = answer["r"]
+            assert r.status_code == 503, r.text
+            assert r.headers["content-type"] == "application/problem+json"
+            assert r.json()["detail"] == (
+                "the process decoding the tif upload ended (SIGKILL); send the upload again"
+            )
+            after = _pids(server)
+            assert victim not in after and len(after) == 2
+            ok = c.post(f"/v1/sites/{site_name}/surveys", content=laz, params={"format": "laz"})
+            assert ok.status_code == 201, ok.text
+    finally:
+        server.stop()
+    assert _pids(server) == []
+
+
+# --- embank serve as deployed --------------------------------------------------------
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+class Served:
+    """`embank serve` in its own session and TMPDIR, with a fresh admin token."""
+
+    def __init__(self, tmp: Path):
+        from embank.service.auth import create_token
+        from embank.service.storage.db import Database
+
+        db_url = f"sqlite:///{tmp / 'serve.db'}"
+        db = Database(db_url)
+        db.migrate()
+        _, self.token = create_token(db, role="admin", sites=["*"])
+        db.dispose()
+        self.tmpdir = tmp / "tmp"
+        self.tmpdir.mkdir()
+        sock = free_socket()
+        port = sock.getsockname()[1]
+        sock.close()
+        env = {**os.environ, "TMPDIR": str(self.tmpdir), "EMBANK_LOG_LEVEL": "WARNING"}
+        env["EMBANK_EXPORT_CACHE_DIR"] = str(tmp / "exports")
+        self.log = tmp / "serve.log"
+        with open(self.log, "wb") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "embank", "serve", "--db", db_url, "--port", str(port)],
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        self.url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                time.sleep(0.1)
+        else:
+            self.proc.kill()
+            raise RuntimeError("embank serve did not come up: " + self.log.read_text())
+
+    def client(self) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {self.token}"}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=60)
+
+    def upload_in_thread(self, site: str, body: bytes) -> tuple[threading.Thread, dict]:
+        answer: dict = {}
+
+        def send():
+            try:
+                with self.client() as c:
+                    answer["r"] = c.post(f"/v1/sites/{site}/surveys", content=body, headers=TIF)
+            except httpx.HTTPError as exc:
+                answer["r"] = exc
+
+        thread = threading.Thread(target=send, daemon=True)
+        thread.start()
+        return thread, answer
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+
+
+@pytest.fixture()
+def served(tmp_path):
+    running = Served(tmp_path)
+    yield running
+    running.kill()
+
+
+def test_sigterm_during_a_decode_answers_503_and_exits_0_within_the_grace(
+    served, slow_tif, site_name
+):
+    """SIGTERM to the process group, as `embank.processes.stop` and systemd send it."""
+    with served.client() as c:
+        make_site(c, site_name, SITE_FRAME)
+    workers = _children(served.proc.pid)
+    assert len(workers) == 2
+    thread, answer = served.upload_in_thread(site_name, slow_tif)
+    _busy_worker(workers)
+    t0 = time.monotonic()
+    os.killpg(served.proc.pid, signal.SIGTERM)
+    code = served.proc.wait(timeout=GRACEFUL_SHUTDOWN_S + 5)
+    took_s = time.monotonic() - t0
+    thread.join(timeout=10)
+    assert code == 0, served.log.read_text()[-2000:]
+    assert took_s < GRACEFUL_SHUTDOWN_S, took_s
+    r = answer["r"]
+    assert isinstance(r, httpx.Response) and r.status_code == 503, r
+    assert "send" in r.json()["detail"]
+    assert not [pid for pid in workers if _alive(pid)]
+    assert list(served.tmpdir.iterdir()) == []
+
+
+def test_sigkill_of_the_service_during_a_decode_leaves_no_worker_and_no_file(
+    served, slow_tif, site_name
+):
+    with served.client() as c:
+        make_site(c, site_name, SITE_FRAME)
+    workers = _children(served.proc.pid)
+    thread, _ = served.upload_in_thread(site_name, slow_tif)
+    _busy_worker(workers)
+    served.proc.kill()  # the service alone: its workers are orphaned, not signalled
+    served.proc.wait(10)
+    thread.join(timeout=10)
+    deadline = time.monotonic() + 10  # the watchdog looks once a second
+    while time.monotonic() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.1)
+    assert not [pid for pid in workers if _alive(pid)]
+    assert list(served.tmpdir.iterdir()) == []
