@@ -133,6 +133,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.state.worker = worker
     _install_problem_handlers(app)
     _include_routes(app)
+    app.add_middleware(UnexpectedErrorMiddleware)  # innermost: inside the access log
     app.add_middleware(
         BodySizeLimitMiddleware,
         max_bytes=settings.max_upload_bytes,
@@ -269,6 +270,44 @@ def problem(
     return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA, headers=headers)
 
 
+class UnexpectedErrorMiddleware:
+    """Pure ASGI: an exception no handler took (a bug) becomes the 500 problem here and the
+    keep-alive connection stays open; Starlette's ServerErrorMiddleware, where the
+    ``Exception`` handler below sits, sends it and re-raises, and uvicorn then closes the
+    connection, so the client's next request on it failed too."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracked(message):
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracked)
+        except Exception as exc:
+            if started:  # part of a response went out: only closing the connection is left
+                raise
+            log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+            await _internal_error(exc)(scope, receive, send)
+
+
+def _internal_error(exc: Exception) -> JSONResponse:
+    return problem(
+        500,
+        "internal",
+        "Internal error",
+        f"{type(exc).__name__}: the server failed on this request",
+    )
+
+
 def _install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError):
@@ -344,11 +383,6 @@ def _install_problem_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception):
+    async def _unexpected(request: Request, exc: Exception):  # a middleware's own bug
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return problem(
-            500,
-            "internal",
-            "Internal error",
-            f"{type(exc).__name__}: the server failed on this request",
-        )
+        return _internal_error(exc)

@@ -5,7 +5,9 @@ Use cases (called by the routes, the job workers and the ROS link alike)::
     accept_survey  a survey (drone, excavator window, manual)  -> plausibility -> fused state
                    + one job per active design, in one transaction
     create_design  a design + its revision-1 job (claimed by the request), then revise
-    accept_spec    a new spec for a design as a job carrying the spec, then revise
+                   (a failure after the first commit removes the design: service.undo)
+    accept_spec    a new spec for a design as a job carrying the spec, then revise, then
+                   the request's other changes (a failure undoes the change: service.undo)
     run_next       a worker: claim the next job (lease committed), then revise
     revise         a claimed job: read its inputs, compute OUTSIDE any write transaction
                    (the lease renewed meanwhile), store the revision with its events if
@@ -22,10 +24,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from functools import partial
 
 from sqlalchemy import delete, select
 
-from embank.service import jobs, store
+from embank.service import jobs, store, undo
 from embank.service.engine import DesignEngine
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, SurveyImplausible
 from embank.service.events import EventHub, add_event, lock_site
@@ -46,6 +49,7 @@ class AcceptedSurvey:
     survey: models.Survey
     site: models.Site
     job_ids: list[int]
+    answer: object = None  # what accept_survey's present() made
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,7 @@ class RevisionPipeline:
         replaces_reference: bool = False,
         idempotency: tuple[str, str] | None = None,
         machine_id: int | None = None,
+        present=None,
     ) -> AcceptedSurvey:
         """Check a survey on the site's grid against the site's state, fuse it and queue its jobs.
 
@@ -118,7 +123,9 @@ class RevisionPipeline:
         Raises SurveyImplausible (422) naming the figure when its known cells lie a datum-like
         offset from the state or overlap it too little (unless replaces_reference), after
         recording a survey_failed event. idempotency: (key, request sha256) stored with it;
-        machine_id: the machine (service/machines.py) whose map this is, recorded with it.
+        machine_id: the machine (service/machines.py) whose map this is, recorded with it;
+        present(survey, site, job ids): the request's answer, made before the commit (so a
+        failure making it stores nothing), returned as AcceptedSurvey.answer.
         """
         taken = None if taken_at is None else _utc(taken_at)
         with self.db.read() as session:
@@ -162,10 +169,13 @@ class RevisionPipeline:
                 session.flush()
             if machine_id is not None:
                 session.add(models.MachineSurvey(survey_id=survey.id, machine_id=machine_id))
-        self.db.survey_maps.put(survey.id, elevation)  # committed: safe to remember
-        self.hub.poke_jobs()
-        self.hub.poke()
-        return AcceptedSurvey(survey, site, job_ids)
+            answer = None if present is None else present(survey, site, job_ids)
+        # committed: remember the map, wake the workers and readers; none of it may fail
+        # the request now (its survey is stored)
+        after_commit(
+            lambda: self.db.survey_maps.put(survey.id, elevation), self.hub.poke_jobs, self.hub.poke
+        )
+        return AcceptedSurvey(survey, site, job_ids, answer)
 
     def _check_plausible(self, site: models.Site, overlap: Overlap, source: str) -> None:
         limit_m = self.settings.max_datum_offset_m
@@ -202,11 +212,13 @@ class RevisionPipeline:
         raise SurveyImplausible(reason)
 
     # --- designs and specs ------------------------------------------------------------
-    def create_design(self, site_name: str, name: str, spec: dict) -> models.Design:
+    def create_design(self, site_name: str, name: str, spec: dict, *, present=None):
         """A new design; with a survey on the site its revision 1 is made through the job path.
 
-        Raises DesignRejected when the spec is invalid or revision 1 cannot be made or
-        balanced; the design is then not kept.
+        Returns present(session, design) (default: the design row), made in a read after the
+        last commit. Raises DesignRejected when the spec is invalid or revision 1 cannot be
+        made or balanced; the design is then not kept. Any other failure after the design
+        was committed removes it again (service.undo) before it propagates.
         """
         self._parse(spec)
         owner = jobs.new_owner("design")
@@ -227,21 +239,32 @@ class RevisionPipeline:
                 session.add(job)
                 session.flush()
             design_id = design.id
-        if job is not None:
-            outcome = self.revise(jobs.Claim(job.id, owner, 1))
-            if outcome.kind == "refused":
-                raise DesignRejected(outcome.reason or "the design cannot be made")
-        self.hub.poke()
-        self.hub.poke_jobs()
-        with self.db.read() as session:
-            return session.get(models.Design, design_id)
+        try:
+            if job is not None:
+                outcome = self.revise(jobs.Claim(job.id, owner, 1))
+                if outcome.kind == "refused":
+                    raise DesignRejected(outcome.reason or "the design cannot be made")
+            with self.db.read() as session:
+                row = session.get(models.Design, design_id)
+                answer = row if present is None else present(session, row)
+        except DesignRejected:
+            raise
+        except Exception:
+            undo.remove_new_design(self.db, design_id)
+            raise
+        after_commit(self.hub.poke, self.hub.poke_jobs)
+        return answer
 
-    def accept_spec(self, site_name: str, design_id: int, spec: dict) -> Outcome:
+    def accept_spec(self, site_name: str, design_id: int, spec: dict, *, finish=None) -> Outcome:
         """A new spec for a design: a job carrying it; the design takes the spec with the
         revision it makes (a refused spec leaves the design as it was).
 
-        Returns the outcome ('revised' with the number; 'queued' when the site has no survey
-        yet, the spec then taken at once).
+        finish(session, site, design): the request's other changes (name, state, the spec
+        event), in a write transaction once the spec is taken or queued (not when refused).
+        Returns the outcome: 'revised' with the number, 'queued' when the site has no survey
+        yet (the spec then taken at once) or an older job of the design runs, 'refused'. Any
+        failure after the job was committed undoes the change (service.undo) before it
+        propagates.
         """
         self._parse(spec)
         owner = jobs.new_owner("spec")
@@ -252,18 +275,34 @@ class RevisionPipeline:
             basis = store.latest_survey(session, site.id)
             if basis is None or design.original_survey_id is None:
                 design.spec = spec
+                if finish is not None:
+                    finish(session, site, design)
                 return Outcome("queued")
+            old_spec = design.spec
             job = models.Job(
                 site_id=site.id, design_id=design.id, survey_id=basis.id, cause="spec", spec=spec
             )
             session.add(job)
             session.flush()
             job_id = job.id
-        claim = self._claim_own(job_id, owner)
-        if claim is None:  # an older job of the design runs: the workers take this one in turn
-            self.hub.poke_jobs()
-            return Outcome("queued")
-        return self.revise(claim)
+        outcome = None
+        try:
+            claim = self._claim_own(job_id, owner)
+            outcome = Outcome("queued") if claim is None else self.revise(claim)
+            if outcome.kind == "refused":
+                return outcome
+            if finish is not None:
+                with self.db.write() as session:
+                    site = store.get_site(session, site_name)
+                    lock_site(session, site.id)
+                    finish(session, site, store.get_design(session, site, design_id))
+        except Exception:
+            number = outcome.number if outcome is not None else None
+            undo.undo_spec_change(self.db, design_id, job_id, old_spec=old_spec, number=number)
+            raise
+        if claim is None:  # the workers take the job in turn
+            after_commit(self.hub.poke_jobs)
+        return outcome
 
     def _claim_own(self, job_id: int, owner: str) -> jobs.Claim | None:
         with self.db.write() as session:
@@ -390,15 +429,18 @@ class RevisionPipeline:
         return Outcome("revised", number=number)
 
     def _published(self, inputs: _Inputs, number, result, seconds: float) -> None:
-        """Wake readers and hand the revision on; it is already durable."""
-        self.hub.poke()
+        """Wake readers and hand the revision on (a failing hand-off, ROS, must not touch
+        the finished job); it is already durable."""
+        steps = [self.hub.poke]
         if self.metrics is not None:
-            self.metrics.job_seconds.observe(seconds)
+            steps.append(lambda: self.metrics.job_seconds.observe(seconds))
         for callback in self._subscribers:
-            try:
-                callback(inputs.site_name, number, result, inputs.current, inputs.design_id)
-            except Exception:  # a failing hand-off (ROS) must not touch the finished job
-                log.exception("revision subscriber failed")
+            steps.append(
+                partial(
+                    callback, inputs.site_name, number, result, inputs.current, inputs.design_id
+                )
+            )
+        after_commit(*steps)
 
     def _refuse(self, claim: jobs.Claim, inputs: _Inputs, reason: str) -> Outcome:
         """The design cannot be made: the job fails (a new design is not kept)."""
@@ -411,7 +453,7 @@ class RevisionPipeline:
                 session.flush()
                 session.execute(delete(models.Job).where(models.Job.design_id == inputs.design_id))
                 session.execute(delete(models.Design).where(models.Design.id == inputs.design_id))
-        self.hub.poke()
+        after_commit(self.hub.poke)
         return Outcome("refused", reason)
 
     def _end(self, claim: jobs.Claim, state: str, reason: str | None, *, kind: str) -> Outcome:
@@ -437,6 +479,16 @@ class RevisionPipeline:
         except Exception:
             log.exception("job %s could not be given back; its lease will lapse", claim.job_id)
         return Outcome("failed", reason)
+
+
+def after_commit(*steps: Callable[[], object]) -> None:
+    """Run what follows a commit (cache fills, wake-ups): a failure is logged, never raised,
+    so a request whose change is committed is never answered with a 500."""
+    for step in steps:
+        try:
+            step()
+        except Exception:
+            log.exception("a step after the commit failed; the change is stored")
 
 
 def _cannot_make(cause: str, exc: Exception) -> str:

@@ -15,7 +15,8 @@ from embank.service.auth import Principal
 from embank.service.context import Context, get_context, get_principal
 from embank.service.engine import spec_summary
 from embank.service.errors import DOMAIN_ERRORS, Conflict, DesignRejected
-from embank.service.events import add_event, lock_site
+from embank.service.events import add_event
+from embank.service.pipeline import after_commit
 from embank.service.routes.params import DesignId, SiteName
 from embank.service.storage import models
 from embank.service.views import design_public
@@ -55,9 +56,12 @@ def post_design(
     on the site its revision 1 is made at once, through the job path."""
     who.require("write_design", site)
     body = design_create(document, name)
-    design = ctx.pipeline.create_design(site, body.name, body.spec)
-    with ctx.db.read() as session:
-        public = design_public(design, store.get_site(session, site))
+    public = ctx.pipeline.create_design(
+        site,
+        body.name,
+        body.spec,
+        present=lambda session, design: design_public(design, store.get_site(session, site)),
+    )
     response.headers["Location"] = f"/v1/sites/{site}/designs/{public.id}"
     return public
 
@@ -137,31 +141,41 @@ def patch_design(
     with ctx.db.write() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id, for_update=True)
-        if body.state is not None:
-            if design.state == "failed":
-                raise Conflict(
-                    "the design failed: its first revision could not be made (see its "
-                    "job_failed event); create a new design instead"
-                )
-            design.state = body.state
-        if body.name is not None:
-            design.name = body.name
+        if body.state is not None and design.state == "failed":
+            raise Conflict(
+                "the design failed: its first revision could not be made (see its "
+                "job_failed event); create a new design instead"
+            )
         change = None
         if body.spec is not None or body.overrides is not None:
             change = _spec_change(ctx, session, design, body)
-        public = design_public(design, site_row)
-    if change is not None:
-        spec, record = change
-        outcome = ctx.pipeline.accept_spec(site, design_id, spec)
-        if outcome.kind == "refused":
-            raise DesignRejected(outcome.reason or "the design cannot be made with this spec")
-        with ctx.db.write() as session:
-            site_row = store.get_site(session, site)
-            lock_site(session, site_row.id)
-            add_event(session, site_row.id, "spec", {"site": site_row.name, **record})
-            public = design_public(store.get_design(session, site_row, design_id), site_row)
-    ctx.hub.poke()
-    return public
+        if change is None:  # name and state alone: this one transaction
+            _rename_or_archive(design, body)
+            public = design_public(design, site_row)
+    if change is None:
+        after_commit(ctx.hub.poke)
+        return public
+    spec, record = change
+    answer: list[DesignPublic] = []
+
+    def finish(session, site_row: models.Site, design: models.Design) -> None:
+        """Name, state and the spec event, committed with the spec (or its queued job)."""
+        _rename_or_archive(design, body)
+        add_event(session, site_row.id, "spec", {"site": site_row.name, **record})
+        answer.append(design_public(design, site_row))
+
+    outcome = ctx.pipeline.accept_spec(site, design_id, spec, finish=finish)
+    if outcome.kind == "refused":
+        raise DesignRejected(outcome.reason or "the design cannot be made with this spec")
+    after_commit(ctx.hub.poke)
+    return answer[0]
+
+
+def _rename_or_archive(design: models.Design, body: DesignPatch) -> None:
+    if body.state is not None:
+        design.state = body.state
+    if body.name is not None:
+        design.name = body.name
 
 
 def _spec_change(

@@ -14,6 +14,7 @@ from embank.schemas.machines import (
 from embank.service import machines, store
 from embank.service.auth import Principal
 from embank.service.context import Context, get_context, get_principal
+from embank.service.pipeline import after_commit
 from embank.service.routes.params import SiteName
 from embank.service.storage import models
 
@@ -40,9 +41,13 @@ def post_machine(
         machine = machines.add_machine(session, site_row, body)
         public = machines.machine_public(machine, site_row)
     links = getattr(ctx.ros_link, "machines", None)
-    if links is not None:
-        with ctx.db.read() as session:
-            links.add(session.get(models.Machine, public.id), site)
+    if links is not None:  # the machine is stored: a link that fails to start is logged
+
+        def start_link() -> None:
+            with ctx.db.read() as session:
+                links.add(session.get(models.Machine, public.id), site)
+
+        after_commit(start_link)
     response.headers["Location"] = f"/v1/sites/{site}/machines/{public.name}"
     return public
 

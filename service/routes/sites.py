@@ -137,9 +137,10 @@ def post_site(
     try:
         with ctx.db.write() as session:
             session.add(row)
+            session.flush()
+            return site_public(row, survey_count=0, latest_survey_id=None)  # before the commit
     except IntegrityError:
         raise Conflict(f"site {body.name!r} exists already") from None
-    return site_public(row, survey_count=0, latest_survey_id=None)
 
 
 @router.get("/sites/{site}", response_model=SitePublic)

@@ -219,8 +219,9 @@ def _accept(
             reprojected_from=decoded.reprojected_from,
             replaces_reference=replaces_reference,
             idempotency=None if key is None else (key, request_hash),
+            present=survey_public,
         )
-        return survey_public(accepted.survey, accepted.site, accepted.job_ids), False
+        return accepted.answer, False
     except IntegrityError:
         if key is None:
             raise
