@@ -36,8 +36,7 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     job_end = [float("inf")]  # monotonic time past which the running job is abandoned
     threading.Thread(target=_watchdog, args=(os.getppid(), job_end), daemon=True).start()
-    from embank.service import maps_in  # noqa: F401 (imported before "ready")
-
+    _import_readers()
     conn.send(("ready",))
     while True:
         try:
@@ -54,6 +53,20 @@ def main(argv: list[str]) -> int:
             job_end[0] = float("inf")
             del body
             _release_memory()
+
+
+READER_MODULES = ("embank.service.maps_in", "laspy", "lazrs", "rasterio", "pyproj")
+
+
+def _import_readers() -> None:
+    """Import the format libraries before "ready": their import (about a second on a loaded
+    machine) is then not part of the first decode's time limit."""
+    import contextlib
+    import importlib
+
+    for name in READER_MODULES:
+        with contextlib.suppress(ImportError):  # not installed: its uploads are refused later
+            importlib.import_module(name)
 
 
 def _answer(conn: Connection, body: bytes, fmt: str, frame, limits, timeout_s: float) -> None:

@@ -161,7 +161,12 @@ class ProcessDecoder:
                 if self._closed or stopping():
                     raise NotReady("the service is shutting down; send the upload again")
                 if self._idle:
-                    return self._idle.pop()
+                    worker = self._idle.pop()
+                    if worker.proc.poll() is None:
+                        return worker
+                    worker.kill()  # it died while idle: not this upload's fault
+                    self._live.discard(worker)
+                    continue
                 if len(self._live) < self._processes:
                     self._add_worker()
                     continue
@@ -208,6 +213,7 @@ class _Worker:
         self.pid = self.proc.pid
         self.conn = Connection(ours.detach())
         self.ready = False
+        self.killed = False
 
     def run(self, body: bytes, job: tuple, timeout_s: float, stopping: Stopping):
         """The decoded survey of body, or the exception the worker refused it with; raises
@@ -250,7 +256,12 @@ class _Worker:
     def _next(self, end: float, stopping: Stopping, fmt: str):
         """The worker's next message, None past end; raises when the service stops or the
         worker died."""
-        while not self.conn.poll(POLL_S):
+        while True:
+            try:
+                if self.conn.poll(POLL_S):
+                    return self.conn.recv()
+            except (EOFError, OSError):  # it died, or close() killed it and closed the socket
+                raise self._lost(fmt) from None
             if stopping():
                 raise NotReady(
                     f"the service is shutting down; decoding the {fmt} upload was stopped, "
@@ -258,14 +269,15 @@ class _Worker:
                 )
             if time.monotonic() > end:
                 return None
-        try:
-            return self.conn.recv()
-        except (EOFError, OSError):
-            raise self._lost(fmt) from None
 
     def _lost(self, fmt: str) -> errors.ServiceError:
         """What a request is told when its worker died: 503 when it was killed (by an
         operator, the OOM killer or a shutdown), 422 when it crashed on the file."""
+        if self.killed:  # by close(): the service is stopping
+            return NotReady(
+                f"the service is shutting down; decoding the {fmt} upload was stopped, "
+                "send it again"
+            )
         try:
             code = self.proc.wait(timeout=2)
         except subprocess.TimeoutExpired:
@@ -282,6 +294,7 @@ class _Worker:
         )
 
     def kill(self) -> None:
+        self.killed = True
         if self.proc.poll() is None:
             self.proc.kill()
         try:

@@ -140,3 +140,16 @@ def npy_bytes(z: np.ndarray) -> bytes:
     out = io.BytesIO()
     np.save(out, z)
     return out.getvalue()
+
+
+def child_pids(pid: int) -> list[int]:
+    """The processes whose parent is pid (a service's decode workers), from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except OSError:  # ended meanwhile
+            continue
+        if parent == pid:
+            found.append(int(stat.parent.name))
+    return found

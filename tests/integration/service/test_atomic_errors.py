@@ -53,15 +53,10 @@ class FlushFaults:
             raise InjectedFault(f"injected at write flush {self.count}")
 
 
-@pytest.fixture(params=["sqlite", "postgres"])
-def server(request, tmp_path):
-    url = (
-        f"sqlite:///{tmp_path / 'atomic.db'}"
-        if request.param == "sqlite"
-        else request.getfixturevalue("own_pg_url")
-    )
-    running = start_server(url, workers=0, decode_processes=0)
-    running.db = Database(url)
+@pytest.fixture()
+def server(own_db_url):
+    running = start_server(own_db_url, workers=0, decode_processes=0)
+    running.db = Database(own_db_url)
     yield running
     running.stop()
     running.db.dispose()
@@ -98,14 +93,19 @@ def _machine() -> str:
     return f"m_{uuid.uuid4().hex[:8]}"
 
 
-def _site_with_design(c: httpx.Client) -> tuple[str, int]:
-    site = _unique("site")
+def _site_with_survey(c: httpx.Client, prefix: str) -> str:
+    site = _unique(prefix)
     make_site(c, site)
     assert c.post(
         f"/v1/sites/{site}/surveys",
         content=map_json(ramp_map()),
         headers={"Content-Type": "application/json"},
     ).is_success
+    return site
+
+
+def _site_with_design(c: httpx.Client) -> tuple[str, int]:
+    site = _site_with_survey(c, "site")
     r = c.post(f"/v1/sites/{site}/designs", json={"name": "d", "spec": {"pad": PAD}})
     assert r.status_code == 201, r.text
     return site, r.json()["id"]
@@ -279,13 +279,7 @@ def test_an_upload_to_another_site_is_answered_while_a_revision_1_computes(serve
 
     monkeypatch.setattr(engine, "compute", held_compute)
     with _client(server) as c:
-        site = _unique("held")
-        make_site(c, site)
-        assert c.post(
-            f"/v1/sites/{site}/surveys",
-            content=map_json(ramp_map()),
-            headers={"Content-Type": "application/json"},
-        ).is_success
+        site = _site_with_survey(c, "held")
         other = _unique("other")
         make_site(c, other)
         answer: dict = {}

@@ -21,9 +21,10 @@ from pathlib import Path
 import httpx
 import pytest
 from hostile_files import cloud, las_bytes, tif_sparse
-from svc_helpers import free_socket, make_site, start_server
+from svc_helpers import child_pids, free_socket, make_site, start_server
 
 from embank.service.decodes import KILL_MARGIN_S
+from embank.service.errors import PayloadTooLarge
 from embank.service.serving import GRACEFUL_SHUTDOWN_S
 
 SLOW_SIDE = 4000  # cells a side of the slow GeoTIFF: 16 M, the default MAX_CELLS
@@ -49,15 +50,10 @@ def laz(tmp_path_factory) -> bytes:
     return las_bytes(tmp_path_factory.mktemp("laz"), cloud(2000), suffix=".laz", point_format=6)
 
 
-@pytest.fixture(params=["sqlite", "postgres"])
-def quick_limit(request, tmp_path):
+@pytest.fixture()
+def quick_limit(own_db_url):
     """A server whose decodes may take 0.5 s."""
-    url = (
-        f"sqlite:///{tmp_path / 'decode.db'}"
-        if request.param == "sqlite"
-        else request.getfixturevalue("own_pg_url")
-    )
-    server = start_server(url, decode_timeout_s=0.5, workers=0)
+    server = start_server(own_db_url, decode_timeout_s=0.5, workers=0)
     yield server
     server.stop()
 
@@ -78,6 +74,19 @@ def _pids(server) -> list[int]:
 def _cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _idle_workers(pids: list[int], timeout_s: float = 60.0) -> list[int]:
+    """pids once none of them used CPU for 0.3 s (their start-up imports are done)."""
+    deadline = time.monotonic() + timeout_s
+    before = [_cpu_s(pid) for pid in pids]
+    while time.monotonic() < deadline:
+        time.sleep(0.3)
+        now = [_cpu_s(pid) for pid in pids]
+        if now == before:
+            return pids
+        before = now
+    raise AssertionError("the decode workers did not settle")
 
 
 def _busy_worker(pids: list[int], timeout_s: float = 20.0) -> int:
@@ -141,7 +150,8 @@ def test_a_worker_killed_mid_decode_gives_503_and_is_replaced(slow_tif, laz, sit
                     r=c.post(f"/v1/sites/{site_name}/surveys", content=slow_tif, headers=TIF)
                 )
             )
-            before = _pids(server)
+            _ready(server)
+            before = _idle_workers(_pids(server))
             sender.start()
             victim = _busy_worker(before)
             os.kill(victim, signal.SIGKILL)
@@ -162,18 +172,6 @@ def test_a_worker_killed_mid_decode_gives_503_and_is_replaced(slow_tif, laz, sit
 
 
 # --- embank serve as deployed --------------------------------------------------------
-
-
-def _children(pid: int) -> list[int]:
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
 
 
 def _alive(pid: int) -> bool:
@@ -261,7 +259,7 @@ def test_sigterm_during_a_decode_answers_503_and_exits_0_within_the_grace(
     """SIGTERM to the process group, as `embank.processes.stop` and systemd send it."""
     with served.client() as c:
         make_site(c, site_name, SITE_FRAME)
-    workers = _children(served.proc.pid)
+    workers = _idle_workers(child_pids(served.proc.pid))
     assert len(workers) == 2
     thread, answer = served.upload_in_thread(site_name, slow_tif)
     _busy_worker(workers)
@@ -284,7 +282,7 @@ def test_sigkill_of_the_service_during_a_decode_leaves_no_worker_and_no_file(
 ):
     with served.client() as c:
         make_site(c, site_name, SITE_FRAME)
-    workers = _children(served.proc.pid)
+    workers = _idle_workers(child_pids(served.proc.pid))
     thread, _ = served.upload_in_thread(site_name, slow_tif)
     _busy_worker(workers)
     served.proc.kill()  # the service alone: its workers are orphaned, not signalled
@@ -295,3 +293,54 @@ def test_sigkill_of_the_service_during_a_decode_leaves_no_worker_and_no_file(
         time.sleep(0.1)
     assert not [pid for pid in workers if _alive(pid)]
     assert list(served.tmpdir.iterdir()) == []
+
+
+def test_a_decode_over_the_worker_memory_limit_is_413_and_the_worker_stays(slow_tif):
+    """RLIMIT_AS of the worker: its size after a small decode plus 40 MB, less than the
+    16 M-cell map needs (64 MB of float32 alone): a MemoryError in the worker, a 413."""
+    from embank.service.decodes import ProcessDecoder
+    from embank.terrain.frame import MapFrame
+    from embank.terrain.io.limits import ReadLimits
+
+    frame = MapFrame(0.0, 0.0, 0.5, 40, 40, None)
+    options = {"limits": ReadLimits(), "timeout_s": 60, "stopping": lambda: False}
+    small = _small_tif()
+
+    def decoder(memory_bytes: int) -> ProcessDecoder:
+        pool = ProcessDecoder(processes=1, memory_bytes=memory_bytes, in_process_bytes=0)
+        pool.decode(small, "tif", frame, **options)
+        return pool
+
+    probe = decoder(0)
+    (pid,) = probe.worker_pids()
+    size_kib = int(
+        next(
+            line.split()[1]
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+            if line.startswith("VmPeak:")
+        )
+    )
+    probe.close()
+    limit = size_kib * 1024 + 40_000_000
+    pool = decoder(limit)
+    try:
+        (pid,) = pool.worker_pids()
+        with pytest.raises(PayloadTooLarge) as refused:
+            pool.decode(slow_tif, "tif", frame, **options)
+        assert str(refused.value) == (
+            "decoding the tif upload needs more memory than a decode worker may use "
+            f"({limit / 2**20:,.0f} MiB, decode_memory_bytes)"
+        )
+        assert pool.decode(small, "tif", frame, **options).elevation.frame.rows == 40
+        assert pool.worker_pids() == [pid]
+    finally:
+        pool.close()
+
+
+def _small_tif() -> bytes:
+    from embank.terrain.elevation_map import ElevationMap
+    from embank.terrain.frame import MapFrame
+    from embank.terrain.io.geotiff import geotiff_bytes
+
+    frame = MapFrame(0.0, 0.0, 0.5, 40, 40, None)
+    return geotiff_bytes(ElevationMap.from_function(frame, lambda x, y: 0.02 * x + 0 * y))

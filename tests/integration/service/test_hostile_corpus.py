@@ -10,6 +10,7 @@ of what it was before the corpus. Per case the peak RSS (VmHWM, reset through
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -42,7 +43,7 @@ from hostile_files import (
     tif_bands,
     tif_sparse,
 )
-from svc_helpers import free_socket
+from svc_helpers import child_pids, free_socket
 
 from embank.design.synthetic import sloping_site
 
@@ -112,7 +113,20 @@ class Served:
         return _status_kib(self.proc.pid, "VmRSS") / 1024
 
     def reset_peak(self) -> None:
-        Path(f"/proc/{self.proc.pid}/clear_refs").write_text("5")
+        for pid in (self.proc.pid, *self.workers()):
+            with contextlib.suppress(OSError):  # a worker killed meanwhile
+                Path(f"/proc/{pid}/clear_refs").write_text("5")
+
+    def workers(self) -> list[int]:
+        """The service's child processes: its decode workers (service.decodes)."""
+        return child_pids(self.proc.pid)
+
+    def worker_peak_mib(self) -> float:
+        peaks = []
+        for pid in self.workers():
+            with contextlib.suppress(OSError):
+                peaks.append(_status_kib(pid, "VmHWM") / 1024)
+        return max(peaks, default=0.0)
 
     def peak_mib(self) -> float:
         return _status_kib(self.proc.pid, "VmHWM") / 1024
@@ -357,7 +371,9 @@ def _run_case(served, c, name, send, status, phrase, limit_s, figures) -> None:
         raise AssertionError(f"{name}: the connection broke") from None
     elapsed = time.monotonic() - start
     peak = served.peak_mib()
-    figures.append((name, r.status_code, elapsed, peak, peak - rss_before))
+    figures.append(
+        (name, r.status_code, elapsed, peak, peak - rss_before, served.worker_peak_mib())
+    )
     assert r.status_code == status, (name, r.text[:300])
     assert r.headers["content-type"] == "application/problem+json", name
     detail = r.json()["detail"]
@@ -440,7 +456,7 @@ def test_hostile_corpus_gets_4xx_in_bounded_time_and_memory(served, tmp_path):
             )  # fmt: skip
         start = time.monotonic()
         stalled = _stalled_uploads(served, 50)
-        figures.append(("50 stalled uploads", 408, time.monotonic() - start, 0.0, 0.0))
+        figures.append(("50 stalled uploads", 408, time.monotonic() - start, 0.0, 0.0, 0.0))
         assert {head for head, _ in stalled} == {b"HTTP/1.1 408 Request Timeout"}, served.errors()
         assert max(seconds for _, seconds in stalled) < BODY_TIMEOUT_S + 5
         poller.stop_event.set()
@@ -469,9 +485,11 @@ def test_hostile_corpus_gets_4xx_in_bounded_time_and_memory(served, tmp_path):
 
 def _print_figures(served, figures, rss_before, rss_after, poller) -> None:
     print(f"\n[{served.backend}] RLIMIT_AS {HOSTILE_AS_BYTES / 1e9:.2f} GB")
-    print(f"{'case':44s} status   time s  peak RSS MiB  (+ over the RSS before)")
-    for name, status, seconds, peak, added in figures:
-        print(f"{name:44s} {status:6d} {seconds:8.2f} {peak:12.0f}  (+{added:.0f})")
+    print(
+        f"{'case':44s} status   time s  peak RSS MiB  (+ over the RSS before)  decode worker peak"
+    )
+    for name, status, seconds, peak, added, worker in figures:
+        print(f"{name:44s} {status:6d} {seconds:8.2f} {peak:12.0f}  (+{added:.0f}) {worker:19.0f}")
     print(
         f"RSS before {rss_before:.0f} MiB, after {rss_after:.0f} MiB; /healthz slowest "
         f"{poller.slowest_s:.3f} s over {poller.answers} answers"
