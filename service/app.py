@@ -18,6 +18,7 @@ from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.service.auth import TokenVerifier, has_admin_token
 from embank.service.compute_processes import ProcessComputeEngine
 from embank.service.context import Context
+from embank.service.decodes import InProcessDecoder, ProcessDecoder
 from embank.service.engine import load_engine
 from embank.service.errors import PROBLEM_BASE, ServiceError, StartupError
 from embank.service.events import EventHub
@@ -88,6 +89,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         pipeline=pipeline,
         latest=LatestCache(hub),
         exports=_export_cache(settings),
+        decoder=_decoder(settings),
     )
     worker = JobWorkers(pipeline, hub, idle_wait_s=min(1.0, settings.poll_interval_s * 5))
 
@@ -99,6 +101,8 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         # exhaust a memory limit by making threads (RuntimeError: can't start new thread).
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.request_threads
         hub.start()
+        if isinstance(ctx.decoder, ProcessDecoder):
+            ctx.decoder.start()
         worker.start(settings.workers)
         if settings.rosbridge_url:
             links = _start_ros_links(ctx)
@@ -108,6 +112,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
             yield
         finally:
             hub.close_streams()  # a server that does not call it earlier (service.serving)
+            ctx.decoder.close()  # running decodes answer 503 now
             worker.ask_to_stop()
             if isinstance(design_engine, ProcessComputeEngine):
                 design_engine.close()  # computes in its children end now, given back uncounted
@@ -129,6 +134,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.state.worker = worker
     _install_problem_handlers(app)
     _include_routes(app)
+    app.add_middleware(UnexpectedErrorMiddleware)  # innermost: inside the access log
     app.add_middleware(
         BodySizeLimitMiddleware,
         max_bytes=settings.max_upload_bytes,
@@ -138,6 +144,17 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
     app.openapi = lambda: _openapi(app)
     return app
+
+
+def _decoder(settings: Settings):
+    """Uploads decoded in worker processes that can be stopped, unless DECODE_PROCESSES=0."""
+    if settings.decode_processes == 0:
+        return InProcessDecoder()
+    return ProcessDecoder(
+        processes=settings.decode_processes,
+        memory_bytes=settings.decode_memory_bytes,
+        in_process_bytes=settings.decode_in_process_bytes,
+    )
 
 
 def _export_cache(settings: Settings):
@@ -254,6 +271,44 @@ def problem(
     return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA, headers=headers)
 
 
+class UnexpectedErrorMiddleware:
+    """Pure ASGI: an exception no handler took (a bug) becomes the 500 problem here and the
+    keep-alive connection stays open; Starlette's ServerErrorMiddleware, where the
+    ``Exception`` handler below sits, sends it and re-raises, and uvicorn then closes the
+    connection, so the client's next request on it failed too."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracked(message):
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracked)
+        except Exception as exc:
+            if started:  # part of a response went out: only closing the connection is left
+                raise
+            log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+            await _internal_error(exc)(scope, receive, send)
+
+
+def _internal_error(exc: Exception) -> JSONResponse:
+    return problem(
+        500,
+        "internal",
+        "Internal error",
+        f"{type(exc).__name__}: the server failed on this request",
+    )
+
+
 def _install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError):
@@ -329,11 +384,6 @@ def _install_problem_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception):
+    async def _unexpected(request: Request, exc: Exception):  # a middleware's own bug
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return problem(
-            500,
-            "internal",
-            "Internal error",
-            f"{type(exc).__name__}: the server failed on this request",
-        )
+        return _internal_error(exc)

@@ -15,7 +15,16 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from svc_helpers import HERE, PAD, free_socket, make_site, map_json, process_alive, ramp_map
+from svc_helpers import (
+    HERE,
+    PAD,
+    child_pids,
+    free_socket,
+    make_site,
+    map_json,
+    process_alive,
+    ramp_map,
+)
 
 from embank.schemas.maps import MapPayload
 
@@ -508,7 +517,7 @@ def test_sigterm_during_a_compute_in_a_child_exits_at_once_and_gives_the_job_bac
                 assert time.monotonic() < deadline, "the job was never claimed"
                 time.sleep(0.1)
         time.sleep(1.0)  # the child is inside the compute
-        children = _children_of(proc.pid)
+        children = child_pids(proc.pid)
         assert len(children) >= 2  # the two compute processes
         started = time.monotonic()
         proc.send_signal(signal.SIGTERM)
@@ -527,15 +536,3 @@ def test_sigterm_during_a_compute_in_a_child_exits_at_once_and_gives_the_job_bac
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=20)
-
-
-def _children_of(pid: int) -> list[int]:
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(") ", 1)[1].split()
-        except (FileNotFoundError, ProcessLookupError, IndexError):
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
