@@ -481,9 +481,10 @@ def _slow_revision_running(c, site: str, z, i: int) -> str:
     return jobs_url
 
 
-def _cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+def _cpu_s(pid: int, *, main_thread: bool = False) -> float:
+    """User + system CPU seconds of a process, or of its main thread (Linux /proc)."""
+    stat = Path(f"/proc/{pid}/task/{pid}/stat" if main_thread else f"/proc/{pid}/stat")
+    fields = stat.read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
@@ -536,8 +537,12 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
         finally:
             writer.close()
 
-    async def uploads(client, n: int) -> tuple[list[float], dict[int, float]]:
+    async def uploads(client, n: int) -> tuple[list[float], dict[int, float], tuple[float, float]]:
+        """n uploads 0.2 s apart and 2 s to deliver the last one's events: (latencies, upload
+        start by survey id, the server's CPU s per upload over that window: the process's and
+        its event loop's, the main thread under uvicorn)."""
         latencies, started = [], {}
+        cpu0 = _cpu_s(args.server_pid), _cpu_s(args.server_pid, main_thread=True)
         for i in range(n):
             t0 = time.perf_counter()
             r = await client.post(
@@ -549,12 +554,14 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
             latencies.append(time.perf_counter() - t0)
             started[r.json()["id"]] = t0
             await asyncio.sleep(0.2)
-        return latencies, started
+        await asyncio.sleep(2.0)
+        cpu1 = _cpu_s(args.server_pid), _cpu_s(args.server_pid, main_thread=True)
+        return latencies, started, ((cpu1[0] - cpu0[0]) / n, (cpu1[1] - cpu0[1]) / n)
 
     async with httpx.AsyncClient(
         base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=60
     ) as client:
-        alone, _ = await uploads(client, args.watch_uploads)
+        alone, _, alone_cpu_s = await uploads(client, args.watch_uploads)
         cpu0, t0 = _cpu_s(args.server_pid), time.perf_counter()
         await asyncio.sleep(args.idle_s)
         quiet_cpu = (_cpu_s(args.server_pid) - cpu0) / (time.perf_counter() - t0)
@@ -569,8 +576,7 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
         cpu0, t0 = _cpu_s(args.server_pid), time.perf_counter()
         await asyncio.sleep(args.idle_s)
         idle_cpu = (_cpu_s(args.server_pid) - cpu0) / (time.perf_counter() - t0)
-        watched, started = await uploads(client, args.watch_uploads)
-        await asyncio.sleep(2.0)
+        watched, started, watched_cpu_s = await uploads(client, args.watch_uploads)
         lags = [t - started[sid] for sid, times in seen.items() if sid in started for t in times]
         stop.set()
         for task in streams + polls:
@@ -588,6 +594,16 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
         f"upload -> revision event p50 {p(lags, 50):.3f} s p95 {p(lags, 95):.3f} s "
         f"({len(lags)} of {expected} deliveries)"
     )
+    for what, alone_s, watched_s in (
+        ("process", alone_cpu_s[0], watched_cpu_s[0]),
+        ("event loop", alone_cpu_s[1], watched_cpu_s[1]),
+    ):
+        print(
+            f"{args.backend:8s} server {what} CPU per upload (3 events: survey, revision, "
+            f"progress) {alone_s * 1000:.1f} ms without watchers, {watched_s * 1000:.1f} ms with "
+            f"them: the watchers cost {(watched_s - alone_s) * 1000:.1f} ms per upload "
+            f"(load {os.getloadavg()[0]:.1f})"
+        )
 
 
 def watcher_figures(backend: str, url: str, token: str, args) -> None:
