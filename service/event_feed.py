@@ -9,11 +9,13 @@ Why per site: ids of one site commit in increasing order (the site lock, service
 so reading ``id > last`` per site never misses a row; ids of different sites may commit
 out of order, so one global "after id" could. A feed keeps the last ``capacity`` events of
 its site; a reader that is further behind (a resume with an old Last-Event-ID) reads the
-database once and is then served from here.
+database once and is then served from here. Each event is encoded as its SSE frame once, here
+in the listener thread, not once per stream on the event loop.
 """
 
 from __future__ import annotations
 
+import json
 import threading
 from collections import deque
 from dataclasses import dataclass, field
@@ -23,14 +25,28 @@ from sqlalchemy import and_, func, or_, select
 from embank.service.storage import models
 from embank.service.storage.db import Database
 
-EventRow = tuple[int, str, dict]  # (id, kind, payload)
+
+@dataclass(frozen=True, slots=True)
+class FeedEvent:
+    """One event row with its Server-Sent Events frame, encoded once for every stream."""
+
+    id: int
+    kind: str
+    payload: dict
+    frame: bytes
+
+
+def feed_event(event_id: int, kind: str, payload: dict) -> FeedEvent:
+    """The event with its SSE frame: ``id``, ``event`` and one ``data`` line of JSON."""
+    frame = f"id: {event_id}\nevent: {kind}\ndata: {json.dumps(payload)}\n\n".encode()
+    return FeedEvent(int(event_id), kind, payload, frame)
 
 
 @dataclass
 class _SiteFeed:
     floor: int  # every event of the site with an id above this is in `events` or was dropped
     last: int  # the highest id read
-    events: deque[EventRow] = field(default_factory=deque)
+    events: deque[FeedEvent] = field(default_factory=deque)
 
 
 class EventFeed:
@@ -89,7 +105,7 @@ class EventFeed:
             self.refresh()  # an event whose wake-up came before the site was watched
         return last
 
-    def after(self, site_id: int, after_id: int, *, limit: int = 500) -> list[EventRow] | None:
+    def after(self, site_id: int, after_id: int, *, limit: int = 500) -> list[FeedEvent] | None:
         """Events of a watched site after after_id, oldest first; None when this feed does not
         reach back that far (the caller reads the database)."""
         with self._lock:
@@ -98,7 +114,7 @@ class EventFeed:
                 return None
             found = []
             for row in reversed(feed.events):  # ids increase: only the new ones are looked at
-                if row[0] <= after_id:
+                if row.id <= after_id:
                     break
                 found.append(row)
         found.reverse()
@@ -122,13 +138,16 @@ class EventFeed:
                 .where(or_(*clauses))
                 .order_by(models.Event.id)
             ).all()
+        encoded = [
+            (site, feed_event(event_id, kind, payload)) for event_id, site, kind, payload in rows
+        ]
         with self._lock:
-            for event_id, site, kind, payload in rows:
+            for site, row in encoded:
                 feed = self._feeds[site]
-                if event_id <= feed.last:
+                if row.id <= feed.last:
                     continue  # a concurrent refresh got it first
-                feed.events.append((int(event_id), kind, payload))
-                feed.last = int(event_id)
+                feed.events.append(row)
+                feed.last = row.id
                 while len(feed.events) > self._capacity:
-                    feed.floor = feed.events.popleft()[0]
+                    feed.floor = feed.events.popleft().id
         return len(rows)

@@ -164,7 +164,10 @@ class EventHub:
             self._waiters.add(entry)
         try:
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(event.wait(), timeout=max(timeout_s, 0.0))
+                async with asyncio.timeout(
+                    max(timeout_s, 0.0)
+                ):  # no task per wait, as wait_for makes
+                    await event.wait()
         finally:
             with self._lock:
                 self._waiters.discard(entry)

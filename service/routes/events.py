@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 
 from fastapi import APIRouter, Depends, Header, Query, Request
@@ -11,6 +10,7 @@ from fastapi.responses import StreamingResponse
 
 from embank.service.auth import Principal
 from embank.service.context import Context, get_context, get_principal
+from embank.service.event_feed import FeedEvent, feed_event
 from embank.service.events import events_after
 from embank.service.routes.params import SiteName
 
@@ -57,31 +57,40 @@ async def stream_events(
 
 
 async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_events: int | None):
-    """The events from the process's feed (service.event_feed); from the table only while
-    the stream is further behind than the feed reaches (a resume)."""
+    """The events from the process's feed (service.event_feed), their frames encoded there
+    once and sent as one chunk per wake-up; from the table only while the stream is further
+    behind than the feed reaches (a resume).
+
+    A client that leaves cancels the stream (Starlette listens for the disconnect beside it,
+    ASGI spec < 2.4); the check at each heartbeat is the backstop for a server that does not.
+    """
     sent = 0
     last_beat = time.monotonic()
-    yield "retry: 2000\n\n"
+    yield b"retry: 2000\n\n"
     while True:
         version = ctx.hub.version
         rows = ctx.hub.feed.after(site_id, after)
         if rows is None:
             rows = await run_in_threadpool(_read, ctx, site_id, after)
-        for event_id, kind, payload in rows:
-            after = event_id
-            yield f"id: {event_id}\nevent: {kind}\ndata: {json.dumps(payload)}\n\n"
-            sent += 1
+        if max_events is not None:
+            rows = rows[: max_events - sent]
+        if rows:
+            after = rows[-1].id
+            sent += len(rows)
+            yield b"".join(row.frame for row in rows)
             if max_events is not None and sent >= max_events:
                 return
-        if ctx.hub.closing or await request.is_disconnected():
-            return  # the server is stopping (a clean end of the stream) or the client left
+        if ctx.hub.closing:
+            return  # the server is stopping: a clean end of the stream
         if time.monotonic() - last_beat > HEARTBEAT_S:
+            if await request.is_disconnected():
+                return
             last_beat = time.monotonic()
-            yield ": keep-alive\n\n"
+            yield b": keep-alive\n\n"
         if not rows:
             await ctx.hub.wait(HEARTBEAT_S - (time.monotonic() - last_beat), since_version=version)
 
 
-def _read(ctx: Context, site_id: int, after: int) -> list[tuple[int, str, dict]]:
+def _read(ctx: Context, site_id: int, after: int) -> list[FeedEvent]:
     with ctx.db.read() as session:
-        return [(e.id, e.kind, e.payload) for e in events_after(session, site_id, after)]
+        return [feed_event(e.id, e.kind, e.payload) for e in events_after(session, site_id, after)]
