@@ -24,6 +24,7 @@ from embank.service.events import EventHub
 from embank.service.latest_cache import LatestCache
 from embank.service.limits import BodySizeLimitMiddleware
 from embank.service.logs import RequestContextMiddleware, configure_logging
+from embank.service.long_poll_path import LongPollPath
 from embank.service.metrics import Metrics
 from embank.service.pipeline import RevisionPipeline
 from embank.service.settings import Settings, compute_processes
@@ -128,6 +129,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     app.state.worker = worker
     _install_problem_handlers(app)
     _include_routes(app)
+    app.add_middleware(LongPollPath)  # innermost: inside the request id, log and size limit
     app.add_middleware(
         BodySizeLimitMiddleware,
         max_bytes=settings.max_upload_bytes,

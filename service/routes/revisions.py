@@ -4,7 +4,6 @@ design line, pictures, progress."""
 from __future__ import annotations
 
 import json
-import time
 from typing import Literal
 
 import numpy as np
@@ -13,13 +12,14 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 
-from embank.schemas.service import DesignLinePublic, ProgressPublic, RevisionPublic
-from embank.service import revision_checks, store
+from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
+from embank.service import long_poll, revision_checks, store
 from embank.service.auth import Principal
 from embank.service.context import Context, get_context, get_principal
 from embank.service.errors import NotAcceptable, NotFound, PayloadTooLarge
 from embank.service.export_cache import chunks
 from embank.service.limits import check_export
+from embank.service.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
 from embank.service.maps_out import (
     DESIRED_FORMATS,
     MAP_FORMATS,
@@ -39,7 +39,6 @@ from embank.service.views import aware, etag_of, revision_public
 from embank.terrain.elevation_map import ElevationMap
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisions"])
-MAX_LONG_POLL_S = 60.0
 
 
 @router.get("/revisions", response_model=list[RevisionPublic])
@@ -47,83 +46,22 @@ async def list_revisions(
     site: SiteName,
     design_id: DesignId,
     after: int = Query(
-        default=0, ge=0, le=2**31 - 1, description="only revisions with a number above this"
+        default=0, ge=0, le=MAX_NUMBER, description="only revisions with a number above this"
     ),
     timeout: float = Query(
         default=0.0, ge=0.0, le=MAX_LONG_POLL_S, description="long-poll: wait up to this many s"
     ),
-    limit: int = Query(default=100, ge=1, le=1000),
+    limit: int = Query(default=100, ge=1, le=MAX_LIMIT),
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
-) -> list[RevisionPublic]:
+) -> Response:
     """Revisions after number N; with timeout > 0 waits until one exists (long-poll)."""
+    # answered by service.long_poll; most re-requests by service.long_poll_path before the router
     who.require("read", site)
-    deadline = time.monotonic() + timeout
-    site_id, seen = await ctx.hub.watch_site(site) if timeout > 0 else (0, 0)
-    while True:
-        version = ctx.hub.version
-        found = await _revisions_or_none_newer(ctx, site, design_id, after, limit, version)
-        while not found:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or ctx.hub.closing:
-                return found  # at shutdown like a timeout: the client polls again elsewhere
-            await ctx.hub.wait(remaining, since_version=version)
-            version = ctx.hub.version
-            news = ctx.hub.feed.after(site_id, seen)
-            if news is None or _has_revision(news, design_id, after):
-                break  # read the table: a new revision (or the feed cannot tell)
-            if news:
-                seen = news[-1][0]
-        if found:
-            return found
-
-
-def _has_revision(events: list, design_id: int, after: int) -> bool:
-    """Whether the feed's events hold a revision of the design numbered above after."""
-    return any(
-        kind == "revision" and payload.get("design_id") == design_id and payload["number"] > after
-        for _, kind, payload in events
+    body = await long_poll.revisions_json(
+        ctx, site, design_id, after=after, limit=limit, timeout_s=timeout
     )
-
-
-async def _revisions_or_none_newer(
-    ctx: Context, site: str, design_id: int, after: int, limit: int, version: int
-) -> list[RevisionPublic]:
-    """The revisions after `after`; [] from memory when the process's latest-number cache
-    (voided by every event) says there is none: a hundred long-polls polling again after a
-    revision read the table once between them, not once each."""
-    known = ctx.latest.get(site, design_id)
-    if known is not None and known <= after:
-        return []
-    found, last_number = await ctx.reads.run(
-        ("revisions", site, design_id, after, limit, version),
-        _revisions_after,
-        ctx,
-        site,
-        design_id,
-        after,
-        limit,
-    )
-    ctx.latest.put(site, design_id, last_number, read_at_version=version)
-    return found
-
-
-def _revisions_after(
-    ctx: Context, site: str, design_id: DesignId, after: int, limit: int
-) -> tuple[list[RevisionPublic], int]:
-    """(revisions numbered above after, the design's last number)."""
-    with ctx.db.read() as session:
-        design = store.get_design(session, store.get_site(session, site), design_id)
-        if design.last_number <= after:
-            return [], design.last_number
-        stmt = (
-            select(models.Revision)
-            .where(models.Revision.design_id == design.id, models.Revision.number > after)
-            .order_by(models.Revision.number)
-            .limit(limit)
-        )
-        found = [revision_public(r) for r in session.execute(stmt).scalars()]
-        return found, design.last_number
+    return Response(body, media_type="application/json")
 
 
 @router.get(
