@@ -76,14 +76,16 @@ class SleepyEngine(FlatEngine):
         return super().compute(spec_doc, original, current)
 
 
-def serve(url: str, port: int, engine: str, workers: int = 1) -> None:
+def serve(
+    url: str, port: int, engine: str, workers: int = 1, poll_interval_s: float = 0.02
+) -> None:
     import uvicorn
 
     from embank.service.app import create_app
     from embank.service.settings import Settings
 
     settings = Settings(
-        database_url=url, poll_interval_s=0.02, log_level="WARNING", workers=workers
+        database_url=url, poll_interval_s=poll_interval_s, log_level="WARNING", workers=workers
     )
     engines = {"flat": FlatEngine, "sleepy": SleepyEngine}
     if engine == "design":  # named, so workers > 1 compute in child processes (the default)
@@ -93,7 +95,9 @@ def serve(url: str, port: int, engine: str, workers: int = 1) -> None:
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
 
 
-def start_server(url: str, engine: str, workers: int = 1) -> tuple[subprocess.Popen, str]:
+def start_server(
+    url: str, engine: str, workers: int = 1, poll_interval_s: float = 0.02
+) -> tuple[subprocess.Popen, str]:
     import socket
 
     import httpx
@@ -103,7 +107,16 @@ def start_server(url: str, engine: str, workers: int = 1) -> tuple[subprocess.Po
     port = sock.getsockname()[1]
     sock.close()
     proc = subprocess.Popen(
-        [sys.executable, __file__, "--serve", url, str(port), engine, str(workers)],
+        [
+            sys.executable,
+            __file__,
+            "--serve",
+            url,
+            str(port),
+            engine,
+            str(workers),
+            str(poll_interval_s),
+        ],
         stdout=subprocess.DEVNULL,
     )
     base = f"http://127.0.0.1:{port}"
@@ -609,7 +622,13 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
 def watcher_figures(backend: str, url: str, token: str, args) -> None:
     import httpx
 
-    proc, base = start_server(url, "flat", workers=1)
+    from embank.service.settings import Settings
+
+    default_poll_s = Settings.model_fields["poll_interval_s"].default
+    # The default SQLite poll (Settings.poll_interval_s, 0.1 s), not the 0.02 s of the other
+    # sections: a local commit wakes the poller at once, the period only bounds how late
+    # events of other processes arrive, and the bench runs one server process.
+    proc, base = start_server(url, "flat", workers=1, poll_interval_s=default_poll_s)
     tag = uuid.uuid4().hex[:6]
     try:
         with httpx.Client(
@@ -726,7 +745,7 @@ def upload_figures(backend: str, url: str, token: str, args) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 6 and sys.argv[1] == "--serve":
-        serve(sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5]))
+    if len(sys.argv) == 7 and sys.argv[1] == "--serve":
+        serve(sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5]), float(sys.argv[6]))
     else:
         main()
