@@ -125,6 +125,12 @@ class EventHub:
                 loop.call_soon_threadsafe(_set_all, events)
 
     @property
+    def waiting(self) -> int:
+        """How many SSE streams and long-polls of this process wait for an event now."""
+        with self._lock:
+            return len(self._waiters)
+
+    @property
     def version(self) -> int:
         """Grows at every poke: a value read from the database before a poke may be stale."""
         return self._version

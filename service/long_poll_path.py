@@ -30,6 +30,7 @@ from embank.service.errors import ServiceError
 _PATH = re.compile(
     r"/v1/sites/([A-Za-z0-9][A-Za-z0-9_.-]{0,63})/designs/([1-9][0-9]{0,18})/revisions"
 )  # SiteName (schemas.service.SITE_NAME_PATTERN) and DesignId
+_PLAIN_QUERY = re.compile(rb"[a-z0-9=&.]+")
 _UINT = re.compile(r"[0-9]{1,10}")
 _SECONDS = re.compile(r"[0-9]{1,2}(\.[0-9]{1,6})?")
 
@@ -60,9 +61,11 @@ def long_poll_query(method: str, path: str, query_string: bytes) -> LongPollQuer
     match = _PATH.fullmatch(path)
     if match is None or int(match.group(2)) > MAX_ID:
         return None
+    if _PLAIN_QUERY.fullmatch(query_string) is None:
+        return None  # percent-encoded or odd characters: the app decodes them
     try:
         pairs = parse_qsl(query_string.decode("ascii"), strict_parsing=True)
-    except (UnicodeDecodeError, ValueError):
+    except ValueError:
         return None
     params = dict(pairs)
     if len(params) != len(pairs) or not {"after", "timeout"} <= params.keys() <= {
@@ -103,6 +106,7 @@ class LongPollPath:
             await self.app(scope, receive, send)
             return
         scope["route"] = ROUTE
+        scope["app"].state.ctx.metrics.long_poll_answers.labels("short").inc()
         await Response(body, media_type="application/json")(scope, receive, send)
 
 

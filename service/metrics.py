@@ -38,6 +38,13 @@ class Metrics:
             buckets=LATENCY_BUCKETS_S,
             registry=self.registry,
         )
+        self.long_poll_answers = Counter(
+            "embank_long_poll_answers",
+            "long-polls of revisions answered, by the way in: short (service.long_poll_path) "
+            "or app (through the routes)",
+            ("way",),
+            registry=self.registry,
+        )
         self.revisions = Counter(
             "embank_revisions", "revisions computed by this process", registry=self.registry
         )

@@ -61,6 +61,8 @@ async def list_revisions(
     body = await long_poll.revisions_json(
         ctx, site, design_id, after=after, limit=limit, timeout_s=timeout
     )
+    if timeout > 0:
+        ctx.metrics.long_poll_answers.labels("app").inc()
     return Response(body, media_type="application/json")
 
 
