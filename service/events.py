@@ -241,13 +241,23 @@ class EventHub:
                     self._wake()
                     self.job_wakeup.set()
                     while not self._stop.is_set():
-                        for note in conn.notifies(timeout=1.0):
-                            if note.channel == JOBS_CHANNEL:
-                                self.job_wakeup.set()
-                            else:
-                                self.feed.refresh()
-                                self._wake()
+                        channels = self._next_notifies(conn)
+                        if JOBS_CHANNEL in channels:
+                            self.job_wakeup.set()
+                        if EVENTS_CHANNEL in channels:
+                            self.feed.refresh()
+                            self._wake()
             except Exception as exc:
                 self.listening = False
                 log.warning("LISTEN connection lost: %s; reconnecting", exc)
                 self._stop.wait(1.0)
+
+    @staticmethod
+    def _next_notifies(conn) -> set[str]:
+        """The channels of the next burst of notifications (within 1 s; none: empty): a
+        commit's events arrive together and are read in one refresh, waking the waiters once
+        rather than once per event."""
+        notes = list(conn.notifies(timeout=1.0, stop_after=1))
+        if notes:
+            notes += conn.notifies(timeout=0.0)  # what else has arrived already
+        return {note.channel for note in notes}

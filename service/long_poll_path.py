@@ -24,7 +24,6 @@ from starlette.responses import Response
 
 from embank.schemas.service import MAX_ID, MAX_NUMBER
 from embank.service import long_poll
-from embank.service.auth import PERMISSIONS
 from embank.service.errors import ServiceError
 
 _PATH = re.compile(
@@ -96,11 +95,12 @@ class LongPollPath:
         self.app = app
 
     async def __call__(self, scope, receive, send):
-        body = None
+        body = query = None
         if scope["type"] == "http":
-            headers = Headers(scope=scope)
             query = long_poll_query(scope["method"], scope["path"], scope["query_string"])
-            if query is not None and not _has_body(headers):
+        if query is not None:
+            headers = Headers(scope=scope)
+            if not _has_body(headers):
                 body = await _answer(scope["app"].state.ctx, headers, query)
         if body is None:
             await self.app(scope, receive, send)
@@ -114,9 +114,10 @@ async def _answer(ctx, headers: Headers, query: LongPollQuery) -> bytes | None:
     """The route's answer, or None when the token is not in the cache or the use case raised
     (the app then answers the request, errors included)."""
     who = ctx.verifier.cached(headers.get("authorization"))
-    if who is None or not who.may_see(query.site) or who.role not in PERMISSIONS["read"]:
+    if who is None:
         return None
     try:
+        who.require("read", query.site)  # the route's own check
         return await long_poll.revisions_json(
             ctx,
             query.site,

@@ -4,6 +4,7 @@ long-polls (service.event_feed), not once per client."""
 from __future__ import annotations
 
 import threading
+import time
 
 import httpx
 import pytest
@@ -129,3 +130,41 @@ def test_long_polls_that_poll_again_after_a_revision_read_the_table_once(served,
             reads.close()
     assert answers == [[]] * POLLS
     assert reads.count <= 1, reads.count
+
+
+def test_one_commit_of_several_events_wakes_the_waiters_once_on_postgres(pg_url, site_name):
+    """NOTIFYs of one commit arrive together: one feed refresh and one wake-up for all."""
+    from embank.service.events import add_event, lock_site
+
+    server = start_server(pg_url)
+    try:
+        headers = {"Authorization": f"Bearer {server.admin_token}"}
+        with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
+            site_id = make_site(c, site_name)["id"]
+            hub = server.app.state.ctx.hub
+            got: list[str] = []
+            opened = threading.Event()
+
+            def stream() -> None:
+                with c.stream(
+                    "GET", f"/v1/sites/{site_name}/events", params={"max_events": 3}
+                ) as r:
+                    lines = r.iter_lines()
+                    assert next(lines) == "retry: 2000"
+                    opened.set()
+                    got.extend(line for line in lines if line.startswith("event:"))
+
+            listener = threading.Thread(target=stream)
+            listener.start()
+            assert opened.wait(timeout=20)
+            before = hub.version
+            with server.app.state.ctx.db.write() as session:
+                lock_site(session, site_id)
+                for n in range(3):
+                    add_event(session, site_id, "spec", {"site": site_name, "n": n})
+            listener.join(timeout=20)
+            time.sleep(0.5)  # any later wake-up of the same commit would count now
+        assert got == ["event: spec"] * 3
+        assert hub.version - before == 1
+    finally:
+        server.stop()
