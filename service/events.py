@@ -169,10 +169,9 @@ class EventHub:
                 return
             self._waiters.add(entry)
         try:
+            # asyncio.timeout, not wait_for: no task per wait
             with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(
-                    max(timeout_s, 0.0)
-                ):  # no task per wait, as wait_for makes
+                async with asyncio.timeout(max(timeout_s, 0.0)):
                     await event.wait()
         finally:
             with self._lock:
