@@ -117,15 +117,17 @@ def soil_budget_m3(
     return needed + soil.fixed_needed_m3, available + soil.fixed_available_m3
 
 
-def narrowed(model: SectionModel, soil: SoilState, ends) -> tuple[SectionModel, SoilState]:
-    """Model and soil of the cells that still change between two bracket ends.
+def narrowed(
+    model: SectionModel, soil: SoilState, ends
+) -> tuple[SectionModel, SoilState, np.ndarray]:
+    """Model and soil of the cells that still change between two values, and the keep mask.
 
-    ends : ((z, footprint), (z, footprint)) of the var cells at both ends. z is monotone in
-    the free parameter, so a cell equal at both ends is constant in between: its budget
-    moves into the fixed sums.
+    ends : ((z, footprint), (z, footprint)) of the var cells at both values (a footprint
+    may be the parts, non-zero inside). z is monotone in the free parameter, so a cell equal
+    at both is constant in between: its budget moves into the fixed sums.
     """
     (z_a, in_a), (z_b, in_b) = ends
-    keep = (z_a != z_b) | (in_a != in_b)
+    keep = (z_a != z_b) | ((in_a != 0) != (in_b != 0))
     gone = ~keep
     needed, available = _budget(
         z_a[gone],
@@ -145,7 +147,54 @@ def narrowed(model: SectionModel, soil: SoilState, ends) -> tuple[SectionModel, 
         soil.swell_factor,
         soil.cell_area_m2,
     )
-    return model.subset(keep), soil_k
+    return model.subset(keep), soil_k, keep
+
+
+class _Imbalance:
+    """imbalance(value) on the fewest cells it can: a value wider than any before runs on all
+    var cells and keeps the cells that differ between it and the model's narrowest value
+    (narrowed); a narrower value runs on those only. Counts its evaluations."""
+
+    def __init__(self, model: SectionModel, soil: SoilState):
+        self.model, self.soil = model, soil
+        self.count = 0
+        self._cover: tuple[float, SectionModel, SoilState, np.ndarray] | None = None
+
+    def _on(self, value: float) -> tuple[SectionModel, SoilState, np.ndarray | None]:
+        cover = self._cover
+        if cover is None or self.model.wider(value, cover[0]):
+            return self.model, self.soil, None
+        return cover[1], cover[2], cover[3]
+
+    def __call__(self, value: float) -> tuple[float, float]:
+        """(imbalance_m3, needed_m3) at value."""
+        self.count += 1
+        model, soil, keep = self._on(value)
+        z, in_design = model.surface_var(value, labels=False)
+        needed, available = soil_budget_m3(z, in_design, soil)
+        if keep is None and self.model.narrow_z is not None:
+            narrow = (self.model.narrow_z, self.model.narrow_part)
+            self._cover = (value, *narrowed(self.model, self.soil, (narrow, (z, in_design))))
+        return needed - available, needed
+
+    def labelled(self, value: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(z, part, needed_m3, available_m3) of all var cells at value."""
+        model, soil, keep = self._on(value)
+        z, part = model.surface_var(value)
+        needed, available = soil_budget_m3(z, part, soil)
+        if keep is not None:  # the dropped cells are constant: their narrowest values
+            z_all, part_all = np.array(self.model.narrow_z), np.array(self.model.narrow_part)
+            z_all[keep], part_all[keep] = z, part
+            z, part = z_all, part_all
+        return z, part, needed, available
+
+
+class _Balanced(Exception):
+    """Raised by the root finder's function at a value within half the tolerance."""
+
+    def __init__(self, value: float):
+        super().__init__(value)
+        self.value = value
 
 
 def within_tolerance(imbalance_m3: float, needed_m3: float) -> bool:
@@ -163,57 +212,64 @@ def solve_balance(
     """Solve imbalance = 0 for the free parameter within bounds (bracket, then Brent's method).
 
     The bracket grows from a tenth of the bounds around the spec's value; the root finder then
-    runs on the cells that change within the bracket only, and the result is checked on all
-    cells. Without a sign change in the bounds, the bound with the smaller |imbalance| is
-    returned with balanced=False and a message saying so.
+    runs on the cells that change below the widest value evaluated (_Imbalance) and stops at a
+    value within half the tolerance. Without a sign change in the bounds, the bound with the
+    smaller |imbalance| is returned with balanced=False and a message saying so.
     """
-    count = 0
-
-    def full(value: float):
-        nonlocal count
-        count += 1
-        z, in_design = model.surface_var(value, labels=False)
-        needed, available = soil_budget_m3(z, in_design, soil)
-        return needed - available, (z, in_design)
+    imbalance = _Imbalance(model, soil)
 
     def finish(value: float, message: str) -> BalanceSolution:
-        z, part = model.surface_var(value)
-        needed, available = soil_budget_m3(z, part, soil)
+        z, part, needed, available = imbalance.labelled(value)
         imb = needed - available
         ok = within_tolerance(imb, needed)
         return BalanceSolution(
-            float(value), ok, imb, needed, available, z, part, count, "balanced" if ok else message
+            float(value),
+            ok,
+            imb,
+            needed,
+            available,
+            z,
+            part,
+            imbalance.count,
+            "balanced" if ok else message,
         )
 
     if not enabled:
         return finish(initial, "balance disabled; the spec's value is used as given")
     low, high = bounds
-    bracket = _bracket(full, low, high, initial)
+    bracket = _bracket(lambda v: imbalance(v)[0], low, high, initial, model.wider)
     if bracket is None:
-        f_low, f_high = full(low)[0], full(high)[0]
-        closest, f_closest = (low, f_low) if abs(f_low) <= abs(f_high) else (high, f_high)
+        # the wider bound first: the narrower one then runs on the cells it changes
+        wide, narrow = (low, high) if model.wider(low, high) else (high, low)
+        f = {wide: imbalance(wide)[0], narrow: imbalance(narrow)[0]}
+        closest = low if abs(f[low]) <= abs(f[high]) else high
         return finish(
             closest,
             f"no value of {model.free_parameter} in [{low:g}, {high:g}] balances cut and fill; "
-            f"the closest ({closest:g}) leaves {abs(f_closest):.3f} m3 "
-            f"{'missing' if f_closest > 0 else 'in excess'}",
+            f"the closest ({closest:g}) leaves {abs(f[closest]):.3f} m3 "
+            f"{'missing' if f[closest] > 0 else 'in excess'}",
         )
-    (a, f_a, ends_a), (b, f_b, ends_b) = bracket
+    (a, f_a), (b, f_b) = bracket
     if f_a == 0.0 or f_b == 0.0:
         return finish(a if f_a == 0.0 else b, "no value in the bounds meets the tolerance")
-    small_model, small_soil = narrowed(model, soil, (ends_a, ends_b))
 
-    def small(value: float) -> float:
-        nonlocal count
-        count += 1
-        z, in_design = small_model.surface_var(value, labels=False)
-        needed, available = soil_budget_m3(z, in_design, small_soil)
-        return needed - available
+    known = {a: f_a, b: f_b}  # brentq asks for both ends again
+
+    def close(value: float) -> float:
+        if value in known:
+            return known[value]
+        f, needed = imbalance(value)
+        if within_tolerance(2.0 * f, needed):
+            raise _Balanced(value)
+        return f
 
     # stop once a step changes the imbalance by less than a tenth of the tolerance
     xtol = 0.1 * ABS_TOL_M3 / max(abs(f_b - f_a) / (b - a), 1e-12)
-    for fn in (small, small, lambda v: full(v)[0]):
-        root = brentq(fn, a, b, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=200)
+    for _ in range(3):
+        try:
+            root = brentq(close, a, b, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=200)
+        except _Balanced as found:
+            root = found.value
         solution = finish(root, "no value in the bounds meets the tolerance")
         if solution.balanced:
             return solution
@@ -221,26 +277,31 @@ def solve_balance(
     return solution
 
 
-def _bracket(full, low: float, high: float, initial: float):
-    """Two values around a sign change of the imbalance, grown from the initial value; None if none."""
+def _bracket(imbalance, low: float, high: float, initial: float, wider):
+    """Two values around a sign change of the imbalance, grown from the initial value; None if
+    none. The wider of the first two is evaluated first (wider(a, b): a is the wider)."""
     step = 0.1 * (high - low)
     a = min(max(initial - step, low), high - step)
     b = a + step
-    f_a, ends_a = full(a)
-    f_b, ends_b = full(b)
+    if wider(a, b):
+        f_a = imbalance(a)
+        f_b = imbalance(b)
+    else:
+        f_b = imbalance(b)
+        f_a = imbalance(a)
     while np.sign(f_a) == np.sign(f_b) and f_a != 0.0:
         rising = f_b > f_a
         step *= 2.0
         if (f_a > 0) == rising:  # the root lies below a
             if a <= low:
                 return None
-            b, f_b, ends_b = a, f_a, ends_a
+            b, f_b = a, f_a
             a = max(low, a - step)
-            f_a, ends_a = full(a)
+            f_a = imbalance(a)
         else:  # above b
             if b >= high:
                 return None
-            a, f_a, ends_a = b, f_b, ends_b
+            a, f_a = b, f_b
             b = min(high, b + step)
-            f_b, ends_b = full(b)
-    return (a, f_a, ends_a), (b, f_b, ends_b)
+            f_b = imbalance(b)
+    return (a, f_a), (b, f_b)

@@ -24,7 +24,7 @@ from embank.design.errors import SpecError
 from embank.design.line import station_band
 from embank.design.result import PartVolumes, RevisionResult, Volumes
 from embank.design.revision_cache import RevisionCache
-from embank.design.section import build_section_model
+from embank.design.section import SWALE_FIELDS, build_section_model, swale_cells
 from embank.design.spec import EmbankmentSpec, MeshPlanSpec, parse_spec
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.parts import Part
@@ -67,15 +67,21 @@ def embankment_revision(
     JSON) let later calls reuse the section model."""
     _check_line_on_map(spec, original)
     terrain = spec_band_terrain(spec, original, cache=cache)
+    swale = spec_swale(spec, original, terrain, cache=cache)
     if cache is None or spec_key is None:
-        model, static_volumes = build_model(spec, original, terrain)
+        model = build_section_model(spec, terrain, swale=(swale.z, swale.part))
     else:
-        model, static_volumes = cache.model(
-            spec_key, original, lambda: build_model(spec, original, terrain)
+        model = cache.model(
+            spec_key,
+            original,
+            lambda: build_section_model(spec, terrain, swale=(swale.z, swale.part)),
         )
+    static_volumes = swale.cut_m3, swale.fill_m3
     now = spec_band_soil(spec, original, current, terrain, cache=cache)
     moved = now.moved
-    soil = soil_state(model, now, spec.soil.swell_factor, cell_area_m2=original.frame.cell_area_m2)
+    swell = spec.soil.swell_factor
+    fixed = spec_swale_budget(spec, original, current, terrain, swale, now, cache=cache)
+    soil = soil_state(model, now, fixed, swell, cell_area_m2=original.frame.cell_area_m2)
     free = spec.balance.free_parameter
     solution = solve_balance(
         model,
@@ -85,7 +91,7 @@ def embankment_revision(
         enabled=spec.balance.enabled,
     )
     desired, part = _compose(original, model, solution)
-    cut, fill = _volumes_by_part(original, desired, model, solution.part)
+    cut, fill = _volumes_by_part(original, model, solution.z, solution.part)
     volumes = volumes_report(
         moved, cut + static_volumes[0], fill + static_volumes[1], spec.soil.swell_factor
     )
@@ -124,12 +130,11 @@ def _compose(original: ElevationMap, model, solution) -> tuple[ElevationMap, np.
     return ElevationMap(original.frame, z), part
 
 
-def _volumes_by_part(original: ElevationMap, desired: ElevationMap, model, part_var):
+def _volumes_by_part(original: ElevationMap, model, z_var, part_var):
     """Cut and fill per part of the var cells, as stored in the desired map (float32)."""
-    flat_var = model.flat[model.var]
     return cut_fill_by_label_m3(
-        original.z_m.ravel()[flat_var],
-        desired.z_m.ravel()[flat_var],
+        model.cells.terrain_z,  # the original's float32 heights of the var cells, as float64
+        z_var.astype(np.float32),
         part_var,
         cell_area_m2=original.frame.cell_area_m2,
         n_labels=len(Part),
@@ -199,20 +204,76 @@ def spec_band_soil(
     return cache.band_soil(_line_key(spec), original, current, make)
 
 
-def build_model(spec: EmbankmentSpec, original: ElevationMap, terrain: BandTerrain):
-    """The section model of a spec on its band terrain and the cut and fill per part of its
-    static cells (those the free parameter never changes, as stored: float32)."""
-    model = build_section_model(spec, terrain)
-    static = np.ones(terrain.flat.size, dtype=bool)
-    static[model.var] = False
-    static_volumes = cut_fill_by_label_m3(
-        original.z_m.ravel()[terrain.flat[static]],
-        model.static_z[static].astype(np.float32),
-        model.static_part[static],
+@dataclass(frozen=True, eq=False)
+class SwaleSide:
+    """The swale side of a spec on its band terrain (design.section.swale_cells), with the
+    cut and fill per Part label of its cells as stored (float32)."""
+
+    z: np.ndarray
+    part: np.ndarray
+    cut_m3: np.ndarray
+    fill_m3: np.ndarray
+
+
+def swale_side_of(spec: EmbankmentSpec, original: ElevationMap, terrain: BandTerrain) -> SwaleSide:
+    z, part = swale_cells(spec, terrain)
+    cut, fill = cut_fill_by_label_m3(
+        terrain.left.terrain_z,
+        z.astype(np.float32),
+        part,
         cell_area_m2=original.frame.cell_area_m2,
         n_labels=len(Part),
     )
-    return model, static_volumes
+    return SwaleSide(z, part, cut, fill)
+
+
+def _swale_key(spec: EmbankmentSpec) -> tuple:
+    """What the swale side depends on besides the map: the band terrain's key, the swale fields."""
+    return _line_key(spec), tuple(spec.parameter(f) for f in SWALE_FIELDS)
+
+
+def spec_swale(
+    spec: EmbankmentSpec,
+    original: ElevationMap,
+    terrain: BandTerrain,
+    *,
+    cache: RevisionCache | None = None,
+) -> SwaleSide:
+    """swale_side_of the spec, from the cache when one is given: a moved embankment-side
+    parameter or free parameter reuses it."""
+    if cache is None:
+        return swale_side_of(spec, original, terrain)
+    return cache.swale(_swale_key(spec), original, lambda: swale_side_of(spec, original, terrain))
+
+
+def spec_swale_budget(
+    spec: EmbankmentSpec,
+    original: ElevationMap,
+    current: ElevationMap,
+    terrain: BandTerrain,
+    swale: SwaleSide,
+    now: BandSoil,
+    *,
+    cache: RevisionCache | None = None,
+) -> tuple[float, float]:
+    """(needed_m3, available_m3) of the swale side's cells on the current map (the
+    section model's static cells), from the cache when one is given."""
+    left = terrain.left
+
+    def make() -> tuple[float, float]:
+        return cell_budget_m3(
+            swale.z,
+            swale.part,
+            left.terrain_z,
+            now.current_z[left.index],
+            swell_factor=spec.soil.swell_factor,
+            cell_area_m2=original.frame.cell_area_m2,
+        )
+
+    if cache is None:
+        return make()
+    key = (_swale_key(spec), spec.soil.swell_factor)
+    return cache.swale_budget(key, original, current, make)
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,31 +304,22 @@ def band_soil(original: ElevationMap, current: ElevationMap, terrain: BandTerrai
     return BandSoil((cut_all, fill_all), tc_band, off_band_m3)
 
 
-def soil_state(model, now: BandSoil, swell: float, *, cell_area_m2: float) -> SoilState:
+def soil_state(
+    model, now: BandSoil, fixed: tuple[float, float], swell: float, *, cell_area_m2: float
+) -> SoilState:
     """The soil of the current map: per var cell, and summed for the static band cells and the rest.
 
     now : the current map on the model's band (band_soil).
+    fixed : (needed_m3, available_m3) of the static band cells (spec_swale_budget).
     """
-    t0_band = model.t0_band
-    tc_band = now.current_z
-    static = np.ones(model.flat.size, dtype=bool)
-    static[model.var] = False
-    fixed_needed, fixed_available = cell_budget_m3(
-        model.static_z[static],
-        model.static_part[static],
-        t0_band[static],
-        tc_band[static],
-        swell_factor=swell,
-        cell_area_m2=cell_area_m2,
-    )
-    t0_var, tc_var = t0_band[model.var], tc_band[model.var]
-    known = ~np.isnan(t0_var)
+    t0_var, tc_var = model.cells.terrain_z, now.current_z[model.var]
+    known = ~np.isnan(t0_var) if model.cells.known is None else model.cells.known
     return SoilState(
         np.where(known, t0_var, 0.0),
         np.where(known, tc_var, 0.0),
         known,
-        fixed_needed,
-        fixed_available + now.off_band_m3,
+        fixed[0],
+        fixed[1] + now.off_band_m3,
         swell,
         cell_area_m2,
     )

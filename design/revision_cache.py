@@ -8,7 +8,11 @@ engine) creates one RevisionCache and passes it in. It keeps, each for the last 
   the line, the extent fields and the original map: a moved section parameter reuses them;
 * section models, keyed by the whole spec and the original map: a later survey reuses them;
 * band soils (design.revision.BandSoil: the current map on the band), keyed by the band
-  terrain's key and both maps: every preview on one state reuses them.
+  terrain's key and both maps: every preview on one state reuses them;
+* swale sides (design.revision.SwaleSide: the swale side's heights, parts and volumes),
+  keyed by the band terrain's key, the swale fields and the original map, and their soil
+  budgets, keyed by those, the swell factor and both maps: a moved embankment-side or free
+  parameter reuses them.
 
 An entry made on maps is confirmed bit for bit against the maps it was built on, so a hit
 never depends on a hash alone. Safe for threads: two threads that miss at once
@@ -30,7 +34,7 @@ from embank.terrain.elevation_map import ElevationMap
 
 
 class RevisionCache:
-    """Small LRUs of station bands, band terrains and section models."""
+    """Small LRUs of station bands, band terrains, band soils, section models and swale sides."""
 
     def __init__(self, capacity: int = 4):
         if capacity < 1:
@@ -41,6 +45,8 @@ class RevisionCache:
         self._terrains: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._models: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._soils: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
+        self._swales: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
+        self._budgets: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
 
     def band(self, key: Hashable, make: Callable[[], Any]) -> Any:
         """The station band under key, made (and remembered) on a miss."""
@@ -64,12 +70,31 @@ class RevisionCache:
         """The band soil of (key, original, current), made on a miss or when a map differs."""
         return self._on_maps(self._soils, key, (original, current), make)
 
+    def swale(self, key: Hashable, original: ElevationMap, make: Callable[[], Any]) -> Any:
+        """The swale side of (key, original), made on a miss or when the heights differ."""
+        return self._on_maps(self._swales, key, (original,), make)
+
+    def swale_budget(
+        self,
+        key: Hashable,
+        original: ElevationMap,
+        current: ElevationMap,
+        make: Callable[[], Any],
+    ) -> Any:
+        """The swale side's soil budget of (key, original, current), made on a miss."""
+        return self._on_maps(self._budgets, key, (original, current), make)
+
     def clear(self) -> None:
         with self._lock:
-            self._bands.clear()
-            self._terrains.clear()
-            self._models.clear()
-            self._soils.clear()
+            for entries in (
+                self._bands,
+                self._terrains,
+                self._models,
+                self._soils,
+                self._swales,
+                self._budgets,
+            ):
+                entries.clear()
 
     def _on_maps(
         self,

@@ -205,18 +205,25 @@ def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np
     return z, part
 
 
+SWALE_FIELDS = ("swale.depth_m", "swale.bottom_width_m", "swale.side_slope_deg")
+
+
 @dataclass(frozen=True, eq=False)
 class SectionModel:
     """The band cells of a design, split into those the free parameter can change and the rest.
 
     Every free parameter acts on the embankment side only and monotonically (a higher or
-    wider crest, a gentler back face only raise it), so the swale side, the cells outside
-    the footprint at the largest value and the front face below the lowest crest are
-    computed once (``static_*``); the root finder re-evaluates only the ``var`` cells.
+    wider crest, a gentler back face only raise it), so the swale side is computed once
+    (``static_*``) and the root finder re-evaluates only the embankment side's ``var``
+    cells; the ``narrow_*`` heights and parts at the narrowest value let it drop the cells
+    that stay the same up to the widest value it has evaluated (design.balance).
 
     flat : flat indices (into the whole frame) of the band cells.
-    static_z, static_part : heights and parts of all band cells at the spec's value.
+    static_z, static_part : heights and parts of the swale side's cells (band order; the
+        var cells' entries are never read).
     var : indices into the band arrays of the cells that depend on the free parameter.
+    narrow_value : the narrowest value of the free parameter (bounds and the spec's value).
+    narrow_z, narrow_part : heights and parts of the var cells at narrow_value.
     """
 
     flat: np.ndarray
@@ -227,6 +234,9 @@ class SectionModel:
     cells: EmbankmentCells  # of the var cells, without the free parameter
     free_parameter: str
     var_modulation: np.ndarray  # value(s) - base of the free parameter, per var cell
+    narrow_value: float = 0.0
+    narrow_z: np.ndarray | None = None
+    narrow_part: np.ndarray | None = None
 
     def surface_var(self, free_value: float, *, labels: bool = True):
         """(heights, parts) of the var cells for one value; (heights, footprint) without labels."""
@@ -237,6 +247,10 @@ class SectionModel:
             return self.cells.surface(width_m=value, labels=labels)
         return self.cells.surface(tan_back=_tan(value), labels=labels)
 
+    def wider(self, value: float, than: float) -> bool:
+        """Whether value makes a larger embankment than than (farther from the narrowest)."""
+        return abs(value - self.narrow_value) > abs(than - self.narrow_value)
+
     def subset(self, keep: np.ndarray) -> SectionModel:
         """The model restricted to the var cells where keep is True (for the root finder only)."""
         return replace(
@@ -244,6 +258,8 @@ class SectionModel:
             var=self.var[keep],
             cells=self.cells.subset(keep),
             var_modulation=_pick(self.var_modulation, keep),
+            narrow_z=None if self.narrow_z is None else self.narrow_z[keep],
+            narrow_part=None if self.narrow_part is None else self.narrow_part[keep],
         )
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -257,22 +273,15 @@ class SectionModel:
         return self.assemble(*self.surface_var(free_value))
 
 
-def build_section_model(spec: EmbankmentSpec, terrain: BandTerrain) -> SectionModel:
-    """Precompute the per-cell parameters of a spec on the band cells and the static cells.
-
-    terrain : the band of the spec's line on the original map (design.band_terrain).
-    """
-    free = spec.balance.free_parameter
-    base = spec.parameter(free).base
-    left, right = terrain.left, terrain.right  # the sides as evaluate_section splits them
-    n_band = terrain.flat.size
-    static_z = np.empty(n_band)
-    static_part = np.empty(n_band, dtype=np.uint8)
+def swale_cells(spec: EmbankmentSpec, terrain: BandTerrain) -> tuple[np.ndarray, np.ndarray]:
+    """(z, part) of the swale side's cells (terrain.left order): the same for every value of
+    the free parameter and of the embankment side's parameters (SWALE_FIELDS only)."""
+    left = terrain.left
 
     def swale(field):  # each side evaluates the parameters it uses, at its own cells
         return _values_at(spec.parameter(field), left.s_m)
 
-    static_z[left.index], static_part[left.index] = swale_side(
+    return swale_side(
         left.terrain_z,
         left.d_m,
         left.e_m,
@@ -281,6 +290,27 @@ def build_section_model(spec: EmbankmentSpec, terrain: BandTerrain) -> SectionMo
         bottom_m=swale("swale.bottom_width_m"),
         tan_side=_tan(swale("swale.side_slope_deg")),
     )
+
+
+def build_section_model(
+    spec: EmbankmentSpec,
+    terrain: BandTerrain,
+    *,
+    swale: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SectionModel:
+    """Precompute the per-cell parameters of a spec on the band cells and the static cells.
+
+    terrain : the band of the spec's line on the original map (design.band_terrain).
+    swale : swale_cells(spec, terrain) when the caller has it (a cache), else made here.
+    """
+    free = spec.balance.free_parameter
+    base = spec.parameter(free).base
+    left, right = terrain.left, terrain.right  # the sides as evaluate_section splits them
+    n_band = terrain.flat.size
+    static_z = np.array(terrain.t0_m)  # the embankment side's entries are never read
+    static_part = np.zeros(n_band, dtype=np.uint8)
+    swale_z, swale_part = swale_cells(spec, terrain) if swale is None else swale
+    static_z[left.index], static_part[left.index] = swale_z, swale_part
     q = {
         field: _values_at(spec.parameter(field), right.s_m)
         for field in SECTION_FIELDS
@@ -289,22 +319,22 @@ def build_section_model(spec: EmbankmentSpec, terrain: BandTerrain) -> SectionMo
     full = EmbankmentCells.of(right.terrain_z, right.d_m, right.e_m, right.z0_m, q)
     left_open: dict[str, Any] = {_CELLS_FIELD[free]: None}  # one of the optional fields
     cells = replace(full, **left_open)
-    model = SectionModel(
-        terrain.flat, static_z, static_part, terrain.t0_m, right.index, cells, free, q[free] - base
-    )
-    # var: the embankment-side cells inside the largest footprint, but not on the front face
-    # below the lowest crest (those never change: the front face is only truncated)
     low, high = spec.balance.bounds
     gentle = free == "back_face.slope_deg"  # a lower slope means a larger embankment
-    widest, narrowest = (
-        (min(low, base), max(high, base)) if gentle else (max(high, base), min(low, base))
+    narrowest = max(high, base) if gentle else min(low, base)
+    model = SectionModel(
+        terrain.flat,
+        static_z,
+        static_part,
+        terrain.t0_m,
+        right.index,
+        cells,
+        free,
+        q[free] - base,
+        float(narrowest),
     )
-    _, in_widest = model.surface_var(widest, labels=False)
-    z_narrowest, part_narrowest = model.surface_var(narrowest)
-    fixed_face = (part_narrowest == Part.FRONT_FACE) & (right.e_m == 0)
-    # the other embankment-side cells are static at every value from narrowest to widest,
-    # the spec's value among them: the terrain outside the widest footprint, the front face
-    # below the lowest crest (the var cells' static values are never read)
-    static_z[right.index] = np.where(fixed_face, z_narrowest, right.terrain_z)
-    static_part[right.index] = np.where(fixed_face, part_narrowest, np.uint8(Part.OUTSIDE))
-    return model.subset(in_widest & ~fixed_face)
+    # every embankment-side cell is var; those the free parameter never changes (outside the
+    # widest footprint, the front face below the lowest crest) are equal at the narrowest
+    # and the widest value the root finder evaluates, which drops them (design.balance)
+    narrow_z, narrow_part = model.surface_var(narrowest)
+    return replace(model, narrow_z=narrow_z, narrow_part=narrow_part)
