@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from embank.design.section import SectionModel
+from embank.design.section import SectionModel, chunks
 
 REL_TOL = 1e-3
 ABS_TOL_M3 = 0.01
@@ -105,49 +105,59 @@ def soil_budget_m3(
 
     in_design : bool footprint (or parts, non-zero inside) of the var cells.
     """
-    needed, available = _budget(
-        design_z,
-        in_design,
-        soil.original_z,
-        soil.current_z,
-        soil.known,
-        swell_factor=soil.swell_factor,
-        cell_area_m2=soil.cell_area_m2,
-    )
-    return needed + soil.fixed_needed_m3, available + soil.fixed_available_m3
+    needed, available = soil.fixed_needed_m3, soil.fixed_available_m3
+    for sl in chunks(design_z.size):  # in cache-sized pieces (design.section.chunks)
+        more = _budget(
+            design_z[sl],
+            in_design[sl],
+            soil.original_z[sl],
+            soil.current_z[sl],
+            soil.known[sl],
+            swell_factor=soil.swell_factor,
+            cell_area_m2=soil.cell_area_m2,
+        )
+        needed, available = needed + more[0], available + more[1]
+    return needed, available
 
 
 def narrowed(
     model: SectionModel, soil: SoilState, ends
 ) -> tuple[SectionModel, SoilState, np.ndarray]:
-    """Model and soil of the cells that still change between two values, and the keep mask.
+    """Model and soil of the cells that still change between two values, and their indices.
 
     ends : ((z, footprint), (z, footprint)) of the var cells at both values (a footprint
     may be the parts, non-zero inside). z is monotone in the free parameter, so a cell equal
     at both is constant in between: its budget moves into the fixed sums.
     """
     (z_a, in_a), (z_b, in_b) = ends
-    keep = (z_a != z_b) | ((in_a != 0) != (in_b != 0))
-    gone = ~keep
-    needed, available = _budget(
-        z_a[gone],
-        in_a[gone],
-        soil.original_z[gone],
-        soil.current_z[gone],
-        soil.known[gone],
-        swell_factor=soil.swell_factor,
-        cell_area_m2=soil.cell_area_m2,
-    )
+    keep = np.empty(z_a.shape, dtype=bool)
+    needed = available = 0.0
+    for sl in chunks(keep.size):  # in cache-sized pieces (design.section.chunks)
+        kept = keep[sl]
+        np.not_equal(z_a[sl], z_b[sl], out=kept)
+        kept |= (in_a[sl] != 0) != (in_b[sl] != 0)
+        gone = ~kept
+        more = _budget(
+            z_a[sl][gone],
+            in_a[sl][gone],
+            soil.original_z[sl][gone],
+            soil.current_z[sl][gone],
+            soil.known[sl][gone],
+            swell_factor=soil.swell_factor,
+            cell_area_m2=soil.cell_area_m2,
+        )
+        needed, available = needed + more[0], available + more[1]
+    index = np.flatnonzero(keep)
     soil_k = SoilState(
-        soil.original_z[keep],
-        soil.current_z[keep],
-        soil.known[keep],
+        soil.original_z[index],
+        soil.current_z[index],
+        soil.known[index],
         soil.fixed_needed_m3 + needed,
         soil.fixed_available_m3 + available,
         soil.swell_factor,
         soil.cell_area_m2,
     )
-    return model.subset(keep), soil_k, keep
+    return model.subset(index), soil_k, index
 
 
 class _Imbalance:

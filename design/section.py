@@ -111,8 +111,8 @@ class EmbankmentCells:
             None if tan_back is None else e_m * tan_back,
         )
 
-    def subset(self, keep: np.ndarray) -> EmbankmentCells:
-        """The same for the cells where keep is True."""
+    def subset(self, keep: np.ndarray | slice) -> EmbankmentCells:
+        """The same for the cells where keep is True (or at indices, or in a slice: views)."""
         values: dict[str, Any] = {
             k: (None if v is None else _pick(v, keep)) for k, v in vars(self).items()
         }
@@ -206,6 +206,12 @@ def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np
 
 
 SWALE_FIELDS = ("swale.depth_m", "swale.bottom_width_m", "swale.side_slope_deg")
+CHUNK_CELLS = 16384  # 128 KiB of float64: a dozen temporaries fit a core's L2 cache
+
+
+def chunks(n: int, size: int = CHUNK_CELLS) -> list[slice]:
+    """Slices of at most size covering range(n) in order."""
+    return [slice(start, min(start + size, n)) for start in range(0, n, size)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -239,7 +245,21 @@ class SectionModel:
     narrow_part: np.ndarray | None = None
 
     def surface_var(self, free_value: float, *, labels: bool = True):
-        """(heights, parts) of the var cells for one value; (heights, footprint) without labels."""
+        """(heights, parts) of the var cells for one value; (heights, footprint) without labels.
+
+        Evaluated CHUNK_CELLS cells at a time, so that the temporaries of the dozen
+        elementwise steps stay in the processor's cache (the same bits as in one go).
+        """
+        n = self.var.size
+        if n <= CHUNK_CELLS:
+            return self._surface_var(free_value, labels)
+        z = np.empty(n)
+        second = np.empty(n, dtype=np.uint8 if labels else bool)
+        for sl in chunks(n):
+            z[sl], second[sl] = self.subset(sl)._surface_var(free_value, labels)
+        return z, second
+
+    def _surface_var(self, free_value: float, labels: bool):
         value = free_value + self.var_modulation
         if self.free_parameter == "crest.height_m":
             return self.cells.surface(height_m=value, labels=labels)
@@ -251,8 +271,9 @@ class SectionModel:
         """Whether value makes a larger embankment than than (farther from the narrowest)."""
         return abs(value - self.narrow_value) > abs(than - self.narrow_value)
 
-    def subset(self, keep: np.ndarray) -> SectionModel:
-        """The model restricted to the var cells where keep is True (for the root finder only)."""
+    def subset(self, keep: np.ndarray | slice) -> SectionModel:
+        """The model restricted to the var cells where keep is True, or to indices or a slice
+        of them (views) (for the root finder only)."""
         return replace(
             self,
             var=self.var[keep],
