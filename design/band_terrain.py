@@ -24,12 +24,14 @@ class SideCells:
     """The band cells of one side of the line, in band order.
 
     index : int64 indices of the cells into the band arrays.
+    flat : int64 flat indices of the cells into the frame.
     s_m, d_m, e_m : station, signed offset and overshoot [m] (design.line).
     z0_m : reference terrain height at the cell's station [m], float64.
     terrain_z : original terrain height [m], float64, NaN = unknown.
     """
 
     index: np.ndarray
+    flat: np.ndarray
     s_m: np.ndarray
     d_m: np.ndarray
     e_m: np.ndarray
@@ -40,6 +42,7 @@ class SideCells:
     def of(cls, index: np.ndarray, band: StationBand, z0_m, terrain_z) -> SideCells:
         return cls(
             index,
+            band.flat[index],
             band.s_m[index],
             band.d_m[index],
             band.e_m[index],

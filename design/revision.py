@@ -90,7 +90,7 @@ def embankment_revision(
         initial=spec.parameter(free).base,
         enabled=spec.balance.enabled,
     )
-    desired, part = _compose(original, model, solution)
+    desired, part = _compose(original, terrain, swale, solution)
     cut, fill = _volumes_by_part(original, model, solution.z, solution.part)
     volumes = volumes_report(
         moved, cut + static_volumes[0], fill + static_volumes[1], spec.soil.swell_factor
@@ -119,13 +119,17 @@ def embankment_revision(
     )
 
 
-def _compose(original: ElevationMap, model, solution) -> tuple[ElevationMap, np.ndarray]:
-    """The desired map and the part array: the band cells of the design over the terrain."""
-    z_band, part_band = model.assemble(solution.z, solution.part)
+def _compose(
+    original: ElevationMap, terrain: BandTerrain, swale: SwaleSide, solution
+) -> tuple[ElevationMap, np.ndarray]:
+    """The desired map and the part array: the band cells of the design over the terrain
+    (the swale side's cells, and the var cells: the embankment side's)."""
     z = np.array(original.z_m)
-    z.ravel()[model.flat] = z_band.astype(np.float32)
+    z.ravel()[terrain.left.flat] = swale.z_f32
+    z.ravel()[terrain.right.flat] = solution.z.astype(np.float32)
     part = np.zeros(original.frame.shape, dtype=np.uint8)
-    part.ravel()[model.flat] = part_band
+    part.ravel()[terrain.left.flat] = swale.part
+    part.ravel()[terrain.right.flat] = solution.part
     z.flags.writeable = False  # handed over: ElevationMap keeps it without a copy
     return ElevationMap(original.frame, z), part
 
@@ -210,6 +214,7 @@ class SwaleSide:
     cut and fill per Part label of its cells as stored (float32)."""
 
     z: np.ndarray
+    z_f32: np.ndarray  # as stored in the desired map
     part: np.ndarray
     cut_m3: np.ndarray
     fill_m3: np.ndarray
@@ -217,14 +222,15 @@ class SwaleSide:
 
 def swale_side_of(spec: EmbankmentSpec, original: ElevationMap, terrain: BandTerrain) -> SwaleSide:
     z, part = swale_cells(spec, terrain)
+    z_f32 = z.astype(np.float32)
     cut, fill = cut_fill_by_label_m3(
         terrain.left.terrain_z,
-        z.astype(np.float32),
+        z_f32,
         part,
         cell_area_m2=original.frame.cell_area_m2,
         n_labels=len(Part),
     )
-    return SwaleSide(z, part, cut, fill)
+    return SwaleSide(z, z_f32, part, cut, fill)
 
 
 def _swale_key(spec: EmbankmentSpec) -> tuple:

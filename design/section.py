@@ -225,14 +225,16 @@ class SectionModel:
     that stay the same up to the widest value it has evaluated (design.balance).
 
     flat : flat indices (into the whole frame) of the band cells.
-    static_z, static_part : heights and parts of the swale side's cells (band order; the
-        var cells' entries are never read).
-    var : indices into the band arrays of the cells that depend on the free parameter.
+    static_index, static_z, static_part : indices into the band arrays, heights and parts
+        of the cells the free parameter never changes (the swale side's).
+    var : indices into the band arrays of the cells that depend on the free parameter (the
+        embankment side's, terrain.right).
     narrow_value : the narrowest value of the free parameter (bounds and the spec's value).
     narrow_z, narrow_part : heights and parts of the var cells at narrow_value.
     """
 
     flat: np.ndarray
+    static_index: np.ndarray
     static_z: np.ndarray
     static_part: np.ndarray
     t0_band: np.ndarray  # original terrain of the band cells, float64
@@ -285,7 +287,8 @@ class SectionModel:
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heights and parts of all band cells given those of the var cells."""
-        z, part = self.static_z.copy(), self.static_part.copy()
+        z, part = np.empty(self.flat.size), np.empty(self.flat.size, dtype=np.uint8)
+        z[self.static_index], part[self.static_index] = self.static_z, self.static_part
         z[self.var], part[self.var] = z_var, part_var
         return z, part
 
@@ -327,11 +330,7 @@ def build_section_model(
     free = spec.balance.free_parameter
     base = spec.parameter(free).base
     left, right = terrain.left, terrain.right  # the sides as evaluate_section splits them
-    n_band = terrain.flat.size
-    static_z = np.array(terrain.t0_m)  # the embankment side's entries are never read
-    static_part = np.zeros(n_band, dtype=np.uint8)
     swale_z, swale_part = swale_cells(spec, terrain) if swale is None else swale
-    static_z[left.index], static_part[left.index] = swale_z, swale_part
     q = {
         field: _values_at(spec.parameter(field), right.s_m)
         for field in SECTION_FIELDS
@@ -345,8 +344,9 @@ def build_section_model(
     narrowest = max(high, base) if gentle else min(low, base)
     model = SectionModel(
         terrain.flat,
-        static_z,
-        static_part,
+        left.index,
+        swale_z,
+        swale_part,
         terrain.t0_m,
         right.index,
         cells,
