@@ -68,12 +68,17 @@ def cell_budget_m3(
     design_z, part, original_z, current_z, *, swell_factor: float, cell_area_m2: float
 ):
     """(needed_m3, available_m3) of cells, as in the module docstring; NaN cells count zero."""
-    known = ~np.isnan(design_z) & ~np.isnan(original_z)
-    t0 = np.where(known, original_z, 0.0)
-    tc = np.where(known, current_z, 0.0)
-    return _budget(
-        design_z, part, t0, tc, known, swell_factor=swell_factor, cell_area_m2=cell_area_m2
-    )
+    needed = available = 0.0
+    for sl in chunks(design_z.size):  # in cache-sized pieces (design.section.chunks)
+        dz, zo = design_z[sl], original_z[sl]
+        known = ~np.isnan(dz) & ~np.isnan(zo)
+        t0 = np.where(known, zo, 0.0)
+        tc = np.where(known, current_z[sl], 0.0)
+        more = _budget(
+            dz, part[sl], t0, tc, known, swell_factor=swell_factor, cell_area_m2=cell_area_m2
+        )
+        needed, available = needed + more[0], available + more[1]
+    return needed, available
 
 
 def _budget(design_z, in_design, t0, tc, known, *, swell_factor, cell_area_m2):

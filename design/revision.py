@@ -135,11 +135,16 @@ def _compose(
 
 
 def _volumes_by_part(original: ElevationMap, model, z_var, part_var):
-    """Cut and fill per part of the var cells, as stored in the desired map (float32)."""
+    """Cut and fill per part of the var cells, as stored in the desired map (float32).
+
+    Summed over the footprint's cells only: a label's sum has terms of its own cells only,
+    and OUTSIDE's are zeros (the terrain kept), so the sums are the same.
+    """
+    inside = np.flatnonzero(part_var)
     return cut_fill_by_label_m3(
-        model.cells.terrain_z,  # the original's float32 heights of the var cells, as float64
-        z_var.astype(np.float32),
-        part_var,
+        model.cells.terrain_z[inside],  # the original's float32 heights, as float64
+        z_var[inside].astype(np.float32),
+        part_var[inside],
         cell_area_m2=original.frame.cell_area_m2,
         n_labels=len(Part),
     )

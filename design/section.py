@@ -305,15 +305,21 @@ def swale_cells(spec: EmbankmentSpec, terrain: BandTerrain) -> tuple[np.ndarray,
     def swale(field):  # each side evaluates the parameters it uses, at its own cells
         return _values_at(spec.parameter(field), left.s_m)
 
-    return swale_side(
-        left.terrain_z,
-        left.d_m,
-        left.e_m,
-        left.z0_m,
-        depth_m=swale("swale.depth_m"),
-        bottom_m=swale("swale.bottom_width_m"),
-        tan_side=_tan(swale("swale.side_slope_deg")),
-    )
+    depth, bottom = swale("swale.depth_m"), swale("swale.bottom_width_m")
+    tan_side = _tan(swale("swale.side_slope_deg"))
+    z = np.empty(left.index.size)
+    part = np.empty(left.index.size, dtype=np.uint8)
+    for sl in chunks(z.size):  # in cache-sized pieces, as surface_var
+        z[sl], part[sl] = swale_side(
+            left.terrain_z[sl],
+            left.d_m[sl],
+            left.e_m[sl],
+            left.z0_m[sl],
+            depth_m=_pick(depth, sl),
+            bottom_m=_pick(bottom, sl),
+            tan_side=_pick(tan_side, sl),
+        )
+    return z, part
 
 
 def build_section_model(
