@@ -126,43 +126,52 @@ def soil_budget_m3(
 
 
 def narrowed(
-    model: SectionModel, soil: SoilState, ends
-) -> tuple[SectionModel, SoilState, np.ndarray]:
-    """Model and soil of the cells that still change between two values, and their indices.
+    model: SectionModel, soil: SoilState, value: float
+) -> tuple[tuple[float, float], SectionModel, SoilState, np.ndarray]:
+    """The budget at value on all var cells, and the model, soil and indices of the cells
+    that differ between value and the model's narrowest value.
 
-    ends : ((z, footprint), (z, footprint)) of the var cells at both values (a footprint
-    may be the parts, non-zero inside). z is monotone in the free parameter, so a cell equal
-    at both is constant in between: its budget moves into the fixed sums.
+    z is monotone in the free parameter, so a cell equal at both values is constant in
+    between: its budget moves into the fixed sums. Evaluated in cache-sized pieces
+    (design.section.chunks), the surface, its budget and the comparison one piece at a time.
     """
-    (z_a, in_a), (z_b, in_b) = ends
-    keep = np.empty(z_a.shape, dtype=bool)
-    needed = available = 0.0
-    for sl in chunks(keep.size):  # in cache-sized pieces (design.section.chunks)
+    keep = np.empty(model.var.size, dtype=bool)
+    needed = available = gone_needed = gone_available = 0.0
+    for sl in chunks(keep.size):
+        piece = model.subset(sl)
+        z, in_design = piece.surface_var(value, labels=False)
+        original_z, current_z, known = soil.original_z[sl], soil.current_z[sl], soil.known[sl]
+        more = _budget(z, in_design, original_z, current_z, known, **_soil_constants(soil))
+        needed, available = needed + more[0], available + more[1]
         kept = keep[sl]
-        np.not_equal(z_a[sl], z_b[sl], out=kept)
-        kept |= (in_a[sl] != 0) != (in_b[sl] != 0)
+        np.not_equal(piece.narrow_z, z, out=kept)
+        kept |= (piece.narrow_part != 0) != in_design
         gone = ~kept
         more = _budget(
-            z_a[sl][gone],
-            in_a[sl][gone],
-            soil.original_z[sl][gone],
-            soil.current_z[sl][gone],
-            soil.known[sl][gone],
-            swell_factor=soil.swell_factor,
-            cell_area_m2=soil.cell_area_m2,
+            piece.narrow_z[gone],
+            piece.narrow_part[gone],
+            original_z[gone],
+            current_z[gone],
+            known[gone],
+            **_soil_constants(soil),
         )
-        needed, available = needed + more[0], available + more[1]
+        gone_needed, gone_available = gone_needed + more[0], gone_available + more[1]
     index = np.flatnonzero(keep)
     soil_k = SoilState(
         soil.original_z[index],
         soil.current_z[index],
         soil.known[index],
-        soil.fixed_needed_m3 + needed,
-        soil.fixed_available_m3 + available,
+        soil.fixed_needed_m3 + gone_needed,
+        soil.fixed_available_m3 + gone_available,
         soil.swell_factor,
         soil.cell_area_m2,
     )
-    return model.subset(index), soil_k, index
+    budget = soil.fixed_needed_m3 + needed, soil.fixed_available_m3 + available
+    return budget, model.subset(index), soil_k, index
+
+
+def _soil_constants(soil: SoilState) -> dict:
+    return {"swell_factor": soil.swell_factor, "cell_area_m2": soil.cell_area_m2}
 
 
 class _Imbalance:
@@ -185,11 +194,12 @@ class _Imbalance:
         """(imbalance_m3, needed_m3) at value."""
         self.count += 1
         model, soil, keep = self._on(value)
-        z, in_design = model.surface_var(value, labels=False)
-        needed, available = soil_budget_m3(z, in_design, soil)
-        if keep is None and self.model.narrow_z is not None:
-            narrow = (self.model.narrow_z, self.model.narrow_part)
-            self._cover = (value, *narrowed(self.model, self.soil, (narrow, (z, in_design))))
+        if keep is None:
+            (needed, available), small, small_soil, index = narrowed(model, soil, value)
+            self._cover = (value, small, small_soil, index)
+        else:
+            z, in_design = model.surface_var(value, labels=False)
+            needed, available = soil_budget_m3(z, in_design, soil)
         return needed - available, needed
 
     def labelled(self, value: float) -> tuple[np.ndarray, np.ndarray, float, float]:

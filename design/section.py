@@ -242,9 +242,9 @@ class SectionModel:
     cells: EmbankmentCells  # of the var cells, without the free parameter
     free_parameter: str
     var_modulation: np.ndarray  # value(s) - base of the free parameter, per var cell
-    narrow_value: float = 0.0
-    narrow_z: np.ndarray | None = None
-    narrow_part: np.ndarray | None = None
+    narrow_value: float
+    narrow_z: np.ndarray
+    narrow_part: np.ndarray
 
     def surface_var(self, free_value: float, *, labels: bool = True):
         """(heights, parts) of the var cells for one value; (heights, footprint) without labels.
@@ -281,8 +281,8 @@ class SectionModel:
             var=self.var[keep],
             cells=self.cells.subset(keep),
             var_modulation=_pick(self.var_modulation, keep),
-            narrow_z=None if self.narrow_z is None else self.narrow_z[keep],
-            narrow_part=None if self.narrow_part is None else self.narrow_part[keep],
+            narrow_z=self.narrow_z[keep],
+            narrow_part=self.narrow_part[keep],
         )
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,6 +359,8 @@ def build_section_model(
         free,
         q[free] - base,
         float(narrowest),
+        np.empty(0),  # narrow_z, narrow_part: made with the model just below
+        np.empty(0, dtype=np.uint8),
     )
     # every embankment-side cell is var; those the free parameter never changes (outside the
     # widest footprint, the front face below the lowest crest) are equal at the narrowest
