@@ -9,7 +9,8 @@ summary, for:
 
 * uncached: a fresh RevisionCache per preview, the baseline measured in the same run;
 * the spec unchanged (the section model cached);
-* crest.width_m moving (the band terrain and band soil cached, the section model made);
+* crest.width_m moving (the band terrain, band soil and swale side cached, the embankment
+  side's section model made);
 * swale.depth_m moving (both sides of the section made).
 
 Prints median wall and CPU time (the machine is shared: CPU time is the steadier figure) and

@@ -283,8 +283,8 @@ def spec_swale_budget(
 
     if cache is None:
         return make()
-    key = (_swale_key(spec), spec.soil.swell_factor)
-    return cache.swale_budget(key, original, current, make)
+    key = ("swale budget", _swale_key(spec), spec.soil.swell_factor)
+    return cache.band_soil(key, original, current, make)
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,9 +10,9 @@ engine) creates one RevisionCache and passes it in. It keeps, each for the last 
 * band soils (design.revision.BandSoil: the current map on the band), keyed by the band
   terrain's key and both maps: every preview on one state reuses them;
 * swale sides (design.revision.SwaleSide: the swale side's heights, parts and volumes),
-  keyed by the band terrain's key, the swale fields and the original map, and their soil
-  budgets, keyed by those, the swell factor and both maps: a moved embankment-side or free
-  parameter reuses them.
+  keyed by the band terrain's key, the swale fields and the original map: a moved
+  embankment-side or free parameter reuses them; their soil budgets on the current map
+  share the band soils' LRU, keyed by the swale side's key, the swell factor and both maps.
 
 An entry made on maps is confirmed bit for bit against the maps it was built on, so a hit
 never depends on a hash alone. Safe for threads: two threads that miss at once
@@ -46,7 +46,6 @@ class RevisionCache:
         self._models: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._soils: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._swales: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
-        self._budgets: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
 
     def band(self, key: Hashable, make: Callable[[], Any]) -> Any:
         """The station band under key, made (and remembered) on a miss."""
@@ -67,22 +66,13 @@ class RevisionCache:
         current: ElevationMap,
         make: Callable[[], Any],
     ) -> Any:
-        """The band soil of (key, original, current), made on a miss or when a map differs."""
+        """The band soil of (key, original, current), made on a miss or when a map differs
+        (what else is made of the current map on a band shares this LRU, under its own key)."""
         return self._on_maps(self._soils, key, (original, current), make)
 
     def swale(self, key: Hashable, original: ElevationMap, make: Callable[[], Any]) -> Any:
         """The swale side of (key, original), made on a miss or when the heights differ."""
         return self._on_maps(self._swales, key, (original,), make)
-
-    def swale_budget(
-        self,
-        key: Hashable,
-        original: ElevationMap,
-        current: ElevationMap,
-        make: Callable[[], Any],
-    ) -> Any:
-        """The swale side's soil budget of (key, original, current), made on a miss."""
-        return self._on_maps(self._budgets, key, (original, current), make)
 
     def clear(self) -> None:
         with self._lock:
@@ -92,7 +82,6 @@ class RevisionCache:
                 self._models,
                 self._soils,
                 self._swales,
-                self._budgets,
             ):
                 entries.clear()
 
