@@ -91,7 +91,8 @@ def embankment_revision(
         enabled=spec.balance.enabled,
     )
     desired, part = _compose(original, terrain, swale, solution)
-    cut, fill = _volumes_by_part(original, model, solution.z, solution.part)
+    # model.cells.terrain_z: the original's float32 heights of the var cells, as float64
+    cut, fill = _volumes_by_part(original, model.cells.terrain_z, solution.z, solution.part)
     volumes = volumes_report(
         moved, cut + static_volumes[0], fill + static_volumes[1], spec.soil.swell_factor
     )
@@ -134,17 +135,17 @@ def _compose(
     return ElevationMap(original.frame, z), part
 
 
-def _volumes_by_part(original: ElevationMap, model, z_var, part_var):
-    """Cut and fill per part of the var cells, as stored in the desired map (float32).
+def _volumes_by_part(original: ElevationMap, t0_m, z_m, part):
+    """Cut and fill per Part label of cells: original t0_m, design z_m stored as float32.
 
     Summed over the footprint's cells only: a label's sum has terms of its own cells only,
-    and OUTSIDE's are zeros (the terrain kept), so the sums are the same.
+    and OUTSIDE's are zeros (the terrain kept), so the sums are those of all the cells.
     """
-    inside = np.flatnonzero(part_var)
+    inside = np.flatnonzero(part)
     return cut_fill_by_label_m3(
-        model.cells.terrain_z[inside],  # the original's float32 heights, as float64
-        z_var[inside].astype(np.float32),
-        part_var[inside],
+        t0_m[inside],
+        np.asarray(z_m[inside], dtype=np.float32),
+        part[inside],
         cell_area_m2=original.frame.cell_area_m2,
         n_labels=len(Part),
     )
@@ -228,13 +229,7 @@ class SwaleSide:
 def swale_side_of(spec: EmbankmentSpec, original: ElevationMap, terrain: BandTerrain) -> SwaleSide:
     z, part = swale_cells(spec, terrain)
     z_f32 = z.astype(np.float32)
-    cut, fill = cut_fill_by_label_m3(
-        terrain.left.terrain_z,
-        z_f32,
-        part,
-        cell_area_m2=original.frame.cell_area_m2,
-        n_labels=len(Part),
-    )
+    cut, fill = _volumes_by_part(original, terrain.left.terrain_z, z_f32, part)
     return SwaleSide(z, z_f32, part, cut, fill)
 
 
