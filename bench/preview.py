@@ -1,6 +1,6 @@
 """Benchmark of the preview's compute in process: a slider moving a section parameter on a 1 M-cell site.
 
-    .venv/bin/python bench/preview.py [--repeat 9] [--callgrind]
+    .venv/bin/python bench/preview.py [--repeat 9] [--callgrind] [--http N]
 
 The site, design and engine of ``bench/service.py`` (1000 x 1000 cells, the S-curve) with the
 service's engine (service.engine.DesignPackageEngine, the engine's RevisionCache warm), timed
@@ -16,7 +16,10 @@ summary, for:
 Prints median wall and CPU time (the machine is shared: CPU time is the steadier figure) and
 the ratio against the uncached path, with the load average. ``--callgrind`` also counts the
 instructions of one uncached and one moved preview with valgrind (the difference of runs of 1
-and 3 previews, so the set-up cancels), the figure load does not move.
+and 3 previews, so the set-up cancels), the figure load does not move. ``--http N`` also
+starts bench/service.py's server (SQLite, the real engine) on the same site and design, posts
+N summary previews moving crest.width_m and prints the server's CPU time per preview (from
+/proc) beside what the idle server spends in as long.
 """
 
 from __future__ import annotations
@@ -24,9 +27,11 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -84,17 +89,77 @@ CASES = {
 }
 
 
-def _bench_design():
-    """bench/design.py as a module: its median_wall_cpu_s times the previews here too."""
+def _bench_module(name: str):
+    """bench/<name>.py as a module (bench/design.py's timer, bench/service.py's server)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("bench_design", ROOT / "bench" / "design.py")
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "bench" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-timed = _bench_design().median_wall_cpu_s
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time of a process [s] (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def server_cpu_per_preview_s(previews: int) -> tuple[float, float, float]:
+    """(server CPU per preview, the idle server's CPU over as long, median wall) [s]: a client
+    posts summary previews moving crest.width_m by 1 mm each to bench/service.py's server
+    (SQLite, the real engine, warm) on the site of this benchmark."""
+    import httpx
+
+    service = _bench_module("service")
+    databases = service.make_databases()
+    url, _ = databases["sqlite"]
+    token = service.admin_token(url)
+    proc, base = service.start_server(url, "design")
+    frame = {"origin_x_m": 0.0, "origin_y_m": 0.0, "resolution_m": RES_M}
+    try:
+        with httpx.Client(
+            base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=300
+        ) as c:
+            site = {"name": "s", "frame": {**frame, "rows": ROWS, "cols": COLS}}
+            c.post("/v1/sites", json=site).raise_for_status()
+            survey = service.npy(site_map().z_m)
+            c.post(
+                "/v1/sites/s/surveys", content=survey, params={"format": "npy"}
+            ).raise_for_status()
+            d = c.post("/v1/sites/s/designs", json={"name": "b", "spec": s_curve_spec_doc()})
+            d.raise_for_status()
+            path = f"/v1/sites/s/designs/{d.json()['id']}"
+            while not c.get(f"{path}/revisions", params={"after": 0, "timeout": 30}).json():
+                pass
+
+            def post(i: int) -> None:
+                width = {"crest.width_m": {"value": 0.6 + 0.001 * i}}
+                r = c.post(
+                    f"{path}/preview", json={"overrides": width}, params={"format": "summary"}
+                )
+                r.raise_for_status()
+
+            for i in range(3):  # the caches warm
+                post(i)
+            cpu0, wall = process_cpu_s(proc.pid), []
+            for i in range(previews):
+                started = time.perf_counter()
+                post(3 + i)
+                wall.append(time.perf_counter() - started)
+            busy = process_cpu_s(proc.pid) - cpu0
+            idle0 = process_cpu_s(proc.pid)
+            time.sleep(sum(wall))
+            idle = process_cpu_s(proc.pid) - idle0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=60)
+        for _, drop in databases.values():  # PostgreSQL's, made with it, too
+            drop()
+    return busy / previews, idle / previews, statistics.median(wall)
+
+
+timed = _bench_module("design").median_wall_cpu_s  # times the previews here too
 
 
 def instructions(case: str, previews: int) -> int:
@@ -125,6 +190,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=9)
     parser.add_argument("--callgrind", action="store_true")
+    parser.add_argument(
+        "--http", type=int, default=0, metavar="N", help="also N previews over HTTP (server CPU)"
+    )
     parser.add_argument("--inner", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.inner:
@@ -155,6 +223,14 @@ def main() -> None:
                 f"  callgrind {name:<24} {count / 1e6:8.0f} M instructions per preview "
                 f"(uncached / this {base / count:5.2f}x)"
             )
+    if args.http:
+        busy, idle, wall = server_cpu_per_preview_s(args.http)
+        print(
+            f"  over HTTP ({args.http} summary previews, crest.width_m moving, SQLite): server CPU "
+            f"{busy * 1e3:.1f} ms per preview, of which {idle * 1e3:.1f} ms the idle server "
+            f"spends in as long (its job worker polling); wall median {wall * 1e3:.0f} ms; "
+            f"load average {os.getloadavg()[0]:.2f}"
+        )
 
 
 if __name__ == "__main__":
