@@ -79,8 +79,12 @@ def stages(doc, site, repeat):
     model = build_section_model(spec, terrain)
     area = frame.cell_area_m2
 
+    swale = rv.swale_side_of(spec, site, terrain)  # made with the section model above
+
     def soil_state():
-        return rv.soil_state(model, rv.band_soil(site, site, terrain), 1.05, cell_area_m2=area)
+        now = rv.band_soil(site, site, terrain)
+        fixed = rv.spec_swale_budget(spec, site, site, terrain, swale, now)
+        return rv.soil_state(model, now, fixed, 1.05, cell_area_m2=area)
 
     fig["soil state"] = median_s(soil_state, repeat)
     soil = soil_state()
