@@ -138,9 +138,13 @@ def test_a_fast_drag_never_shows_an_older_answer(open_service, browser, demo_sit
     open_page(browser, f"{open_service}/?site={name}")
     wait_for_revision(browser, 1)
     wait_for(browser, SLIDER.format("back_face.slope_deg"))
-    # 25 moves 60 ms apart: past the debounce, faster than an answer comes back
+    # 25 moves 60 ms apart: past the debounce, faster than an answer comes back (each preview
+    # answer held 200 ms in the page: the demo site's preview itself can answer within 60 ms)
     browser.execute_script(
         """
+        const fetched = window.fetch;
+        window.fetch = (url, init) => fetched(url, init).then((res) => String(url).includes('/preview')
+          ? new Promise((done) => setTimeout(() => done(res), 200)) : res);
         const input = document.querySelector(arguments[0]), shown = [];
         window.__shownSeqs = shown;
         new MutationObserver(() => shown.push(+document.getElementById('tune-volumes').dataset.seq || 0))
