@@ -111,8 +111,8 @@ class EmbankmentCells:
             None if tan_back is None else e_m * tan_back,
         )
 
-    def subset(self, keep: np.ndarray) -> EmbankmentCells:
-        """The same for the cells where keep is True."""
+    def subset(self, keep: np.ndarray | slice) -> EmbankmentCells:
+        """The same for the cells where keep is True (or at indices, or in a slice: views)."""
         values: dict[str, Any] = {
             k: (None if v is None else _pick(v, keep)) for k, v in vars(self).items()
         }
@@ -205,21 +205,36 @@ def evaluate_section(terrain_z, d_m, e_m, z0_m, p: dict) -> tuple[np.ndarray, np
     return z, part
 
 
+SWALE_FIELDS = ("swale.depth_m", "swale.bottom_width_m", "swale.side_slope_deg")
+CHUNK_CELLS = 16384  # 128 KiB of float64: a dozen temporaries fit a core's L2 cache
+
+
+def chunks(n: int, size: int = CHUNK_CELLS) -> list[slice]:
+    """Slices of at most size covering range(n) in order."""
+    return [slice(start, min(start + size, n)) for start in range(0, n, size)]
+
+
 @dataclass(frozen=True, eq=False)
 class SectionModel:
     """The band cells of a design, split into those the free parameter can change and the rest.
 
     Every free parameter acts on the embankment side only and monotonically (a higher or
-    wider crest, a gentler back face only raise it), so the swale side, the cells outside
-    the footprint at the largest value and the front face below the lowest crest are
-    computed once (``static_*``); the root finder re-evaluates only the ``var`` cells.
+    wider crest, a gentler back face only raise it), so the swale side is computed once
+    (``static_*``) and the root finder re-evaluates only the embankment side's ``var``
+    cells; the ``narrow_*`` heights and parts at the narrowest value let it drop the cells
+    that stay the same up to the widest value it has evaluated (design.balance).
 
     flat : flat indices (into the whole frame) of the band cells.
-    static_z, static_part : heights and parts of all band cells at the spec's value.
-    var : indices into the band arrays of the cells that depend on the free parameter.
+    static_index, static_z, static_part : indices into the band arrays, heights and parts
+        of the cells the free parameter never changes (the swale side's).
+    var : indices into the band arrays of the cells that depend on the free parameter (the
+        embankment side's, terrain.right).
+    narrow_value : the narrowest value of the free parameter (bounds and the spec's value).
+    narrow_z, narrow_part : heights and parts of the var cells at narrow_value.
     """
 
     flat: np.ndarray
+    static_index: np.ndarray
     static_z: np.ndarray
     static_part: np.ndarray
     t0_band: np.ndarray  # original terrain of the band cells, float64
@@ -227,9 +242,26 @@ class SectionModel:
     cells: EmbankmentCells  # of the var cells, without the free parameter
     free_parameter: str
     var_modulation: np.ndarray  # value(s) - base of the free parameter, per var cell
+    narrow_value: float
+    narrow_z: np.ndarray
+    narrow_part: np.ndarray
 
     def surface_var(self, free_value: float, *, labels: bool = True):
-        """(heights, parts) of the var cells for one value; (heights, footprint) without labels."""
+        """(heights, parts) of the var cells for one value; (heights, footprint) without labels.
+
+        Evaluated CHUNK_CELLS cells at a time, so that the temporaries of the dozen
+        elementwise steps stay in the processor's cache (the same bits as in one go).
+        """
+        n = self.var.size
+        if n <= CHUNK_CELLS:
+            return self._surface_var(free_value, labels)
+        z = np.empty(n)
+        second = np.empty(n, dtype=np.uint8 if labels else bool)
+        for sl in chunks(n):
+            z[sl], second[sl] = self.subset(sl)._surface_var(free_value, labels)
+        return z, second
+
+    def _surface_var(self, free_value: float, labels: bool):
         value = free_value + self.var_modulation
         if self.free_parameter == "crest.height_m":
             return self.cells.surface(height_m=value, labels=labels)
@@ -237,18 +269,26 @@ class SectionModel:
             return self.cells.surface(width_m=value, labels=labels)
         return self.cells.surface(tan_back=_tan(value), labels=labels)
 
-    def subset(self, keep: np.ndarray) -> SectionModel:
-        """The model restricted to the var cells where keep is True (for the root finder only)."""
+    def wider(self, value: float, than: float) -> bool:
+        """Whether value makes a larger embankment than than (farther from the narrowest)."""
+        return abs(value - self.narrow_value) > abs(than - self.narrow_value)
+
+    def subset(self, keep: np.ndarray | slice) -> SectionModel:
+        """The model restricted to the var cells where keep is True, or to indices or a slice
+        of them (views) (for the root finder only)."""
         return replace(
             self,
             var=self.var[keep],
             cells=self.cells.subset(keep),
             var_modulation=_pick(self.var_modulation, keep),
+            narrow_z=self.narrow_z[keep],
+            narrow_part=self.narrow_part[keep],
         )
 
     def assemble(self, z_var: np.ndarray, part_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heights and parts of all band cells given those of the var cells."""
-        z, part = self.static_z.copy(), self.static_part.copy()
+        z, part = np.empty(self.flat.size), np.empty(self.flat.size, dtype=np.uint8)
+        z[self.static_index], part[self.static_index] = self.static_z, self.static_part
         z[self.var], part[self.var] = z_var, part_var
         return z, part
 
@@ -257,30 +297,46 @@ class SectionModel:
         return self.assemble(*self.surface_var(free_value))
 
 
-def build_section_model(spec: EmbankmentSpec, terrain: BandTerrain) -> SectionModel:
-    """Precompute the per-cell parameters of a spec on the band cells and the static cells.
-
-    terrain : the band of the spec's line on the original map (design.band_terrain).
-    """
-    free = spec.balance.free_parameter
-    base = spec.parameter(free).base
-    left, right = terrain.left, terrain.right  # the sides as evaluate_section splits them
-    n_band = terrain.flat.size
-    static_z = np.empty(n_band)
-    static_part = np.empty(n_band, dtype=np.uint8)
+def swale_cells(spec: EmbankmentSpec, terrain: BandTerrain) -> tuple[np.ndarray, np.ndarray]:
+    """(z, part) of the swale side's cells (terrain.left order): the same for every value of
+    the free parameter and of the embankment side's parameters (SWALE_FIELDS only)."""
+    left = terrain.left
 
     def swale(field):  # each side evaluates the parameters it uses, at its own cells
         return _values_at(spec.parameter(field), left.s_m)
 
-    static_z[left.index], static_part[left.index] = swale_side(
-        left.terrain_z,
-        left.d_m,
-        left.e_m,
-        left.z0_m,
-        depth_m=swale("swale.depth_m"),
-        bottom_m=swale("swale.bottom_width_m"),
-        tan_side=_tan(swale("swale.side_slope_deg")),
-    )
+    depth, bottom = swale("swale.depth_m"), swale("swale.bottom_width_m")
+    tan_side = _tan(swale("swale.side_slope_deg"))
+    z = np.empty(left.index.size)
+    part = np.empty(left.index.size, dtype=np.uint8)
+    for sl in chunks(z.size):  # in cache-sized pieces, as surface_var
+        z[sl], part[sl] = swale_side(
+            left.terrain_z[sl],
+            left.d_m[sl],
+            left.e_m[sl],
+            left.z0_m[sl],
+            depth_m=_pick(depth, sl),
+            bottom_m=_pick(bottom, sl),
+            tan_side=_pick(tan_side, sl),
+        )
+    return z, part
+
+
+def build_section_model(
+    spec: EmbankmentSpec,
+    terrain: BandTerrain,
+    *,
+    swale: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SectionModel:
+    """Precompute the per-cell parameters of a spec on the band cells and the static cells.
+
+    terrain : the band of the spec's line on the original map (design.band_terrain).
+    swale : swale_cells(spec, terrain) when the caller has it (a cache), else made here.
+    """
+    free = spec.balance.free_parameter
+    base = spec.parameter(free).base
+    left, right = terrain.left, terrain.right  # the sides as evaluate_section splits them
+    swale_z, swale_part = swale_cells(spec, terrain) if swale is None else swale
     q = {
         field: _values_at(spec.parameter(field), right.s_m)
         for field in SECTION_FIELDS
@@ -289,22 +345,25 @@ def build_section_model(spec: EmbankmentSpec, terrain: BandTerrain) -> SectionMo
     full = EmbankmentCells.of(right.terrain_z, right.d_m, right.e_m, right.z0_m, q)
     left_open: dict[str, Any] = {_CELLS_FIELD[free]: None}  # one of the optional fields
     cells = replace(full, **left_open)
-    model = SectionModel(
-        terrain.flat, static_z, static_part, terrain.t0_m, right.index, cells, free, q[free] - base
-    )
-    # var: the embankment-side cells inside the largest footprint, but not on the front face
-    # below the lowest crest (those never change: the front face is only truncated)
     low, high = spec.balance.bounds
     gentle = free == "back_face.slope_deg"  # a lower slope means a larger embankment
-    widest, narrowest = (
-        (min(low, base), max(high, base)) if gentle else (max(high, base), min(low, base))
+    narrowest = max(high, base) if gentle else min(low, base)
+    model = SectionModel(
+        terrain.flat,
+        left.index,
+        swale_z,
+        swale_part,
+        terrain.t0_m,
+        right.index,
+        cells,
+        free,
+        q[free] - base,
+        float(narrowest),
+        np.empty(0),  # narrow_z, narrow_part: made with the model just below
+        np.empty(0, dtype=np.uint8),
     )
-    _, in_widest = model.surface_var(widest, labels=False)
-    z_narrowest, part_narrowest = model.surface_var(narrowest)
-    fixed_face = (part_narrowest == Part.FRONT_FACE) & (right.e_m == 0)
-    # the other embankment-side cells are static at every value from narrowest to widest,
-    # the spec's value among them: the terrain outside the widest footprint, the front face
-    # below the lowest crest (the var cells' static values are never read)
-    static_z[right.index] = np.where(fixed_face, z_narrowest, right.terrain_z)
-    static_part[right.index] = np.where(fixed_face, part_narrowest, np.uint8(Part.OUTSIDE))
-    return model.subset(in_widest & ~fixed_face)
+    # every embankment-side cell is var; those the free parameter never changes (outside the
+    # widest footprint, the front face below the lowest crest) are equal at the narrowest
+    # and the widest value the root finder evaluates, which drops them (design.balance)
+    narrow_z, narrow_part = model.surface_var(narrowest)
+    return replace(model, narrow_z=narrow_z, narrow_part=narrow_part)
