@@ -3,8 +3,11 @@ comparison over seeds.
 
     embank simulate s-curve|s-curve-symmetric|corner|repair [--policy paper|lookahead] [--seed N] -o OUTDIR
     embank simulate compare [--compare-experiment s-curve] [--first-seed 10] [--seeds 10] [--jobs N] [-o OUTDIR]
+    embank simulate tradeoff --setting NAME=VALUE[,NAME=VALUE] ... [--first-seed 0] [--seeds 5] [-o OUTDIR]
 
 The comparison's default seeds are the held-out 10-19: the policies were tuned on 0-4.
+The trade-off (hours against error over settings of `lookahead`) runs on the tuning seeds
+0-4 by default.
 """
 
 from __future__ import annotations
@@ -23,10 +26,15 @@ def register(subparsers) -> None:
     )
     parser.add_argument(
         "experiment",
-        choices=(*EXPERIMENTS, "compare"),
-        help="the experiment, or 'compare' for the policy table over seeds",
+        choices=(*EXPERIMENTS, "compare", "tradeoff"),
+        help="the experiment, 'compare' for the policy table over seeds, or 'tradeoff' for "
+        "hours against error over settings of a policy",
     )
-    parser.add_argument("--policy", default="paper", help="planning policy: paper or lookahead")
+    parser.add_argument(
+        "--policy",
+        default=None,
+        help="planning policy: paper or lookahead (default paper; tradeoff: lookahead)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed of the run")
     parser.add_argument("-o", "--out", help="output folder (report.json and PNGs)")
     parser.add_argument("--max-cycles", type=int, default=None, help="stop after this many cycles")
@@ -36,8 +44,17 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--first-seed",
         type=int,
-        default=10,
-        help="compare: the first seed (default 10: the held-out seeds 10-19; tuning used 0-4)",
+        default=None,
+        help="compare: the first seed (default 10: the held-out seeds 10-19; tuning used 0-4); "
+        "tradeoff: default 0 (the tuning seeds)",
+    )
+    parser.add_argument(
+        "--setting",
+        action="append",
+        default=None,
+        metavar="NAME=VALUE[,NAME=VALUE]",
+        help="tradeoff: one setting of the policy (--policy, default lookahead) per option; "
+        "an empty string is its defaults",
     )
     parser.add_argument(
         "--compare-experiment",
@@ -68,11 +85,20 @@ def register(subparsers) -> None:
 def _check(args) -> None:
     from embank.cli import UsageError
 
+    if args.policy is None:
+        args.policy = "lookahead" if args.experiment == "tradeoff" else "paper"
+    if args.first_seed is None:
+        args.first_seed = 0 if args.experiment == "tradeoff" else 10
     if args.policy not in POLICIES:
         raise UsageError(f"--policy must be one of {', '.join(POLICIES)}, got {args.policy!r}")
     if args.max_cycles is not None and args.max_cycles < 1:
         raise UsageError(f"--max-cycles must be >= 1, got {args.max_cycles}")
-    if args.experiment == "compare":
+    if args.experiment == "tradeoff":
+        if not args.setting:
+            raise UsageError("tradeoff needs at least one --setting NAME=VALUE[,NAME=VALUE]")
+        if args.policy == "paper":
+            raise UsageError("tradeoff: --policy is the policy set against 'paper', not 'paper'")
+    if args.experiment in ("compare", "tradeoff"):
         if args.seeds < 1:
             raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
         if args.first_seed < 0:
@@ -89,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     if args.experiment == "compare":
         return _compare(args)
+    if args.experiment == "tradeoff":
+        return _tradeoff(args)
     return _single(args)
 
 
@@ -182,14 +210,20 @@ def _compare(args) -> int:
     return 0
 
 
-def _keep_report(folder):
-    """Writes each run's report.json as ``POLICY-seedN.json`` under the folder."""
+def _keep_report(folder, *, tagged: bool = False):
+    """Writes each run's report.json as ``POLICY-seedN.json`` under the folder; ``tagged``
+    puts the report's ``setting`` in the name too (``POLICY-SETTING-seedN.json``)."""
+    import re
+
     from embank.fabrication.report import write_json_atomic
 
     folder.mkdir(parents=True, exist_ok=True)
 
     def keep(report: dict) -> None:
-        write_json_atomic(report, folder / f"{report['policy']}-seed{report['seed']}.json")
+        tag = ""
+        if tagged and report.get("setting") not in (None, report["policy"]):
+            tag = "-" + re.sub(r"[^A-Za-z0-9.-]+", "_", str(report["setting"])).strip("_")
+        write_json_atomic(report, folder / f"{report['policy']}{tag}-seed{report['seed']}.json")
 
     return keep
 
@@ -263,3 +297,77 @@ def _write_table(out, command: str, rows: list[dict], text: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic({"command": command, "runs": rows}, out / "compare.json")
     (out / "compare.md").write_text(text + "\n")
+
+
+def _tradeoff(args) -> int:
+    """Hours against error over the settings, the baseline on the same seeds."""
+    from pathlib import Path
+
+    from embank.cli import UsageError
+    from embank.experiments.compare import progress_line
+    from embank.experiments.run import ExperimentError
+    from embank.experiments.tradeoff import (
+        parse_setting,
+        tradeoff_markdown,
+        tradeoff_png,
+        tradeoff_rows,
+    )
+
+    try:
+        settings = [parse_setting(text) for text in args.setting]
+    except ExperimentError as exc:
+        raise UsageError(f"--setting: {exc}") from exc
+    _check_setting_names(args.policy, settings)
+    out = Path(args.out) if args.out else None
+    keep = None if out is None else _keep_report(out / "runs", tagged=True)
+
+    def on_row(row: dict, report: dict) -> None:
+        if keep is not None:
+            keep({**report, "setting": row["setting"]})
+        if not args.no_progress:
+            print(f"  [{row['setting']}]" + progress_line(row), flush=True)
+
+    rows = tradeoff_rows(
+        args.compare_experiment,
+        args.policy,
+        settings,
+        range(args.first_seed, args.first_seed + args.seeds),
+        jobs=args.jobs,
+        max_cycles=args.max_cycles,
+        on_row=on_row,
+    )
+    setting_args = " ".join(f"--setting '{text}'" for text in args.setting)
+    command = (
+        f"embank simulate tradeoff --compare-experiment {args.compare_experiment} --policy "
+        f"{args.policy} {setting_args} --first-seed {args.first_seed} --seeds {args.seeds}"
+    )
+    text = tradeoff_markdown(
+        rows, experiment=args.compare_experiment, policy=args.policy, command=command
+    )
+    print(text)
+    if out is not None:
+        from embank.fabrication.report import write_json_atomic
+
+        write_json_atomic({"command": command, "runs": rows}, out / "tradeoff.json")
+        (out / "tradeoff.md").write_text(text + "\n")
+        tradeoff_png(
+            rows, out / "tradeoff.png", experiment=args.compare_experiment, policy=args.policy
+        )
+    return 0
+
+
+def _check_setting_names(policy: str, settings) -> None:
+    """Every setting names fields of the policy (a typo is a usage error, not a crash)."""
+    import dataclasses
+
+    from embank.cli import UsageError
+    from embank.fabrication.policies import POLICIES as CLASSES
+
+    fields = {f.name for f in dataclasses.fields(CLASSES[policy])} - {"name"}
+    for setting in settings:
+        for name, _ in setting:
+            if name not in fields:
+                raise UsageError(
+                    f"--setting: {policy} has no parameter {name!r} (one of "
+                    f"{', '.join(sorted(fields))})"
+                )

@@ -53,11 +53,26 @@ def row_of(report: dict) -> dict:
     }
 
 
-def run_one(task: tuple[str, str, int, int | None]) -> dict:
-    """One run of the comparison, (experiment, policy, seed, max_cycles) -> its report.json
-    (a plain dict, so it crosses a process boundary)."""
-    experiment, policy, seed, max_cycles = task
-    return build_report(run_experiment(experiment, policy, seed, max_cycles=max_cycles))
+Task = tuple[str, str, int, int | None, tuple[tuple[str, float], ...]]
+
+
+def run_one(task: Task) -> dict:
+    """One run, (experiment, policy, seed, max_cycles, policy options as (name, value)
+    pairs) -> its report.json (a plain dict, so it crosses a process boundary)."""
+    experiment, policy, seed, max_cycles, options = task
+    return build_report(
+        run_experiment(experiment, policy, seed, max_cycles=max_cycles, **dict(options))
+    )
+
+
+def run_reports(tasks: list[Task], *, jobs: int = 1) -> Iterable[dict]:
+    """The report of each task in the tasks' order: with jobs > 1 the runs go to that many
+    worker processes, and the reports still come back in this order."""
+    if jobs <= 1:
+        yield from map(run_one, tasks)
+        return
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        yield from pool.map(run_one, tasks)
 
 
 def compare_reports(
@@ -71,12 +86,8 @@ def compare_reports(
     """The report of each (policy, seed), policy by policy and seed by seed: with jobs > 1
     the runs go to that many worker processes, and the reports still come back in this
     order, so the table is the serial run's."""
-    tasks = [(experiment, p, int(s), max_cycles) for p in policies for s in seeds]
-    if jobs <= 1:
-        yield from map(run_one, tasks)
-        return
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        yield from pool.map(run_one, tasks)
+    tasks: list[Task] = [(experiment, p, int(s), max_cycles, ()) for p in policies for s in seeds]
+    return run_reports(tasks, jobs=jobs)
 
 
 def progress_line(row: dict) -> str:

@@ -23,7 +23,8 @@ ERROR_COLOURS = (
 )
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -53,14 +54,15 @@ def _bounds(mask, frame, margin_m=2.0):
 
 
 def _png_bytes(fig) -> bytes:
-    plt = _plt()
+    plt = pyplot()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return buf.getvalue()
 
 
-def _save(fig, path) -> Path:
+def save_png(fig, path) -> Path:
+    """Write the figure as a PNG at path (atomically) and close it."""
     data = _png_bytes(fig)
     path = Path(path)
     tmp = path.with_suffix(".png.tmp")
@@ -74,7 +76,7 @@ def _error_plan_figure(error_m, frame, *, mask, design_line_xy, title, path_xy_m
 
     error_m : ndarray of shape (rows, cols), signed error along the surface normal [m].
     """
-    plt = _plt()
+    plt = pyplot()
     err = np.where(mask, error_m, np.nan)
     fig, ax = plt.subplots(figsize=(7, 6))
     im = ax.imshow(
@@ -127,11 +129,11 @@ def error_map_png(result, path) -> Path:
             f"mean error {mean:.3f} m (true ground, reachable parts)"
         ),
     )
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def histogram_png(result, path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     worked = measured_mask(result)
     err = final_errors_m(result)[worked]
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -141,12 +143,12 @@ def histogram_png(result, path) -> Path:
     ax.set_xlabel("error along the surface normal [m] (< 0 missing soil, > 0 excess)")
     ax.set_ylabel("cells")
     ax.set_title(f"mean |e| {np.abs(err).mean():.3f} m, p95 {np.percentile(np.abs(err), 95):.3f} m")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def snapshots_png(result, path, *, count: int = 6) -> Path:
     """Six heights-above-original snapshots over the run, like the time-lapse of Fig. 15."""
-    plt = _plt()
+    plt = pyplot()
     mission = result.mission
     frame = mission.site.frame
     snaps = result.snapshots
@@ -176,7 +178,7 @@ def snapshots_png(result, path, *, count: int = 6) -> Path:
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="height above the survey [m]")
     fig.suptitle(f"{result.name}: the ground over the fabrication ({result.policy})")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def write_pictures(result, out_dir) -> list[Path]:

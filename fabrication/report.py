@@ -4,6 +4,7 @@ part and per part of the line (concave, convex); volumes, cycles, machine hours,
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -89,6 +90,13 @@ def error_summary(
     return out
 
 
+def policy_parameters(policy: Any) -> dict:
+    """The policy's parameters by name (its dataclass fields), as the run used them."""
+    if not dataclasses.is_dataclass(policy) or isinstance(policy, type):
+        return {}
+    return {f.name: getattr(policy, f.name) for f in dataclasses.fields(policy)}
+
+
 def build_report(result: Any) -> dict:
     """The JSON-ready report of an ExperimentResult."""
     mission, site = result.mission, result.mission.site
@@ -109,6 +117,7 @@ def build_report(result: Any) -> dict:
     return {
         "experiment": result.name,
         "policy": result.policy,
+        "policy_parameters": policy_parameters(mission.policy),
         "seed": result.seed,
         "mean_error_m": truth["mean_m"],
         "p95_abs_error_m": truth["p95_m"],

@@ -64,6 +64,10 @@ def test_simulate_writes_report_and_pictures(tmp_path, capsys):
         (["simulate", "compare", "--jobs", "0"], "--jobs"),
         (["simulate", "compare", "--from-runs", "nowhere"], "no such file or folder: nowhere"),
         (["simulate", "s-curve", "--jobs", "2", "-o", "x"], "--jobs is for 'compare'"),
+        (["simulate", "tradeoff"], "tradeoff needs at least one --setting"),
+        (["simulate", "tradeoff", "--setting", "theta=1"], "lookahead has no parameter 'theta'"),
+        (["simulate", "tradeoff", "--setting", "theta_plus_m"], "--setting: a setting is"),
+        (["simulate", "tradeoff", "--setting", "", "--policy", "paper"], "not 'paper'"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, monkeypatch, argv, message):
@@ -134,3 +138,34 @@ def test_compare_in_two_processes_gives_the_serial_table(tmp_path, capsys):
     argv = ["simulate", "compare", "--from-runs", str(mixed), str(tmp_path / "other.json")]
     assert main(argv) == 2
     assert "paper seed 4 is given twice with other figures" in capsys.readouterr().err
+
+
+def test_tradeoff_runs_the_baseline_and_each_setting_with_its_parameters(tmp_path, capsys):
+    """Two cycles of the corner per run: the baseline, the defaults and one other setting,
+    each run's report keeping the parameters the policy used."""
+    out = tmp_path / "t"
+    argv = ["simulate", "tradeoff", "--compare-experiment", "corner", "--seeds", "1"]
+    argv += ["--setting", "", "--setting", "theta_plus_m=0.06,theta_minus_m=-0.04"]
+    assert main([*argv, "--max-cycles", "2", "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| paper |" in printed and "| defaults |" in printed
+    assert "| theta_plus_m=0.06, theta_minus_m=-0.04 |" in printed
+    assert "seeds 0-0 (the tuning seeds)" in printed
+    names = sorted(p.name for p in (out / "runs").iterdir())
+    assert names == [
+        "lookahead-defaults-seed0.json",
+        "lookahead-theta_plus_m_0.06_theta_minus_m_-0.04-seed0.json",
+        "paper-seed0.json",
+    ]
+    other = json.loads((out / "runs" / names[1]).read_text())["policy_parameters"]
+    default = json.loads((out / "runs" / names[0]).read_text())["policy_parameters"]
+    assert (other["theta_plus_m"], other["theta_minus_m"]) == (0.06, -0.04)
+    assert (default["theta_plus_m"], default["theta_minus_m"]) == (0.04, -0.02)
+    rows = json.loads((out / "tradeoff.json").read_text())["runs"]
+    assert [r["setting"] for r in rows] == [
+        "paper",
+        "defaults",
+        "theta_plus_m=0.06, theta_minus_m=-0.04",
+    ]
+    assert [r["cycles"] for r in rows] == [2, 2, 2]
+    assert (out / "tradeoff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
