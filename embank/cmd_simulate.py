@@ -93,7 +93,7 @@ def _check(args) -> None:
         raise UsageError(f"--policy must be one of {', '.join(POLICIES)}, got {args.policy!r}")
     if args.max_cycles is not None and args.max_cycles < 1:
         raise UsageError(f"--max-cycles must be >= 1, got {args.max_cycles}")
-    if args.experiment == "tradeoff":
+    if args.experiment == "tradeoff" and not args.from_runs:
         if not args.setting:
             raise UsageError("tradeoff needs at least one --setting NAME=VALUE[,NAME=VALUE]")
         if args.policy == "paper":
@@ -306,13 +306,10 @@ def _tradeoff(args) -> int:
     from embank.cli import UsageError
     from embank.experiments.compare import progress_line
     from embank.experiments.run import ExperimentError
-    from embank.experiments.tradeoff import (
-        parse_setting,
-        tradeoff_markdown,
-        tradeoff_png,
-        tradeoff_rows,
-    )
+    from embank.experiments.tradeoff import parse_setting, tradeoff_rows
 
+    if args.from_runs:
+        return _gather_tradeoff(args)
     try:
         settings = [parse_setting(text) for text in args.setting]
     except ExperimentError as exc:
@@ -341,19 +338,49 @@ def _tradeoff(args) -> int:
         f"embank simulate tradeoff --compare-experiment {args.compare_experiment} --policy "
         f"{args.policy} {setting_args} --first-seed {args.first_seed} --seeds {args.seeds}"
     )
-    text = tradeoff_markdown(
-        rows, experiment=args.compare_experiment, policy=args.policy, command=command
-    )
-    print(text)
-    if out is not None:
-        from embank.fabrication.report import write_json_atomic
-
-        write_json_atomic({"command": command, "runs": rows}, out / "tradeoff.json")
-        (out / "tradeoff.md").write_text(text + "\n")
-        tradeoff_png(
-            rows, out / "tradeoff.png", experiment=args.compare_experiment, policy=args.policy
-        )
+    _write_tradeoff(out, command, rows, args.compare_experiment, args.policy)
     return 0
+
+
+def _gather_tradeoff(args) -> int:
+    """The trade-off's table of runs made apart, by the trade-off's own code."""
+    from pathlib import Path
+
+    from embank.cli import UsageError
+    from embank.experiments.run import ExperimentError
+    from embank.experiments.tradeoff import gathered_tradeoff_rows
+
+    reports = _read_reports(args.from_runs)
+    experiments = sorted({r["experiment"] for r in reports})
+    if len(experiments) != 1:
+        raise UsageError(f"--from-runs: the reports are of {', '.join(experiments)}, not one")
+    try:
+        rows = gathered_tradeoff_rows(reports)
+    except (ExperimentError, KeyError, TypeError, ValueError) as exc:
+        raise UsageError(f"--from-runs: {exc}") from exc
+    policies = sorted({r["policy"] for r in rows} - {"paper"}) or ["paper"]
+    seeds = sorted({r["seed"] for r in rows})
+    command = (
+        f"embank simulate tradeoff --from-runs ... (seeds {', '.join(map(str, seeds))}: the "
+        "seeds every setting has)"
+    )
+    out = Path(args.out) if args.out else None
+    _write_tradeoff(out, command, rows, experiments[0], ", ".join(policies))
+    return 0
+
+
+def _write_tradeoff(out, command: str, rows: list[dict], experiment: str, policy: str) -> None:
+    """Prints the trade-off's table; with ``out`` also tradeoff.json, .md and .png there."""
+    from embank.experiments.tradeoff import tradeoff_markdown, tradeoff_png
+    from embank.fabrication.report import write_json_atomic
+
+    text = tradeoff_markdown(rows, experiment=experiment, policy=policy, command=command)
+    print(text)
+    if out is None:
+        return
+    write_json_atomic({"command": command, "runs": rows}, out / "tradeoff.json")
+    (out / "tradeoff.md").write_text(text + "\n")
+    tradeoff_png(rows, out / "tradeoff.png", experiment=experiment, policy=policy)
 
 
 def _check_setting_names(policy: str, settings) -> None:

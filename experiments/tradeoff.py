@@ -62,6 +62,28 @@ def tradeoff_rows(
     return rows
 
 
+def gathered_tradeoff_rows(reports: Iterable[dict]) -> list[dict]:
+    """The rows of runs made apart (a trade-off's runs/, single runs tagged with their
+    ``setting``), in a trade-off's order: the baseline, then the settings by label, seed by
+    seed, on the seeds every setting has (so each mean is over the same seeds)."""
+    kept: dict[tuple[str, int], dict] = {}
+    for report in reports:
+        label = report.get("setting", BASELINE if report["policy"] == BASELINE else None)
+        if label is None:
+            raise ExperimentError(
+                f"{report['policy']} seed {report['seed']}: a run of the policy needs its "
+                "'setting' (made by 'embank simulate tradeoff -o')"
+            )
+        kept.setdefault((label, int(report["seed"])), {**row_of(report), "setting": label})
+    labels = sorted({k[0] for k in kept}, key=lambda label: (label != BASELINE, label))
+    if BASELINE not in labels:
+        raise ExperimentError(f"no run of the baseline {BASELINE!r} among the reports")
+    seeds = set.intersection(*({s for lab, s in kept if lab == label} for label in labels))
+    if not seeds:
+        raise ExperimentError("no seed is run by every setting")
+    return [kept[(label, s)] for label in labels for s in sorted(seeds)]
+
+
 def tradeoff_summary(rows: list[dict]) -> list[dict]:
     """Per setting, in the rows' order: mean and sample spread of the hours, mean of the
     map's mean and p95 error, the saving against the baseline and whether the target is met

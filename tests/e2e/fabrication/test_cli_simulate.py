@@ -169,3 +169,9 @@ def test_tradeoff_runs_the_baseline_and_each_setting_with_its_parameters(tmp_pat
     ]
     assert [r["cycles"] for r in rows] == [2, 2, 2]
     assert (out / "tradeoff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The kept runs gathered again give the same table (the command line aside).
+    assert main(["simulate", "tradeoff", "--from-runs", str(out / "runs")]) == 0
+    gathered = capsys.readouterr().out
+    table = (out / "tradeoff.md").read_text()
+    assert gathered.split("\n")[1:] == table.rstrip("\n").split("\n")[1:] + [""]
+    assert "made by `embank simulate tradeoff --from-runs ... (seeds 0: " in gathered

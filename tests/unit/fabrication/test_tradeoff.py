@@ -5,6 +5,7 @@ import pytest
 
 from embank.experiments.run import ExperimentError
 from embank.experiments.tradeoff import (
+    gathered_tradeoff_rows,
     parse_setting,
     setting_label,
     tradeoff_markdown,
@@ -96,3 +97,56 @@ def test_png_is_written(tmp_path):
     path = tradeoff_png(_rows(), tmp_path / "t.png", experiment="s-curve", policy="lookahead")
     image = np.asarray(Image.open(path))
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and image.shape[1] > 500
+
+
+def _report(policy, seed, setting=None, hours=5.0):
+    report = {
+        "policy": policy,
+        "seed": seed,
+        "mean_error_m": 0.03,
+        "p95_abs_error_m": 0.09,
+        "mean_error_map_m": 0.035,
+        "p95_abs_error_map_m": 0.1,
+        "mean_error_by_line_part_map_m": {},
+        "mean_error_by_line_part_m": {},
+        "machine_hours": {"total": hours},
+        "cycles": 200,
+        "driving_m": 1.0,
+        "cut_m3": 2.0,
+        "wall_time_s": 0.5,
+    }
+    if setting is not None:
+        report["setting"] = setting
+    return report
+
+
+def test_gathered_rows_keep_the_seeds_every_setting_has_baseline_first():
+    reports = [
+        _report("lookahead", 1, "theta_plus_m=0.06"),
+        _report("lookahead", 0, "defaults"),
+        _report("paper", 2),
+        _report("lookahead", 0, "theta_plus_m=0.06"),
+        _report("paper", 0),
+        _report("lookahead", 1, "defaults"),
+        _report("paper", 1, hours=6.0),
+        _report("paper", 1, hours=6.0),  # the same run given twice is kept once
+    ]
+    rows = gathered_tradeoff_rows(reports)
+    assert [(r["setting"], r["seed"]) for r in rows] == [
+        ("paper", 0),
+        ("paper", 1),
+        ("defaults", 0),
+        ("defaults", 1),
+        ("theta_plus_m=0.06", 0),
+        ("theta_plus_m=0.06", 1),
+    ]
+    assert tradeoff_summary(rows)[0]["hours_mean"] == 5.5
+
+
+def test_gathering_refuses_an_untagged_policy_run_and_a_missing_baseline():
+    with pytest.raises(ExperimentError, match="lookahead seed 0: a run of the policy needs"):
+        gathered_tradeoff_rows([_report("paper", 0), _report("lookahead", 0)])
+    with pytest.raises(ExperimentError, match="no run of the baseline 'paper'"):
+        gathered_tradeoff_rows([_report("lookahead", 0, "defaults")])
+    with pytest.raises(ExperimentError, match="no seed is run by every setting"):
+        gathered_tradeoff_rows([_report("paper", 0), _report("lookahead", 1, "defaults")])
