@@ -151,7 +151,8 @@ def tradeoff_png(rows: list[dict], path, *, experiment: str, policy: str):
         ax.axvline((1 - TARGET_SAVING) * base["hours_mean"], color="0.4", ls="--", lw=1)
         ax.axhline(base[key], color="0.4", ls=":", lw=1)
         ax.plot(base["hours_mean"], base[key], "ks", label=f"{BASELINE} (baseline)")
-        ax.plot([s["hours_mean"] for s in others], [s[key] for s in others], "o-", color="#0072b2")
+        line = sorted(others, key=lambda st: st["hours_mean"])
+        ax.plot([s["hours_mean"] for s in line], [s[key] for s in line], "o-", color="#0072b2")
         for i, st in enumerate(others, start=1):
             ax.annotate(
                 str(i), (st["hours_mean"], st[key]), textcoords="offset points", xytext=(5, 4)
