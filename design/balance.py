@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from embank.design.errors import DesignError
 from embank.design.section import SectionModel, chunks
 
 REL_TOL = 1e-3
@@ -214,8 +215,9 @@ class _Imbalance:
         return z, part, needed, available
 
 
-class _Balanced(Exception):
-    """Raised by the root finder's function at a value within half the tolerance."""
+class _Balanced(DesignError):
+    """Raised by the root finder's function at a value within half the tolerance (a signal
+    that never leaves solve_balance; in the package's error tree as every raise here)."""
 
     def __init__(self, value: float):
         super().__init__(value)
