@@ -17,6 +17,18 @@ from embank.fabrication.report import build_report
 
 HELD_OUT_SEEDS = tuple(range(10, 20))
 BASELINE = "paper"
+TARGET_SAVING = 0.30  # the issue's target: 30 % fewer machine hours
+
+
+def verdict(hours: float, mean_m: float, p95_m: float, base: tuple[float, float, float]):
+    """(saving, mean_ok, p95_ok, met) of a policy's mean machine hours and map errors against
+    the baseline's (hours, mean, p95): met is the target of >= 30 % fewer hours at an equal
+    or lower mean and p95 error."""
+    saving = 1.0 - hours / base[0]
+    mean_ok, p95_ok = mean_m <= base[1], p95_m <= base[2]
+    return saving, mean_ok, p95_ok, saving >= TARGET_SAVING and mean_ok and p95_ok
+
+
 KEYS = (
     "machine_hours",
     "mean_error_map_m",
@@ -200,10 +212,10 @@ def table_markdown(rows: list[dict], *, experiment: str, command: str) -> str:
         for policy, st in stats.items():
             if policy == BASELINE:
                 continue
-            saved = 1.0 - st["machine_hours"][0] / base["machine_hours"][0]
-            mean_ok = st["mean_error_map_m"][0] <= base["mean_error_map_m"][0]
-            p95_ok = st["p95_abs_error_map_m"][0] <= base["p95_abs_error_map_m"][0]
-            met = saved >= 0.30 and mean_ok and p95_ok
+            keys = ("machine_hours", "mean_error_map_m", "p95_abs_error_map_m")
+            saved, mean_ok, p95_ok, met = verdict(
+                *(st[k][0] for k in keys), tuple(base[k][0] for k in keys)
+            )
             lines += [
                 "",
                 f"`{policy}` uses {saved:.0%} fewer machine hours than `{BASELINE}`; on the "

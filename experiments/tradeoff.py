@@ -10,11 +10,17 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from embank.experiments.compare import BASELINE, Task, row_of, run_reports
+from embank.experiments.compare import (
+    BASELINE,
+    TARGET_SAVING,
+    Task,
+    row_of,
+    run_reports,
+    verdict,
+)
 from embank.experiments.run import ExperimentError
 
 TUNING_SEEDS = tuple(range(0, 5))
-TARGET_SAVING = 0.30  # the target: 30 % fewer machine hours
 
 Setting = tuple[tuple[str, float], ...]
 
@@ -106,12 +112,10 @@ def tradeoff_summary(rows: list[dict]) -> list[dict]:
     if not out or out[0]["setting"] != BASELINE:
         raise ExperimentError(f"the rows must start with the baseline {BASELINE!r}")
     base = out[0]
+    keys = ("hours_mean", "mean_map_m", "p95_map_m")
     for st in out:
-        st["saving"] = 1.0 - st["hours_mean"] / base["hours_mean"]
-        st["met"] = (
-            st["saving"] >= TARGET_SAVING
-            and st["mean_map_m"] <= base["mean_map_m"]
-            and st["p95_map_m"] <= base["p95_map_m"]
+        st["saving"], _, _, st["met"] = verdict(
+            *(st[k] for k in keys), tuple(base[k] for k in keys)
         )
     return out
 
