@@ -20,7 +20,7 @@ import httpx
 import pytest
 from sqlalchemy import event, select
 from sqlalchemy.orm import Session
-from svc_helpers import FRAME, PAD, make_site, map_json, ramp_map, start_server
+from svc_helpers import FRAME, PAD, make_site, ramp_map, start_server, upload
 
 from embank.service.auth import create_token
 from embank.service.storage import models
@@ -96,11 +96,7 @@ def _machine() -> str:
 def _site_with_survey(c: httpx.Client, prefix: str) -> str:
     site = _unique(prefix)
     make_site(c, site)
-    assert c.post(
-        f"/v1/sites/{site}/surveys",
-        content=map_json(ramp_map()),
-        headers={"Content-Type": "application/json"},
-    ).is_success
+    assert upload(c, site, ramp_map()).is_success
     return site
 
 
@@ -136,11 +132,7 @@ def _requests(server, c: httpx.Client) -> dict:
     sends = {
         "POST /tokens": lambda: c.post("/v1/tokens", json={"role": "viewer", "sites": [site]}),
         "POST /sites": lambda: c.post("/v1/sites", json={"name": _unique("s"), "frame": FRAME}),
-        "POST /surveys": lambda: c.post(
-            f"/v1/sites/{site}/surveys",
-            content=map_json(ramp_map(offset_m=next(offsets) / 100)),
-            headers={"Content-Type": "application/json"},
-        ),
+        "POST /surveys": lambda: upload(c, site, ramp_map(offset_m=next(offsets) / 100)),
         "POST /designs": lambda: c.post(
             f"/v1/sites/{site}/designs", json={"name": _unique("d"), "spec": {"pad": PAD}}
         ),
@@ -255,11 +247,7 @@ def test_a_failing_wake_up_after_the_commit_does_not_turn_a_stored_survey_into_a
             raise InjectedFault("injected after the commit")
 
         monkeypatch.setattr(hub, "poke", broken)
-        r = c.post(
-            f"/v1/sites/{site}/surveys",
-            content=map_json(ramp_map(offset_m=0.5)),
-            headers={"Content-Type": "application/json"},
-        )
+        r = upload(c, site, ramp_map(offset_m=0.5))
         assert r.status_code == 201, r.text
         assert c.get(f"/v1/sites/{site}/surveys/{r.json()['id']}").status_code == 200
 
@@ -291,12 +279,8 @@ def test_an_upload_to_another_site_is_answered_while_a_revision_1_computes(serve
         creating.start()
         try:
             assert computing.wait(30)
-            upload = c.post(
-                f"/v1/sites/{other}/surveys",
-                content=map_json(ramp_map()),
-                headers={"Content-Type": "application/json"},
-            )
-            assert upload.status_code == 201, upload.text
+            other_upload = upload(c, other, ramp_map())
+            assert other_upload.status_code == 201, other_upload.text
             assert not release.is_set() and creating.is_alive()  # still computing
         finally:
             release.set()

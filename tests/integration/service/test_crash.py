@@ -24,6 +24,7 @@ from svc_helpers import (
     map_json,
     process_alive,
     ramp_map,
+    upload,
 )
 
 from embank.schemas.maps import MapPayload
@@ -233,21 +234,13 @@ def test_a_revision_that_always_kills_its_worker_fails_after_three_attempts(
     try:
         with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
             make_site(c, site_name)
-            assert c.post(
-                f"/v1/sites/{site_name}/surveys",
-                content=map_json(ramp_map()),
-                headers={"Content-Type": "application/json"},
-            ).is_success
+            assert upload(c, site_name, ramp_map()).is_success
             design_id = c.post(
                 f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
             ).json()["id"]
             poison = ramp_map().z_m.copy()
             poison[0, 0] = KILLER_HEIGHT_M
-            r = c.post(
-                f"/v1/sites/{site_name}/surveys",
-                content=map_json(ramp_map().with_z(poison)),
-                headers={"Content-Type": "application/json"},
-            )
+            r = upload(c, site_name, ramp_map().with_z(poison))
             assert r.status_code == 201, r.text
         jobs_path = f"/v1/sites/{site_name}/surveys/{r.json()['id']}/jobs"
         job, deaths, proc, url = _settle_through_kills(proc, url, headers, jobs_path, db_url)
@@ -260,11 +253,7 @@ def test_a_revision_that_always_kills_its_worker_fails_after_three_attempts(
             ) as stream:
                 kinds = [line[7:] for line in stream.iter_lines() if line.startswith("event:")]
             assert kinds == ["survey", "revision", "progress", "survey", "job_failed"]
-            r = c.post(
-                f"/v1/sites/{site_name}/surveys",
-                content=map_json(ramp_map(offset_m=0.5)),
-                headers={"Content-Type": "application/json"},
-            )
+            r = upload(c, site_name, ramp_map(offset_m=0.5))
             assert r.status_code == 201
             revisions = c.get(
                 f"/v1/sites/{site_name}/designs/{design_id}/revisions",
@@ -300,11 +289,7 @@ def test_a_design_whose_revision_1_always_kills_its_worker_ends_failed(
     try:
         with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
             make_site(c, site_name)
-            r = c.post(
-                f"/v1/sites/{site_name}/surveys",
-                content=map_json(ramp_map().with_z(poison)),
-                headers={"Content-Type": "application/json"},
-            )
+            r = upload(c, site_name, ramp_map().with_z(poison))
             assert r.status_code == 201, r.text
             with pytest.raises(httpx.TransportError):
                 c.post(f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}})
@@ -330,11 +315,7 @@ def test_a_design_whose_revision_1_always_kills_its_worker_ends_failed(
             assert payloads[1]["design_id"] == design_id
             assert payloads[1]["design_state"] == "failed"
             assert "stopped its worker 3 times" in payloads[1]["error"]
-            later = c.post(
-                f"/v1/sites/{site_name}/surveys",
-                content=map_json(ramp_map(offset_m=0.5)),
-                headers={"Content-Type": "application/json"},
-            )
+            later = upload(c, site_name, ramp_map(offset_m=0.5))
             assert later.status_code == 201, later.text
             assert later.json()["jobs"] == []
             assert c.get(f"/v1/sites/{site_name}/surveys/{later.json()['id']}/jobs").json() == []
@@ -385,11 +366,7 @@ def test_two_serve_processes_on_one_postgres_share_jobs_and_events(request, site
             ).json()["id"]
             for i in range(6):  # uploads alternate between the processes
                 client = (a, b)[i % 2]
-                r = client.post(
-                    f"/v1/sites/{site_name}/surveys",
-                    content=map_json(ramp_map(offset_m=float(i))),
-                    headers={"Content-Type": "application/json"},
-                )
+                r = upload(client, site_name, ramp_map(offset_m=float(i)))
                 assert r.status_code == 201
             numbers = []
             deadline = time.monotonic() + 30
@@ -505,11 +482,7 @@ def test_sigterm_during_a_compute_in_a_child_exits_at_once_and_gives_the_job_bac
                 json={"name": "slow", "spec": {"pad": PAD, "sleep_s": 30.0}},
             )
             assert design.status_code == 201, design.text  # no survey yet: nothing computed
-            r = c.post(
-                f"/v1/sites/{site_name}/surveys",
-                content=map_json(ramp_map()),
-                headers={"Content-Type": "application/json"},
-            )
+            r = upload(c, site_name, ramp_map())
             assert r.status_code == 201, r.text
             jobs_path = f"/v1/sites/{site_name}/surveys/{r.json()['id']}/jobs"
             deadline = time.monotonic() + 30
