@@ -22,13 +22,12 @@ from urllib.parse import parse_qsl
 from starlette.datastructures import Headers
 from starlette.responses import Response
 
-from embank.schemas.service import MAX_ID, MAX_NUMBER
+from embank.schemas.service import MAX_ID, MAX_NUMBER, SITE_NAME_PATTERN
 from embank.service import long_poll
 from embank.service.errors import ServiceError
 
-_PATH = re.compile(
-    r"/v1/sites/([A-Za-z0-9][A-Za-z0-9_.-]{0,63})/designs/([1-9][0-9]{0,18})/revisions"
-)  # SiteName (schemas.service.SITE_NAME_PATTERN) and DesignId
+_SITE_NAME = SITE_NAME_PATTERN.removeprefix("^").removesuffix("$")  # the route's SiteName
+_PATH = re.compile(rf"/v1/sites/({_SITE_NAME})/designs/([1-9][0-9]{{0,18}})/revisions")
 _PLAIN_QUERY = re.compile(rb"[a-z0-9=&.]+")
 _UINT = re.compile(r"[0-9]{1,10}")
 _SECONDS = re.compile(r"[0-9]{1,2}(\.[0-9]{1,6})?")
