@@ -29,11 +29,11 @@ import multiprocessing
 import os
 import signal
 import threading
-import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
 from embank.service.engine import ComputeStopped, DesignEngine, load_engine
+from embank.service.orphan_watch import watch_parent
 
 _ENGINE_IN_CHILD: list[DesignEngine] = []  # the child process's own engine (one per child)
 
@@ -46,15 +46,8 @@ PARENT_POLL_S = 0.5  # how often a child looks whether its server still lives
 
 
 def _start_child(engine_path: str) -> None:
-    parent_pid = os.getppid()
-    threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
+    watch_parent(PARENT_POLL_S, exit_code=0)
     _ENGINE_IN_CHILD.append(load_engine(engine_path))
-
-
-def _exit_with_parent(parent_pid: int) -> None:
-    while os.getppid() == parent_pid:
-        time.sleep(PARENT_POLL_S)
-    os._exit(0)
 
 
 def _compute_in_child(spec_doc: dict, original, current):

@@ -17,14 +17,14 @@ parent is gone or a job runs past its time limit plus a margin.
 
 from __future__ import annotations
 
-import os
 import resource
 import signal
 import sys
-import threading
 import time
 import traceback
 from multiprocessing.connection import Connection
+
+from embank.service.orphan_watch import watch_parent
 
 WATCHDOG_PERIOD_S = 1.0
 ORPHAN_MARGIN_S = 5.0  # past its time limit a job is the parent's to kill; this much later, ours
@@ -35,7 +35,9 @@ def main(argv: list[str]) -> int:
     _limit_address_space(int(argv[2]))
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     job_end = [float("inf")]  # monotonic time past which the running job is abandoned
-    threading.Thread(target=_watchdog, args=(os.getppid(), job_end), daemon=True).start()
+    # reparented (no one reads the answer) or past its job's limit plus a margin (the
+    # parent should have killed it by then): exit
+    watch_parent(WATCHDOG_PERIOD_S, exit_code=3, expired=lambda: time.monotonic() > job_end[0])
     _import_readers()
     conn.send(("ready",))
     while True:
@@ -107,15 +109,6 @@ def _limit_address_space(memory_bytes: int) -> None:
     _, hard = resource.getrlimit(resource.RLIMIT_AS)
     limit = memory_bytes if hard == resource.RLIM_INFINITY else min(memory_bytes, hard)
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
-
-
-def _watchdog(parent_pid: int, job_end: list[float]) -> None:
-    """Exit once the parent is gone (reparented: no one reads the answer) or the job runs
-    past its limit plus a margin (the parent should have killed it by then)."""
-    while True:
-        time.sleep(WATCHDOG_PERIOD_S)
-        if os.getppid() != parent_pid or time.monotonic() > job_end[0]:
-            os._exit(3)
 
 
 def _release_memory() -> None:
