@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import pytest
 from hostile_files import cloud, las_bytes, tif_sparse
-from svc_helpers import child_pids, free_socket, make_site, start_server
+from svc_helpers import child_pids, free_socket, make_site, process_alive, start_server
 
 from embank.service.decodes import KILL_MARGIN_S
 from embank.service.errors import PayloadTooLarge
@@ -178,14 +178,6 @@ def test_a_worker_killed_mid_decode_gives_503_and_is_replaced(slow_tif, laz, sit
 # --- embank serve as deployed --------------------------------------------------------
 
 
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 class Served:
     """`embank serve` in its own session and TMPDIR, with a fresh admin token."""
 
@@ -278,7 +270,7 @@ def test_sigterm_during_a_decode_answers_503_and_exits_0_within_the_grace(
     r = answer["r"]
     assert isinstance(r, httpx.Response) and r.status_code == 503, r
     assert "send" in r.json()["detail"]
-    assert not [pid for pid in workers if _alive(pid)]
+    assert not [pid for pid in workers if process_alive(pid)]
     assert list(served.tmpdir.iterdir()) == []
 
 
@@ -294,9 +286,9 @@ def test_sigkill_of_the_service_during_a_decode_leaves_no_worker_and_no_file(
     served.proc.wait(10)
     thread.join(timeout=10)
     deadline = time.monotonic() + 10  # the watchdog looks once a second
-    while time.monotonic() < deadline and any(_alive(pid) for pid in workers):
+    while time.monotonic() < deadline and any(process_alive(pid) for pid in workers):
         time.sleep(0.1)
-    assert not [pid for pid in workers if _alive(pid)]
+    assert not [pid for pid in workers if process_alive(pid)]
     assert list(served.tmpdir.iterdir()) == []
 
 
