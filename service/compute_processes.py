@@ -1,16 +1,19 @@
 """Revision computes in child processes: N workers of one process use N cores.
 
-Why: a warm 1 M-cell revision and its design checks (made at the store step,
-service.revision_checks) spend most of their CPU time holding the GIL (the checks' hydrology: scipy's connected components, ``np.add.at`` and fancy indexing in
-``terrain.hydrology``; py-spy ``--gil``, docs/service.md "Where a worker's time goes"), so
-two worker threads of one process compute one revision at a time, each at half speed.
+Why: a warm 1 M-cell revision and its design checks (service.revision_work) spend most of
+their CPU time holding the GIL (the checks' hydrology: scipy's connected components,
+``np.add.at`` and fancy indexing in ``terrain.hydrology``; py-spy ``--gil``,
+docs/service.md "Where a worker's time goes"), so two worker threads of one process compute
+one revision at a time, each at half speed.
 
 ``ProcessComputeEngine`` is a DesignEngine that runs ``compute`` in one of ``processes``
 child processes (each loads the engine named by ``Settings.design_engine`` once and keeps
-its RevisionCache warm), and the check report of each stored revision too (its hydrology
-holds the GIL as well); everything else (parse, exports, pictures, the checks route's PNG)
-runs in this process. A compute goes to the idle child that last computed the same spec when there is
-one (its section model is cached there), else to any idle child. A child that dies (a
+its RevisionCache warm). A revision's whole CPU work goes there in one call
+(``revision_work``: compute, progress and check report, so the maps cross once each way),
+and so does the check report of a stored revision (the checks' hydrology holds the GIL as
+well). Everything else (parse, exports, pictures, the checks route's PNG) runs in this
+process. A compute goes to an idle child that has computed the same spec (its section model
+is cached there), else to the idle child that has computed the fewest. A child that dies (a
 revision that kills its process) is replaced, and the compute raises ``ComputeCrashed``
 for the pipeline to retry or fail the job like any crash.
 
@@ -29,11 +32,13 @@ import multiprocessing
 import os
 import signal
 import threading
+from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from embank.service.engine import ComputeStopped, DesignEngine, load_engine
+from embank.service.engine import CACHED_SPECS, ComputeStopped, DesignEngine, load_engine
 from embank.service.orphan_watch import watch_parent
+from embank.service.revision_work import work_here
 
 _ENGINE_IN_CHILD: list[DesignEngine] = []  # the child process's own engine (one per child)
 
@@ -58,6 +63,10 @@ def _check_report_in_child(spec_doc: dict, revision: dict):
     return _ENGINE_IN_CHILD[0].check_report(spec_doc, **revision)
 
 
+def _work_in_child(spec_doc: dict, original, current):
+    return work_here(_ENGINE_IN_CHILD[0], spec_doc, original, current)
+
+
 def _warm() -> None:
     """Import the design package in the child before the first job needs it."""
     import embank.design.revision  # noqa: F401
@@ -73,7 +82,13 @@ class _Child:
         )
         self.executor.submit(_warm)
         self._pid = self.executor.submit(os.getpid)
-        self.last_key: str | None = None
+        self.keys: OrderedDict[str, None] = OrderedDict()  # specs computed, the latest last
+
+    def computed(self, key: str) -> None:
+        self.keys[key] = None
+        self.keys.move_to_end(key)
+        while len(self.keys) > CACHED_SPECS:
+            self.keys.popitem(last=False)
 
     def end(self) -> None:
         """Stop the child now, a compute in progress or not."""
@@ -100,6 +115,11 @@ class ProcessComputeEngine:
     def compute(self, spec_doc: dict, original, current):
         return self._in_child(_spec_key(spec_doc), _compute_in_child, spec_doc, original, current)
 
+    def revision_work(self, spec_doc: dict, original, current):
+        """service.revision_work in one call to a child: compute, progress and checks, the
+        maps sent there once and the revision's stored form sent back once."""
+        return self._in_child(_spec_key(spec_doc), _work_in_child, spec_doc, original, current)
+
     def check_report(self, spec_doc: dict, **revision) -> dict:
         """The design checks of a stored revision (service.revision_checks), in a child too:
         their hydrology holds the GIL most of its time, as the compute does."""
@@ -109,7 +129,7 @@ class ProcessComputeEngine:
         child = self._take(key)
         try:
             result = child.executor.submit(fn, *args).result()
-            child.last_key = key
+            child.computed(key)
             return result
         except BrokenProcessPool as exc:
             child.end()
@@ -144,8 +164,7 @@ class ProcessComputeEngine:
                 self._free.wait()
             if self._closed:
                 raise ComputeStopped("the service stopped before the compute")
-            same = [i for i, child in enumerate(self._idle) if child.last_key == key]
-            child = self._idle.pop(same[0] if same else 0)
+            child = self._idle.pop(_best_child(self._idle, key))
             self._busy.append(child)
             return child
 
@@ -170,6 +189,15 @@ class ProcessComputeEngine:
 
     def checks(self, fmt: str, spec_doc: dict, *, key, **revision):
         return self._local.checks(fmt, spec_doc, key=key, **revision)
+
+
+def _best_child(idle: list[_Child], key: str) -> int:
+    """The index of the idle child to compute `key`: one that has computed that spec (its
+    section model is warm there), else the one that has computed the fewest specs."""
+    warm = [i for i, child in enumerate(idle) if key in child.keys]
+    if warm:
+        return warm[0]
+    return min(range(len(idle)), key=lambda i: len(idle[i].keys))
 
 
 def _spec_key(spec_doc: dict) -> str:

@@ -20,6 +20,9 @@ if TYPE_CHECKING:
     from embank.design.result import RevisionResult
 
 
+CACHED_SPECS = 8  # designs whose section models an engine keeps (its RevisionCache)
+
+
 class ComputeStopped(RuntimeError):
     """The service stopped while (or before) an engine computed: the job is given back
     without counting the attempt (the revision did not stop its worker)."""
@@ -38,8 +41,8 @@ class DesignEngine(Protocol):
     ) -> RevisionResult:
         """A RevisionResult (docs/ARCHITECTURE.md); raises a domain error (service.errors.
         DOMAIN_ERRORS) when the design cannot be made. Safe to call from several threads.
-        It makes no design checks: the store makes them from the stored revision
-        (service.revision_checks), and a preview shows none."""
+        It makes no design checks: service.revision_work makes them from the revision's
+        stored form (service.revision_checks), and a preview shows none."""
 
     def export(
         self, kind: str, desired: ElevationMap, part, design_line_xy, *, created_at=None
@@ -76,7 +79,7 @@ class DesignPackageEngine:
     def __init__(self) -> None:
         from embank.design.revision_cache import RevisionCache
 
-        self._cache = RevisionCache(capacity=8)
+        self._cache = RevisionCache(capacity=CACHED_SPECS)
         self._checks = _Memo(size=2)  # DesignChecks by revision: a revision never changes
 
     def parse(self, spec_doc: dict) -> dict:
@@ -94,7 +97,7 @@ class DesignPackageEngine:
     ) -> RevisionResult:
         from embank.design.revision import compute_revision
 
-        # The checks are made from the stored revision (service.revision_checks), not here.
+        # The checks are made from the stored form (service.revision_work), not here.
         return compute_revision(spec_doc, original, current, cache=self._cache)
 
     def checks(self, fmt: str, spec_doc: dict, *, key, **revision) -> dict | bytes:

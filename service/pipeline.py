@@ -33,6 +33,7 @@ from embank.service.engine import ComputeStopped, DesignEngine
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, SurveyImplausible
 from embank.service.events import EventHub, add_event, lock_site
 from embank.service.metrics import Metrics
+from embank.service.revision_work import RevisionWork, revision_work
 from embank.service.settings import Settings
 from embank.service.site_state import Overlap, overlap_of
 from embank.service.storage import models
@@ -351,20 +352,13 @@ class RevisionPipeline:
                 return self._end(claim, "done", "skipped: the design is archived", kind="skipped")
             with jobs.LeaseKeeper(self.db, claim, lease_s=self.settings.job_lease_s):
                 try:
-                    result = self.engine.compute(inputs.spec, inputs.original, inputs.current)
+                    work = revision_work(self.engine, inputs.spec, inputs.original, inputs.current)
                 except DOMAIN_ERRORS as exc:
                     return self._refuse(claim, inputs, _cannot_make(inputs.cause, exc))
+                result = work.result
                 if inputs.cause == "design" and not result.balanced:
                     return self._refuse(claim, inputs, _cannot_balance(result))
-                prepared = store.prepare_revision(
-                    result,
-                    inputs.original.frame,
-                    inputs.original,
-                    inputs.current,
-                    engine=self.engine,
-                    spec_doc=inputs.spec,
-                )
-            outcome = self._store(claim, inputs, result, prepared)
+            outcome = self._store(claim, inputs, work)
         except ComputeStopped as exc:
             return self._stopped(claim, exc)
         except Exception as exc:
@@ -403,7 +397,7 @@ class RevisionPipeline:
                 design.state != "active",
             )
 
-    def _store(self, claim, inputs: _Inputs, result, prepared) -> Outcome:
+    def _store(self, claim, inputs: _Inputs, work: RevisionWork) -> Outcome:
         with self.db.write() as session:
             job = jobs.held_job(session, claim)
             if job is None:
@@ -419,7 +413,7 @@ class RevisionPipeline:
             site = session.get(models.Site, inputs.site_id)
             survey = session.get(models.Survey, job.survey_id)
             revision = store.insert_revision(
-                session, site, design, prepared, cause=inputs.cause, survey=survey
+                session, site, design, work, cause=inputs.cause, survey=survey
             )
             jobs.finish_job(job, "done", None)
             lag_s = (jobs.now_utc() - jobs.aware(job.created_at)).total_seconds()

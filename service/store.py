@@ -3,12 +3,11 @@
 An accepted survey, the site's fused state after it (service.site_state) and one job per
 active design of its site go in together (``add_survey``); a revision goes in with the next
 number of its design, under the design's row lock, together with its events
-(``add_revision``).
+(``insert_revision``).
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -19,7 +18,7 @@ from sqlalchemy.orm import Session
 from embank.service import revision_checks
 from embank.service.errors import NotFound
 from embank.service.events import JOBS_CHANNEL, add_event, lock_site, notify
-from embank.service.progress import progress_of
+from embank.service.revision_work import RevisionWork
 from embank.service.site_state import FusedState, first_state, fuse_survey, taken_of_cells
 from embank.service.storage import models
 from embank.service.storage.blobs import pack_array, unpack_array
@@ -27,7 +26,6 @@ from embank.service.storage.map_cache import MapCache
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 
-_PACKERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="embank-pack")
 PENDING_ID = -1  # the survey id of a fused state prepared before its survey row exists
 
 
@@ -299,47 +297,6 @@ def _same_fusion(previous: FusedState | None, prepared_at: datetime, accepted_at
     return not bool(np.any((previous.taken_s > lo) & (previous.taken_s <= hi)))
 
 
-@dataclass(frozen=True)
-class PreparedRevision:
-    """A revision's stored form, made outside the write transaction (packing, progress)."""
-
-    result: object
-    desired_packed: tuple[bytes, str]
-    part_packed: tuple[bytes, str]
-    progress: object
-    check_report: dict | None = None  # service.revision_checks, when the engine makes one
-    check_error: str | None = None
-
-
-def prepare_revision(
-    result,
-    frame: MapFrame,
-    original: ElevationMap,
-    current: ElevationMap,
-    *,
-    engine=None,
-    spec_doc: dict | None = None,
-) -> PreparedRevision:
-    """Pack the desired map and part layer of a RevisionResult, measure its progress and,
-    with an engine, make its design-check report (service.revision_checks)."""
-    desired = result.desired
-    if not desired.frame.same_grid(frame):
-        desired = desired.resampled_to(frame)
-    part = np.asarray(result.part, dtype=np.uint8)
-    if part.shape != frame.shape:  # an engine on another grid: its labels do not carry over
-        part = np.zeros(frame.shape, dtype=np.uint8)  # all Part.OUTSIDE
-    # zlib and sha256 release the GIL: compress while the progress is computed.
-    packing = _PACKERS.submit(pack_array, desired.z_m, "<f4")
-    part_packed = pack_array(part, "u1")
-    progress = progress_of(original, current, desired, part)
-    report, error = (None, None)
-    if engine is not None and spec_doc is not None:
-        report, error = revision_checks.report_of_result(
-            engine, spec_doc, result, desired, part, original, current
-        )
-    return PreparedRevision(result, packing.result(), part_packed, progress, report, error)
-
-
 def lock_design(session: Session, design_id: int) -> models.Design:
     """The design row, locked for the rest of the transaction (its number is assigned)."""
     return session.execute(
@@ -347,35 +304,20 @@ def lock_design(session: Session, design_id: int) -> models.Design:
     ).scalar_one()
 
 
-def add_revision(
-    session: Session,
-    site: models.Site,
-    design: models.Design,
-    result,
-    *,
-    cause: str,
-    survey: models.Survey,
-    original: ElevationMap,
-    current: ElevationMap,
-) -> models.Revision:
-    """Insert the design's next revision from a RevisionResult; the design row must be locked."""
-    prepared = prepare_revision(result, site_frame(site), original, current)
-    return insert_revision(session, site, design, prepared, cause=cause, survey=survey)
-
-
 def insert_revision(
     session: Session,
     site: models.Site,
     design: models.Design,
-    prepared: PreparedRevision,
+    work: RevisionWork,
     *,
     cause: str,
     survey: models.Survey,
 ) -> models.Revision:
-    """Insert a prepared revision with the design's next number (the design row is locked)."""
-    result, progress = prepared.result, prepared.progress
-    d_zlib, d_sha = prepared.desired_packed
-    p_zlib, p_sha = prepared.part_packed
+    """Insert a revision's work (service.revision_work) with the design's next number (the
+    design row is locked)."""
+    result, progress = work.result, work.progress
+    d_zlib, d_sha = work.desired_packed
+    p_zlib, p_sha = work.part_packed
     number = design.last_number + 1
     revision = models.Revision(
         design_id=design.id,
@@ -387,7 +329,7 @@ def insert_revision(
         part_zlib=p_zlib,
         part_sha256=p_sha,
         design_line=revision_checks.stored_line(result.design_line_xy),
-        volumes=json_ready(_volumes_document(prepared, design.id, number, session)),
+        volumes=json_ready(_volumes_document(work, design.id, number, session)),
         free_parameter=str(result.free_parameter),
         free_value=float(result.free_value),
         balanced=bool(result.balanced),
@@ -397,7 +339,7 @@ def insert_revision(
         mean_error_by_part_m=dict(progress.mean_error_by_part_m),
         moved_share=progress.moved_share,
         spec=design.spec,
-        checks=revision_checks.storable(prepared.check_report),
+        checks=revision_checks.storable(work.check_report),
     )
     session.add(revision)
     design.last_number = number
@@ -441,13 +383,13 @@ def survey_count(session: Session, site_id: int) -> int:
     )
 
 
-def _volumes_document(prepared: PreparedRevision, design_id: int, number: int, session) -> dict:
+def _volumes_document(work: RevisionWork, design_id: int, number: int, session) -> dict:
     """The stored volumes JSON: the revision's Volumes and, when computed, the headline of
     its checks (service.revision_checks.headline) or the counts the engine gave."""
-    result = prepared.result
+    result = work.result
     doc = result.volumes.as_dict()
     previous = revision_checks.previous_drains(session, design_id, number)
-    checks = revision_checks.headline(prepared.check_report, prepared.check_error, previous)
+    checks = revision_checks.headline(work.check_report, work.check_error, previous)
     if checks is None and result.checks is not None:
         checks = dict(result.checks)
     if checks is not None:

@@ -12,10 +12,16 @@ import numpy as np
 import pytest
 import svc_standin_engine as standin
 from svc_helpers import ENGINE, PAD, process_alive, ramp_map
+from test_checks_route import COLS, RES_M, ROWS, SPEC, plane_m
 
 from embank.design.errors import DesignError
-from embank.service.compute_processes import ComputeCrashed, ProcessComputeEngine
+from embank.service.compute_processes import ComputeCrashed, ProcessComputeEngine, _best_child
 from embank.service.engine import ComputeStopped, load_engine
+from embank.service.revision_work import revision_work, work_here
+from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.frame import MapFrame
+
+REAL_ENGINE = "embank.service.engine:DesignPackageEngine"
 
 
 @pytest.fixture
@@ -35,6 +41,54 @@ def test_a_compute_in_a_child_equals_the_compute_here_bit_for_bit(engine):
     assert np.array_equal(there.part, here.part)
     assert there.volumes == here.volumes
     assert (there.free_value, there.imbalance_m3) == (here.free_value, here.imbalance_m3)
+
+
+def test_a_revisions_work_in_a_child_is_the_work_here_bit_for_bit():
+    """The real engine: compute, packed stored form, progress and check report in one call."""
+    frame = MapFrame(origin_x_m=0.0, origin_y_m=0.0, resolution_m=RES_M, rows=ROWS, cols=COLS)
+    original = ElevationMap(frame, plane_m().astype(np.float32))
+    current = ElevationMap(frame, plane_m(offset_m=-0.01).astype(np.float32))
+    here = work_here(load_engine(REAL_ENGINE), SPEC, original, current)
+    engine = ProcessComputeEngine(REAL_ENGINE, processes=1)
+    try:
+        there = revision_work(engine, SPEC, original, current)
+    finally:
+        engine.close()
+    assert there.desired_packed == here.desired_packed  # blob and sha256 of the float32 map
+    assert there.part_packed == here.part_packed
+    assert there.progress == here.progress
+    assert here.check_report is not None and here.check_error is None
+    assert there.check_report == here.check_report
+    assert there.result.free_value == here.result.free_value
+
+
+class _Seen:
+    def __init__(self, *keys: str):
+        self.keys = dict.fromkeys(keys)
+
+
+def test_a_compute_goes_to_a_child_that_has_its_spec_else_to_the_least_used():
+    idle = [_Seen("a", "b"), _Seen("c"), _Seen("d", "e", "f")]
+    assert _best_child(idle, "c") == 1  # warm there, though another has seen fewer
+    assert _best_child(idle, "f") == 2
+    assert _best_child(idle, "z") == 1  # new: to the child holding the fewest specs
+    assert _best_child([_Seen("a"), _Seen()], "z") == 1
+
+
+def test_a_child_remembers_the_specs_its_cache_holds(engine):
+    """Up to the engine's RevisionCache capacity (CACHED_SPECS), the latest kept."""
+    from embank.service.engine import CACHED_SPECS
+
+    child = engine._idle[0]
+    for i in range(CACHED_SPECS + 2):
+        child.computed(f"spec-{i}")
+    assert list(child.keys) == [f"spec-{i}" for i in range(2, CACHED_SPECS + 2)]
+    child.computed("spec-2")  # computed again: now the latest, so spec-3 goes first
+    child.computed("new")
+    assert list(child.keys) == [f"spec-{i}" for i in range(4, CACHED_SPECS + 2)] + [
+        "spec-2",
+        "new",
+    ]
 
 
 def test_a_domain_error_of_the_child_arrives_as_itself(engine):
