@@ -314,11 +314,16 @@ def _bench_site(c, name: str, rows: int, cols: int, z: np.ndarray, spec: dict) -
     return r.json()["id"]
 
 
-def parallel_rates(url: str, token: str, *, sites: int, surveys: int, counts=(1, 2, 4)) -> None:
+def parallel_rates(
+    url: str, token: str, *, sites: int, surveys: int, counts=(1, 2, 4), repeats: int = 3
+) -> None:
     """Revisions per second of the real design on sites x 1 M cells, for N workers in one
     server (computing in N child processes: service.compute_processes) and N servers of one
-    worker each, with the CPU seconds per revision beside it. The jobs are queued with no worker running, held,
-    and released in one transaction (a NOTIFY wakes the workers), so only the revising counts."""
+    worker each, with the CPU seconds per revision beside it. The jobs are queued with no
+    worker running, held, and released in one transaction (a NOTIFY wakes the workers), so
+    only the revising counts. Each layout runs `repeats` times, in turn with the others; the
+    summary gives the medians and the median of each repeat's ratio to its own 1-worker run
+    (this machine is shared: one run of each is not enough to tell 10 % apart)."""
     import httpx
     from sqlalchemy import text
 
@@ -329,6 +334,10 @@ def parallel_rates(url: str, token: str, *, sites: int, surveys: int, counts=(1,
     db = Database(url)
     proc, base = start_server(url, "design", workers=0)
     tag = uuid.uuid4().hex[:6]
+    layouts = [(n, layout) for n in counts for layout in ("one-server", "servers")]
+    layouts = [(n, layout) for n, layout in layouts if n > 1 or layout == "one-server"]
+    figures: dict[tuple[int, str], list[tuple[float, float]]] = {key: [] for key in layouts}
+    ratios: dict[tuple[int, str], list[float]] = {key: [] for key in layouts}
     try:
         with httpx.Client(
             base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=300
@@ -336,14 +345,13 @@ def parallel_rates(url: str, token: str, *, sites: int, surveys: int, counts=(1,
             names = [f"par-{tag}-{i}" for i in range(sites)]
             for name in names:
                 _bench_site(c, name, ROWS, COLS, z, s_curve_spec_doc())
-            rounds = []
-            for n in counts:
-                for layout in ("one-server", "servers"):
-                    if n == 1 and layout == "servers":
-                        continue
-                    for k in range(surveys):
+            step = 0
+            for repeat in range(repeats):
+                for n, layout in layouts:
+                    for _ in range(surveys):
+                        step += 1
                         for name in names:
-                            body = npy(z - np.float32(0.002 * (len(rounds) * surveys + k + 1)))
+                            body = npy(z - np.float32(0.002 * step))
                             c.post(
                                 f"/v1/sites/{name}/surveys", content=body, params={"format": "npy"}
                             ).raise_for_status()
@@ -351,21 +359,25 @@ def parallel_rates(url: str, token: str, *, sites: int, surveys: int, counts=(1,
                         session.execute(
                             text("UPDATE jobs SET state = 'held' WHERE state = 'pending'")
                         )
-                    rounds.append((n, layout))
                     rate, cpu_s = _released_rate(url, db, n, layout, sites, sites * (surveys - 1))
+                    figures[(n, layout)].append((rate, cpu_s))
+                    ratios[(n, layout)].append(rate / figures[(1, "one-server")][repeat][0])
                     print(
-                        f"postgres design {sites} sites x {ROWS * COLS:,} cells, {n} worker(s) as "
-                        f"{layout}: {rate:.2f} revisions/s, {cpu_s:.3f} CPU s per revision "
-                        f"(server processes and their compute children; load average "
-                        f"{os.getloadavg()[0]:.2f})"
+                        f"postgres run {repeat + 1}/{repeats}: {n} worker(s) as {layout}: "
+                        f"{rate:.2f} revisions/s, {cpu_s:.3f} CPU s per revision (load "
+                        f"average {os.getloadavg()[0]:.2f})"
                     )
-                    if n == 1:
-                        base_rate, base_cpu = rate, cpu_s
-                    else:
-                        print(
-                            f"postgres   ratio to 1 worker: {rate / base_rate:.2f} revisions/s, "
-                            f"{cpu_s / base_cpu:.2f} CPU s per revision"
-                        )
+        for n, layout in layouts:
+            rate = float(np.median([f[0] for f in figures[(n, layout)]]))
+            cpu_s = float(np.median([f[1] for f in figures[(n, layout)]]))
+            ratio = "" if n == 1 else f", ratio to 1 worker {np.median(ratios[(n, layout)]):.2f}x"
+            print(
+                f"postgres design {sites} sites x {ROWS * COLS:,} cells, {n} worker(s) as "
+                f"{layout}: median {rate:.2f} revisions/s, {cpu_s:.3f} CPU s per revision "
+                f"(server processes and their compute children){ratio} "
+                f"(median of {repeats}; ratios per run: "
+                f"{', '.join(f'{r:.2f}' for r in ratios[(n, layout)])})"
+            )
     finally:
         proc.terminate()
         proc.wait(timeout=30)
@@ -504,14 +516,17 @@ def _cpu_s(pid: int, *, main_thread: bool = False) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-async def _watchers(base: str, token: str, site: str, design_id: int, args) -> None:
+async def _watch(base: str, token: str, site: str, design_id: int, sse_n: int, polls_n: int):
+    """The watchers, in their own process (``--watch``), as they would be on other machines:
+    their reading does not delay the uploads' client. Prints ``connected <seconds until every
+    SSE stream's first byte>``, then ``ready`` once the long-polls wait too; on ``stop`` (a
+    line on stdin) prints the JSON of {survey id: [perf_counter at each stream's revision
+    event]} (perf_counter is CLOCK_MONOTONIC: one clock for the processes of this machine)."""
+    import json
     import re
-
-    import httpx
 
     host, port = base.removeprefix("http://").split(":")
     auth = f"Authorization: Bearer {token}"
-    small = np.zeros((100, 100), np.float32)
     seen: dict[int, list[float]] = {}
     first_bytes: list[float] = []
     pattern = re.compile(rb'event: revision\ndata: \{[^\n]*"survey_id": (\d+)')
@@ -538,11 +553,11 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
         finally:
             writer.close()
 
-    async def long_poll(stop: asyncio.Event):
+    async def long_poll():
         reader, writer = await asyncio.open_connection(host, int(port))
         after = 1
         try:
-            while not stop.is_set():
+            while True:
                 path = f"/v1/sites/{site}/designs/{design_id}/revisions?after={after}&timeout=30"
                 writer.write(f"GET {path} HTTP/1.1\r\nHost: {host}\r\n{auth}\r\n\r\n".encode())
                 head = await reader.readuntil(b"\r\n\r\n")
@@ -552,6 +567,28 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
                 after = max([after, *numbers])
         finally:
             writer.close()
+
+    connect_at = time.perf_counter()
+    streams = [asyncio.create_task(sse(connect_at)) for _ in range(sse_n)]
+    while len(first_bytes) < sse_n:
+        await asyncio.sleep(0.01)
+    print(f"connected {max(first_bytes)}", flush=True)
+    polls = [asyncio.create_task(long_poll()) for _ in range(polls_n)]
+    await asyncio.sleep(1.0)
+    print("ready", flush=True)
+    await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
+    for task in streams + polls:
+        task.cancel()
+    await asyncio.gather(*streams, *polls, return_exceptions=True)
+    print(json.dumps(seen), flush=True)
+
+
+async def _watchers(base: str, token: str, site: str, design_id: int, args) -> None:
+    import json
+
+    import httpx
+
+    small = np.zeros((100, 100), np.float32)
 
     async def uploads(client, n: int) -> tuple[list[float], dict[int, float], tuple[float, float]]:
         """n uploads 0.2 s apart and 2 s to deliver the last one's events: (latencies, upload
@@ -577,43 +614,71 @@ async def _watchers(base: str, token: str, site: str, design_id: int, args) -> N
     async with httpx.AsyncClient(
         base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=60
     ) as client:
-        alone, _, alone_cpu_s = await uploads(client, args.watch_uploads)
-        cpu0, t0 = _cpu_s(args.server_pid), time.perf_counter()
-        await asyncio.sleep(args.idle_s)
-        quiet_cpu = (_cpu_s(args.server_pid) - cpu0) / (time.perf_counter() - t0)
-        connect_at = time.perf_counter()
-        streams = [asyncio.create_task(sse(connect_at)) for _ in range(args.sse)]
-        while len(first_bytes) < args.sse:
-            await asyncio.sleep(0.01)
-        burst_s = max(first_bytes)
-        stop = asyncio.Event()
-        polls = [asyncio.create_task(long_poll(stop)) for _ in range(args.long_polls)]
-        await asyncio.sleep(1.0)
-        cpu0, t0 = _cpu_s(args.server_pid), time.perf_counter()
-        await asyncio.sleep(args.idle_s)
-        idle_cpu = (_cpu_s(args.server_pid) - cpu0) / (time.perf_counter() - t0)
-        watched, started, watched_cpu_s = await uploads(client, args.watch_uploads)
-        lags = [t - started[sid] for sid, times in seen.items() if sid in started for t in times]
-        stop.set()
-        for task in streams + polls:
-            task.cancel()
-        await asyncio.gather(*streams, *polls, return_exceptions=True)
-    expected = args.sse * len(started)
+        rounds = []
+        for r in range(args.watch_rounds):
+            alone, _, alone_cpu_s = await uploads(client, args.watch_uploads)
+            if r == 0:
+                cpu0, t0 = _cpu_s(args.server_pid), time.perf_counter()
+                await asyncio.sleep(args.idle_s)
+                quiet_cpu = (_cpu_s(args.server_pid) - cpu0) / (time.perf_counter() - t0)
+            watch = await asyncio.create_subprocess_exec(
+                sys.executable,
+                __file__,
+                "--watch",
+                base,
+                token,
+                site,
+                str(design_id),
+                str(args.sse),
+                str(args.long_polls),
+                stdin=asyncio.subprocess.PIPE,
+                stdout=asyncio.subprocess.PIPE,
+            )
+            try:
+                burst_s = float((await watch.stdout.readline()).split()[1])
+                assert (await watch.stdout.readline()).strip() == b"ready"
+                if r == 0:
+                    cpu0, t0 = _cpu_s(args.server_pid), time.perf_counter()
+                    await asyncio.sleep(args.idle_s)
+                    idle_cpu = (_cpu_s(args.server_pid) - cpu0) / (time.perf_counter() - t0)
+                watched, started, watched_cpu_s = await uploads(client, args.watch_uploads)
+                out, _ = await watch.communicate(b"stop\n")
+                seen = {int(k): v for k, v in json.loads(out).items()}
+            finally:
+                if watch.returncode is None:
+                    watch.kill()
+                await watch.wait()
+            lags = [t - started[sid] for sid, ts in seen.items() if sid in started for t in ts]
+            rounds.append((alone, watched, lags, burst_s, alone_cpu_s, watched_cpu_s))
+            print(
+                f"{args.backend:8s} round {r + 1}/{args.watch_rounds}: upload p95 with none "
+                f"{p(alone, 95):.3f} s, with watchers {p(watched, 95):.3f} s (ratio "
+                f"{p(watched, 95) / p(alone, 95):.2f}); event p95 {p(lags, 95):.3f} s "
+                f"({len(lags)} of {args.sse * len(started)} deliveries); connects {burst_s:.3f} s"
+            )
+
+    def median(values) -> float:
+        return float(np.median(values))
+
+    ratios = [p(w, 95) / p(a, 95) for a, w, *_ in rounds]
     print(
-        f"{args.backend:8s} watchers {args.sse} SSE + {args.long_polls} long-poll: "
-        f"{args.sse} connects all served in {burst_s:.3f} s; idle server {idle_cpu:.1%} CPU "
-        f"of one core with them, {quiet_cpu:.1%} without (over {args.idle_s:g} s each)"
+        f"{args.backend:8s} watchers {args.sse} SSE + {args.long_polls} long-poll (in their own "
+        f"process): {args.sse} connects all served in {median([x[3] for x in rounds]):.3f} s "
+        f"(median of {len(rounds)} rounds); idle server {idle_cpu:.1%} CPU of one core with "
+        f"them, {quiet_cpu:.1%} without (over {args.idle_s:g} s each)"
     )
     print(
-        f"{args.backend:8s} upload (100 x 100) p50/p95 with none {p(alone, 50):.3f}/{p(alone, 95):.3f} s, "
-        f"with watchers {p(watched, 50):.3f}/{p(watched, 95):.3f} s (p95 ratio {p(watched, 95) / p(alone, 95):.2f}); "
-        f"upload -> revision event p50 {p(lags, 50):.3f} s p95 {p(lags, 95):.3f} s "
-        f"({len(lags)} of {expected} deliveries)"
+        f"{args.backend:8s} upload (100 x 100), medians of {len(rounds)} rounds of "
+        f"{args.watch_uploads}: p50/p95 with none {median([p(x[0], 50) for x in rounds]):.3f}/"
+        f"{median([p(x[0], 95) for x in rounds]):.3f} s, with watchers "
+        f"{median([p(x[1], 50) for x in rounds]):.3f}/{median([p(x[1], 95) for x in rounds]):.3f} s "
+        f"(p95 ratio {median(ratios):.2f}, per round {', '.join(f'{r:.2f}' for r in ratios)}); "
+        f"upload -> revision event p50 {median([p(x[2], 50) for x in rounds]):.3f} s p95 "
+        f"{median([p(x[2], 95) for x in rounds]):.3f} s"
     )
-    for what, alone_s, watched_s in (
-        ("process", alone_cpu_s[0], watched_cpu_s[0]),
-        ("event loop", alone_cpu_s[1], watched_cpu_s[1]),
-    ):
+    for what, k in (("process", 0), ("event loop", 1)):
+        alone_s = median([x[4][k] for x in rounds])
+        watched_s = median([x[5][k] for x in rounds])
         print(
             f"{args.backend:8s} server {what} CPU per upload (3 events: survey, revision, "
             f"progress) {alone_s * 1000:.1f} ms without watchers, {watched_s * 1000:.1f} ms with "
@@ -672,14 +737,20 @@ def main() -> None:
     )
     parser.add_argument("--parallel-sites", type=int, default=4)
     parser.add_argument(
-        "--parallel-surveys", type=int, default=4, help="per site and round; the first warms up"
+        "--parallel-surveys", type=int, default=6, help="per site and round; the first warms up"
     )
     parser.add_argument("--parallel-workers", default="1,2,4", help="worker counts, from 1")
+    parser.add_argument(
+        "--parallel-repeats", type=int, default=3, help="runs of each layout, in turn"
+    )
     parser.add_argument("--other-uploads", type=int, default=8)
     parser.add_argument("--slow-s", type=float, default=5.0)
     parser.add_argument("--sse", type=int, default=200)
     parser.add_argument("--long-polls", type=int, default=100)
-    parser.add_argument("--watch-uploads", type=int, default=20)
+    parser.add_argument("--watch-uploads", type=int, default=20, help="per round and case")
+    parser.add_argument(
+        "--watch-rounds", type=int, default=3, help="rounds of uploads without, then with watchers"
+    )
     parser.add_argument("--idle-s", type=float, default=10.0)
     args = parser.parse_args()
     sections = set(args.sections.split(","))
@@ -699,6 +770,7 @@ def main() -> None:
                     sites=args.parallel_sites,
                     surveys=args.parallel_surveys,
                     counts=tuple(int(n) for n in args.parallel_workers.split(",")),
+                    repeats=args.parallel_repeats,
                 )
             if "other-site" in sections and backend == "sqlite":
                 other_site_latency(url, token, uploads=args.other_uploads, slow_s=args.slow_s)
@@ -750,5 +822,8 @@ def upload_figures(backend: str, url: str, token: str, args) -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 7 and sys.argv[1] == "--serve":
         serve(sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5]), float(sys.argv[6]))
+    elif len(sys.argv) == 8 and sys.argv[1] == "--watch":
+        base, token, site, design, sse_n, polls_n = sys.argv[2:]
+        asyncio.run(_watch(base, token, site, int(design), int(sse_n), int(polls_n)))
     else:
         main()
