@@ -283,12 +283,21 @@ class RevisionPipeline:
             job = models.Job(
                 site_id=site.id, design_id=design.id, survey_id=basis.id, cause="spec", spec=spec
             )
+            # claimed as it is inserted (as create_design's revision 1), unless an older job of
+            # the design is unfinished: a worker would otherwise take it before this request
+            older = session.execute(
+                select(models.Job.id).where(
+                    models.Job.design_id == design.id, models.Job.state.in_(jobs.UNFINISHED)
+                )
+            ).first()
+            if older is None:
+                jobs.claim_new(session, job, owner, lease_s=self.settings.job_lease_s)
             session.add(job)
             session.flush()
             job_id = job.id
+            claim = None if older is not None else jobs.Claim(job.id, owner, job.attempts)
         outcome = None
         try:
-            claim = self._claim_own(job_id, owner)
             outcome = Outcome("queued") if claim is None else self.revise(claim)
             if outcome.kind == "refused":
                 return outcome
@@ -304,21 +313,6 @@ class RevisionPipeline:
         if claim is None:  # the workers take the job in turn
             after_commit(self.hub.poke_jobs)
         return outcome
-
-    def _claim_own(self, job_id: int, owner: str) -> jobs.Claim | None:
-        with self.db.write() as session:
-            job = session.get(models.Job, job_id)
-            older = session.execute(
-                select(models.Job.id).where(
-                    models.Job.design_id == job.design_id,
-                    models.Job.state.in_(jobs.UNFINISHED),
-                    models.Job.id < job.id,
-                )
-            ).first()
-            if older is not None or job.state != "pending":
-                return None
-            jobs.claim_new(session, job, owner, lease_s=self.settings.job_lease_s)
-            return jobs.Claim(job.id, owner, job.attempts)
 
     def _parse(self, spec: dict) -> None:
         try:

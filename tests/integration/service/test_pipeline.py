@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import httpx
 import pytest
+from sqlalchemy import event
 from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
 from embank.service.errors import DesignRejected
+from embank.service.storage import models
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +39,31 @@ def test_a_spec_change_makes_the_next_revision_and_the_design_takes_the_spec(ser
         assert design["spec"] == narrow and design["latest_revision"] == 2
         revision = c.get(f"/v1/sites/{site_name}/designs/{design_id}/revisions/2").json()
         assert revision["cause"] == "spec" and revision["free_value"] == pytest.approx(1.0)
+
+
+def test_a_spec_job_is_inserted_claimed_so_no_worker_takes_it_from_the_request(served, site_name):
+    """The server's worker polls beside the request: a spec job committed as pending first
+    was sometimes taken by it, and the request answered 'queued' (seen in a full run)."""
+    pipeline = served.app.state.ctx.pipeline
+    inserted: list[tuple[str, str, str | None]] = []
+
+    def record(mapper, connection, job):
+        inserted.append((job.cause, job.state, job.lease_owner))
+
+    with _client(served) as c:
+        make_site(c, site_name)
+        upload(c, site_name, ramp_map())
+        design_id = c.post(
+            f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
+        ).json()["id"]
+        event.listen(models.Job, "before_insert", record)
+        try:
+            outcome = pipeline.accept_spec(site_name, design_id, {"pad": {**PAD, "max_x_m": 3.0}})
+        finally:
+            event.remove(models.Job, "before_insert", record)
+    assert (outcome.kind, outcome.number) == ("revised", 2)
+    [(cause, state, owner)] = inserted
+    assert (cause, state) == ("spec", "running") and ":spec:" in owner
 
 
 def test_a_spec_that_cannot_be_made_is_refused_and_the_design_keeps_its_spec(served, site_name):
