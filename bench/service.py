@@ -749,7 +749,7 @@ def main() -> None:
     parser.add_argument("--long-polls", type=int, default=100)
     parser.add_argument("--watch-uploads", type=int, default=20, help="per round and case")
     parser.add_argument(
-        "--watch-rounds", type=int, default=3, help="rounds of uploads without, then with watchers"
+        "--watch-rounds", type=int, default=5, help="rounds of uploads without, then with watchers"
     )
     parser.add_argument("--idle-s", type=float, default=10.0)
     args = parser.parse_args()
