@@ -24,14 +24,18 @@ def _client(server) -> httpx.Client:
     return httpx.Client(base_url=server.url, headers=headers, timeout=30)
 
 
+def _pad_design(c: httpx.Client, site_name: str) -> int:
+    """A site with the ramp survey and a pad design on it (revision 1); the design's id."""
+    make_site(c, site_name)
+    upload(c, site_name, ramp_map())
+    r = c.post(f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}})
+    return r.json()["id"]
+
+
 def test_a_spec_change_makes_the_next_revision_and_the_design_takes_the_spec(served, site_name):
     pipeline = served.app.state.ctx.pipeline
     with _client(served) as c:
-        make_site(c, site_name)
-        upload(c, site_name, ramp_map())
-        design_id = c.post(
-            f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
-        ).json()["id"]
+        design_id = _pad_design(c, site_name)
         narrow = {"pad": {**PAD, "max_x_m": 2.0}}  # cells with x = 0.5, 1.5: level 1.0 m
         outcome = pipeline.accept_spec(site_name, design_id, narrow)
         assert (outcome.kind, outcome.number) == ("revised", 2)
@@ -51,11 +55,7 @@ def test_a_spec_job_is_inserted_claimed_so_no_worker_takes_it_from_the_request(s
         inserted.append((job.cause, job.state, job.lease_owner))
 
     with _client(served) as c:
-        make_site(c, site_name)
-        upload(c, site_name, ramp_map())
-        design_id = c.post(
-            f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
-        ).json()["id"]
+        design_id = _pad_design(c, site_name)
         event.listen(models.Job, "before_insert", record)
         try:
             outcome = pipeline.accept_spec(site_name, design_id, {"pad": {**PAD, "max_x_m": 3.0}})
@@ -69,11 +69,7 @@ def test_a_spec_job_is_inserted_claimed_so_no_worker_takes_it_from_the_request(s
 def test_a_spec_that_cannot_be_made_is_refused_and_the_design_keeps_its_spec(served, site_name):
     pipeline = served.app.state.ctx.pipeline
     with _client(served) as c:
-        make_site(c, site_name)
-        upload(c, site_name, ramp_map())
-        design_id = c.post(
-            f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
-        ).json()["id"]
+        design_id = _pad_design(c, site_name)
         off_site = {"pad": {"min_x_m": 50.0, "min_y_m": 50.0, "max_x_m": 60.0, "max_y_m": 60.0}}
         outcome = pipeline.accept_spec(site_name, design_id, off_site)
         assert outcome.kind == "refused"
