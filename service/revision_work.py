@@ -26,7 +26,8 @@ from embank.service.progress import Progress, progress_of
 from embank.service.storage.blobs import pack_array
 from embank.terrain.elevation_map import ElevationMap
 
-_PACKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="embank-pack")
+# packs beside the progress and checks, of up to two revisions of this process at once
+_PACKERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="embank-pack")
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,7 +42,9 @@ class RevisionWork:
     check_error: str | None  # why the checks failed (they are advisory)
 
 
-def revision_work(engine, spec_doc: dict, original: ElevationMap, current: ElevationMap):
+def revision_work(
+    engine, spec_doc: dict, original: ElevationMap, current: ElevationMap
+) -> RevisionWork:
     """The engine's revision of spec_doc on original, re-balanced on current, in its stored
     form, with its progress and checks. A domain error of the compute propagates."""
     in_child = getattr(engine, "revision_work", None)
@@ -50,11 +53,13 @@ def revision_work(engine, spec_doc: dict, original: ElevationMap, current: Eleva
     return work_here(engine, spec_doc, original, current)
 
 
-def work_here(engine, spec_doc: dict, original: ElevationMap, current: ElevationMap):
+def work_here(
+    engine, spec_doc: dict, original: ElevationMap, current: ElevationMap
+) -> RevisionWork:
     """revision_work in this process (a compute child calls it with its own engine)."""
     result = engine.compute(spec_doc, original, current)
     desired, part = stored_form(result, original)
-    packing = _PACKER.submit(pack_array, desired.z_m, "<f4")
+    packing = _PACKERS.submit(pack_array, desired.z_m, "<f4")
     part_packed = pack_array(part, "u1")
     progress = progress_of(original, current, desired, part)
     report, error = revision_checks.report_of_result(
