@@ -12,11 +12,13 @@ Prints, for SQLite and PostgreSQL:
   pollers, and the ratio against ``GET /healthz`` (no database, no auth) in the same run.
 
 * (issue 15) revisions per second of the real design on PostgreSQL, 4 sites x 1 M cells, for
-  1, 2 and 4 workers in one process and in as many processes (``--sections parallel``);
+  1, 2 and 4 workers in one process and in as many processes (``--sections parallel``;
+  every layout ``--parallel-repeats`` times in turn, medians and per-run ratios);
 * SQLite upload latency on site B, idle and while site A computes a slow revision
   (``other-site``);
-* 200 SSE + 100 long-poll watchers: 200 connects until each first byte, idle CPU, upload
-  p50/p95 with and without them, upload -> revision event p95 (``watchers``).
+* 200 SSE + 100 long-poll watchers, in their own process: 200 connects until each first
+  byte, idle CPU, upload p50/p95 with and without them, upload -> revision event p95
+  (``watchers``; ``--watch-rounds`` rounds of ``--watch-uploads`` uploads, medians).
 
 Run: ``.venv/bin/python bench/service.py [--sections uploads,parallel,other-site,watchers]
 [--uploads 20] [--design-uploads 10] [--seconds 5]``.
