@@ -142,6 +142,23 @@ def npy_bytes(z: np.ndarray) -> bytes:
     return out.getvalue()
 
 
+def wait_served(proc, url: str, *, timeout_s: float = 60.0, log_path: Path | None = None) -> None:
+    """Return once `url`/healthz answers 200; else kill the `embank serve` process and raise
+    (with its log when log_path is given)."""
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                return
+        except httpx.TransportError:
+            time.sleep(0.1)
+    proc.kill()
+    log = "" if log_path is None else ": " + log_path.read_text()
+    raise RuntimeError("embank serve did not come up" + log)
+
+
 def process_alive(pid: int) -> bool:
     """Whether process pid exists and is not a zombie (from /proc)."""
     try:

@@ -25,6 +25,7 @@ from svc_helpers import (
     process_alive,
     ramp_map,
     upload,
+    wait_served,
 )
 
 from embank.schemas.maps import MapPayload
@@ -53,15 +54,8 @@ def _serve(db_url: str, **extra_env: str) -> tuple[subprocess.Popen, str]:
         stderr=subprocess.DEVNULL,
     )
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.TransportError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("embank serve did not come up")
+    wait_served(proc, url, timeout_s=30.0)
+    return proc, url
 
 
 def _token(db_url: str) -> str:

@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import pytest
 from hostile_files import cloud, las_bytes, tif_sparse
-from svc_helpers import child_pids, free_socket, make_site, process_alive, start_server
+from svc_helpers import child_pids, free_socket, make_site, process_alive, start_server, wait_served
 
 from embank.service.decodes import KILL_MARGIN_S
 from embank.service.errors import PayloadTooLarge
@@ -208,16 +208,7 @@ class Served:
                 start_new_session=True,
             )
         self.url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                time.sleep(0.1)
-        else:
-            self.proc.kill()
-            raise RuntimeError("embank serve did not come up: " + self.log.read_text())
+        wait_served(self.proc, self.url, log_path=self.log)
 
     def client(self) -> httpx.Client:
         headers = {"Authorization": f"Bearer {self.token}"}

@@ -43,7 +43,7 @@ from hostile_files import (
     tif_bands,
     tif_sparse,
 )
-from svc_helpers import child_pids, free_socket
+from svc_helpers import child_pids, free_socket, wait_served
 
 from embank.design.synthetic import sloping_site
 
@@ -94,15 +94,7 @@ class Served:
         )
         self.log_path = tmp / "serve.log"
         self.url = f"http://127.0.0.1:{self.port}"
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
-                    return
-            except httpx.TransportError:
-                time.sleep(0.1)
-        self.proc.kill()
-        raise RuntimeError("embank serve did not come up: " + (tmp / "serve.log").read_text())
+        wait_served(self.proc, self.url, log_path=self.log_path)
 
     def errors(self) -> list[str]:
         """The last lines of the service log naming an error (shown when an assertion fails)."""
