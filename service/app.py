@@ -102,8 +102,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         # exhaust a memory limit by making threads (RuntimeError: can't start new thread).
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.request_threads
         hub.start()
-        if isinstance(ctx.decoder, ProcessDecoder):
-            ctx.decoder.start()
+        ctx.decoder.start()
         worker.start(settings.workers)
         if settings.rosbridge_url:
             links = _start_ros_links(ctx)

@@ -71,6 +71,8 @@ class SurveyDecoder(Protocol):
         stopping: Stopping,
     ) -> DecodedSurvey: ...
 
+    def start(self) -> None: ...
+
     def close(self) -> None: ...
 
 
@@ -80,6 +82,9 @@ class InProcessDecoder:
     def decode(self, body, fmt, site_frame, *, limits, timeout_s, stopping) -> DecodedSurvey:
         deadline = Deadline(timeout_s, stopping)
         return decode_survey(body, fmt, site_frame, limits=limits, deadline=deadline)
+
+    def start(self) -> None:
+        pass
 
     def close(self) -> None:
         pass
