@@ -116,7 +116,7 @@ def checks_stage(doc: dict, site, result, repeat: int) -> None:
     """Times of the design checks of one revision (design.checks), target <= 1 s at 1 M cells."""
     from embank.design.checks import design_checks
     from embank.design.pictures import checks_png
-    from embank.terrain.hydrology import surface_flow
+    from embank.terrain.hydrology import filled_surface, surface_flow
 
     spec = parse_spec(doc)
     built = site.with_z(site.z_m)  # another map object: the built surface is checked too
@@ -124,6 +124,7 @@ def checks_stage(doc: dict, site, result, repeat: int) -> None:
     noisy = site.with_z(site.z_m + rng.normal(0.0, 0.01, site.z_m.shape).astype(np.float32))
     rows = [
         ("checks: flow", lambda: surface_flow(result.desired), "terrain.hydrology, desired map"),
+        ("checks: fill only", lambda: filled_surface(built), "the built map's ponds"),
         ("checks, design", lambda: design_checks(spec, result), "flow, swale, capacity, faces"),
         ("checks, + built", lambda: design_checks(spec, result, current=built), "and a built map"),
         ("flow, noisy survey", lambda: surface_flow(noisy), "1 cm noise: many more pits"),

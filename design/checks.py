@@ -31,7 +31,7 @@ from embank.design.hydraulics import manning_flow_m3_s, normal_depth_m, rational
 from embank.design.result import RevisionResult
 from embank.design.spec import EmbankmentSpec, MeshPlanSpec, face_slopes_deg
 from embank.terrain.elevation_map import ElevationMap
-from embank.terrain.hydrology import SurfaceFlow, ponds, surface_flow
+from embank.terrain.hydrology import SurfaceFlow, filled_surface, ponds, surface_flow
 from embank.terrain.parts import Part
 from embank.terrain.soils import infinite_slope_factor, soil_type
 
@@ -376,9 +376,8 @@ def _built_report(spec, revision: RevisionResult, current: ElevationMap) -> dict
     if not current.frame.same_grid(revision.desired.frame):
         current = current.resampled_to(revision.desired.frame)
     drainage = spec.drainage
-    flow = surface_flow(current)
     found, _ = ponds(
-        flow,
+        filled_surface(current),  # ponds only: the water need not be routed
         min_depth_m=drainage.pond_min_depth_m,
         min_volume_m3=drainage.pond_min_volume_m3,
         mask=revision.part != Part.OUTSIDE,

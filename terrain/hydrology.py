@@ -5,7 +5,8 @@ Method (vectorised numpy and scipy, no Python loop over cells)::
     1. D8 receivers   every cell drains to its steepest strictly lower 8-neighbour
                       (drop / distance); cells without one are sinks (pits, flats, outlets)
     2. basins         every cell follows its receivers to its sink; the cells of one sink
-                      are one basin (the components of the receiver forest)
+                      are one basin (the trees of the receiver forest, found by
+                      pointer doubling)
     3. spill graph    two neighbouring cells of two basins join them at max(z_a, z_b);
                       a basin with border cells joins the outside at its lowest one
     4. water level    of a basin: the minimax path cost from the outside in that graph,
@@ -24,7 +25,8 @@ since a cell can reach its sink without climbing and its sink the outside over t
 heights of the basins in between. Why not a library: pysheds and pyflwdir (on the package
 index) compile their kernels with numba (llvmlite, and seconds of JIT warm-up in the first
 request of a service process); richdem has no release since 2018; the loop-free form here
-needs only scipy and takes a few hundred ms on a 1 M-cell map (bench/design.py).
+needs only scipy and takes about 150 ms on a 1 M-cell map, filling alone (filled_surface)
+about 90 ms (bench/design.py).
 
 Border cells, where water leaves the map, are the cells on the frame edge and the cells
 next to an unknown (NaN) cell: a survey hole counts as a way out. Unknown cells hold no
@@ -39,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.errors import HydrologyError
@@ -79,6 +81,29 @@ class SurfaceFlow:
         return self.accumulation_cells * self.frame.cell_area_m2
 
 
+@dataclass(frozen=True, eq=False)
+class FilledSurface:
+    """A map with its depressions filled: filled_m and depth_m as in SurfaceFlow."""
+
+    frame: MapFrame
+    filled_m: np.ndarray
+    depth_m: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Fill:
+    """Steps 1 to 4 of the module docstring, what routing (step 5) builds on."""
+
+    known: np.ndarray
+    receiver: np.ndarray
+    sinks: np.ndarray
+    exit_cell: np.ndarray
+    entry_cell: np.ndarray
+    to_outside: np.ndarray
+    filled_m: np.ndarray
+    depth_m: np.ndarray
+
+
 @dataclass(frozen=True)
 class Pond:
     """A connected patch (8-neighbours) of standing water."""
@@ -93,44 +118,49 @@ class Pond:
 
 def surface_flow(surface: ElevationMap) -> SurfaceFlow:
     """Fill the depressions of a map and route its water off the map (module docstring)."""
-    frame = surface.frame
-    rows, cols = frame.shape
-    z = surface.z_m.astype(np.float64)
-    known = ~np.isnan(z)
-    receiver = d8_receivers(z)
-    border = _border_cells(known)
-    basin, sinks = _basins(receiver, known)
-    level, exit_cell, entry_cell, parent_is_outside = _water_levels(z, known, border, basin, sinks)
-    level = np.r_[level, np.nan]  # basin -1 (unknown cells) reads the NaN at the end
-    filled = np.where(known, np.fmax(z, level[basin.reshape(rows, cols)]), np.nan)
-    depth = np.where(known, filled - z, np.nan)
-    routed = _route(receiver, sinks, exit_cell, entry_cell, parent_is_outside)
-    acc = flow_accumulation(routed, known.ravel())
-    outlets = np.flatnonzero(known.ravel() & (routed < 0))
+    fill = _fill(surface)
+    rows, cols = surface.frame.shape
+    routed = _route(fill.receiver, fill.sinks, fill.exit_cell, fill.entry_cell, fill.to_outside)
+    acc = flow_accumulation(routed, fill.known.ravel())
+    outlets = np.flatnonzero(fill.known.ravel() & (routed < 0))
     outlets = outlets[np.argsort(-acc[outlets], kind="stable")]
-    return SurfaceFlow(frame, filled, depth, routed, acc.reshape(rows, cols), outlets)
+    return SurfaceFlow(
+        surface.frame, fill.filled_m, fill.depth_m, routed, acc.reshape(rows, cols), outlets
+    )
+
+
+def filled_surface(surface: ElevationMap) -> FilledSurface:
+    """The map with its depressions filled (steps 1 to 4), without routing the water: what
+    ponds need, at about two thirds of surface_flow's time."""
+    fill = _fill(surface)
+    return FilledSurface(surface.frame, fill.filled_m, fill.depth_m)
 
 
 def d8_receivers(z_m: np.ndarray) -> np.ndarray:
     """(rows * cols,) int64 flat index of each cell's steepest strictly lower 8-neighbour, -1 if none.
 
     z_m : (rows, cols) float heights, NaN unknown (never a receiver, never drains).
-    Ties go to the first neighbour in row-major order.
+    Ties go to the first neighbour in row-major order. The slopes are taken in the heights'
+    own precision (float32 heights: float32 slopes, half the memory traffic of float64); a
+    difference of two heights keeps its sign in any precision, so "strictly lower" is exact.
     """
     rows, cols = z_m.shape
-    padded = np.pad(np.where(np.isnan(z_m), np.inf, z_m), 1, constant_values=np.inf)
-    best = np.zeros((rows, cols))
+    dtype = np.float32 if z_m.dtype == np.float32 else np.float64
+    z_m = np.asarray(z_m, dtype=dtype)
+    padded = np.full((rows + 2, cols + 2), np.inf, dtype=dtype)
+    padded[1:-1, 1:-1] = np.where(np.isnan(z_m), np.inf, z_m)
+    best = np.zeros((rows, cols), dtype=dtype)
     which = np.full((rows, cols), -1, dtype=np.int8)
-    slope = np.empty((rows, cols))
+    slope = np.empty((rows, cols), dtype=dtype)
     steeper = np.empty((rows, cols), dtype=bool)
     for k, (dr, dc) in enumerate(_D8):  # in place: a fresh 8 MB array costs as much as the math
         neighbour = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
         np.subtract(z_m, neighbour, out=slope)
         if _INV_DIST[k] != 1.0:
-            slope *= _INV_DIST[k]
+            slope *= dtype(_INV_DIST[k])
         np.greater(slope, best, out=steeper)  # NaN compares False
         np.copyto(best, slope, where=steeper)
-        which[steeper] = k
+        np.copyto(which, np.int8(k), where=steeper)
     steps = np.array([dr * cols + dc for dr, dc in _D8], dtype=np.int64)
     flat = np.arange(rows * cols, dtype=np.int64)
     out = which.ravel()
@@ -165,7 +195,7 @@ def flow_accumulation(receiver: np.ndarray, weight: np.ndarray) -> np.ndarray:
 
 
 def ponds(
-    flow: SurfaceFlow,
+    flow: SurfaceFlow | FilledSurface,
     *,
     min_depth_m: float = 0.0,
     min_volume_m3: float = 0.0,
@@ -219,10 +249,26 @@ def ponds(
 
 
 # --- steps --------------------------------------------------------------------------------
+def _fill(surface: ElevationMap) -> _Fill:
+    rows, cols = surface.frame.shape
+    z = surface.z_m.astype(np.float64)
+    known = ~np.isnan(z)
+    receiver = d8_receivers(surface.z_m)
+    border = _border_cells(known)
+    basin, sinks = _basins(receiver, known)
+    level, exit_cell, entry_cell, to_outside = _water_levels(z, known, border, basin, sinks)
+    level = np.r_[level, np.nan]  # basin -1 (unknown cells) reads the NaN at the end
+    filled = np.where(known, np.fmax(z, level[basin.reshape(rows, cols)]), np.nan)
+    depth = np.where(known, filled - z, np.nan)
+    return _Fill(known, receiver, sinks, exit_cell, entry_cell, to_outside, filled, depth)
+
+
 def _border_cells(known: np.ndarray) -> np.ndarray:
     """Known cells on the frame edge or next to an unknown cell: water leaves the map there."""
     edge = np.zeros(known.shape, dtype=bool)
     edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = True
+    if known.all():
+        return edge
     near_hole = ndimage.binary_dilation(~known, structure=np.ones((3, 3), dtype=bool))
     return known & (edge | near_hole)
 
@@ -230,19 +276,25 @@ def _border_cells(known: np.ndarray) -> np.ndarray:
 def _basins(receiver: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(basin id per cell (-1 unknown), sink flat index per basin).
 
-    The receivers form a forest with one sink per tree, so the basins are its weakly
-    connected components (scipy.sparse.csgraph, in C: half the time of pointer doubling).
+    The receivers form a forest with one sink per tree: every cell's root is found by
+    pointer doubling (root = root[root] until nothing changes, log2 of the longest path
+    rounds) on int32 indices, half the time of scipy's connected components on that graph.
     """
     n = receiver.size
     known = known.ravel()
     drains = receiver >= 0
-    indptr = np.r_[0, np.cumsum(drains)]  # one edge per draining cell, to its receiver
-    graph = csr_matrix((np.ones(int(indptr[-1]), dtype=np.int8), receiver[drains], indptr), (n, n))
-    n_components, component = connected_components(graph, directed=True, connection="weak")
+    index = np.int32 if n <= np.iinfo(np.int32).max else np.int64
+    root = np.where(drains, receiver, np.arange(n)).astype(index)
+    step = np.empty_like(root)
+    while True:
+        np.take(root, root, out=step)
+        if np.array_equal(step, root):
+            break
+        root, step = step, root
     sinks = np.flatnonzero(known & ~drains)
-    basin_of_component = np.full(n_components, -1, dtype=np.int64)
-    basin_of_component[component[sinks]] = np.arange(sinks.size)
-    return np.where(known, basin_of_component[component], -1), sinks
+    basin_of_sink = np.full(n, -1, dtype=np.int64)
+    basin_of_sink[sinks] = np.arange(sinks.size)
+    return np.where(known, basin_of_sink[root], -1), sinks
 
 
 def _spill_edges(z: np.ndarray, known: np.ndarray, basin: np.ndarray):

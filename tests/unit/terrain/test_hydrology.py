@@ -110,3 +110,51 @@ def test_a_map_without_known_cells_holds_no_water():
     flow = surface_flow(ElevationMap.filled(MapFrame(0.0, 0.0, 1.0, 3, 4)))
     assert np.isnan(flow.filled_m).all() and flow.outlets.size == 0
     assert not flow.accumulation_cells.any() and ponds(flow)[0] == []
+
+
+def rough_map_with_holes(seed=5, rows=60, cols=70):
+    """Noise on a slope (many pits and flats), a survey hole and scattered unknown cells."""
+    rng = np.random.default_rng(seed)
+    frame = MapFrame(0.0, 0.0, 0.1, rows, cols)
+    z = (0.02 * np.arange(cols)[None, :] + rng.normal(0.0, 0.05, (rows, cols))).astype(np.float32)
+    z[np.round(z, 1) == 0.3] = np.float32(0.3)  # flats
+    z[20:28, 30:41] = np.nan
+    z[rng.random((rows, cols)) < 0.01] = np.nan
+    return ElevationMap(frame, z)
+
+
+def test_every_cell_of_a_basin_reaches_its_sink_by_its_receivers():
+    from embank.terrain.hydrology import _basins
+
+    surface = rough_map_with_holes()
+    rec = d8_receivers(surface.z_m)
+    known = ~np.isnan(surface.z_m)
+    basin, sinks = _basins(rec, known)
+    assert sinks.size > 20  # the noise makes many pits
+    for cell in range(rec.size):  # follow each path one step at a time
+        if not known.ravel()[cell]:
+            assert basin[cell] == -1
+            continue
+        end = cell
+        while rec[end] >= 0:
+            end = rec[end]
+        assert sinks[basin[cell]] == end
+
+
+def test_float32_heights_give_the_receivers_of_their_float64_copy():
+    surface = rough_map_with_holes(seed=9)
+    assert surface.z_m.dtype == np.float32
+    assert np.array_equal(d8_receivers(surface.z_m), d8_receivers(surface.z_m.astype(np.float64)))
+
+
+def test_filled_surface_is_the_fill_of_surface_flow_bit_for_bit():
+    from embank.terrain.hydrology import filled_surface
+
+    surface = rough_map_with_holes(seed=11)
+    flow, filled = surface_flow(surface), filled_surface(surface)
+    assert np.nanmax(flow.depth_m) > 0.05  # there is water to fill
+    assert np.array_equal(filled.filled_m, flow.filled_m, equal_nan=True)
+    assert np.array_equal(filled.depth_m, flow.depth_m, equal_nan=True)
+    a, labels_a = ponds(flow, min_depth_m=0.01)
+    b, labels_b = ponds(filled, min_depth_m=0.01)
+    assert a == b and np.array_equal(labels_a, labels_b)
