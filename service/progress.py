@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from embank.terrain.elevation_map import ElevationMap
-from embank.terrain.metrics import mean_abs_error_m, normal_error_m, p95_abs_error_m
+from embank.terrain.metrics import mean_abs_m, normal_error_m, p95_abs_m
 from embank.terrain.parts import Part
 
 # Per-cell height changes below this count as survey noise, not digging: the excavator's map
@@ -128,18 +128,18 @@ def build_error_of(current: ElevationMap, desired: ElevationMap, part: np.ndarra
     if window is None:
         return BuildError(None, None, 0, {})
     a, d, p = current.z_m[window], desired.z_m[window], part[window]
-    res = desired.frame.resolution_m
+    errors = normal_error_m(a, d, resolution_m=desired.frame.resolution_m)  # once, masked below
     worked = np.isin(p, WORKED_PARTS)
     by_part = {}
     for label in Part:
         cells = p == label
         if label is not Part.OUTSIDE and cells.any():
-            value = _finite(mean_abs_error_m(a, d, mask=cells, resolution_m=res))
+            value = _finite(mean_abs_m(errors, cells))
             if value is not None:
                 by_part[label.key] = value
     return BuildError(
-        _finite(mean_abs_error_m(a, d, mask=worked, resolution_m=res)),
-        _finite(p95_abs_error_m(a, d, mask=worked, resolution_m=res)),
+        _finite(mean_abs_m(errors, worked)),
+        _finite(p95_abs_m(errors, worked)),
         int(np.count_nonzero(worked & np.isfinite(a) & np.isfinite(d))),
         by_part,
     )

@@ -73,11 +73,21 @@ def _masked_abs(errors: np.ndarray, mask) -> np.ndarray:
 
 def mean_abs_error_m(actual, desired, *, mask=None, resolution_m: float | None = None) -> float:
     """Mean absolute normal error over the cells of ``mask`` (all cells if None); NaN if none."""
-    values = _masked_abs(normal_error_m(actual, desired, resolution_m=resolution_m), mask)
-    return float(values.mean()) if values.size else float("nan")
+    return mean_abs_m(normal_error_m(actual, desired, resolution_m=resolution_m), mask)
 
 
 def p95_abs_error_m(actual, desired, *, mask=None, resolution_m: float | None = None) -> float:
     """95th percentile of the absolute normal error over ``mask``; NaN if no cell."""
-    values = _masked_abs(normal_error_m(actual, desired, resolution_m=resolution_m), mask)
+    return p95_abs_m(normal_error_m(actual, desired, resolution_m=resolution_m), mask)
+
+
+def mean_abs_m(errors_m: np.ndarray, mask=None) -> float:
+    """Mean of |errors_m| (e.g. normal_error_m's) over the finite cells of ``mask``; NaN if none."""
+    values = _masked_abs(errors_m, mask)
+    return float(values.mean()) if values.size else float("nan")
+
+
+def p95_abs_m(errors_m: np.ndarray, mask=None) -> float:
+    """95th percentile of |errors_m| over the finite cells of ``mask``; NaN if none."""
+    values = _masked_abs(errors_m, mask)
     return float(np.percentile(values, 95.0)) if values.size else float("nan")
