@@ -165,10 +165,31 @@ def survey_state(
 
 
 def state_map(
-    session: Session, survey: models.Survey, frame: MapFrame, cache: MapCache | None = None
+    session: Session,
+    survey: models.Survey,
+    frame: MapFrame,
+    states: MapCache | None = None,
+    heights: MapCache | None = None,
 ) -> ElevationMap:
-    """The fused heights of the site after survey: what designs re-balance against."""
-    return survey_state(session, survey, frame, cache).elevation
+    """The fused heights of the site after survey: what designs re-balance against.
+
+    From the cached state when `states` holds it; else only the heights are read (and kept
+    in `heights`): the per-cell provenance costs as much to unpack and is not needed here.
+    """
+    state = None if states is None else states.get(survey.id)
+    if state is not None and state.elevation.frame == frame:
+        return state.elevation
+    hit = None if heights is None else heights.get(survey.id)
+    if hit is not None and hit.frame == frame:
+        return hit
+    if survey.provenance_zlib is None or survey.state_zlib is None:  # the survey's own heights
+        elevation = survey_map(survey, frame)
+    else:
+        z = unpack_array(survey.state_zlib, survey.state_sha256 or "", "<f4", frame.shape)
+        elevation = ElevationMap(frame, z)
+    if heights is not None:
+        heights.put(survey.id, elevation)
+    return elevation
 
 
 def current_state(

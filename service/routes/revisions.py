@@ -396,13 +396,13 @@ def _maps(ctx: Context, session, site_row, design, revision, current_survey) -> 
     original = (
         session.get(models.Survey, design.original_survey_id) if design.original_survey_id else None
     )
-    cache = ctx.db.states
+    caches = ctx.db.state_caches()
     return {
         "desired": store.desired_map(revision, frame),
         "part": store.part_array(revision, frame),
         "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
-        "current": store.state_map(session, current_survey, frame, cache),
-        "original": store.state_map(session, original or current_survey, frame, cache),
+        "current": store.state_map(session, current_survey, frame, *caches),
+        "original": store.state_map(session, original or current_survey, frame, *caches),
     }
 
 

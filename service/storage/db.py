@@ -39,8 +39,13 @@ class Database:
             self.read_engine = self.write_engine
         self.survey_maps: MapCache = MapCache()  # survey id -> its ElevationMap
         self.states: MapCache = MapCache()  # survey id -> the site's FusedState after it
+        self.state_heights: MapCache = MapCache()  # survey id -> its fused heights alone
         self._write = sessionmaker(self.write_engine, expire_on_commit=False)
         self._read = sessionmaker(self.read_engine, expire_on_commit=False)
+
+    def state_caches(self) -> tuple[MapCache, MapCache]:
+        """(states, state_heights): the caches store.state_map reads through."""
+        return self.states, self.state_heights
 
     @contextlib.contextmanager
     def write(self) -> Iterator[Session]:

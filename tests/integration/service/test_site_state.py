@@ -266,3 +266,47 @@ def test_a_survey_that_sets_every_cell_stores_the_state_once(tmp_path, site_name
     finally:
         db.dispose()
     assert stored == [(True, True), (False, False), (True, True)]
+
+
+def test_the_heights_a_revision_reads_are_the_fused_states_bit_for_bit(tmp_path, site_name):
+    """store.state_map reads only the fused heights (not the provenance) of a survey whose
+    state this process has not cached: the same bits as the whole state, for a full survey,
+    a window and a survey over the window; a second read comes from the heights cache."""
+    from embank.service import store
+    from embank.service.storage import models
+    from embank.service.storage.db import Database
+    from embank.service.storage.map_cache import MapCache
+
+    url = f"sqlite:///{tmp_path / 'heights.db'}"
+    server = start_server(url)
+    ground = ramp_map()
+    dug = ground.z_m.copy()
+    dug[1:3, 2:4] -= np.float32(0.25)
+    try:
+        headers = {"Authorization": f"Bearer {server.admin_token}"}
+        with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
+            make_site(c, site_name)
+            for survey in (
+                ground,
+                _window(ground, dug, 1, 2, 2, 2),
+                _window(ground, dug, 0, 0, 2, 2),
+            ):
+                assert upload(c, site_name, survey).status_code == 201
+    finally:
+        server.stop()
+    db = Database(url)
+    try:
+        with db.read() as session:
+            site = session.query(models.Site).one()
+            frame = store.site_frame(site)
+            rows = session.query(models.Survey).order_by(models.Survey.id).all()
+            for row in rows:
+                heights = MapCache()
+                read = store.state_map(session, row, frame, MapCache(), heights)
+                whole = store.survey_state(session, row, frame).elevation
+                assert np.array_equal(read.z_m.view(np.uint32), whole.z_m.view(np.uint32))
+                assert heights.get(row.id) is read
+                assert store.state_map(session, row, frame, None, heights) is read
+            assert np.array_equal(read.z_m, dug)  # the last state: both windows fused
+    finally:
+        db.dispose()
