@@ -28,7 +28,7 @@ from embank.service.logs import RequestContextMiddleware, configure_logging
 from embank.service.long_poll_path import LongPollPath
 from embank.service.metrics import Metrics
 from embank.service.pipeline import RevisionPipeline
-from embank.service.settings import Settings, compute_processes
+from embank.service.settings import Settings, compute_processes, job_threads
 from embank.service.storage.blobs import BlobCorrupted
 from embank.service.storage.db import Database
 from embank.service.workers import JobWorkers
@@ -103,7 +103,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.request_threads
         hub.start()
         ctx.decoder.start()
-        worker.start(settings.workers)
+        worker.start(job_threads(settings))
         if settings.rosbridge_url:
             links = _start_ros_links(ctx)
             app.state.ctx = dataclasses.replace(ctx, ros_link=links)

@@ -82,7 +82,12 @@ class Settings(BaseSettings):
     body_read_timeout_s: float = Field(
         default=20.0, gt=0, description="longest wait for the next bytes of a request body (408)"
     )
-    workers: int = Field(default=1, ge=0, description="job worker threads in this process")
+    workers: int = Field(
+        default=1,
+        ge=0,
+        description="revisions this process computes at once (service.workers: its job "
+        "threads, and one more when the computes run in child processes)",
+    )
     compute_processes: int | None = Field(
         default=None,
         ge=0,
@@ -120,3 +125,16 @@ def compute_processes(settings: Settings) -> int:
     if settings.compute_processes is not None:
         return settings.compute_processes
     return settings.workers if settings.workers > 1 else 0
+
+
+def job_threads(settings: Settings) -> int:
+    """The job worker threads: WORKERS, and one more when the computes run in child processes.
+
+    The extra thread reads the next job's maps and stores the last job's revision while the
+    children compute, so a child does not wait for them: without it each of two children
+    idled about a tenth of the time between its computes (py-spy, bench/service.py
+    --sections parallel). The children bound the computes at once to WORKERS still.
+    """
+    if settings.workers == 0:
+        return 0
+    return settings.workers + (1 if compute_processes(settings) > 0 else 0)

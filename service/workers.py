@@ -1,4 +1,5 @@
-"""The job workers of one process: WORKERS threads, each claiming and revising jobs in turn.
+"""The job workers of one process: threads (settings.job_threads), each claiming and revising
+jobs in turn.
 
 Each thread has its own lease owner name; the computes of distinct designs run at once
 (design.revision is pure, the engine's cache is safe for threads). They sleep on the hub's

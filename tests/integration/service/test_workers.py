@@ -25,7 +25,7 @@ def _client(server) -> httpx.Client:
     return httpx.Client(base_url=server.url, headers=headers, timeout=30)
 
 
-def _two_designs(c: httpx.Client, names: list[str], spec: dict) -> list[int]:
+def _designs(c: httpx.Client, names: list[str], spec: dict) -> list[int]:
     ids = []
     for name in names:
         make_site(c, name)
@@ -55,7 +55,7 @@ def test_two_workers_compute_two_designs_at_once_and_one_cannot(url, workers, si
     sites = [f"{site_name}-a", f"{site_name}-b"]
     try:
         with _client(server) as c:
-            _two_designs(c, sites, {"pad": PAD, "meet": True})
+            _designs(c, sites, {"pad": PAD, "meet": True})
             surveys = [upload(c, s, ramp_map(offset_m=0.5)).json()["id"] for s in sites]
             jobs = [_settled(c, s, n) for s, n in zip(sites, surveys, strict=True)]
     finally:
@@ -75,7 +75,7 @@ def test_two_workers_compute_in_two_child_processes_at_once(url, site_name, tmp_
     sites = [f"{site_name}-a", f"{site_name}-b"]
     try:
         with _client(server) as c:
-            _two_designs(c, sites, {"pad": PAD, "meet_dir": str(tmp_path)})
+            _designs(c, sites, {"pad": PAD, "meet_dir": str(tmp_path)})
             surveys = [upload(c, s, ramp_map(offset_m=0.5)).json()["id"] for s in sites]
             jobs = [_settled(c, s, n) for s, n in zip(sites, surveys, strict=True)]
     finally:
@@ -85,13 +85,52 @@ def test_two_workers_compute_in_two_child_processes_at_once(url, site_name, tmp_
     assert len(pids) == 2 and os.getpid() not in pids
 
 
+@pytest.mark.parametrize("compute_processes", [None, 0])
+def test_with_compute_children_one_thread_more_takes_the_next_job(
+    url, site_name, compute_processes
+):
+    """WORKERS = 2 computing in two children runs three job threads: a third job is claimed
+    (running) while two compute 1.5 s, and reads its maps and waits for a child meanwhile.
+    Two threads computing in-process (compute_processes = 0) hold two jobs at a time: all
+    three read as running only for the instant between one job's end and the next claim."""
+    server = start_server(url, workers=2, compute_processes=compute_processes)
+    sites = [f"{site_name}-{k}" for k in "abc"]
+    all_running_since, longest_s = None, 0.0
+    try:
+        with _client(server) as c:
+            _designs(c, sites, {"pad": PAD, "sleep_s": 1.5})
+            surveys = [upload(c, s, ramp_map(offset_m=0.5)).json()["id"] for s in sites]
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                states = [
+                    c.get(f"/v1/sites/{s}/surveys/{n}/jobs").json()[0]["state"]
+                    for s, n in zip(sites, surveys, strict=True)
+                ]
+                now = time.monotonic()
+                if states == ["running"] * 3:
+                    all_running_since = all_running_since or now
+                    longest_s = max(longest_s, now - all_running_since)
+                else:
+                    all_running_since = None
+                if states == ["done"] * 3:
+                    break
+                time.sleep(0.02)
+    finally:
+        server.stop()
+    assert states == ["done"] * 3, states
+    if compute_processes is None:
+        assert longest_s > 0.5
+    else:
+        assert longest_s < 0.5
+
+
 def test_an_upload_to_another_site_does_not_wait_for_a_revision(url, site_name):
     server = start_server(url, workers=1)
     held, other = f"{site_name}-held", f"{site_name}-other"
     standin.HOLD.clear()
     try:
         with _client(server) as c:
-            (design_id,) = _two_designs(c, [held], {"pad": PAD, "hold": True})
+            (design_id,) = _designs(c, [held], {"pad": PAD, "hold": True})
             make_site(c, other)
             survey = upload(c, held, ramp_map(offset_m=0.5)).json()
             jobs_url = f"/v1/sites/{held}/surveys/{survey['id']}/jobs"
