@@ -13,7 +13,9 @@ Prints, for SQLite and PostgreSQL:
 
 * (issue 15) revisions per second of the real design on PostgreSQL, 4 sites x 1 M cells, for
   1, 2 and 4 workers in one process and in as many processes (``--sections parallel``;
-  every layout ``--parallel-repeats`` times in turn, medians and per-run ratios);
+  every layout ``--parallel-repeats`` times in turn, medians and per-run ratios), beside
+  the machine's own ratio for the same work in 2 processes against 1 with no service
+  (``--pure``), measured in each repeat;
 * SQLite upload latency on site B, idle and while site A computes a slow revision
   (``other-site``);
 * 200 SSE + 100 long-poll watchers, in their own process: 200 connects until each first
@@ -340,6 +342,7 @@ def parallel_rates(
     layouts = [(n, layout) for n, layout in layouts if n > 1 or layout == "one-server"]
     figures: dict[tuple[int, str], list[tuple[float, float]]] = {key: [] for key in layouts}
     ratios: dict[tuple[int, str], list[float]] = {key: [] for key in layouts}
+    ceilings: list[float] = []  # the machine's own 2-to-1 ratio, per repeat (pure_rate)
     try:
         with httpx.Client(
             base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=300
@@ -369,6 +372,13 @@ def parallel_rates(
                         f"{rate:.2f} revisions/s, {cpu_s:.3f} CPU s per revision (load "
                         f"average {os.getloadavg()[0]:.2f})"
                     )
+                one, two = pure_rate(1, surveys * 2), pure_rate(2, surveys * 2)
+                ceilings.append(two / one)
+                print(
+                    f"machine run {repeat + 1}/{repeats}: the pure work of a revision (no "
+                    f"service) in 1 / 2 processes at once: {one:.2f} / {two:.2f} revisions/s, "
+                    f"ratio {two / one:.2f}x"
+                )
         for n, layout in layouts:
             rate = float(np.median([f[0] for f in figures[(n, layout)]]))
             cpu_s = float(np.median([f[1] for f in figures[(n, layout)]]))
@@ -380,10 +390,68 @@ def parallel_rates(
                 f"(median of {repeats}; ratios per run: "
                 f"{', '.join(f'{r:.2f}' for r in ratios[(n, layout)])})"
             )
+        print(
+            f"machine: the pure work of a revision in 2 processes at once against 1: median "
+            f"{np.median(ceilings):.2f}x (runs {', '.join(f'{r:.2f}' for r in ceilings)}): "
+            f"what two workers could reach here at best"
+        )
     finally:
         proc.terminate()
         proc.wait(timeout=30)
         db.dispose()
+
+
+def pure_work(revisions: int) -> None:
+    """A revision's CPU work (service.revision_work.work_here: the real S-curve compute, its
+    stored form, progress and checks) `revisions` times on the bench terrain, with no
+    service: after one warm revision it says "ready", waits for a line on stdin, works, and
+    says "done". The machine's own ceiling for the parallel layouts (pure_rate)."""
+    from embank.design.synthetic import s_curve_spec_doc
+    from embank.service.engine import DesignPackageEngine
+    from embank.service.revision_work import work_here
+    from embank.terrain.elevation_map import ElevationMap
+    from embank.terrain.frame import MapFrame
+
+    z = site_terrain()
+    frame = MapFrame(0.0, 0.0, RES_M, ROWS, COLS)
+    original = ElevationMap(frame, z)
+    currents = [ElevationMap(frame, z - np.float32(0.002 * (k + 1))) for k in range(revisions + 1)]
+    engine, spec = DesignPackageEngine(), s_curve_spec_doc()
+    work_here(engine, spec, original, currents[-1])
+    print("ready", flush=True)
+    sys.stdin.readline()
+    for current in currents[:-1]:
+        work_here(engine, spec, original, current)
+    print("done", flush=True)
+
+
+def pure_rate(processes: int, revisions: int) -> float:
+    """Revisions per second of `processes` pure_work processes at once, `revisions` each,
+    from the moment all are warm until the last is done."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, __file__, "--pure", str(revisions)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(processes)
+    ]
+    try:
+        for proc in procs:
+            if proc.stdout.readline().strip() != "ready":
+                raise RuntimeError("a pure_work process did not start")
+        started = time.perf_counter()
+        for proc in procs:
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+        for proc in procs:
+            if proc.stdout.readline().strip() != "done":
+                raise RuntimeError("a pure_work process did not finish")
+        return processes * revisions / (time.perf_counter() - started)
+    finally:
+        for proc in procs:
+            proc.wait(timeout=60)
 
 
 def _released_rate(url: str, db, n: int, layout: str, warm: int, jobs: int) -> tuple[float, float]:
@@ -824,6 +892,8 @@ def upload_figures(backend: str, url: str, token: str, args) -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 7 and sys.argv[1] == "--serve":
         serve(sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5]), float(sys.argv[6]))
+    elif len(sys.argv) == 3 and sys.argv[1] == "--pure":
+        pure_work(int(sys.argv[2]))
     elif len(sys.argv) == 8 and sys.argv[1] == "--watch":
         base, token, site, design, sse_n, polls_n = sys.argv[2:]
         asyncio.run(_watch(base, token, site, int(design), int(sse_n), int(polls_n)))
