@@ -283,7 +283,7 @@ def _basins(receiver: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.nda
     n = receiver.size
     known = known.ravel()
     drains = receiver >= 0
-    index = np.int32 if n <= np.iinfo(np.int32).max else np.int64
+    index = np.dtype(np.int32 if n <= np.iinfo(np.int32).max else np.int64)
     root = np.where(drains, receiver, np.arange(n)).astype(index)
     step = np.empty_like(root)
     while True:
