@@ -87,12 +87,14 @@ def test_two_workers_compute_in_two_child_processes_at_once(url, site_name, tmp_
 
 @pytest.mark.parametrize("compute_processes", [None, 0])
 def test_with_compute_children_one_thread_more_takes_the_next_job(
-    url, site_name, compute_processes
+    tmp_path, site_name, compute_processes
 ):
     """WORKERS = 2 computing in two children runs three job threads: a third job is claimed
     (running) while two compute 1.5 s, and reads its maps and waits for a child meanwhile.
     Two threads computing in-process (compute_processes = 0) hold two jobs at a time: all
-    three read as running only for the instant between one job's end and the next claim."""
+    three read as running only for the instant between one job's end and the next claim.
+    SQLite alone: the threads do not depend on the database."""
+    url = f"sqlite:///{tmp_path / 'threads.db'}"
     server = start_server(url, workers=2, compute_processes=compute_processes)
     sites = [f"{site_name}-{k}" for k in "abc"]
     all_running_since, longest_s = None, 0.0
