@@ -37,6 +37,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
 from embank.service.engine import CACHED_SPECS, ComputeStopped, DesignEngine, load_engine
+from embank.service.memory import keep_heap_for_repeated_work
 from embank.service.orphan_watch import watch_parent
 from embank.service.revision_work import work_here
 
@@ -52,6 +53,7 @@ PARENT_POLL_S = 0.5  # how often a child looks whether its server still lives
 
 def _start_child(engine_path: str) -> None:
     watch_parent(PARENT_POLL_S, exit_code=0)
+    keep_heap_for_repeated_work()  # each revision reuses the last one's pages
     _ENGINE_IN_CHILD.append(load_engine(engine_path))
 
 

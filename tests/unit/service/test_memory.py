@@ -40,3 +40,41 @@ def test_freed_heap_blocks_go_back_to_the_os():
     assert released
     freed_mib = 1000 * 100_000 / 2**20  # 95.4 MiB freed between pinned neighbours
     assert before_mib - after_mib > 0.8 * freed_mib, (before_mib, after_mib)
+
+
+# Rounds of six 8 MB arrays alive at once and then freed, as a revision's arrays are: by
+# default the heap top is trimmed and grown again (or blocks mapped afresh), so the rounds
+# fault in a round's worth of pages again and more; with the heap kept, only the first does.
+REPEATED = """
+import resource, sys
+import numpy as np
+from embank.service.memory import keep_heap_for_repeated_work
+
+kept = keep_heap_for_repeated_work() if sys.argv[1] == "keep" else None
+
+def one_round():
+    arrays = [np.ones(1_000_000) for _ in range(6)]
+    del arrays
+
+one_round()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    one_round()
+print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_a_kept_heap_serves_the_next_rounds_arrays_without_page_faults():
+    def faults(mode: str) -> tuple[str, int]:
+        out = subprocess.run(
+            [sys.executable, "-c", REPEATED, mode], capture_output=True, text=True, check=True
+        ).stdout.split()
+        return out[0], int(out[1])
+
+    kept, kept_faults = faults("keep")
+    _, default_faults = faults("default")
+    assert kept == "True"
+    pages_per_round = 6 * 8_000_000 // 4096  # 11,718 pages of 4 KiB
+    assert default_faults > 2 * pages_per_round  # here: about 30,000 over the ten rounds
+    assert kept_faults < pages_per_round // 10
