@@ -371,13 +371,13 @@ class RevisionPipeline:
             site = session.get(models.Site, job.site_id)
             frame = store.site_frame(site)
             survey = session.get(models.Survey, job.survey_id)
-            current = store.state_map(session, survey, frame, *self.db.state_caches())
+            current = store.state_map(survey, frame, *self.db.state_caches())
             sets_original = design.original_survey_id is None
             if sets_original or design.original_survey_id == survey.id:
                 original = current
             else:
                 base = session.get(models.Survey, design.original_survey_id)
-                original = store.state_map(session, base, frame, *self.db.state_caches())
+                original = store.state_map(base, frame, *self.db.state_caches())
             return _Inputs(
                 site.name,
                 site.id,

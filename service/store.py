@@ -165,7 +165,6 @@ def survey_state(
 
 
 def state_map(
-    session: Session,
     survey: models.Survey,
     frame: MapFrame,
     states: MapCache | None = None,

@@ -157,10 +157,10 @@ def _inputs(ctx: Context, site: str, design_id, spec, survey_id):
             if survey is None or survey.site_id != site_row.id:
                 raise NotFound(f"survey {survey_id} does not exist on site {site!r}")
         caches = ctx.db.state_caches()  # the site's fused heights after each survey
-        current = original = store.state_map(session, survey, frame, *caches)
+        current = original = store.state_map(survey, frame, *caches)
         if design is not None and design.original_survey_id not in (None, survey.id):
             row = session.get(models.Survey, design.original_survey_id)
-            original = store.state_map(session, row, frame, *caches)
+            original = store.state_map(row, frame, *caches)
         if spec is None:
             if design is None:
                 raise DesignRejected("spec: give a spec or a design whose spec to use")

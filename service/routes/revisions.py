@@ -401,8 +401,8 @@ def _maps(ctx: Context, session, site_row, design, revision, current_survey) -> 
         "desired": store.desired_map(revision, frame),
         "part": store.part_array(revision, frame),
         "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
-        "current": store.state_map(session, current_survey, frame, *caches),
-        "original": store.state_map(session, original or current_survey, frame, *caches),
+        "current": store.state_map(current_survey, frame, *caches),
+        "original": store.state_map(original or current_survey, frame, *caches),
     }
 
 

@@ -302,11 +302,11 @@ def test_the_heights_a_revision_reads_are_the_fused_states_bit_for_bit(tmp_path,
             rows = session.query(models.Survey).order_by(models.Survey.id).all()
             for row in rows:
                 heights = MapCache()
-                read = store.state_map(session, row, frame, MapCache(), heights)
+                read = store.state_map(row, frame, MapCache(), heights)
                 whole = store.survey_state(session, row, frame).elevation
                 assert np.array_equal(read.z_m.view(np.uint32), whole.z_m.view(np.uint32))
                 assert heights.get(row.id) is read
-                assert store.state_map(session, row, frame, None, heights) is read
+                assert store.state_map(row, frame, None, heights) is read
             assert np.array_equal(read.z_m, dug)  # the last state: both windows fused
     finally:
         db.dispose()
