@@ -140,16 +140,10 @@ def survey_state(
     hit = None if cache is None else cache.get(survey.id)
     if hit is not None and hit.elevation.frame == frame:
         return hit
+    elevation = _fused_heights(survey, frame, survey_cache)
     if survey.provenance_zlib is None:  # stored before migration 0003: the survey alone
-        state = first_state(
-            survey_map(survey, frame, survey_cache), survey.id, taken_s(survey.taken_at)
-        )
+        state = first_state(elevation, survey.id, taken_s(survey.taken_at))
     else:
-        z = (
-            survey_map(survey, frame, survey_cache).z_m  # the state's heights were its own
-            if survey.state_zlib is None
-            else unpack_array(survey.state_zlib, survey.state_sha256 or "", "<f4", frame.shape)
-        )
         ids = unpack_array(
             survey.provenance_zlib, survey.provenance_sha256 or "", "<i4", frame.shape
         )
@@ -158,7 +152,7 @@ def survey_state(
             select(models.Survey.id, models.Survey.taken_at).where(models.Survey.id.in_(present))
         ).all()
         taken = taken_of_cells(ids, {int(i): taken_s(t) for i, t in rows})
-        state = FusedState(ElevationMap(frame, z), ids, taken)
+        state = FusedState(elevation, ids, taken)
     if cache is not None:
         cache.put(survey.id, state)
     return state
@@ -181,14 +175,21 @@ def state_map(
     hit = None if heights is None else heights.get(survey.id)
     if hit is not None and hit.frame == frame:
         return hit
-    if survey.provenance_zlib is None or survey.state_zlib is None:  # the survey's own heights
-        elevation = survey_map(survey, frame)
-    else:
-        z = unpack_array(survey.state_zlib, survey.state_sha256 or "", "<f4", frame.shape)
-        elevation = ElevationMap(frame, z)
+    elevation = _fused_heights(survey, frame)
     if heights is not None:
         heights.put(survey.id, elevation)
     return elevation
+
+
+def _fused_heights(
+    survey: models.Survey, frame: MapFrame, survey_cache: MapCache | None = None
+) -> ElevationMap:
+    """The fused heights stored after survey; the survey's own map where no state was stored
+    (its state's heights were its own, or it is from before migration 0003)."""
+    if survey.provenance_zlib is None or survey.state_zlib is None:
+        return survey_map(survey, frame, survey_cache)
+    z = unpack_array(survey.state_zlib, survey.state_sha256 or "", "<f4", frame.shape)
+    return ElevationMap(frame, z)
 
 
 def current_state(
