@@ -23,9 +23,10 @@ Prints, for SQLite and PostgreSQL:
   (``watchers``; ``--watch-rounds`` rounds of ``--watch-uploads`` uploads, medians).
 
 Run: ``.venv/bin/python bench/service.py [--sections uploads,parallel,other-site,watchers]
-[--uploads 20] [--design-uploads 10] [--seconds 5]``.
+[--uploads 20] [--design-uploads 10] [--seconds 5] [--backends sqlite,postgres]``.
 The server runs in a subprocess (``bench/service.py --serve``) so client and server do not
-share one interpreter.
+share one interpreter; it is served as ``embank serve`` serves (service.serving.serve: its
+long-lived objects frozen once started).
 """
 
 from __future__ import annotations
@@ -83,9 +84,8 @@ class SleepyEngine(FlatEngine):
 def serve(
     url: str, port: int, engine: str, workers: int = 1, poll_interval_s: float = 0.02
 ) -> None:
-    import uvicorn
-
     from embank.service.app import create_app
+    from embank.service.serving import serve as serve_app
     from embank.service.settings import Settings
 
     settings = Settings(
@@ -96,7 +96,7 @@ def serve(
         app = create_app(settings)
     else:
         app = create_app(settings, engine=engines[engine]())
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+    serve_app(app, host="127.0.0.1", port=port)  # as `embank serve`: the objects frozen
 
 
 def start_server(
@@ -275,9 +275,18 @@ def p(values: list[float], q: float) -> float:
     return float(np.percentile(values, q))
 
 
-def make_databases() -> dict[str, tuple[str, callable]]:
-    tmp = tempfile.mkdtemp(prefix="embank-bench-")
-    out = {"sqlite": (f"sqlite:///{tmp}/bench.db", lambda: shutil.rmtree(tmp, ignore_errors=True))}
+def make_databases(
+    backends: frozenset[str] = frozenset({"sqlite", "postgres"}),
+) -> dict[str, tuple[str, callable]]:
+    out = {}
+    if "sqlite" in backends:
+        tmp = tempfile.mkdtemp(prefix="embank-bench-")
+        out["sqlite"] = (
+            f"sqlite:///{tmp}/bench.db",
+            lambda: shutil.rmtree(tmp, ignore_errors=True),
+        )
+    if "postgres" not in backends:
+        return out
     try:
         import psycopg
 
@@ -822,13 +831,16 @@ def main() -> None:
         "--watch-rounds", type=int, default=5, help="rounds of uploads without, then with watchers"
     )
     parser.add_argument("--idle-s", type=float, default=10.0)
+    parser.add_argument(
+        "--backends", default="sqlite,postgres", help="comma-separated: sqlite, postgres"
+    )
     args = parser.parse_args()
     sections = set(args.sections.split(","))
     print(
         f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; "
         f"survey {ROWS} x {COLS} = {ROWS * COLS:,} cells (NPY upload)"
     )
-    for backend, (url, drop) in make_databases().items():
+    for backend, (url, drop) in make_databases(frozenset(args.backends.split(","))).items():
         try:
             token = admin_token(url)
             if "uploads" in sections:
