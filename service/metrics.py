@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 
 LATENCY_BUCKETS_S = (
@@ -45,6 +47,13 @@ class Metrics:
             ("way",),
             registry=self.registry,
         )
+        self.frozen_objects = Gauge(
+            "embank_gc_frozen_objects",
+            "objects no garbage collection walks: frozen once a server that owns its process "
+            "has started (service.collector), 0 otherwise",
+            registry=self.registry,
+        )
+        self.frozen_objects.set_function(gc.get_freeze_count)
         self.revisions = Counter(
             "embank_revisions", "revisions computed by this process", registry=self.registry
         )

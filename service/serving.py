@@ -7,6 +7,9 @@ tells the event hub at the start of the shutdown instead: SSE streams end (a com
 chunked response) and long-polls answer at once, then uvicorn closes their connections;
 the decode workers are killed then too, so an upload being decoded answers 503 at once.
 ``timeout_graceful_shutdown`` stays as the backstop for any other slow request.
+
+A server that owns its process (``serve``) also freezes the objects alive once it has started
+(service.collector), so the collector's full passes do not walk them while it serves.
 """
 
 from __future__ import annotations
@@ -22,6 +25,10 @@ from typing import NoReturn
 
 import uvicorn
 
+from embank.service.collector import freeze_long_lived_objects
+
+log = logging.getLogger("embank.service.serving")
+
 GRACEFUL_SHUTDOWN_S = 5.0
 # Stack reserved per thread started after serve() begins (request threads, job worker, event
 # hub): glibc's default is RLIMIT_STACK, 8 MB, which under a memory limit (RLIMIT_AS) made
@@ -32,26 +39,40 @@ STARTUP_FAILURE = 3  # uvicorn's exit code when the server never started
 
 
 class StreamClosingServer(uvicorn.Server):
-    """A uvicorn server that closes the app's event streams when it begins to shut down."""
+    """A uvicorn server that closes the app's event streams when it begins to shut down, and
+    with freeze_when_started freezes the objects alive once it has started."""
 
-    def __init__(self, config: uvicorn.Config, *, on_shutdown):
+    def __init__(self, config: uvicorn.Config, *, on_shutdown, freeze_when_started: bool = False):
         super().__init__(config)
         self._on_shutdown = on_shutdown
+        self._freeze = freeze_when_started
+        self.frozen_objects = 0
+
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        await super().startup(sockets)
+        if self._freeze and not self.should_exit:
+            self.frozen_objects = freeze_long_lived_objects()
+            log.info("objects frozen", extra={"frozen_objects": self.frozen_objects})
 
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
         self._on_shutdown()
         await super().shutdown(sockets)
 
 
-def server_for(app, config: uvicorn.Config) -> StreamClosingServer:
-    """The server of ``service.app.create_app``'s app under config."""
+def server_for(
+    app, config: uvicorn.Config, *, freeze_when_started: bool = False
+) -> StreamClosingServer:
+    """The server of ``service.app.create_app``'s app under config; freeze_when_started for a
+    server that owns its process (not one of a test's several apps)."""
     ctx = app.state.ctx
 
     def on_shutdown() -> None:
         ctx.hub.close_streams()
         ctx.decoder.close()  # a decode in progress gets a 503 now, not at the grace's end
 
-    return StreamClosingServer(config, on_shutdown=on_shutdown)
+    return StreamClosingServer(
+        config, on_shutdown=on_shutdown, freeze_when_started=freeze_when_started
+    )
 
 
 def serve(app, *, host: str, port: int, grace_s: float = GRACEFUL_SHUTDOWN_S) -> int:
@@ -72,7 +93,7 @@ def serve(app, *, host: str, port: int, grace_s: float = GRACEFUL_SHUTDOWN_S) ->
         lifespan="on",
         timeout_graceful_shutdown=grace_s,
     )
-    server = server_for(app, config)
+    server = server_for(app, config, freeze_when_started=True)
     threading.stack_size(THREAD_STACK_BYTES)
     signal.signal(signal.SIGTERM, _stopped_by_signal)
     with contextlib.suppress(KeyboardInterrupt):

@@ -82,3 +82,45 @@ def test_readyz_reports_an_unreachable_ros_bridge(tmp_path):
         assert ros["ok"] is False and ros["connected"] is False and ros["url"].endswith(str(port))
     finally:
         server.stop()
+
+
+def test_a_server_that_owns_its_process_freezes_its_long_lived_objects(tmp_path, admin):
+    """`embank serve` freezes what is alive once it has started (service.collector); a
+    test's in-thread server does not, since the test process is not its own."""
+    import re
+    import subprocess
+    import sys
+
+    import httpx
+    from svc_helpers import free_socket, wait_served
+
+    sock = free_socket()
+    port = sock.getsockname()[1]
+    sock.close()
+    db = f"sqlite:///{tmp_path / 'frozen.db'}"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "embank",
+            "serve",
+            "--insecure-dev",
+            "--db",
+            db,
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        url = f"http://127.0.0.1:{port}"
+        wait_served(proc, url, timeout_s=60.0)
+        served = httpx.get(f"{url}/metrics", timeout=30).text
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    frozen = re.compile(r"^embank_gc_frozen_objects (\S+)$", re.M)
+    # the app, FastAPI, SQLAlchemy, numpy and the design's scipy: far above 50 000 objects
+    assert float(frozen.search(served).group(1)) > 50_000
+    assert float(frozen.search(admin.get("/metrics").text).group(1)) == 0.0
