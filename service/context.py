@@ -6,7 +6,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from fastapi import Depends, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from embank.service.auth import Principal, TokenVerifier
@@ -58,10 +57,18 @@ bearer = HTTPBearer(
 async def get_principal(
     request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(bearer)
 ) -> Principal:
-    """The caller; a cache hit answers on the event loop, a miss reads the database in a thread."""
-    ctx: Context = request.app.state.ctx
-    authorization = request.headers.get("authorization")
+    """The caller (service.context.principal_of)."""
+    return await principal_of(request.app.state.ctx, request.headers.get("authorization"))
+
+
+async def principal_of(ctx: Context, authorization: str | None) -> Principal:
+    """The caller of a request with this Authorization header; Unauthorized when it names none.
+
+    A cache hit answers on the event loop. A miss reads the database in a thread, once for
+    every request of the same header meanwhile: each time a token's cache entry expires
+    (token_cache_s), the hundred long-polls that a revision has just answered ask again at
+    once, and each read the token's row before."""
     cached = ctx.verifier.cached(authorization)
     if cached is not None:
         return cached
-    return await run_in_threadpool(ctx.verifier.principal, authorization)
+    return await ctx.reads.run(("principal", authorization), ctx.verifier.principal, authorization)

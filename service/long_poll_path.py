@@ -6,11 +6,11 @@ dependencies (bench/service.py, the watchers section): 100 long-polls, 0.1 s per
 on the event loop. This pure-ASGI middleware answers
 ``GET /v1/sites/{site}/designs/{design_id}/revisions?after=N&timeout=T`` (T > 0, ``limit``
 optional) with the route's own use case (service.long_poll) when it can tell the route would
-do the same: the query is well formed and within the route's bounds, and the token is one the
-verifier holds in its cache (``token_cache_s``, the same cache the route's dependency asks
-first, so a revoked token is refused as soon as there) and may read the site. Anything else,
-and a ServiceError (no such site or design, 403) raised before the answer, goes through the
-app unchanged: its problem handlers make every error, here none is made.
+do the same: the query is well formed and within the route's bounds, and the route's own
+dependency (service.context.principal_of: the verifier's cache, or one database read shared
+by the requests of that token meanwhile) finds a principal that may read the site. Anything
+else, and a ServiceError (401, 403, no such site or design) raised before the answer, goes
+through the app unchanged: its problem handlers make every error, here none is made.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from starlette.responses import Response
 
 from embank.schemas.service import MAX_ID, MAX_NUMBER, SITE_NAME_PATTERN
 from embank.service import long_poll
+from embank.service.context import principal_of
 from embank.service.errors import ServiceError
 
 _SITE_NAME = SITE_NAME_PATTERN.removeprefix("^").removesuffix("$")  # the route's SiteName
@@ -110,12 +111,10 @@ class LongPollPath:
 
 
 async def _answer(ctx, headers: Headers, query: LongPollQuery) -> bytes | None:
-    """The route's answer, or None when the token is not in the cache or the use case raised
-    (the app then answers the request, errors included)."""
-    who = ctx.verifier.cached(headers.get("authorization"))
-    if who is None:
-        return None
+    """The route's answer, or None when the token or the use case raised (the app then
+    answers the request, errors included)."""
     try:
+        who = await principal_of(ctx, headers.get("authorization"))  # the route's dependency
         who.require("read", query.site)  # the route's own check
         return await long_poll.revisions_json(
             ctx,

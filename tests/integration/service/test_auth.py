@@ -195,3 +195,48 @@ def test_a_revoked_token_gets_401(server, admin):
         assert admin.delete(f"/v1/tokens/{r['id']}").status_code == 204
         assert c.get("/v1/sites").status_code == 401  # token_cache_s is 0 in these tests
     assert admin.delete("/v1/tokens/999999").status_code == 404
+
+
+def test_requests_of_one_token_that_miss_the_cache_together_read_its_row_once(tmp_path):
+    """A token's cache entry expires while a hundred long-polls ask again at once: they share
+    one read of the tokens table (service.context.principal_of), known token or not."""
+    import asyncio
+
+    from sqlalchemy import event
+
+    from embank.service.app import create_app
+    from embank.service.context import principal_of
+    from embank.service.errors import Unauthorized
+
+    url = f"sqlite:///{tmp_path / 'tokens.db'}"
+    db = Database(url)
+    db.migrate()
+    _, secret = create_token(db, role="viewer", sites=["a"])
+    create_token(db, role="admin", sites=["*"])
+    db.dispose()
+    app = create_app(Settings(database_url=url, token_cache_s=0.0, workers=0))
+    ctx = app.state.ctx
+    reads: list[str] = []
+
+    @event.listens_for(ctx.db.read_engine, "before_cursor_execute")
+    def _count(conn, cursor, statement, parameters, context, executemany):
+        if "FROM tokens" in statement:
+            reads.append(statement)
+
+    async def together(header: str, n: int):
+        return await asyncio.gather(
+            *(principal_of(ctx, header) for _ in range(n)), return_exceptions=True
+        )
+
+    try:
+        found = asyncio.run(together(f"Bearer {secret}", 100))
+        assert len(reads) == 1
+        assert {(p.role, p.sites) for p in found} == {("viewer", ("a",))}
+        asyncio.run(together(f"Bearer {secret}", 1))  # no cache (0 s): the next asks again
+        assert len(reads) == 2
+        unknown = asyncio.run(together("Bearer emb_not-a-token", 50))
+        assert len(reads) == 3
+        assert all(isinstance(e, Unauthorized) for e in unknown)
+        assert str(unknown[0]) == "the token is unknown or revoked"
+    finally:
+        ctx.db.dispose()

@@ -182,3 +182,24 @@ def _read_until(sock: socket.socket, marker: bytes) -> bytes:
         assert chunk, got
         got += chunk
     return got
+
+
+def test_long_polls_take_the_short_way_after_the_tokens_cache_entry_expired(db_url, site_name):
+    """An expired entry is looked up again by the short way itself (the route's dependency):
+    the long-polls that ask just then are not sent through the whole app."""
+    served = start_server(db_url, token_cache_s=0.1)
+    try:
+        headers = {"Authorization": f"Bearer {served.admin_token}"}
+        with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+            design_id = _site_with_two_revisions(c, site_name)
+            path = f"/v1/sites/{site_name}/designs/{design_id}/revisions"
+            short_before, app_before = _answers(c, "short"), _answers(c, "app")
+            answers = []
+            for _ in range(3):
+                time.sleep(0.2)  # past the token's cache entry
+                answers.append(c.get(path, params={"after": 2, "timeout": 0.05}).content)
+            short, app = _answers(c, "short") - short_before, _answers(c, "app") - app_before
+    finally:
+        served.stop()
+    assert answers == [b"[]"] * 3
+    assert (short, app) == (3.0, 0.0)
