@@ -68,9 +68,19 @@ def events_after(
     return list(session.execute(stmt).scalars())
 
 
-def _set_all(events: list[asyncio.Event]) -> None:
-    for event in events:
+WAKE_CHUNK = 32  # waiters woken per turn of the event loop
+
+
+def _set_all(events: list[asyncio.Event], start: int = 0) -> None:
+    """Set the events WAKE_CHUNK at a time, one turn of the loop each: what became ready
+    meanwhile runs between the chunks, not after every waiter. An upload's reply is ready
+    just as its own survey event wakes 300 watchers (bench/service.py, watchers section);
+    in one go it waited for all of them."""
+    end = start + WAKE_CHUNK
+    for event in events[start:end]:
         event.set()
+    if end < len(events):
+        asyncio.get_running_loop().call_soon(_set_all, events, end)
 
 
 class EventHub:

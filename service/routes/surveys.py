@@ -32,6 +32,11 @@ from embank.service.views import survey_public
 
 router = APIRouter(prefix="/v1/sites/{site}/surveys", tags=["surveys"])
 
+# Smaller uploads free too little to be worth the trim. Its thread-pool round trip is what
+# they would wait for: each hop back to the event loop queues behind the wake-ups of the
+# upload's own survey event, 300 watchers' in bench/service.py's watchers section.
+TRIM_AFTER_BYTES = 1 << 20
+
 UPLOAD_BODY = {
     "required": True,
     "content": {
@@ -119,6 +124,7 @@ async def post_survey(
                 "ending .json, .tif, .npy, .las, .laz or .ply, or add ?format="
             )
         fmt = upload_format(MEDIA_OF.get(part_format), format)
+    trim_after = len(body) >= TRIM_AFTER_BYTES
     try:
         survey, replayed = await run_in_threadpool(
             _accept,
@@ -134,7 +140,8 @@ async def post_survey(
         )
     finally:
         del body  # the decoded cloud or raster is gone too: give its pages back
-        await run_in_threadpool(release_free_memory)
+        if trim_after:
+            await run_in_threadpool(release_free_memory)
     if replayed:
         response.status_code = 200
         response.headers["Idempotent-Replayed"] = "true"
