@@ -90,6 +90,38 @@ def tif_sparse(tmp: Path, side: int) -> bytes:
     return path.read_bytes()
 
 
+def tif_slow(tmp: Path, side: int) -> bytes:
+    """A tiled side x side float32 GeoTIFF of zeros in LZMA-compressed tiles: a few tens of KB
+    on disk that take GDAL seconds to inflate (8000 x 8000: 1.8-2.2 s on this machine, where
+    the sparse one of the same size took 0.46 s once the heap was warm)."""
+    import numpy as np
+    import rasterio
+    from affine import Affine
+    from rasterio.windows import Window
+
+    path = tmp / f"lzma{side}.tif"
+    tile = np.zeros((512, 512), np.float32)
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=side,
+        height=side,
+        count=1,
+        dtype="float32",
+        tiled=True,
+        blockxsize=512,
+        blockysize=512,
+        compress="lzma",
+        transform=Affine(0.1, 0, 0, 0, -0.1, side * 0.1),
+    ) as ds:
+        for row in range(0, side, 512):
+            for col in range(0, side, 512):
+                window = Window(col, row, min(512, side - col), min(512, side - row))
+                ds.write(tile[: window.height, : window.width], 1, window=window)
+    return path.read_bytes()
+
+
 def tif_bands(tmp: Path, *, count: int = 1, dtype: str = "float32") -> bytes:
     import rasterio
     from affine import Affine

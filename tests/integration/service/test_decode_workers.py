@@ -3,10 +3,11 @@ DECODE_TIMEOUT_S is killed and answered 422, a worker killed mid-decode gives a 
 replaced, SIGTERM during a decode exits 0 within the grace period, and no decode leaves a
 file behind, not even when the service is SIGKILLed.
 
-The slow upload is a sparse GeoTIFF of the review's kind, 8000 x 8000 = 64 M cells in 2 KB
-(the servers here allow that many cells): GDAL inflates it in C for about 1.6 s on an idle
-core (the review's 16 M-cell file takes 0.05 s, too quick to stop), holding the GIL, with
-no deadline check a thread could make, so only a process can be stopped during it.
+The slow upload is a GeoTIFF of 8000 x 8000 = 64 M cells of zeros in LZMA-compressed tiles,
+73 KB (the servers here allow that many cells): GDAL inflates it in C for 1.8-2.2 s on an
+idle core, with no deadline check a thread could make, so only a process can be stopped
+during it. (A sparse file of the review's kind and size took 0.46 s once a worker's heap was
+warm, on a day this VM ran fast: inside the 0.5 s limit plus the kill margin.)
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from hostile_files import cloud, las_bytes, tif_sparse
+from hostile_files import cloud, las_bytes, tif_slow
 from svc_helpers import child_pids, free_socket, make_site, process_alive, start_server, wait_served
 
 from embank.service.decodes import KILL_MARGIN_S
@@ -43,7 +44,7 @@ TIF = {"Content-Type": "image/tiff"}
 
 @pytest.fixture(scope="module")
 def slow_tif(tmp_path_factory) -> bytes:
-    return tif_sparse(tmp_path_factory.mktemp("tif"), SLOW_SIDE)
+    return tif_slow(tmp_path_factory.mktemp("tif"), SLOW_SIDE)
 
 
 @pytest.fixture(scope="module")
