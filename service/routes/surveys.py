@@ -32,9 +32,10 @@ from embank.service.views import survey_public
 
 router = APIRouter(prefix="/v1/sites/{site}/surveys", tags=["surveys"])
 
-# Smaller uploads free too little to be worth the trim. Its thread-pool round trip is what
-# they would wait for: each hop back to the event loop queues behind the wake-ups of the
-# upload's own survey event, 300 watchers' in bench/service.py's watchers section.
+# Smaller uploads free too little to be worth a trim of their own (the job worker trims once
+# their revisions are done, service.workers). Its thread-pool round trip is what they would
+# wait for: each hop back to the event loop queues behind the wake-ups of the upload's own
+# survey event, 300 watchers' in bench/service.py's watchers section.
 TRIM_AFTER_BYTES = 1 << 20
 
 UPLOAD_BODY = {
