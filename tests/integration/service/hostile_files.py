@@ -65,13 +65,15 @@ def laz_identical_points(tmp: Path, n: int) -> bytes:
     return las_bytes(tmp, np.tile([[12.0, 9.0, 0.3]], (n, 1)), suffix=".laz", point_format=6)
 
 
-def tif_sparse(tmp: Path, side: int) -> bytes:
-    """A tiled, deflated, sparse side x side float32 GeoTIFF: a few hundred KB on disk."""
+TIF_TILE = 512  # cells a side of the tiles of the large GeoTIFFs below
+
+
+def _tiled_tif(path: Path, side: int, **creation):
+    """rasterio's writer of a tiled side x side float32 GeoTIFF of 0.1 m cells at path."""
     import rasterio
     from affine import Affine
 
-    path = tmp / f"sparse{side}.tif"
-    with rasterio.open(
+    return rasterio.open(
         path,
         "w",
         driver="GTiff",
@@ -80,12 +82,17 @@ def tif_sparse(tmp: Path, side: int) -> bytes:
         count=1,
         dtype="float32",
         tiled=True,
-        blockxsize=512,
-        blockysize=512,
-        compress="deflate",
-        sparse_ok=True,
+        blockxsize=TIF_TILE,
+        blockysize=TIF_TILE,
         transform=Affine(0.1, 0, 0, 0, -0.1, side * 0.1),
-    ):
+        **creation,
+    )
+
+
+def tif_sparse(tmp: Path, side: int) -> bytes:
+    """A tiled, deflated, sparse side x side float32 GeoTIFF: a few hundred KB on disk."""
+    path = tmp / f"sparse{side}.tif"
+    with _tiled_tif(path, side, compress="deflate", sparse_ok=True):
         pass
     return path.read_bytes()
 
@@ -94,30 +101,14 @@ def tif_slow(tmp: Path, side: int) -> bytes:
     """A tiled side x side float32 GeoTIFF of zeros in LZMA-compressed tiles: a few tens of KB
     on disk that take GDAL seconds to inflate (8000 x 8000: 1.8-2.2 s on this machine, where
     the sparse one of the same size took 0.46 s once the heap was warm)."""
-    import numpy as np
-    import rasterio
-    from affine import Affine
     from rasterio.windows import Window
 
     path = tmp / f"lzma{side}.tif"
-    tile = np.zeros((512, 512), np.float32)
-    with rasterio.open(
-        path,
-        "w",
-        driver="GTiff",
-        width=side,
-        height=side,
-        count=1,
-        dtype="float32",
-        tiled=True,
-        blockxsize=512,
-        blockysize=512,
-        compress="lzma",
-        transform=Affine(0.1, 0, 0, 0, -0.1, side * 0.1),
-    ) as ds:
-        for row in range(0, side, 512):
-            for col in range(0, side, 512):
-                window = Window(col, row, min(512, side - col), min(512, side - row))
+    tile = np.zeros((TIF_TILE, TIF_TILE), np.float32)
+    with _tiled_tif(path, side, compress="lzma") as ds:
+        for row in range(0, side, TIF_TILE):
+            for col in range(0, side, TIF_TILE):
+                window = Window(col, row, min(TIF_TILE, side - col), min(TIF_TILE, side - row))
                 ds.write(tile[: window.height, : window.width], 1, window=window)
     return path.read_bytes()
 
