@@ -46,13 +46,12 @@ class StreamClosingServer(uvicorn.Server):
         super().__init__(config)
         self._on_shutdown = on_shutdown
         self._freeze = freeze_when_started
-        self.frozen_objects = 0
 
     async def startup(self, sockets: list[socket.socket] | None = None) -> None:
         await super().startup(sockets)
         if self._freeze and not self.should_exit:
-            self.frozen_objects = freeze_long_lived_objects()
-            log.info("objects frozen", extra={"frozen_objects": self.frozen_objects})
+            frozen = freeze_long_lived_objects()  # also the gauge embank_gc_frozen_objects
+            log.info("objects frozen", extra={"frozen_objects": frozen})
 
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
         self._on_shutdown()
