@@ -6,16 +6,23 @@ from cell to cell, so their high-order bytes repeat: the shuffled stream compres
 half to a third of its size and about 40 % faster than the plain one. A blob without the
 marker (it starts with zlib's own 0x78) is plain zlib, as first stored. The sha256 is of the
 raw little-endian array bytes, so it checks the whole path back from the database.
+
+The zlib streams are written and read with ISA-L (python-isal): the same format, so any
+zlib reads these blobs and ISA-L reads those written by the standard library before. On the
+bench's 1 M-cell heights its level 2 compresses in 7.6 ms to 0.70 MB, where zlib's level 1
+took 32 ms for 0.66 MB, and it inflates in 5 ms against 9.5 ms (session 8). A revision
+packs its desired map and a worker unpacks the state it revises on, so both are on the
+path of every revision.
 """
 
 from __future__ import annotations
 
 import hashlib
-import zlib
 
 import numpy as np
+from isal import isal_zlib
 
-ZLIB_LEVEL = 1  # higher levels gain little on float data and cost several times the time
+ISAL_LEVEL = 2  # of 0-3: level 3 gains 2 % in size at 3.6 times the time
 SHUFFLED = b"\x01"
 
 
@@ -28,8 +35,8 @@ def pack_array(values: np.ndarray, dtype: str) -> tuple[bytes, str]:
     array = np.ascontiguousarray(values, dtype=dtype)
     raw = array.tobytes()
     width = array.dtype.itemsize
-    shuffled = np.frombuffer(raw, np.uint8).reshape(-1, width).T.tobytes() if width > 1 else raw
-    return SHUFFLED + zlib.compress(shuffled, ZLIB_LEVEL), hashlib.sha256(raw).hexdigest()
+    shuffled = _by_position(raw, width) if width > 1 else raw
+    return SHUFFLED + isal_zlib.compress(shuffled, ISAL_LEVEL), hashlib.sha256(raw).hexdigest()
 
 
 def unpack_array(blob: bytes, sha256: str, dtype: str, shape: tuple[int, int]) -> np.ndarray:
@@ -37,16 +44,36 @@ def unpack_array(blob: bytes, sha256: str, dtype: str, shape: tuple[int, int]) -
     width = np.dtype(dtype).itemsize
     shuffled = blob[:1] == SHUFFLED
     try:
-        data = zlib.decompress(blob[1:] if shuffled else blob)
-    except zlib.error as exc:
+        data = isal_zlib.decompress(blob[1:] if shuffled else blob)
+    except isal_zlib.error as exc:
         raise BlobCorrupted(f"stored array does not decompress: {exc}") from None
     if shuffled and width > 1:
         if len(data) % width:
             raise BlobCorrupted(f"stored array of {len(data)} bytes is not whole {dtype} values")
-        data = np.frombuffer(data, np.uint8).reshape(width, -1).T.tobytes()
+        data = _by_value(data, width)
     if hashlib.sha256(data).hexdigest() != sha256:
         raise BlobCorrupted("stored array fails its sha256 checksum")
     values = np.frombuffer(data, dtype=dtype)
     if values.size != shape[0] * shape[1]:
         raise BlobCorrupted(f"stored array holds {values.size} values, expected {shape}")
     return values.reshape(shape)
+
+
+def _by_position(raw: bytes, width: int) -> bytes:
+    """The bytes of width-byte values grouped by position: every value's first byte, then
+    every second byte, ..."""
+    values = np.frombuffer(raw, np.uint8).reshape(-1, width)
+    out = np.empty((width, values.shape[0]), np.uint8)
+    for i in range(width):
+        out[i] = values[:, i]
+    return out.tobytes()
+
+
+def _by_value(shuffled: bytes, width: int) -> bytes:
+    """_by_position undone. One strided column at a time: numpy's transpose of the whole
+    (width, n) byte array copies five times slower (10 ms against 1.6 ms for 1 M float32)."""
+    positions = np.frombuffer(shuffled, np.uint8).reshape(width, -1)
+    out = np.empty((positions.shape[1], width), np.uint8)
+    for i in range(width):
+        out[:, i] = positions[i]
+    return out.tobytes()

@@ -1,7 +1,8 @@
-"""Stored arrays: zlib + sha256, verified on read."""
+"""Stored arrays: zlib (written by ISA-L, readable by any zlib) + sha256, verified on read."""
 
 from __future__ import annotations
 
+import hashlib
 import zlib
 
 import numpy as np
@@ -34,11 +35,28 @@ def test_bytes_are_shuffled_by_position_before_compression():
     assert zlib.decompress(blob[1:]) == bytes([a[0], b[0], a[1], b[1], a[2], b[2], a[3], b[3]])
 
 
+@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<i4", "<u2", "u1"])
+def test_every_width_packs_to_its_bytes_grouped_by_position_and_back(dtype):
+    rng = np.random.default_rng(3)
+    values = (rng.normal(size=(7, 11)) * 1000).astype(dtype)
+    blob, sha = pack_array(values, dtype)
+    width = np.dtype(dtype).itemsize
+    grouped = np.frombuffer(values.tobytes(), np.uint8).reshape(-1, width).T.tobytes()
+    assert zlib.decompress(blob[1:]) == grouped  # the standard library reads what ISA-L wrote
+    assert unpack_array(blob, sha, dtype, (7, 11)).tobytes() == values.tobytes()
+
+
+def test_shuffled_blobs_the_standard_library_wrote_still_read():
+    z = np.array([[0.5, np.nan, -3.25]], dtype="<f4")
+    grouped = np.frombuffer(z.tobytes(), np.uint8).reshape(-1, 4).T.tobytes()
+    blob = b"\x01" + zlib.compress(grouped, 1)
+    sha = hashlib.sha256(z.tobytes()).hexdigest()
+    assert unpack_array(blob, sha, "<f4", (1, 3)).tobytes() == z.tobytes()
+
+
 def test_plain_zlib_blobs_of_the_first_layout_still_read():
     z = np.array([[0.5, np.nan]], dtype="<f4")
     raw = z.tobytes()
-    import hashlib
-
     back = unpack_array(zlib.compress(raw), hashlib.sha256(raw).hexdigest(), "<f4", (1, 2))
     assert back.tobytes() == raw
 
