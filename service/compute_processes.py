@@ -17,6 +17,10 @@ is cached there), else to the idle child that has computed the fewest. A child t
 revision that kills its process) is replaced, and the compute raises ``ComputeCrashed``
 for the pipeline to retry or fail the job like any crash.
 
+Arguments and results cross with their arrays in shared memory (service.child_transport):
+a memfd each way per child, so the maps are copied once on each side instead of pickled
+through the executor's pipe. Where that is not to be had (not Linux) they go by the pipe.
+
 The children end with the server: ``close`` terminates them (a compute in progress is
 abandoned, so SIGTERM ends the service within its grace period), and each child watches its
 parent and exits when the parent is gone (a SIGKILL of the server leaves no orphan: the
@@ -36,12 +40,14 @@ from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
+from embank.service.child_transport import Inbox, Outbox, Packed, open_outbox
 from embank.service.engine import CACHED_SPECS, ComputeStopped, DesignEngine, load_engine
 from embank.service.memory import keep_heap_for_repeated_work
 from embank.service.orphan_watch import watch_parent
 from embank.service.revision_work import work_here
 
 _ENGINE_IN_CHILD: list[DesignEngine] = []  # the child process's own engine (one per child)
+_CHANNEL_IN_CHILD: list[tuple[Inbox, Outbox]] = []  # the child's end of its transport
 
 
 class ComputeCrashed(RuntimeError):
@@ -51,10 +57,28 @@ class ComputeCrashed(RuntimeError):
 PARENT_POLL_S = 0.5  # how often a child looks whether its server still lives
 
 
-def _start_child(engine_path: str) -> None:
+def _start_child(engine_path: str, parent_outbox: str | None) -> None:
     watch_parent(PARENT_POLL_S, exit_code=0)
     keep_heap_for_repeated_work()  # each revision reuses the last one's pages
     _ENGINE_IN_CHILD.append(load_engine(engine_path))
+    outbox = open_outbox("embank-from-child") if parent_outbox is not None else None
+    if outbox is not None:
+        try:
+            _CHANNEL_IN_CHILD.append((Inbox(parent_outbox), outbox))
+        except OSError:  # /proc/<parent>/fd not open to this process: use the pipe
+            outbox.close()
+
+
+def _hello() -> tuple[int, str | None]:
+    """(this child's pid, the path of its outbox; None when it has no transport)."""
+    return os.getpid(), _CHANNEL_IN_CHILD[0][1].path if _CHANNEL_IN_CHILD else None
+
+
+def _run_packed(packed: Packed) -> Packed:
+    """A call whose arguments and result cross through the transport."""
+    inbox, outbox = _CHANNEL_IN_CHILD[0]
+    fn, args = inbox.load(packed)  # type: ignore[misc]
+    return outbox.dump(fn(*args))
 
 
 def _compute_in_child(spec_doc: dict, original, current):
@@ -76,15 +100,27 @@ def _warm() -> None:
 
 class _Child:
     def __init__(self, engine_path: str):
+        self._outbox = open_outbox("embank-to-child")
+        self._inbox: Inbox | None = None
         self.executor = ProcessPoolExecutor(
             max_workers=1,
             mp_context=multiprocessing.get_context("spawn"),  # no fork of a threaded server
             initializer=_start_child,
-            initargs=(engine_path,),
+            initargs=(engine_path, None if self._outbox is None else self._outbox.path),
         )
         self.executor.submit(_warm)
-        self._pid = self.executor.submit(os.getpid)
+        self._hello = self.executor.submit(_hello)
         self.keys: OrderedDict[str, None] = OrderedDict()  # specs computed, the latest last
+
+    def call(self, fn, *args):
+        """fn(*args) in the child, through the transport when both ends have it."""
+        _, path = self._hello.result()
+        if path is None or self._outbox is None:
+            return self.executor.submit(fn, *args).result()
+        if self._inbox is None:
+            self._inbox = Inbox(path)
+        packed = self.executor.submit(_run_packed, self._outbox.dump((fn, args))).result()
+        return self._inbox.load(packed)
 
     def computed(self, key: str) -> None:
         self.keys[key] = None
@@ -95,10 +131,17 @@ class _Child:
     def end(self) -> None:
         """Stop the child now, a compute in progress or not."""
         self.executor.shutdown(wait=False, cancel_futures=True)
-        pid = self._pid
-        if pid.done() and not pid.cancelled() and pid.exception() is None:
+        hello = self._hello
+        if hello.done() and not hello.cancelled() and hello.exception() is None:
             with contextlib.suppress(ProcessLookupError):
-                os.kill(pid.result(), signal.SIGTERM)
+                os.kill(hello.result()[0], signal.SIGTERM)
+
+    def close_transport(self) -> None:
+        """Unmap and close both memfds (once no call of this child is in progress)."""
+        for end in (self._outbox, self._inbox):
+            if end is not None:
+                end.close()
+        self._outbox = self._inbox = None
 
 
 class ProcessComputeEngine:
@@ -130,11 +173,12 @@ class ProcessComputeEngine:
     def _in_child(self, key: str, fn, *args):
         child = self._take(key)
         try:
-            result = child.executor.submit(fn, *args).result()
+            result = child.call(fn, *args)
             child.computed(key)
             return result
         except BrokenProcessPool as exc:
             child.end()
+            child.close_transport()
             if self._closed:
                 raise ComputeStopped("the service stopped during the compute") from None
             child = self._replace(child)
@@ -149,9 +193,12 @@ class ProcessComputeEngine:
     def close(self) -> None:
         with self._free:
             self._closed = True
-            children, self._idle = self._idle + self._busy, []
+            idle, busy, self._idle = self._idle, list(self._busy), []
             self._free.notify_all()
-        for child in children:
+        for child in idle:
+            child.end()
+            child.close_transport()
+        for child in busy:  # their calls end now; _give closes their transport after
             child.end()
 
     def _replace(self, dead: _Child) -> _Child:
@@ -175,6 +222,7 @@ class ProcessComputeEngine:
             self._busy.remove(child)
             if self._closed:
                 child.end()
+                child.close_transport()
                 return
             self._idle.append(child)
             self._free.notify()

@@ -62,6 +62,36 @@ def test_a_revisions_work_in_a_child_is_the_work_here_bit_for_bit():
     assert there.result.free_value == here.result.free_value
 
 
+def test_the_maps_cross_to_the_child_and_back_through_shared_memory(engine):
+    original, current = ramp_map(), ramp_map(offset_m=0.25)
+    spec = {"pad": PAD, "swell_factor": 1.05}
+    there = engine.compute(spec, original, current)
+    child = engine._idle[-1]  # the one that computed: given back last
+    pid, path = child._hello.result()
+    assert path.startswith(f"/proc/{pid}/fd/")  # the child's own memfd
+    assert child._inbox is not None  # opened on the first call
+    here = load_engine(ENGINE).compute(spec, original, current)
+    assert there.desired.z_m.tobytes() == here.desired.z_m.tobytes()
+
+
+def test_without_shared_memory_the_calls_go_through_the_pipe_with_the_same_result(monkeypatch):
+    import embank.service.compute_processes as compute_processes
+
+    monkeypatch.setattr(compute_processes, "open_outbox", lambda name: None)  # as off Linux
+    engine = ProcessComputeEngine(ENGINE, processes=1)
+    try:
+        original, current = ramp_map(), ramp_map(offset_m=0.25)
+        spec = {"pad": PAD, "swell_factor": 1.05}
+        there = engine.compute(spec, original, current)
+        child = engine._idle[0]
+        assert child._hello.result()[1] is None and child._inbox is None
+    finally:
+        engine.close()
+    here = load_engine(ENGINE).compute(spec, original, current)
+    assert there.desired.z_m.tobytes() == here.desired.z_m.tobytes()
+    assert there.volumes == here.volumes
+
+
 class _Seen:
     def __init__(self, *keys: str):
         self.keys = dict.fromkeys(keys)
