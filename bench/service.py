@@ -479,10 +479,10 @@ def _released_rate(url: str, db, n: int, layout: str, warm: int, jobs: int) -> t
         _wait_jobs(db, servers)
         cpu0 = sum(_tree_cpu_s(proc.pid) for proc, _ in servers)
         own0 = sum(_cpu_s(proc.pid) for proc, _ in servers)
+        started_s = time.time()
         _release(db, "true")
-        started = time.perf_counter()
-        _wait_jobs(db, servers)
-        rate = jobs / (time.perf_counter() - started)
+        _wait_jobs(db, servers, every_s=RATE_POLL_S)
+        rate = jobs / (_last_finish_s(db, started_s) - started_s)
         cpu_s = (sum(_tree_cpu_s(proc.pid) for proc, _ in servers) - cpu0) / jobs
         own_s = (sum(_cpu_s(proc.pid) for proc, _ in servers) - own0) / jobs
         print(f"  of which the server processes themselves {own_s:.3f} CPU s per revision")
@@ -507,7 +507,32 @@ def _release(db, where: str) -> None:
         session.execute(text("SELECT pg_notify('embank_jobs', 'bench')"))
 
 
-def _wait_jobs(db, servers) -> None:
+# How often _released_rate looks whether the jobs are done. The rate is timed by the jobs'
+# own finish times (_last_finish_s), so a slow poll costs no precision; a fast one cost
+# this bench process about 20 ms of CPU per revision at 20 ms, taken from the two cores
+# the workers share (session 8: the one-worker layouts had a core to spare for it).
+RATE_POLL_S = 0.25
+
+
+def _last_finish_s(db, since_s: float) -> float:
+    """Seconds since the epoch of the last job finished since since_s (the servers stamp
+    finished_at in UTC, on this machine's clock)."""
+    from datetime import UTC, datetime
+
+    from sqlalchemy import text
+
+    from embank.service.jobs import aware
+
+    since = datetime.fromtimestamp(since_s, UTC)
+    with db.read() as session:
+        last = session.execute(
+            text("SELECT max(finished_at) FROM jobs WHERE finished_at >= :since"),
+            {"since": since},
+        ).scalar_one()
+    return aware(last).timestamp()
+
+
+def _wait_jobs(db, servers, every_s: float = 0.02) -> None:
     from sqlalchemy import text
 
     while True:
@@ -520,14 +545,17 @@ def _wait_jobs(db, servers) -> None:
             ).scalar_one()
         if left == 0:
             return
-        time.sleep(0.02)
+        time.sleep(every_s)
 
 
 def _tree_cpu_s(pid: int) -> float:
     """CPU seconds of a process and its live descendants (Linux /proc)."""
     total = _cpu_s(pid)
     for task in Path(f"/proc/{pid}/task").iterdir():
-        children = (task / "children").read_text().split()
+        try:
+            children = (task / "children").read_text().split()
+        except (FileNotFoundError, ProcessLookupError):  # a thread that ended meanwhile
+            continue
         total += sum(_tree_cpu_s(int(child)) for child in children)
     return total
 
