@@ -5,7 +5,7 @@ and gets its desired map and part layer back, 8 MB one way and 6 MB the other at
 Pickled through the executor's pipe (64 KiB at a time, each chunk a wake-up of the other
 side) that cost 23 ms of CPU in the server and 22 ms in the child per call for the maps
 alone, and 8 + 21 ms for the result: about 60 ms of a 0.3 s revision, spent on the same
-two cores the computes need (session 8, /tmp-free measurement in docs/service.md).
+two cores the computes need (docs/service.md, "Parallel workers, session 8").
 
 How: an object is pickled with protocol 5, its arrays handed out of band; their bytes go
 into a memfd the sending process owns and grows (``Outbox``), and the pickle, now a few
