@@ -115,10 +115,13 @@ class _Child:
     def call(self, fn, *args):
         """fn(*args) in the child, through the transport when both ends have it."""
         _, path = self._hello.result()
-        if path is None or self._outbox is None:
+        if path is not None and self._outbox is not None and self._inbox is None:
+            try:
+                self._inbox = Inbox(path)
+            except OSError:  # the child's memfd is not open to this process: use the pipe
+                self.close_transport()
+        if self._inbox is None or self._outbox is None:
             return self.executor.submit(fn, *args).result()
-        if self._inbox is None:
-            self._inbox = Inbox(path)
         packed = self.executor.submit(_run_packed, self._outbox.dump((fn, args))).result()
         return self._inbox.load(packed)
 

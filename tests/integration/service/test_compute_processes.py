@@ -92,6 +92,27 @@ def test_without_shared_memory_the_calls_go_through_the_pipe_with_the_same_resul
     assert there.volumes == here.volumes
 
 
+def test_a_child_memfd_this_process_cannot_open_leaves_the_calls_to_the_pipe(monkeypatch):
+    import embank.service.compute_processes as compute_processes
+
+    def refused(path):
+        raise PermissionError(f"{path}: not open to this process")
+
+    monkeypatch.setattr(compute_processes, "Inbox", refused)  # the parent's side only
+    engine = ProcessComputeEngine(ENGINE, processes=1)
+    try:
+        original, current = ramp_map(), ramp_map(offset_m=0.25)
+        spec = {"pad": PAD, "swell_factor": 1.05}
+        there = engine.compute(spec, original, current)
+        child = engine._idle[0]
+        assert child._hello.result()[1] is not None  # the child has its memfd
+        assert child._inbox is None and child._outbox is None  # but the calls use the pipe
+    finally:
+        engine.close()
+    here = load_engine(ENGINE).compute(spec, original, current)
+    assert there.desired.z_m.tobytes() == here.desired.z_m.tobytes()
+
+
 class _Seen:
     def __init__(self, *keys: str):
         self.keys = dict.fromkeys(keys)
