@@ -40,13 +40,23 @@ class Packed:
     spans: tuple[tuple[int, int], ...]  # (offset, length) in the outbox of each buffer, in order
 
 
-class Outbox:
-    """A memfd this process writes buffers into for one other process to read."""
+class _MappedFd:
+    """An open file and its mapping here (none until the first call needs one)."""
 
     def __init__(self, fd: int):
         self._fd = fd
         self._size = 0
         self._map: mmap.mmap | None = None
+
+    def close(self) -> None:
+        if self._map is not None:
+            self._map.close()
+            self._map = None
+        os.close(self._fd)
+
+
+class Outbox(_MappedFd):
+    """A memfd this process writes buffers into for one other process to read."""
 
     @property
     def path(self) -> str:
@@ -67,12 +77,6 @@ class Outbox:
             self._map[start : start + length] = view  # type: ignore[index]
         return Packed(data, tuple(spans))
 
-    def close(self) -> None:
-        if self._map is not None:
-            self._map.close()
-            self._map = None
-        os.close(self._fd)
-
     def _reserve(self, nbytes: int) -> None:
         if nbytes <= self._size:
             return
@@ -84,13 +88,11 @@ class Outbox:
         self._size = size
 
 
-class Inbox:
+class Inbox(_MappedFd):
     """Another process's outbox, mapped read-only here."""
 
     def __init__(self, path: str):
-        self._fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
-        self._size = 0
-        self._map: mmap.mmap | None = None
+        super().__init__(os.open(path, os.O_RDONLY | os.O_CLOEXEC))
 
     def load(self, packed: Packed) -> object:
         """The object of packed, each of its buffers copied out of the sender's outbox."""
@@ -106,12 +108,6 @@ class Inbox:
         finally:
             view.release()
         return pickle.loads(packed.data, buffers=buffers)
-
-    def close(self) -> None:
-        if self._map is not None:
-            self._map.close()
-            self._map = None
-        os.close(self._fd)
 
 
 def open_outbox(name: str) -> Outbox | None:

@@ -62,32 +62,41 @@ def test_a_revisions_work_in_a_child_is_the_work_here_bit_for_bit():
     assert there.result.free_value == here.result.free_value
 
 
+SPEC_PAD = {"pad": PAD, "swell_factor": 1.05}
+
+
+def _ramp_compute_here():
+    return load_engine(ENGINE).compute(SPEC_PAD, ramp_map(), ramp_map(offset_m=0.25))
+
+
+def _ramp_compute_in_one_child():
+    """(the result, the child's outbox path, whether the server's ends of the transport are
+    open) of the ramp compute in a one-child engine, as left by the call."""
+    engine = ProcessComputeEngine(ENGINE, processes=1)
+    try:
+        there = engine.compute(SPEC_PAD, ramp_map(), ramp_map(offset_m=0.25))
+        child = engine._idle[0]
+        return there, child._hello.result()[1], (child._outbox, child._inbox) != (None, None)
+    finally:
+        engine.close()
+
+
 def test_the_maps_cross_to_the_child_and_back_through_shared_memory(engine):
-    original, current = ramp_map(), ramp_map(offset_m=0.25)
-    spec = {"pad": PAD, "swell_factor": 1.05}
-    there = engine.compute(spec, original, current)
+    there = engine.compute(SPEC_PAD, ramp_map(), ramp_map(offset_m=0.25))
     child = engine._idle[-1]  # the one that computed: given back last
     pid, path = child._hello.result()
     assert path.startswith(f"/proc/{pid}/fd/")  # the child's own memfd
     assert child._inbox is not None  # opened on the first call
-    here = load_engine(ENGINE).compute(spec, original, current)
-    assert there.desired.z_m.tobytes() == here.desired.z_m.tobytes()
+    assert there.desired.z_m.tobytes() == _ramp_compute_here().desired.z_m.tobytes()
 
 
 def test_without_shared_memory_the_calls_go_through_the_pipe_with_the_same_result(monkeypatch):
     import embank.service.compute_processes as compute_processes
 
     monkeypatch.setattr(compute_processes, "open_outbox", lambda name: None)  # as off Linux
-    engine = ProcessComputeEngine(ENGINE, processes=1)
-    try:
-        original, current = ramp_map(), ramp_map(offset_m=0.25)
-        spec = {"pad": PAD, "swell_factor": 1.05}
-        there = engine.compute(spec, original, current)
-        child = engine._idle[0]
-        assert child._hello.result()[1] is None and child._inbox is None
-    finally:
-        engine.close()
-    here = load_engine(ENGINE).compute(spec, original, current)
+    there, child_path, server_ends_open = _ramp_compute_in_one_child()
+    assert child_path is None and not server_ends_open
+    here = _ramp_compute_here()
     assert there.desired.z_m.tobytes() == here.desired.z_m.tobytes()
     assert there.volumes == here.volumes
 
@@ -99,18 +108,10 @@ def test_a_child_memfd_this_process_cannot_open_leaves_the_calls_to_the_pipe(mon
         raise PermissionError(f"{path}: not open to this process")
 
     monkeypatch.setattr(compute_processes, "Inbox", refused)  # the parent's side only
-    engine = ProcessComputeEngine(ENGINE, processes=1)
-    try:
-        original, current = ramp_map(), ramp_map(offset_m=0.25)
-        spec = {"pad": PAD, "swell_factor": 1.05}
-        there = engine.compute(spec, original, current)
-        child = engine._idle[0]
-        assert child._hello.result()[1] is not None  # the child has its memfd
-        assert child._inbox is None and child._outbox is None  # but the calls use the pipe
-    finally:
-        engine.close()
-    here = load_engine(ENGINE).compute(spec, original, current)
-    assert there.desired.z_m.tobytes() == here.desired.z_m.tobytes()
+    there, child_path, server_ends_open = _ramp_compute_in_one_child()
+    assert child_path is not None  # the child has its memfd
+    assert not server_ends_open  # but the calls use the pipe
+    assert there.desired.z_m.tobytes() == _ramp_compute_here().desired.z_m.tobytes()
 
 
 class _Seen:
