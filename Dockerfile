@@ -13,18 +13,8 @@ RUN python -m venv /opt/embank \
  && /opt/embank/bin/pip install -r /tmp/requirements.txt
 
 FROM deps AS wheel
-COPY README.md ./
-COPY terrain terrain
-COPY design design
-COPY fabrication fabrication
-COPY schemas schemas
-COPY service service
-COPY bridge bridge
-COPY clients clients
-COPY worker worker
-COPY experiments experiments
-COPY embank embank
-COPY examples examples
+# embank/ and the area folders its symlinks point to (.dockerignore keeps the rest out)
+COPY . ./
 RUN /opt/embank/bin/pip wheel --no-deps -w /wheels .
 
 FROM python:3.11-slim AS runtime

@@ -15,14 +15,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/embank demo
 
+# ruff, mypy and lint-imports over the whole package, then the suite on every core
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) tools/typecheck.py
-	$(PY) -m pytest -q
+	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
+	$(PY) -m pytest -q -n auto
 
-# mypy on terrain, design, schemas, fabrication and clients, laid out as they install
+# mypy on all of embank, plainly from the root ([tool.mypy] in pyproject.toml)
 typecheck: $(STAMP)
-	$(PY) tools/typecheck.py
+	$(VENV)/bin/mypy
 
 bench: $(STAMP)
 	@for f in bench/*.py; do echo "== $$f"; $(PY) $$f || exit 1; done

@@ -3,7 +3,7 @@
     .venv/bin/python bench/decode.py [--repeat 5]
 
 For each upload (a 1 M-point LAZ, a 1 M-cell deflated GeoTIFF and NPY, a 65 k-cell NPY and
-map JSON, all on a 1000 x 1000 site at 0.1 m) it times ``service.decodes.InProcessDecoder``
+map JSON, all on a 1000 x 1000 site at 0.1 m) it times ``service.ingest.decodes.InProcessDecoder``
 and ``ProcessDecoder`` (one warm worker, every upload sent to it), and prints the median
 wall and CPU time of this process, their ratio, the worker's peak RSS over the runs, and the
 longest stall another thread of this process saw during a decode (it sleeps 1 ms in a loop:
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from embank.service.decodes import InProcessDecoder, ProcessDecoder
+from embank.service.ingest.decodes import InProcessDecoder, ProcessDecoder
 from embank.terrain.frame import MapFrame
 from embank.terrain.io.limits import ReadLimits
 

@@ -3,7 +3,7 @@
     .venv/bin/python bench/preview.py [--repeat 9] [--callgrind] [--http N]
 
 The site, design and engine of ``bench/service.py`` (1000 x 1000 cells, the S-curve) with the
-service's engine (service.engine.DesignPackageEngine, the engine's RevisionCache warm), timed
+service's engine (service.pipeline.engine.DesignPackageEngine, the engine's RevisionCache warm), timed
 per preview as the route computes it (``compute``, which makes no design checks) plus its
 summary, for:
 
@@ -41,7 +41,7 @@ sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).re
 
 from embank.design.overrides import spec_with_overrides  # noqa: E402
 from embank.design.synthetic import s_curve_spec_doc  # noqa: E402
-from embank.service.engine import DesignPackageEngine  # noqa: E402
+from embank.service.pipeline.engine import DesignPackageEngine  # noqa: E402
 from embank.terrain.elevation_map import ElevationMap  # noqa: E402
 from embank.terrain.frame import MapFrame  # noqa: E402
 

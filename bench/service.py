@@ -25,7 +25,7 @@ Prints, for SQLite and PostgreSQL:
 Run: ``.venv/bin/python bench/service.py [--sections uploads,parallel,other-site,watchers]
 [--uploads 20] [--design-uploads 10] [--seconds 5] [--backends sqlite,postgres]``.
 The server runs in a subprocess (``bench/service.py --serve``) so client and server do not
-share one interpreter; it is served as ``embank serve`` serves (service.serving.serve: its
+share one interpreter; it is served as ``embank serve`` serves (service.http.serving.serve: its
 long-lived objects frozen once started).
 """
 
@@ -84,8 +84,8 @@ class SleepyEngine(FlatEngine):
 def serve(
     url: str, port: int, engine: str, workers: int = 1, poll_interval_s: float = 0.02
 ) -> None:
-    from embank.service.app import create_app
-    from embank.service.serving import serve as serve_app
+    from embank.service.http.app import create_app
+    from embank.service.http.serving import serve as serve_app
     from embank.service.settings import Settings
 
     settings = Settings(
@@ -331,7 +331,7 @@ def parallel_rates(
     url: str, token: str, *, sites: int, surveys: int, counts=(1, 2, 4), repeats: int = 3
 ) -> None:
     """Revisions per second of the real design on sites x 1 M cells, for N workers in one
-    server (computing in N child processes: service.compute_processes) and N servers of one
+    server (computing in N child processes: service.compute.processes) and N servers of one
     worker each, with the CPU seconds per revision beside it. The jobs are queued with no
     worker running, held, and released in one transaction (a NOTIFY wakes the workers), so
     only the revising counts. Each layout runs `repeats` times, in turn with the others; the
@@ -411,13 +411,13 @@ def parallel_rates(
 
 
 def pure_work(revisions: int) -> None:
-    """A revision's CPU work (service.revision_work.work_here: the real S-curve compute, its
+    """A revision's CPU work (service.pipeline.revision_work.work_here: the real S-curve compute, its
     stored form, progress and checks) `revisions` times on the bench terrain, with no
     service: after one warm revision it says "ready", waits for a line on stdin, works, and
     says "done". The machine's own ceiling for the parallel layouts (pure_rate)."""
     from embank.design.synthetic import s_curve_spec_doc
-    from embank.service.engine import DesignPackageEngine
-    from embank.service.revision_work import work_here
+    from embank.service.pipeline.engine import DesignPackageEngine
+    from embank.service.pipeline.revision_work import work_here
     from embank.terrain.elevation_map import ElevationMap
     from embank.terrain.frame import MapFrame
 
@@ -521,7 +521,7 @@ def _last_finish_s(db, since_s: float) -> float:
 
     from sqlalchemy import text
 
-    from embank.service.jobs import aware
+    from embank.service.pipeline.jobs import aware
 
     since = datetime.fromtimestamp(since_s, UTC)
     with db.read() as session:

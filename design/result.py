@@ -87,7 +87,7 @@ class Volumes:
         object.__setattr__(self, "plans", tuple(self.plans))
 
     def __reduce__(self):
-        # pickled to and from a compute process (service.compute_processes): a mappingproxy
+        # pickled to and from a compute process (service.compute.processes): a mappingproxy
         # does not pickle; __post_init__ makes the plain dict read-only again
         values = {f.name: getattr(self, f.name) for f in fields(self)}
         return (partial(type(self), **{**values, "parts": dict(self.parts)}), ())

@@ -34,7 +34,14 @@ class UsageError(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="embank", description=DESCRIPTION)
+    parser.add_argument(
+        "--version", action="store_true", help="print the version and where each area comes from"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    doctor = sub.add_parser(
+        "doctor", help="where each area was imported from; warns when two clones mix"
+    )
+    doctor.set_defaults(func=_doctor)
     for name in COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
@@ -46,9 +53,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _doctor(args: argparse.Namespace) -> int:
+    from embank.doctor import report
+
+    text, code = report()
+    print(text)
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.version and not args.command:
+        return _doctor(args)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -107,9 +107,9 @@ def run_serve(args: argparse.Namespace) -> int:
     from sqlalchemy.exc import ArgumentError, OperationalError
 
     from embank.cli import UsageError
-    from embank.service.app import create_app
     from embank.service.errors import StartupError
-    from embank.service.serving import exit_now, serve
+    from embank.service.http.app import create_app
+    from embank.service.http.serving import exit_now, serve
 
     if not 0 < args.port < 65536:
         raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
@@ -129,7 +129,7 @@ def run_serve(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     except (ArgumentError, OperationalError) as exc:
         raise _database_error(settings.database_url, exc) from None
-    # SIGTERM ends open SSE streams and long-polls at once, then exits 0 (service.serving).
+    # SIGTERM ends open SSE streams and long-polls at once, then exits 0 (service.http.serving).
     exit_now(serve(app, host=args.host, port=args.port))
 
 
@@ -202,7 +202,7 @@ def run_openapi(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from embank.cli import UsageError
-    from embank.service.openapi import MAP_SCHEMA_PATH, OPENAPI_PATH, write_documents
+    from embank.service.http.openapi import MAP_SCHEMA_PATH, OPENAPI_PATH, write_documents
 
     paths = (OPENAPI_PATH, MAP_SCHEMA_PATH)
     if args.output:

@@ -42,7 +42,7 @@ class Metrics:
         )
         self.long_poll_answers = Counter(
             "embank_long_poll_answers",
-            "long-polls of revisions answered, by the way in: short (service.long_poll_path) "
+            "long-polls of revisions answered, by the way in: short (service.watch.long_poll_path) "
             "or app (through the routes)",
             ("way",),
             registry=self.registry,
@@ -50,7 +50,7 @@ class Metrics:
         self.frozen_objects = Gauge(
             "embank_gc_frozen_objects",
             "objects no garbage collection walks: frozen once a server that owns its process "
-            "has started (service.collector), 0 otherwise",
+            "has started (service.http.collector), 0 otherwise",
             registry=self.registry,
         )
         self.frozen_objects.set_function(gc.get_freeze_count)

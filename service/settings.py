@@ -59,7 +59,7 @@ class Settings(BaseSettings):
     decode_processes: int = Field(
         default=2,
         ge=0,
-        description="worker processes decoding uploads, each stoppable (service.decodes); "
+        description="worker processes decoding uploads, each stoppable (service.ingest.decodes); "
         "0: in the request thread",
     )
     decode_memory_bytes: int = Field(
@@ -85,13 +85,13 @@ class Settings(BaseSettings):
     workers: int = Field(
         default=1,
         ge=0,
-        description="revisions this process computes at once (service.workers: its job "
+        description="revisions this process computes at once (service.pipeline.workers: its job "
         "threads, and one more when the computes run in child processes)",
     )
     compute_processes: int | None = Field(
         default=None,
         ge=0,
-        description="child processes computing revisions (service.compute_processes); "
+        description="child processes computing revisions (service.compute.processes); "
         "None: as many as workers when workers > 1, else 0 (computes in the worker thread)",
     )
     request_threads: int = Field(
@@ -100,7 +100,7 @@ class Settings(BaseSettings):
         description="threads for blocking request work (anyio's 40 reserve 320 MB of stacks)",
     )
     design_engine: str = Field(
-        default="embank.service.engine:DesignPackageEngine",
+        default="embank.service.pipeline.engine:DesignPackageEngine",
         description="import path module:attr of the design engine (a class or factory)",
     )
     job_lease_s: float = Field(

@@ -67,9 +67,7 @@ class Database:
         from alembic import command
         from alembic.config import Config
 
-        here = Path(
-            str(resources.files("embank.service"))
-        )  # alembic.ini, migrations/: package data
+        here = Path(str(resources.files("embank.service.storage")))  # alembic.ini, migrations/
         config = Config(str(here / "alembic.ini"))
         config.set_main_option("script_location", str(here / "migrations"))
         with self.write_engine.connect() as conn:

@@ -1,6 +1,6 @@
 """ORM tables: sites, surveys, designs, revisions, jobs, events, tokens, idempotency keys.
 
-The schema itself is created by the Alembic migrations in ``service/migrations``; these
+The schema itself is created by the Alembic migrations in ``service/storage/migrations``; these
 classes map the same tables (a test checks that both agree).
 """
 
@@ -73,7 +73,7 @@ class Survey(Base):
     valid_share: Mapped[float] = mapped_column(Float)
     z_zlib: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     z_sha256: Mapped[str] = mapped_column(String(64))
-    # the site's fused state after this survey (service.site_state); None before migration 0003
+    # the site's fused state after this survey (service.pipeline.site_state); None before migration 0003
     state_zlib: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
     state_sha256: Mapped[str | None] = mapped_column(String(64), nullable=True)
     provenance_zlib: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)

@@ -26,8 +26,8 @@ class Service:
     def __init__(self, db_url: str, **settings):
         import uvicorn
 
-        from embank.service.app import create_app
         from embank.service.auth import create_token
+        from embank.service.http.app import create_app
         from embank.service.settings import Settings
         from embank.service.storage.db import Database
 

@@ -36,8 +36,8 @@ class RunningServer:
     def __init__(self, settings):
         import uvicorn
 
-        from embank.service.app import create_app
-        from embank.service.serving import server_for
+        from embank.service.http.app import create_app
+        from embank.service.http.serving import server_for
 
         self.app = create_app(settings)
         self.sock = free_socket()

@@ -207,18 +207,18 @@ def test_a_fault_at_any_write_step_of_any_route_leaves_every_row_as_it_was(serve
 
 
 VIEWS = {
-    "POST /sites": "embank.service.routes.sites.site_public",
-    "POST /surveys": "embank.service.routes.surveys.survey_public",
-    "POST /designs": "embank.service.routes.designs.design_public",
-    "PATCH /designs/{id} name": "embank.service.routes.designs.design_public",
-    "PATCH /designs/{id} spec": "embank.service.routes.designs.design_public",
-    "POST /machines": "embank.service.machines.machine_public",
+    "POST /sites": "embank.service.http.routes.sites.site_public",
+    "POST /surveys": "embank.service.http.routes.surveys.survey_public",
+    "POST /designs": "embank.service.http.routes.designs.design_public",
+    "PATCH /designs/{id} name": "embank.service.http.routes.designs.design_public",
+    "PATCH /designs/{id} spec": "embank.service.http.routes.designs.design_public",
+    "POST /machines": "embank.service.ros.machines.machine_public",
 }
 
 
 def test_a_fault_making_the_answer_after_the_writes_leaves_every_row_as_it_was(server, monkeypatch):
     """The view is the last step of a request: after a new design's revision 1 and a spec
-    change's revision were committed, so this checks their undo (service.undo)."""
+    change's revision were committed, so this checks their undo (service.pipeline.undo)."""
 
     def broken(*args, **kwargs):
         raise InjectedFault("injected in the view")

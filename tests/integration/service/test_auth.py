@@ -133,7 +133,7 @@ def test_tokens_are_stored_as_sha256_hashes(server, admin):
 
 
 def test_service_refuses_to_start_without_an_admin_token(tmp_path):
-    from embank.service.app import create_app
+    from embank.service.http.app import create_app
 
     url = f"sqlite:///{tmp_path / 'empty.db'}"
     with pytest.raises(StartupError, match="no admin token"):
@@ -199,14 +199,14 @@ def test_a_revoked_token_gets_401(server, admin):
 
 def test_requests_of_one_token_that_miss_the_cache_together_read_its_row_once(tmp_path):
     """A token's cache entry expires while a hundred long-polls ask again at once: they share
-    one read of the tokens table (service.context.principal_of), known token or not."""
+    one read of the tokens table (service.http.context.principal_of), known token or not."""
     import asyncio
 
     from sqlalchemy import event
 
-    from embank.service.app import create_app
-    from embank.service.context import principal_of
     from embank.service.errors import Unauthorized
+    from embank.service.http.app import create_app
+    from embank.service.http.context import principal_of
 
     url = f"sqlite:///{tmp_path / 'tokens.db'}"
     db = Database(url)

@@ -44,7 +44,7 @@ SPEC = {
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     url = f"sqlite:///{tmp_path_factory.mktemp('checks') / 'checks.db'}"
-    running = start_server(url, design_engine="embank.service.engine:DesignPackageEngine")
+    running = start_server(url, design_engine="embank.service.pipeline.engine:DesignPackageEngine")
     yield running
     running.stop()
 

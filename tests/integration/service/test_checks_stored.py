@@ -23,10 +23,10 @@ def server(request, tmp_path):
     else:
         url = f"sqlite:///{tmp_path / 'stored.db'}"
     # with 2 workers the computes and the check reports run in child processes
-    # (service.compute_processes); the route's fallback makes the report in this process
+    # (service.compute.processes); the route's fallback makes the report in this process
     workers = 2 if request.param == "sqlite-2-workers" else 1
     running = start_server(
-        url, design_engine="embank.service.engine:DesignPackageEngine", workers=workers
+        url, design_engine="embank.service.pipeline.engine:DesignPackageEngine", workers=workers
     )
     running.db_url = url
     yield running

@@ -1,4 +1,4 @@
-"""Revision computes in child processes (service.compute_processes): real spawned processes."""
+"""Revision computes in child processes (service.compute.processes): real spawned processes."""
 
 from __future__ import annotations
 
@@ -15,13 +15,13 @@ from svc_helpers import ENGINE, PAD, process_alive, ramp_map
 from test_checks_route import COLS, RES_M, ROWS, SPEC, plane_m
 
 from embank.design.errors import DesignError
-from embank.service.compute_processes import ComputeCrashed, ProcessComputeEngine, _best_child
-from embank.service.engine import ComputeStopped, load_engine
-from embank.service.revision_work import revision_work, work_here
+from embank.service.compute.processes import ComputeCrashed, ProcessComputeEngine, _best_child
+from embank.service.pipeline.engine import ComputeStopped, load_engine
+from embank.service.pipeline.revision_work import revision_work, work_here
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 
-REAL_ENGINE = "embank.service.engine:DesignPackageEngine"
+REAL_ENGINE = "embank.service.pipeline.engine:DesignPackageEngine"
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ def test_the_maps_cross_to_the_child_and_back_through_shared_memory(engine):
 
 
 def test_without_shared_memory_the_calls_go_through_the_pipe_with_the_same_result(monkeypatch):
-    import embank.service.compute_processes as compute_processes
+    import embank.service.compute.processes as compute_processes
 
     monkeypatch.setattr(compute_processes, "open_outbox", lambda name: None)  # as off Linux
     there, child_path, server_ends_open = _ramp_compute_in_one_child()
@@ -102,7 +102,7 @@ def test_without_shared_memory_the_calls_go_through_the_pipe_with_the_same_resul
 
 
 def test_a_child_memfd_this_process_cannot_open_leaves_the_calls_to_the_pipe(monkeypatch):
-    import embank.service.compute_processes as compute_processes
+    import embank.service.compute.processes as compute_processes
 
     def refused(path):
         raise PermissionError(f"{path}: not open to this process")
@@ -129,7 +129,7 @@ def test_a_compute_goes_to_a_child_that_has_its_spec_else_to_the_least_used():
 
 def test_a_child_remembers_the_specs_its_cache_holds(engine):
     """Up to the engine's RevisionCache capacity (CACHED_SPECS), the latest kept."""
-    from embank.service.engine import CACHED_SPECS
+    from embank.service.pipeline.engine import CACHED_SPECS
 
     child = engine._idle[0]
     for i in range(CACHED_SPECS + 2):
@@ -190,7 +190,7 @@ def test_close_ends_a_compute_in_progress_at_once_and_says_the_service_stopped()
 _PARENT = """
 import sys, time
 sys.path.insert(0, {here!r})
-from embank.service.compute_processes import ProcessComputeEngine
+from embank.service.compute.processes import ProcessComputeEngine
 from svc_helpers import ENGINE, PAD, ramp_map
 engine = ProcessComputeEngine(ENGINE, processes=2)
 engine.compute({{"pad": PAD}}, ramp_map(), ramp_map(offset_m=0.1))

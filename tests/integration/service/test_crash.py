@@ -456,7 +456,7 @@ def test_sigterm_ends_open_event_streams_and_long_polls_and_exits_0(tmp_path, si
 def test_sigterm_during_a_compute_in_a_child_exits_at_once_and_gives_the_job_back(
     backend, tmp_path, request, site_name
 ):
-    """With 2 workers the computes run in child processes (service.compute_processes). SIGTERM
+    """With 2 workers the computes run in child processes (service.compute.processes). SIGTERM
     while one computes (a 30 s stand-in compute) ends the server with 0 within its grace
     period, no child outlives it, and the job is pending again with its attempt not counted."""
     from sqlalchemy import create_engine, text

@@ -1,4 +1,4 @@
-"""Uploads decoded in worker processes (service.decodes, issue 16 item 2): a decode past
+"""Uploads decoded in worker processes (service.ingest.decodes, issue 16 item 2): a decode past
 DECODE_TIMEOUT_S is killed and answered 422, a worker killed mid-decode gives a 503 and is
 replaced, SIGTERM during a decode exits 0 within the grace period, and no decode leaves a
 file behind, not even when the service is SIGKILLed.
@@ -25,9 +25,9 @@ import pytest
 from hostile_files import cloud, las_bytes, tif_slow
 from svc_helpers import child_pids, free_socket, make_site, process_alive, start_server, wait_served
 
-from embank.service.decodes import KILL_MARGIN_S
 from embank.service.errors import PayloadTooLarge
-from embank.service.serving import GRACEFUL_SHUTDOWN_S
+from embank.service.http.serving import GRACEFUL_SHUTDOWN_S
+from embank.service.ingest.decodes import KILL_MARGIN_S
 
 SLOW_SIDE = 8000  # cells a side of the slow GeoTIFF: 64 M
 SLOW_CELLS = SLOW_SIDE**2  # the servers' max_cells, so that the header check lets it through
@@ -287,7 +287,7 @@ def test_sigkill_of_the_service_during_a_decode_leaves_no_worker_and_no_file(
 def test_a_decode_over_the_worker_memory_limit_is_413_and_the_worker_stays(slow_tif):
     """RLIMIT_AS of the worker: its size after a small decode plus 40 MB, less than the
     64 M-cell map needs (256 MB of float32 alone): a MemoryError in the worker, a 413."""
-    from embank.service.decodes import ProcessDecoder
+    from embank.service.ingest.decodes import ProcessDecoder
     from embank.terrain.frame import MapFrame
     from embank.terrain.io.limits import ReadLimits
 

@@ -14,7 +14,7 @@ from svc_helpers import start_server
 
 from embank.terrain.parts import Part
 
-REAL = "embank.service.engine:DesignPackageEngine"
+REAL = "embank.service.pipeline.engine:DesignPackageEngine"
 SITE_TIF = files("embank.examples").joinpath("site.tif").read_bytes()
 SPEC = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
 FRAME = {"origin_x_m": 0.0, "origin_y_m": 0.0, "resolution_m": 0.2, "rows": 150, "cols": 180}

@@ -1,5 +1,5 @@
 """Event fan-out: a process reads new events once per wake-up for all its SSE streams and
-long-polls (service.event_feed), not once per client."""
+long-polls (service.watch.feed), not once per client."""
 
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ def test_long_polls_that_poll_again_after_a_revision_read_the_table_once(served,
 
 def test_one_commit_of_several_events_wakes_the_waiters_once_on_postgres(pg_url, site_name):
     """NOTIFYs of one commit arrive together: one feed refresh and one wake-up for all."""
-    from embank.service.events import add_event, lock_site
+    from embank.service.storage.events import add_event, lock_site
 
     server = start_server(pg_url)
     try:

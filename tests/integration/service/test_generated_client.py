@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from svc_helpers import start_server
 
-from embank.service.openapi import OPENAPI_PATH
+from embank.service.http.openapi import OPENAPI_PATH
 
 SITE_TIF = files("embank.examples").joinpath("site.tif").read_bytes()
 SPEC = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
@@ -61,7 +61,7 @@ def test_the_generated_client_runs_the_designers_loop(generated, tmp_path):
 
     server = start_server(
         f"sqlite:///{tmp_path / 'gen.db'}",
-        design_engine="embank.service.engine:DesignPackageEngine",
+        design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     try:
         client = api.AuthenticatedClient(base_url=server.url, token=server.admin_token, timeout=60)

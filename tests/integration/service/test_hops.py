@@ -33,7 +33,7 @@ GH_FIELDS = {
 def hops(tmp_path_factory):
     server = start_server(
         f"sqlite:///{tmp_path_factory.mktemp('hops') / 'h.db'}",
-        design_engine="embank.service.engine:DesignPackageEngine",
+        design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     admin = httpx.Client(
         base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=60

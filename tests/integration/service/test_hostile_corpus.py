@@ -110,7 +110,7 @@ class Served:
                 Path(f"/proc/{pid}/clear_refs").write_text("5")
 
     def workers(self) -> list[int]:
-        """The service's child processes: its decode workers (service.decodes)."""
+        """The service's child processes: its decode workers (service.ingest.decodes)."""
         return child_pids(self.proc.pid)
 
     def worker_peak_mib(self) -> float:

@@ -1,4 +1,4 @@
-"""The long-poll short way (service.long_poll_path) on a real server: it answers what the
+"""The long-poll short way (service.watch.long_poll_path) on a real server: it answers what the
 route would, refuses a revoked token once the token cache time has passed, and leaves every
 request it cannot answer, errors included, to the app. Also: an SSE stream whose client
 leaves stops waiting (its disconnect is no longer checked at every event)."""

@@ -28,7 +28,7 @@ def real(request, tmp_path_factory):
         url = f"sqlite:///{tmp_path_factory.mktemp('track') / 'track.db'}"
     else:
         url = request.getfixturevalue("pg_url")
-    server = start_server(url, design_engine="embank.service.engine:DesignPackageEngine")
+    server = start_server(url, design_engine="embank.service.pipeline.engine:DesignPackageEngine")
     ground = sloping_site(resolution_m=RES_M)
     site = f"track-{uuid.uuid4().hex[:6]}"
     client = httpx.Client(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from embank.service.openapi import (
+from embank.service.http.openapi import (
     MAP_SCHEMA_PATH,
     OPENAPI_PATH,
     map_schema,

@@ -57,7 +57,9 @@ def _client(server) -> httpx.Client:
 
 
 def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
-    server = start_server(db_url, design_engine="embank.service.engine:DesignPackageEngine")
+    server = start_server(
+        db_url, design_engine="embank.service.pipeline.engine:DesignPackageEngine"
+    )
     ground = sloping_site(resolution_m=RES_M)
     f = ground.frame
     frame = {
@@ -132,7 +134,9 @@ def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
             assert error_map["frame"]["rows"] == f.rows
     finally:
         server.stop()
-    restarted = start_server(db_url, design_engine="embank.service.engine:DesignPackageEngine")
+    restarted = start_server(
+        db_url, design_engine="embank.service.pipeline.engine:DesignPackageEngine"
+    )
     try:
         with _client(restarted) as c:
             again = c.get(f"/v1/sites/s-curve/designs/{design['id']}/revisions").json()
@@ -153,7 +157,7 @@ def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
 def test_mesh_plans_come_inline_and_server_paths_are_refused(tmp_path):
     server = start_server(
         f"sqlite:///{tmp_path / 'mesh.db'}",
-        design_engine="embank.service.engine:DesignPackageEngine",
+        design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     frame = {"origin_x_m": 0.0, "origin_y_m": 0.0, "resolution_m": 0.5, "rows": 20, "cols": 20}
     try:

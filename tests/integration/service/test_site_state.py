@@ -25,7 +25,7 @@ RES_M = 0.2
 def real(tmp_path_factory):
     server = start_server(
         f"sqlite:///{tmp_path_factory.mktemp('state') / 'state.db'}",
-        design_engine="embank.service.engine:DesignPackageEngine",
+        design_engine="embank.service.pipeline.engine:DesignPackageEngine",
         max_datum_offset_m=1.0,
     )
     with httpx.Client(
@@ -272,8 +272,7 @@ def test_the_heights_a_revision_reads_are_the_fused_states_bit_for_bit(tmp_path,
     """store.state_map reads only the fused heights (not the provenance) of a survey whose
     state this process has not cached: the same bits as the whole state, for a full survey,
     a window and a survey over the window; a second read comes from the heights cache."""
-    from embank.service import store
-    from embank.service.storage import models
+    from embank.service.storage import models, store
     from embank.service.storage.db import Database
     from embank.service.storage.map_cache import MapCache
 

@@ -69,7 +69,7 @@ def test_two_workers_compute_two_designs_at_once_and_one_cannot(url, workers, si
 
 
 def test_two_workers_compute_in_two_child_processes_at_once(url, site_name, tmp_path):
-    """WORKERS = 2 computes in two child processes (service.compute_processes, the default
+    """WORKERS = 2 computes in two child processes (service.compute.processes, the default
     for workers > 1): each compute waits for one of ANOTHER process to meet it."""
     server = start_server(url, workers=2)
     sites = [f"{site_name}-a", f"{site_name}-b"]

@@ -120,7 +120,7 @@ def test_the_parts_of_volumes_are_read_only_and_plans_a_tuple():
 
 
 def test_volumes_pickle_to_equal_read_only_values():
-    """A revision crosses to and from a compute process (service.compute_processes) by pickle."""
+    """A revision crosses to and from a compute process (service.compute.processes) by pickle."""
     volumes = Volumes(
         1.0,
         2.0,

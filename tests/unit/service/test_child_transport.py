@@ -1,4 +1,4 @@
-"""Objects with their arrays in a memfd (service.child_transport), read back in this process."""
+"""Objects with their arrays in a memfd (service.compute.transport), read back in this process."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pickle
 import numpy as np
 import pytest
 
-from embank.service.child_transport import Inbox, Outbox, open_outbox
+from embank.service.compute.transport import Inbox, Outbox, open_outbox
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 

@@ -1,4 +1,4 @@
-"""service.collector: what a serving process freezes, in a process of its own (a frozen
+"""service.http.collector: what a serving process freezes, in a process of its own (a frozen
 object is never collected, so the test process must not freeze)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import sys
 
 FREEZE = """
 import gc, json, sys
-from embank.service.collector import SERVING_MODULES, freeze_long_lived_objects
+from embank.service.http.collector import SERVING_MODULES, freeze_long_lived_objects
 before = len(gc.get_objects())
 frozen = freeze_long_lived_objects()
 print(json.dumps({

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from embank.service.events import EventHub
-from embank.service.latest_cache import LatestCache
 from embank.service.storage.db import Database
+from embank.service.watch.hub import EventHub
+from embank.service.watch.latest_cache import LatestCache
 
 
 def _cache():

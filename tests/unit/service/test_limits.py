@@ -1,11 +1,11 @@
-"""service.limits: per-role upload and export limits, and the decode deadline."""
+"""service.http.limits: per-role upload and export limits, and the decode deadline."""
 
 import time
 
 import pytest
 
 from embank.service.errors import MapRejected, NotReady, PayloadTooLarge
-from embank.service.limits import Deadline, check_export, upload_limits
+from embank.service.http.limits import Deadline, check_export, upload_limits
 from embank.service.settings import Settings
 
 

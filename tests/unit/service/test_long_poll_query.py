@@ -1,10 +1,10 @@
-"""Which requests the long-poll short way (service.long_poll_path) answers itself."""
+"""Which requests the long-poll short way (service.watch.long_poll_path) answers itself."""
 
 from __future__ import annotations
 
 import pytest
 
-from embank.service.long_poll_path import LongPollQuery, long_poll_query
+from embank.service.watch.long_poll_path import LongPollQuery, long_poll_query
 
 PATH = "/v1/sites/site-1.a_b/designs/7/revisions"
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from embank.service.errors import MapRejected
-from embank.service.maps_in import decode_survey, place_on_site
+from embank.service.ingest.maps_in import decode_survey, place_on_site
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 

@@ -13,7 +13,7 @@ import pytest
 PROBE = """
 import gc
 from pathlib import Path
-from embank.service.memory import release_free_memory
+from embank.service.compute.memory import release_free_memory
 
 def rss_mib():
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -48,7 +48,7 @@ def test_freed_heap_blocks_go_back_to_the_os():
 REPEATED = """
 import resource, sys
 import numpy as np
-from embank.service.memory import keep_heap_for_repeated_work
+from embank.service.compute.memory import keep_heap_for_repeated_work
 
 kept = keep_heap_for_repeated_work() if sys.argv[1] == "keep" else None
 

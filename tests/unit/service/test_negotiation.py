@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from embank.service.errors import NotAcceptable, UnsupportedMediaType
-from embank.service.maps_in import upload_format
-from embank.service.maps_out import DESIRED_FORMATS, MAP_FORMATS, negotiate
+from embank.service.http.maps_out import DESIRED_FORMATS, MAP_FORMATS, negotiate
+from embank.service.ingest.maps_in import upload_format
 
 
 @pytest.mark.parametrize(

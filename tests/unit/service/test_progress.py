@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from embank.service.progress import MOVED_NOISE_FLOOR_M, build_error_of, progress_of
+from embank.service.pipeline.progress import MOVED_NOISE_FLOOR_M, build_error_of, progress_of
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 from embank.terrain.metrics import mean_abs_error_m, p95_abs_error_m

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from embank.service.site_state import (
+from embank.service.pipeline.site_state import (
     NEVER_KNOWN,
     first_state,
     fuse_survey,

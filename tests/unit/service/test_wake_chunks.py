@@ -1,11 +1,11 @@
-"""service.events._set_all: waiters are woken a chunk per turn of the event loop, so what
+"""service.watch.hub._set_all: waiters are woken a chunk per turn of the event loop, so what
 becomes ready meanwhile (an upload's reply) runs after one chunk, not after every waiter."""
 
 from __future__ import annotations
 
 import asyncio
 
-from embank.service.events import WAKE_CHUNK, _set_all
+from embank.service.watch.hub import WAKE_CHUNK, _set_all
 
 
 async def _order_of_wakes(waiters: int) -> list:

@@ -1,0 +1,1 @@
+"""Where a revision's CPU work runs: in child processes, their arrays in shared memory."""

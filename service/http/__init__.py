@@ -1,0 +1,1 @@
+"""The HTTP face of the service: the app, its routes and page, and the wire mapping."""

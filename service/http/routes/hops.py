@@ -1,0 +1,333 @@
+"""Grasshopper Hops components served by the service (schemas/hops.py has the protocol).
+
+In Grasshopper, a Hops component with the path ``http://HOST:8000/hops/embankment`` (or
+``/hops/upload_survey``, ``/hops/latest_revision``) reads its inputs and outputs from ``GET``
+and solves by ``POST``. Auth is the API's: the ``token`` input (a Panel holding
+``emb_...``) or an ``Authorization: Bearer`` header, with the same roles as the REST routes.
+Metadata needs no token (like /openapi.json). Errors come back as Hops errors (HTTP 200
+with ``errors``) for bad inputs, and as problem+json for a missing component.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, Depends, Request, Response
+from fastapi.concurrency import run_in_threadpool
+
+from embank.schemas.hops import HopsComponent, HopsInputError, HopsParam, item, outputs, read_inputs
+from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
+from embank.service.http.context import Context, get_context
+from embank.service.http.routes.preview import preview_result
+from embank.service.storage import store
+
+router = APIRouter(tags=["hops"])
+
+
+class HopsBodyError(ServiceError):
+    status, slug, title = 422, "hops-body", "Bad Hops request"
+
+
+TOKEN = HopsParam("token", "Text", "an embank API token (emb_...)", optional=True, default="")
+SITE = HopsParam("site", "Text", "the site's name")
+STEP = HopsParam(
+    "step", "Integer", "keep every step-th cell (thins large maps)", optional=True, default=1
+)
+SECTION = {  # Hops input -> dotted spec path (design/spec.py)
+    "swale_depth": "swale.depth_m",
+    "swale_width": "swale.bottom_width_m",
+    "side_slope": "swale.side_slope_deg",
+    "front_slope": "front_face.slope_deg",
+    "crest_height": "crest.height_m",
+    "crest_width": "crest.width_m",
+    "back_slope": "back_face.slope_deg",
+}
+SECTION_DOC = {
+    "swale_depth": "swale depth below the terrain [m]",
+    "swale_width": "swale bottom width dxB [m]",
+    "side_slope": "swale side slope [deg]",
+    "front_slope": "front face slope [deg]",
+    "crest_height": "crest height above the terrain [m] (the free parameter's start)",
+    "crest_width": "crest width dxC [m]",
+    "back_slope": "back face slope [deg]",
+}
+MESH_OUT = HopsParam("mesh", "Mesh", "the desired surface (site coordinates, m)")
+VOLUME_OUTS = (
+    HopsParam("cut", "Number", "cut volume [m3] (bank)"),
+    HopsParam("fill", "Number", "fill volume [m3] (placed)"),
+    HopsParam("free_value", "Number", "the balanced value of the free parameter"),
+)
+COMPONENTS = {
+    c.uri: c
+    for c in (
+        HopsComponent(
+            uri="/hops/embankment",
+            name="Embankment",
+            nickname="Embank",
+            description="A balanced embankment on the site's survey: the design line and the "
+            "section parameters in, the desired mesh, cut, fill, free value and parts out. "
+            "Computed and not stored (the design's preview).",
+            inputs=(
+                TOKEN,
+                SITE,
+                HopsParam("points", "Point", "the design line's vertices", list=True),
+                HopsParam(
+                    "design",
+                    "Integer",
+                    "a design whose spec to start from (0: the example spec)",
+                    optional=True,
+                    default=0,
+                ),
+                HopsParam(
+                    "survey",
+                    "Integer",
+                    "survey id (0: the site's latest)",
+                    optional=True,
+                    default=0,
+                ),
+                *(HopsParam(name, "Number", SECTION_DOC[name], optional=True) for name in SECTION),
+                STEP,
+            ),
+            outputs=(
+                MESH_OUT,
+                *VOLUME_OUTS,
+                HopsParam(
+                    "parts", "Mesh", "one mesh per part, in the order of part_names", list=True
+                ),
+                HopsParam("part_names", "Text", "swale, front_face, crest, back_face", list=True),
+            ),
+        ),
+        HopsComponent(
+            uri="/hops/upload_survey",
+            name="Upload survey",
+            nickname="Survey",
+            description="Points (a scan, a drone cloud) gridded on the site's frame and stored "
+            "as a survey; every active design gets a new revision.",
+            inputs=(
+                TOKEN,
+                SITE,
+                HopsParam("points", "Point", "surveyed points, site coordinates [m]", list=True),
+                HopsParam(
+                    "source", "Text", "drone, excavator or manual", optional=True, default="manual"
+                ),
+            ),
+            outputs=(
+                HopsParam("survey", "Integer", "the new survey's id"),
+                HopsParam("valid_share", "Number", "share of the site's cells with a height"),
+                HopsParam("jobs", "Integer", "the revision jobs it queued", list=True),
+            ),
+        ),
+        HopsComponent(
+            uri="/hops/latest_revision",
+            name="Latest revision",
+            nickname="Revision",
+            description="The newest revision of a design: desired mesh, design line, volumes.",
+            inputs=(
+                TOKEN,
+                SITE,
+                HopsParam("design", "Integer", "the design's id"),
+                STEP,
+            ),
+            outputs=(
+                HopsParam("number", "Integer", "the revision's number"),
+                MESH_OUT,
+                HopsParam("line", "Curve", "the design line (a polyline on the surface)"),
+                *VOLUME_OUTS,
+                HopsParam("balanced", "Boolean", "whether cut and fill balance"),
+            ),
+        ),
+    )
+}
+
+
+@router.get("/hops", include_in_schema=False)
+async def list_hops_components() -> list[dict]:
+    return [c.metadata() for c in COMPONENTS.values()]
+
+
+@router.get("/hops/{name}", include_in_schema=False)
+async def get_hops_component(name: str) -> dict:
+    return _component(f"/hops/{name}").metadata()
+
+
+@router.post("/hops/{name}", include_in_schema=False)
+async def solve_hops_component(name: str, request: Request, ctx: Context = Depends(get_context)):
+    return await _solve(_component(f"/hops/{name}"), request, ctx)
+
+
+@router.post("/solve", include_in_schema=False)
+async def solve_hops_pointer(request: Request, ctx: Context = Depends(get_context)):
+    """Hops' other way of solving: the component's uri in the body's "pointer"."""
+    body = await _body(request)
+    pointer = str(body.get("pointer") or "")
+    path = pointer.split("://", 1)[-1]
+    path = "/" + path.split("/", 1)[1] if "://" in pointer and "/" in path else path
+    path = path if path.startswith("/") else "/" + path
+    return await _solve(_component(path.split("?")[0].rstrip("/") or "/"), request, ctx, body)
+
+
+def _component(uri: str) -> HopsComponent:
+    if uri not in COMPONENTS:
+        raise NotFound(f"no Hops component {uri!r}; offered: {', '.join(COMPONENTS)}")
+    return COMPONENTS[uri]
+
+
+async def _body(request: Request) -> dict:
+    try:
+        body = json.loads(await request.body())
+    except ValueError:
+        body = None
+    if not isinstance(body, dict):
+        raise HopsBodyError("the solve body must be a JSON object with 'values'")
+    return body
+
+
+async def _solve(component: HopsComponent, request: Request, ctx: Context, body=None):
+    body = body if body is not None else await _body(request)
+    try:
+        inputs = read_inputs(component, body)
+    except HopsInputError as exc:
+        return _errors(str(exc))
+    header = request.headers.get("authorization")
+    token = inputs.get("token") or ""
+    who = await run_in_threadpool(
+        ctx.verifier.principal, header if header or not token else f"Bearer {token}"
+    )
+    solver = {
+        "/hops/embankment": _embankment,
+        "/hops/upload_survey": _upload_survey,
+        "/hops/latest_revision": _latest_revision,
+    }[component.uri]
+    try:
+        values = await run_in_threadpool(solver, ctx, who, inputs)
+    except ServiceError as exc:
+        if exc.status in (401, 403):
+            raise
+        return _errors(f"{exc.title}: {exc.detail}")
+    except DOMAIN_ERRORS as exc:
+        return _errors(str(exc))
+    return Response(json.dumps(outputs(component, values)), media_type="application/json")
+
+
+def _errors(message: str) -> Response:
+    """A Hops answer with an error: the component turns red and shows the message."""
+    return Response(json.dumps({"values": [], "errors": [message]}), media_type="application/json")
+
+
+def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
+    site = inputs["site"]
+    who.require("read", site)
+    from importlib.resources import files
+
+    design_id = inputs["design"] or None
+    spec = None
+    if design_id is None:
+        spec = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
+    overrides: dict[str, Any] = {"design_line": [list(p[:2]) for p in inputs["points"]]}
+    overrides |= {SECTION[k]: inputs[k] for k in SECTION if inputs.get(k) is not None}
+    result, *_ = preview_result(
+        ctx,
+        site,
+        design_id=design_id,
+        spec=spec,
+        overrides=overrides,
+        survey_id=inputs["survey"] or None,
+    )
+    meshes = _meshes(result.desired, result.part, inputs["step"] or 1)
+    names = [n for n in ("swale", "front_face", "crest", "back_face") if n in meshes]
+    return {
+        "mesh": _geometry("Mesh", meshes.get("desired")),
+        **_volumes(result.volumes.cut_m3, result.volumes.fill_m3, result.free_value),
+        "parts": [_geometry("Mesh", meshes[n]) for n in names],
+        "part_names": [item("Text", n) for n in names],
+    }
+
+
+def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
+    from embank.service.http.routes.surveys import _accept
+    from embank.terrain.gridding import grid_points
+
+    site = inputs["site"]
+    who.require("upload_survey", site)
+    source = inputs["source"] or "manual"
+    if source not in ("drone", "excavator", "manual"):
+        raise ValueError(f"source must be drone, excavator or manual, got {source!r}")
+    points = np.asarray(inputs["points"], dtype=np.float64).reshape(-1, 3)
+    with ctx.db.read() as session:
+        frame = store.site_frame(store.get_site(session, site))
+    elevation = grid_points(points, frame=frame, min_points=1)
+    out = io.BytesIO()
+    np.save(out, np.asarray(elevation.z_m, dtype=np.float32), allow_pickle=False)
+    survey, _ = _accept(
+        ctx,
+        site,
+        out.getvalue(),
+        "npy",
+        source=source,
+        taken_at=None,  # taken when accepted
+        key=None,
+        replaces_reference=False,
+        role=who.role,
+    )
+    return {
+        "survey": item("Integer", survey.id),
+        "valid_share": item("Number", survey.valid_share),
+        "jobs": [item("Integer", j) for j in survey.jobs],
+    }
+
+
+def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
+    site = inputs["site"]
+    who.require("read", site)
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = store.get_design(session, site_row, inputs["design"])
+        if design.last_number == 0:
+            raise NotFound(f"design {design.id} has no revision yet")
+        revision = store.get_revision(session, design, design.last_number)
+        frame = store.site_frame(site_row)
+        desired = store.desired_map(revision, frame)
+        part = store.part_array(revision, frame)
+        line = np.asarray(revision.design_line, dtype=float).reshape(-1, 2)
+        number, volumes, free_value = revision.number, revision.volumes, revision.free_value
+        balanced = revision.balanced
+    meshes = _meshes(desired, part, inputs["step"] or 1)
+    return {
+        "number": item("Integer", number),
+        "mesh": _geometry("Mesh", meshes.get("desired")),
+        "line": _geometry("Curve", _polyline(desired, line)),
+        **_volumes(volumes.get("cut_m3", 0.0), volumes.get("fill_m3", 0.0), free_value),
+        "balanced": item("Boolean", bool(balanced)),
+    }
+
+
+def _volumes(cut_m3: float, fill_m3: float, free_value: float) -> dict:
+    return {
+        "cut": item("Number", float(cut_m3)),
+        "fill": item("Number", float(fill_m3)),
+        "free_value": item("Number", float(free_value)),
+    }
+
+
+def _meshes(desired, part, step: int) -> dict:
+    from embank.design.rhino_file import rhino_meshes
+
+    return rhino_meshes(desired, part, step=step)
+
+
+def _polyline(desired, line_xy: np.ndarray):
+    import rhino3dm
+
+    z = np.nan_to_num(desired.sample_bilinear(line_xy[:, 0], line_xy[:, 1]), nan=0.0)
+    polyline = rhino3dm.Polyline(len(line_xy))
+    for (x, y), height in zip(line_xy.tolist(), np.asarray(z, float).tolist(), strict=True):
+        polyline.Add(x, y, height)
+    return polyline.ToPolylineCurve()
+
+
+def _geometry(param_type: str, obj) -> dict | None:
+    """The tree item of a rhino3dm object (its Encode() JSON); None (no item) for None."""
+    return None if obj is None else item(param_type, obj.Encode())

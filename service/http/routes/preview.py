@@ -1,0 +1,167 @@
+"""Preview: a design with parameter overrides (or a whole spec) on the site's current state,
+computed and answered, stored nowhere (sliders, Grasshopper)."""
+
+from __future__ import annotations
+
+import json
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Query, Response
+from fastapi.concurrency import run_in_threadpool
+
+from embank.schemas.maps import FramePayload
+from embank.schemas.service import PreviewCreate, PreviewPublic
+from embank.service.auth import Principal
+from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable, NotFound
+from embank.service.http.context import Context, get_context, get_principal
+from embank.service.http.maps_out import (
+    DESIRED_FORMATS,
+    MEDIA,
+    content_of,
+    encode_map,
+    encode_parts,
+    every_step,
+)
+from embank.service.http.routes.params import DesignId, SiteName
+from embank.service.storage import models, store
+
+router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["designs"])
+PreviewFormat = Literal[
+    "summary", "json", "tif", "npy", "landxml", "obj", "stl", "glb", "ply", "3dm", "compas", "png"
+]
+
+
+@router.post(
+    "/preview",
+    response_model=PreviewPublic,
+    operation_id="preview_design",
+    responses={200: {"content": content_of(DESIRED_FORMATS[1:])}},
+)
+async def preview_design(
+    site: SiteName,
+    design_id: DesignId,
+    body: PreviewCreate,
+    format: PreviewFormat = "json",
+    step: int = Query(
+        1,
+        ge=1,
+        le=1000,
+        description="send every step-th cell of the desired map (a slider's quick look); "
+        "the design is computed on every cell all the same",
+    ),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+):
+    """The design with the overrides (or the given spec) on the site's latest survey: volumes,
+    the balanced free value and the desired map (inline map JSON for json, with its part
+    layer; none for summary, else the file with the summary in the X-Embank-Preview header);
+    ``step`` > 1 sends every step-th cell of it. Nothing is stored."""
+    who.require("read", site)
+    return await run_in_threadpool(_preview, ctx, site, design_id, body, format, step)
+
+
+def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: str, step: int):
+    result, original, current, survey_id = preview_result(
+        ctx, site, design_id=design_id, spec=body.spec, overrides=body.overrides
+    )
+    desired, part = every_step(result.desired, result.part, step)
+    summary = PreviewPublic(
+        design_id=design_id,
+        survey_id=survey_id,
+        free_parameter=result.free_parameter,
+        free_value=result.free_value,
+        balanced=result.balanced,
+        imbalance_m3=result.imbalance_m3,
+        message=getattr(result, "message", ""),
+        volumes=result.volumes.as_dict(),
+        step=step,
+        desired_frame=FramePayload.from_domain(desired.frame),
+    )
+    if fmt in ("summary", "json"):
+        text = summary.model_dump_json(exclude={"desired", "parts"})
+        if fmt == "json":  # the map JSONs spliced in, not parsed and dumped again
+            text = text[:-1] + ',"desired":' + encode_map(desired, "json").decode()
+            if part is not None:
+                text += ',"parts":' + encode_parts(part, desired.frame, "json").decode()
+            text += "}"
+        return Response(text, media_type="application/json")
+    if fmt in ("tif", "npy"):
+        data = encode_map(desired, fmt)
+    elif fmt == "png":
+        data = ctx.engine.picture(
+            "heights",
+            original=original,
+            desired=desired,
+            current=current,
+            design_line_xy=result.design_line_xy,
+            part=part,
+        )
+    else:
+        try:
+            data = ctx.engine.export(fmt, desired, part, result.design_line_xy)
+        except (ImportError, NotImplementedError) as exc:
+            raise NotAcceptable(f"this representation is not available here: {exc}") from None
+    header = json.dumps(
+        json.loads(summary.model_dump_json(exclude={"desired", "parts"})), separators=(",", ":")
+    )
+    return Response(data, media_type=MEDIA[fmt], headers={"X-Embank-Preview": header})
+
+
+def preview_result(
+    ctx: Context,
+    site: str,
+    *,
+    design_id: int | None = None,
+    spec: dict | None = None,
+    overrides: dict | None = None,
+    survey_id: int | None = None,
+):
+    """(result, original, current, survey id) of a design computed and not stored.
+
+    The spec is the given one, else the design's; overrides (dotted paths) apply on top. The
+    current state is the site's fused state after survey survey_id (default the site's
+    latest); the original is the state after the design's first survey (without a design:
+    the current state itself).
+    """
+    spec, original, current, survey_id = _inputs(ctx, site, design_id, spec, survey_id)
+    if overrides:
+        from embank.design.overrides import spec_with_overrides
+
+        try:
+            spec = spec_with_overrides(spec, overrides)
+        except DOMAIN_ERRORS as exc:
+            raise DesignRejected(f"spec: {exc}") from None
+    try:
+        ctx.engine.parse(spec)
+    except DOMAIN_ERRORS as exc:
+        raise DesignRejected(f"spec: {exc}") from None
+    try:
+        result = ctx.engine.compute(spec, original, current)
+    except DOMAIN_ERRORS as exc:
+        raise DesignRejected(f"the design cannot be made: {exc}") from None
+    return result, original, current, survey_id
+
+
+def _inputs(ctx: Context, site: str, design_id, spec, survey_id):
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = None if design_id is None else store.get_design(session, site_row, design_id)
+        frame = store.site_frame(site_row)
+        if survey_id is None:
+            survey = store.latest_survey(session, site_row.id)
+            if survey is None:
+                raise NotFound(f"site {site!r} has no survey to compute the design on")
+        else:
+            survey = session.get(models.Survey, survey_id)
+            if survey is None or survey.site_id != site_row.id:
+                raise NotFound(f"survey {survey_id} does not exist on site {site!r}")
+        caches = ctx.db.state_caches()  # the site's fused heights after each survey
+        current = original = store.state_map(survey, frame, *caches)
+        if design is not None and design.original_survey_id not in (None, survey.id):
+            row = session.get(models.Survey, design.original_survey_id)
+            original = store.state_map(row, frame, *caches)
+        if spec is None:
+            if design is None:
+                raise DesignRejected("spec: give a spec or a design whose spec to use")
+            spec = design.spec
+    return spec, original, current, survey.id

@@ -1,0 +1,479 @@
+"""Revisions: list with long-poll, latest with ETag/304, one revision, desired map, part layer,
+design line, pictures, progress."""
+
+from __future__ import annotations
+
+import json
+from typing import Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+from sqlalchemy import select
+
+from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
+from embank.service.auth import Principal
+from embank.service.errors import NotAcceptable, NotFound, PayloadTooLarge
+from embank.service.http.context import Context, get_context, get_principal
+from embank.service.http.export_cache import chunks
+from embank.service.http.limits import check_export
+from embank.service.http.maps_out import (
+    DESIRED_FORMATS,
+    MAP_FORMATS,
+    MEDIA,
+    PART_FORMATS,
+    content_disposition,
+    content_of,
+    desired_content,
+    encode_map,
+    encode_parts,
+    negotiate,
+)
+from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
+from embank.service.http.views import aware, etag_of, revision_public
+from embank.service.pipeline import revision_checks
+from embank.service.pipeline.progress import error_map_m, progress_of
+from embank.service.storage import models, store
+from embank.service.watch import long_poll
+from embank.service.watch.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
+from embank.terrain.elevation_map import ElevationMap
+
+router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisions"])
+
+
+@router.get("/revisions", response_model=list[RevisionPublic])
+async def list_revisions(
+    site: SiteName,
+    design_id: DesignId,
+    after: int = Query(
+        default=0, ge=0, le=MAX_NUMBER, description="only revisions with a number above this"
+    ),
+    timeout: float = Query(
+        default=0.0, ge=0.0, le=MAX_LONG_POLL_S, description="long-poll: wait up to this many s"
+    ),
+    limit: int = Query(default=100, ge=1, le=MAX_LIMIT),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """Revisions after number N; with timeout > 0 waits until one exists (long-poll)."""
+    # answered by service.watch.long_poll; most re-requests by service.watch.long_poll_path before the router
+    who.require("read", site)
+    body = await long_poll.revisions_json(
+        ctx, site, design_id, after=after, limit=limit, timeout_s=timeout
+    )
+    if timeout > 0:
+        ctx.metrics.long_poll_answers.labels("app").inc()
+    return Response(body, media_type="application/json")
+
+
+@router.get(
+    "/revisions/latest",
+    response_model=RevisionPublic,
+    responses={304: {"description": "unchanged since the ETag in If-None-Match"}},
+)
+async def latest_revision(
+    site: SiteName,
+    design_id: DesignId,
+    if_none_match: str | None = Header(default=None),
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+):
+    """The newest revision; 304 when If-None-Match holds its ETag."""
+    who.require("read", site)
+    number = ctx.latest.get(site, design_id)
+    if number is None:
+        version = ctx.hub.version
+        number = await run_in_threadpool(_last_number, ctx, site, design_id)
+        ctx.latest.put(site, design_id, number, read_at_version=version)
+    if number == 0:
+        raise NotFound(f"design {design_id} has no revision yet")
+    etag = etag_of(design_id, number)
+    if if_none_match and (
+        if_none_match.strip() == "*" or etag in [t.strip() for t in if_none_match.split(",")]
+    ):
+        return Response(status_code=304, headers={"ETag": etag})
+    public = await run_in_threadpool(_revision_summary, ctx, site, design_id, number)
+    return Response(public.model_dump_json(), media_type="application/json", headers={"ETag": etag})
+
+
+def _last_number(ctx: Context, site: str, design_id: int) -> int:
+    with ctx.db.read() as session:
+        row = session.execute(
+            select(models.Design.last_number)
+            .join(models.Site, models.Site.id == models.Design.site_id)
+            .where(models.Design.id == design_id, models.Site.name == site)
+        ).first()
+        if row is None:
+            store.get_design(
+                session, store.get_site(session, site), design_id
+            )  # raises the right 404
+        return int(row.last_number)
+
+
+def _revision_summary(ctx: Context, site: str, design_id: int, number: int) -> RevisionPublic:
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        return revision_public(store.get_revision(session, design, number))
+
+
+@router.get("/revisions/{number}", response_model=RevisionPublic)
+def get_revision(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> RevisionPublic:
+    who.require("read", site)
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        return revision_public(store.get_revision(session, design, number))
+
+
+@router.get(
+    "/revisions/{number}/desired",
+    response_class=Response,
+    responses={200: {"content": desired_content()}},
+)
+def get_desired(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    request: Request,
+    format: Literal[
+        "json", "tif", "tiff", "npy", "landxml", "obj", "stl", "glb", "ply", "3dm", "compas", "png"
+    ]
+    | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """The desired map of a revision: map JSON, GeoTIFF, NPY, LandXML, a mesh (OBJ, STL, GLB,
+    PLY, Rhino .3dm, COMPAS JSON) or a PNG height picture (hillshade with a height legend;
+    the cut/fill picture is under /pictures/cutfill)."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), DESIRED_FORMATS)
+    etag = f'"d{design_id}-r{number}-{fmt}"'  # a revision never changes: its files neither
+    headers = {
+        "ETag": etag,
+        "Cache-Control": "private, max-age=86400",
+        "Content-Disposition": content_disposition(f"{site}-d{design_id}-r{number}-desired", fmt),
+    }
+    if request.headers.get("if-none-match", "").strip() in (etag, "*"):
+        with ctx.db.read() as session:  # still 404 for a revision that does not exist
+            store.get_revision(
+                session, store.get_design(session, store.get_site(session, site), design_id), number
+            )
+        return Response(status_code=304, headers=headers)
+    if fmt == "png":
+        data = _picture(ctx, "heights", _revision_maps(ctx, site, design_id, number))
+        return Response(data, media_type=MEDIA[fmt], headers=headers)
+    return _cached_desired(ctx, who, site, design_id, number, fmt, headers)
+
+
+def _created_at(ctx: Context, site: str, design_id: int, number: int):
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        return aware(store.get_revision(session, design, number).created_at)
+
+
+def _cached_desired(ctx, who, site, design_id, number, fmt, headers) -> Response:
+    """The export, bounded per role (service.http.limits) and made once (service.http.export_cache)."""
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        revision = store.get_revision(
+            session, store.get_design(session, site_row, design_id), number
+        )
+        check_export(ctx.settings, who.role, fmt, site_row.rows * site_row.cols)
+        key = ctx.exports.key(
+            revision.desired_sha256,
+            revision.part_sha256,
+            repr(revision.design_line),
+            repr(store.site_frame(site_row)),
+            repr(aware(revision.created_at)),  # LandXML is dated with the revision
+            "map"
+            if fmt in MAP_FORMATS
+            else f"{type(ctx.engine).__module__}.{type(ctx.engine).__qualname__}",
+        )
+
+    def make() -> bytes:
+        maps = _revision_maps(ctx, site, design_id, number)
+        if fmt in MAP_FORMATS:
+            return encode_map(maps["desired"], fmt)
+        return _engine_call(
+            ctx.engine.export,
+            fmt,
+            maps["desired"],
+            maps["part"],
+            maps["design_line_xy"],
+            created_at=_created_at(ctx, site, design_id, number),
+        )
+
+    try:
+        handle, size = ctx.exports.open(key, fmt, make)
+    except MemoryError:
+        raise PayloadTooLarge(
+            f"the {fmt} export of {site_row.rows * site_row.cols:,} cells needs more memory than "
+            "the service has free; lower export_max_cells or ask for format=tif"
+        ) from None
+    return StreamingResponse(
+        chunks(handle),
+        media_type=MEDIA[fmt],
+        headers={**headers, "Content-Length": str(size)},
+    )
+
+
+@router.get(
+    "/revisions/{number}/parts",
+    response_class=Response,
+    responses={200: {"content": content_of(PART_FORMATS)}},
+)
+def get_parts(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    request: Request,
+    format: Literal["json", "npy"] | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """The part layer of a revision (design/parts.py: 0 outside, 1 swale, 2 front face,
+    3 crest, 4 back face): NPY of uint8 labels, or the JSON map with the labels as float32."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), PART_FORMATS)
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        revision = store.get_revision(
+            session, store.get_design(session, site_row, design_id), number
+        )
+        frame = store.site_frame(site_row)
+        part = store.part_array(revision, frame)
+    return Response(
+        encode_parts(part, frame, fmt),
+        media_type=MEDIA[fmt],
+        headers={
+            "Cache-Control": "private, max-age=86400",  # a revision never changes
+            "Content-Disposition": content_disposition(f"{site}-d{design_id}-r{number}-parts", fmt),
+        },
+    )
+
+
+@router.get("/revisions/{number}/line", response_model=DesignLinePublic)
+def get_line(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> DesignLinePublic:
+    """The design line of a revision: [x, y] vertices in site coordinates [m]."""
+    who.require("read", site)
+    with ctx.db.read() as session:
+        design = store.get_design(session, store.get_site(session, site), design_id)
+        revision = store.get_revision(session, design, number)
+        return DesignLinePublic(
+            design_line_xy=[list(map(float, xy)) for xy in revision.design_line]
+        )
+
+
+@router.get(
+    "/revisions/{number}/pictures/{kind}",
+    response_class=Response,
+    responses={200: {"content": content_of(("png",))}},
+)
+def get_picture(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    kind: Literal["cutfill", "error", "section"],
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """A PNG picture of the revision: cut/fill, error map or a section."""
+    who.require("read", site)
+    return Response(
+        _picture(ctx, kind, _revision_maps(ctx, site, design_id, number)),
+        media_type="image/png",
+        headers={
+            "Content-Disposition": content_disposition(
+                f"{site}-d{design_id}-r{number}-{kind}", "png"
+            )
+        },
+    )
+
+
+CHECKS_FORMATS = ("json", "png")
+
+
+@router.get(
+    "/revisions/{number}/checks",
+    response_class=Response,
+    responses={200: {"content": {MEDIA[f]: {} for f in CHECKS_FORMATS}}},
+)
+def get_checks(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    request: Request,
+    format: Literal["json", "png"] | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """Design checks of a revision (docs/design.md, Design checks): does the swale drain and
+    carry the design storm, where water ponds on the design and on the survey that caused
+    the revision, do the faces stand in the spec's soil. JSON, or a PNG plan of them."""
+    from embank.design.checks import stops_draining
+
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), CHECKS_FORMATS)
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = store.get_design(session, site_row, design_id)
+        revision = store.get_revision(session, design, number)
+        report, revision_id = (revision.checks if fmt == "json" else None), revision.id
+        if report is None:
+            maps = _maps(
+                ctx,
+                session,
+                site_row,
+                design,
+                revision,
+                session.get(models.Survey, revision.survey_id),
+            )
+            spec_doc = revision.spec if revision.spec is not None else design.spec
+            first = revision.survey_id == design.original_survey_id
+            free = {"free_parameter": revision.free_parameter, "free_value": revision.free_value}
+        before = store.get_revision(session, design, number - 1).volumes if number > 1 else {}
+    if report is None:
+        if first:
+            maps["current"] = maps["original"]
+        if fmt == "png":
+            checks = getattr(ctx.engine, "checks", None)
+            if checks is None:
+                raise NotAcceptable("design checks are not available in this installation")
+            return Response(
+                checks("png", spec_doc, key=(site, design_id, number), **maps, **free),
+                media_type="image/png",
+                headers={"Cache-Control": "private, max-age=86400"},
+            )
+        # A revision stored before its report was kept (migration 0006): made once, kept.
+        report = revision_checks.report_of(ctx.engine, spec_doc, **maps, **free)
+        if report is None:
+            raise NotAcceptable("design checks are not available in this installation")
+        with ctx.db.write() as session:
+            revision_checks.keep_report(session, revision_id, report)
+    drained = (before.get("checks") or {}).get("drains")
+    body = {
+        "design_id": design_id,
+        "revision": number,
+        **report,
+        "previous_drains": drained,
+        "stops_draining": stops_draining(drained, report["counts"]["drains"]),
+    }
+    return Response(
+        json.dumps(body),
+        media_type="application/json",
+        headers={"Cache-Control": "private, max-age=86400"},
+    )
+
+
+def _revision_maps(ctx: Context, site: str, design_id: DesignId, number: int) -> dict:
+    """The maps of one revision, with the survey that caused it as 'current'."""
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = store.get_design(session, site_row, design_id)
+        revision = store.get_revision(session, design, number)
+        survey = session.get(models.Survey, revision.survey_id)
+        return _maps(ctx, session, site_row, design, revision, survey)
+
+
+def _maps(ctx: Context, session, site_row, design, revision, current_survey) -> dict:
+    """desired, part, design line, current and original maps for pictures and progress.
+
+    current and original are the site's fused states after the survey and after the
+    design's original survey (service.pipeline.site_state).
+    """
+    frame = store.site_frame(site_row)
+    original = (
+        session.get(models.Survey, design.original_survey_id) if design.original_survey_id else None
+    )
+    caches = ctx.db.state_caches()
+    return {
+        "desired": store.desired_map(revision, frame),
+        "part": store.part_array(revision, frame),
+        "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
+        "current": store.state_map(current_survey, frame, *caches),
+        "original": store.state_map(original or current_survey, frame, *caches),
+    }
+
+
+def _picture(ctx: Context, kind: str, maps: dict) -> bytes:
+    return _engine_call(ctx.engine.picture, kind, **maps)
+
+
+def _engine_call(fn, *args, **kwargs) -> bytes:
+    try:
+        return fn(*args, **kwargs)
+    except (ImportError, NotImplementedError) as exc:
+        raise NotAcceptable(
+            f"this representation is not available in this installation: {exc}"
+        ) from None
+
+
+@router.get("/progress", response_model=ProgressPublic)
+def get_progress(
+    site: SiteName,
+    design_id: DesignId,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> ProgressPublic:
+    """Progress of the latest revision against the site's fused state (after its latest survey)."""
+    who.require("read", site)
+    revision, survey_id, maps = _latest_maps(ctx, site, design_id)
+    progress = progress_of(maps["original"], maps["current"], maps["desired"], maps["part"])
+    return ProgressPublic(
+        design_id=design_id,
+        revision=revision,
+        survey_id=survey_id,
+        moved_share=progress.moved_share if progress.moved_share is not None else 0.0,
+        mean_error_m=progress.mean_error_m,
+        mean_error_by_part_m=dict(progress.mean_error_by_part_m),
+        p95_abs_error_m=progress.p95_abs_error_m,
+        error_cells=progress.error_cells,
+    )
+
+
+@router.get(
+    "/progress/error-map",
+    response_class=Response,
+    responses={200: {"content": content_of(MAP_FORMATS)}},
+)
+def get_error_map(
+    site: SiteName,
+    design_id: DesignId,
+    request: Request,
+    format: Literal["json", "tif", "tiff", "npy", "png"] | None = None,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """Signed error of the latest survey against the latest desired map, along its normal [m]."""
+    who.require("read", site)
+    fmt = negotiate(format, request.headers.get("accept"), MAP_FORMATS)
+    _, _, maps = _latest_maps(ctx, site, design_id)
+    disposition = {"Content-Disposition": content_disposition(f"{site}-d{design_id}-error", fmt)}
+    if fmt == "png":
+        return Response(_picture(ctx, "error", maps), media_type="image/png", headers=disposition)
+    error = ElevationMap(maps["desired"].frame, error_map_m(maps["current"], maps["desired"]))
+    return Response(encode_map(error, fmt), media_type=MEDIA[fmt], headers=disposition)
+
+
+def _latest_maps(ctx: Context, site: str, design_id: int) -> tuple[int, int, dict]:
+    """(revision number, survey id, maps) of the latest revision against the latest survey."""
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        design = store.get_design(session, site_row, design_id)
+        if design.last_number == 0:
+            raise NotFound(f"design {design_id} has no revision yet")
+        revision = store.get_revision(session, design, design.last_number)
+        survey = store.latest_survey(session, site_row.id)
+        return revision.number, survey.id, _maps(ctx, session, site_row, design, revision, survey)

@@ -1,0 +1,103 @@
+"""ORM rows -> wire models (schemas.service)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from embank.schemas.maps import FramePayload
+from embank.schemas.service import (
+    DesignPublic,
+    RevisionChecksPublic,
+    RevisionPublic,
+    SitePublic,
+    SurveyPublic,
+)
+from embank.service.pipeline.engine import spec_summary
+from embank.service.storage import models, store
+
+
+def aware(moment: datetime) -> datetime:
+    return moment if moment.tzinfo is not None else moment.replace(tzinfo=UTC)
+
+
+def etag_of(design_id: int, number: int) -> str:
+    return f'"d{design_id}-r{number}"'
+
+
+def site_public(
+    site: models.Site, *, survey_count: int, latest_survey_id: int | None
+) -> SitePublic:
+    return SitePublic(
+        id=site.id,
+        name=site.name,
+        frame=FramePayload.from_domain(store.site_frame(site)),
+        description=site.description,
+        created_at=aware(site.created_at),
+        survey_count=survey_count,
+        latest_survey_id=latest_survey_id,
+    )
+
+
+def survey_public(
+    survey: models.Survey, site: models.Site, jobs: list[int] | None = None
+) -> SurveyPublic:
+    return SurveyPublic(
+        id=survey.id,
+        site=site.name,
+        source=survey.source,
+        taken_at=aware(survey.taken_at),
+        created_at=aware(survey.created_at),
+        input_format=survey.input_format,
+        valid_share=survey.valid_share,
+        reprojected_from=survey.reprojected_from,
+        jobs=jobs or [],
+    )
+
+
+def design_public(design: models.Design, site: models.Site) -> DesignPublic:
+    summary = spec_summary(design.spec)
+    return DesignPublic(
+        id=design.id,
+        site=site.name,
+        name=design.name,
+        spec=design.spec,
+        kind=summary["kind"],
+        swell_factor=summary["swell_factor"],
+        max_slope_deg=summary["max_slope_deg"],
+        locked_parts=summary["locked_parts"],
+        free_parts=summary["free_parts"],
+        state=design.state,
+        original_survey_id=design.original_survey_id,
+        created_at=aware(design.created_at),
+        latest_revision=design.last_number,
+    )
+
+
+def _checks_headline(stored: dict | None) -> RevisionChecksPublic | None:
+    """The stored headline of a revision's checks (service.pipeline.revision_checks.headline)."""
+    if not isinstance(stored, dict):
+        return None
+    return RevisionChecksPublic(
+        **{k: v for k, v in stored.items() if k in RevisionChecksPublic.model_fields}
+    )
+
+
+def revision_public(revision: models.Revision) -> RevisionPublic:
+    return RevisionPublic(
+        design_id=revision.design_id,
+        number=revision.number,
+        cause=revision.cause,
+        survey_id=revision.survey_id,
+        created_at=aware(revision.created_at),
+        volumes=revision.volumes,
+        free_parameter=revision.free_parameter,
+        free_value=revision.free_value,
+        balanced=revision.balanced,
+        imbalance_m3=revision.imbalance_m3,
+        mean_error_m=revision.mean_error_m,
+        mean_error_by_part_m=revision.mean_error_by_part_m or {},
+        p95_abs_error_m=revision.p95_abs_error_m,
+        moved_share=revision.moved_share,
+        checks=_checks_headline((revision.volumes or {}).get("checks")),
+        etag=etag_of(revision.design_id, revision.number),
+    )

@@ -1,0 +1,1 @@
+"""The revision pipeline: its use cases, the job table, the workers and the undo steps."""

@@ -1,0 +1,214 @@
+"""The durable job table: claims with a lease, lease renewal, and the end of a job.
+
+A job (design, survey, cause) goes ``pending -> running -> done | failed``. A claim is its
+own short write transaction: it sets ``running``, a lease (``lease_owner``, ``lease_until``)
+and counts the attempt, and commits BEFORE the compute starts; the compute then runs
+outside any write transaction (service.pipeline.revisions) while a heartbeat renews the lease. A
+process killed during a compute leaves the job ``running`` with a lease that expires; the
+next claim takes it again and counts another attempt, and a job claimed ``max_attempts``
+times without finishing ends ``failed`` with a ``job_failed`` event instead of running
+again, so a revision that kills its process cannot crash-loop the service.
+
+Which job: the oldest claimable job (pending, or running with an expired lease) whose
+design has no older unfinished job, so a design's revisions follow its surveys in order
+and two designs run at once. PostgreSQL: ``FOR NO KEY UPDATE SKIP LOCKED`` so concurrent
+claims of several processes pass over each other; SQLite: the claim runs under
+``BEGIN IMMEDIATE``, the single writer, so it cannot race.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import uuid
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+
+from sqlalchemy import exists, func, or_, select, update
+from sqlalchemy.orm import Session, aliased
+
+from embank.service.storage import models
+from embank.service.storage.db import Database
+from embank.service.storage.events import add_event, lock_site
+
+log = logging.getLogger("embank.service.pipeline.jobs")
+UNFINISHED = ("pending", "running")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A job this worker holds the lease of (committed)."""
+
+    job_id: int
+    owner: str
+    attempt: int
+
+
+def new_owner(name: str = "worker") -> str:
+    """A lease owner name, unique per worker: host, pid, name and a random suffix."""
+    return f"{socket.gethostname()[:40]}:{os.getpid()}:{name}:{uuid.uuid4().hex[:8]}"
+
+
+def now_utc() -> datetime:
+    return datetime.now(UTC)
+
+
+def claim_next(session: Session, owner: str, *, lease_s: float, max_attempts: int) -> Claim | None:
+    """Claim the next job for owner in the caller's (write) transaction; None when none is due.
+
+    Jobs found claimed max_attempts times already (their workers died) end failed with a
+    job_failed event on the way.
+    """
+    while True:
+        job = _next_claimable(session)
+        if job is None:
+            return None
+        if job.attempts >= max_attempts:
+            fail_job(
+                session,
+                job,
+                f"the revision stopped its worker {job.attempts} times without finishing "
+                f"(a crash or a kill during the compute); not retried",
+            )
+            continue
+        job.state = "running"
+        job.lease_owner = owner
+        job.lease_until = now_utc() + timedelta(seconds=lease_s)
+        job.attempts += 1
+        session.flush()
+        return Claim(job.id, owner, job.attempts)
+
+
+def _next_claimable(session: Session) -> models.Job | None:
+    now = now_utc()
+    older = aliased(models.Job)
+    due = or_(
+        models.Job.state == "pending",
+        (models.Job.state == "running") & (models.Job.lease_until < now),
+    )
+    oldest = (
+        select(models.Job.id)
+        .where(
+            due,
+            ~exists().where(
+                older.design_id == models.Job.design_id,
+                older.state.in_(UNFINISHED),
+                older.id < models.Job.id,
+            ),
+        )
+        .order_by(models.Job.id)
+        .limit(1)
+    )
+    if session.get_bind().dialect.name == "postgresql":
+        oldest = oldest.with_for_update(skip_locked=True, key_share=True, of=models.Job)
+    job_id = session.execute(oldest).scalar_one_or_none()
+    return None if job_id is None else session.get(models.Job, job_id)
+
+
+def claim_new(session: Session, job: models.Job, owner: str, *, lease_s: float) -> None:
+    """A job inserted already claimed by owner (design creation runs its revision 1 itself)."""
+    job.state = "running"
+    job.lease_owner = owner
+    job.lease_until = now_utc() + timedelta(seconds=lease_s)
+    job.attempts = 1
+
+
+def held_job(session: Session, claim: Claim) -> models.Job | None:
+    """The claimed job, row-locked, when the claim still holds it (not taken over, not ended)."""
+    stmt = select(models.Job).where(models.Job.id == claim.job_id)
+    if session.get_bind().dialect.name == "postgresql":
+        stmt = stmt.with_for_update(key_share=True)
+    job = session.execute(stmt).scalar_one_or_none()
+    if job is None or job.state != "running" or job.lease_owner != claim.owner:
+        return None
+    return job
+
+
+def finish_job(job: models.Job, state: str, error: str | None) -> None:
+    job.state = state
+    job.error = error
+    job.finished_at = now_utc()
+    job.lease_owner = None
+    job.lease_until = None
+
+
+def fail_job(
+    session: Session, job: models.Job, reason: str, *, removes_design: bool = False
+) -> None:
+    """End a job failed with reason and a job_failed event of its site.
+
+    A new design whose revision-1 job this was (cause "design", no revision yet) is marked
+    ``failed`` with it: it gets no later revisions, and the event says so (``design_state``);
+    a later survey's job failing leaves its design as it was;
+    removes_design: the caller deletes the design instead (``design_state`` "removed").
+    """
+    finish_job(job, "failed", reason)
+    site = session.get(models.Site, job.site_id)
+    lock_site(session, job.site_id)
+    payload = {"site": site.name, "design_id": job.design_id, "job_id": job.id, "error": reason}
+    design = session.get(models.Design, job.design_id)
+    if removes_design:
+        payload["design_state"] = "removed"
+    elif job.cause == "design" and design is not None and design.last_number == 0:
+        design.state = "failed"
+        payload["design_state"] = "failed"
+    add_event(session, job.site_id, "job_failed", payload)
+
+
+def release(job: models.Job) -> None:
+    """Give a claimed job back (pending) to be claimed again."""
+    job.state = "pending"
+    job.lease_owner = None
+    job.lease_until = None
+
+
+class LeaseKeeper:
+    """Renews a claim's lease every lease_s / 3 while the compute runs (a context manager)."""
+
+    def __init__(self, db: Database, claim: Claim, *, lease_s: float):
+        self._db = db
+        self._claim = claim
+        self._lease_s = lease_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="embank-lease", daemon=True)
+
+    def __enter__(self) -> LeaseKeeper:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=self._lease_s)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._lease_s / 3):
+            try:
+                with self._db.write() as session:
+                    session.execute(
+                        update(models.Job)
+                        .where(
+                            models.Job.id == self._claim.job_id,
+                            models.Job.lease_owner == self._claim.owner,
+                            models.Job.state == "running",
+                        )
+                        .values(lease_until=now_utc() + timedelta(seconds=self._lease_s))
+                    )
+            except Exception as exc:  # the next renewal tries again; the lease may lapse
+                log.warning("lease renewal of job %s failed: %s", self._claim.job_id, exc)
+
+
+def aware(moment: datetime) -> datetime:
+    return moment if moment.tzinfo is not None else moment.replace(tzinfo=UTC)
+
+
+def pending_backlog(session: Session) -> tuple[int, float]:
+    """(number of unfinished jobs, age in seconds of the oldest one)."""
+    count, oldest = session.execute(
+        select(func.count(models.Job.id), func.min(models.Job.created_at)).where(
+            models.Job.state.in_(UNFINISHED)
+        )
+    ).one()
+    age = 0.0 if oldest is None else max(0.0, (now_utc() - aware(oldest)).total_seconds())
+    return int(count), age

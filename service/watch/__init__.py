@@ -1,0 +1,1 @@
+"""Watchers: the event hub, the process's event feed, long-polls and shared reads."""

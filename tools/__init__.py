@@ -1,1 +1,0 @@
-"""Developer tools run from the repository (not installed): the type check of make test."""
