@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from embank.schemas.roles import ROLES
+
 
 def register(subparsers) -> None:
     serve = subparsers.add_parser("serve", help="run the design service (REST API)")
@@ -53,9 +55,7 @@ def register(subparsers) -> None:
     token = subparsers.add_parser("token", help="manage API tokens")
     token_sub = token.add_subparsers(dest="token_command", metavar="ACTION")
     create = token_sub.add_parser("create", help="create a token and print it once")
-    create.add_argument(
-        "--role", required=True, choices=("admin", "designer", "excavator", "viewer")
-    )
+    create.add_argument("--role", required=True, choices=ROLES)
     create.add_argument(
         "--site", dest="sites", action="append", required=True, help="site name, or '*'; repeatable"
     )

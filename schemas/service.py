@@ -8,8 +8,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, Field
 
 from embank.schemas.maps import FramePayload, NoNulModel
+from embank.schemas.roles import Role
 
-Role = Literal["admin", "designer", "excavator", "viewer"]
 SurveySource = Literal["drone", "excavator", "manual"]
 DesignState = Literal["active", "archived", "failed"]  # failed: revision 1 never made
 DesignChoice = Literal["active", "archived"]  # what a PATCH may set

@@ -18,20 +18,21 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass
+from datetime import datetime
 
 from sqlalchemy import select
 
+from embank.schemas.roles import ROLES, Role
 from embank.schemas.service import SITE_SCOPE_PATTERN
 from embank.service.errors import Forbidden, Unauthorized
 from embank.service.storage import models
 from embank.service.storage.db import Database
 
-ROLES = ("admin", "designer", "excavator", "viewer")
 ALL_SITES = "*"
 TOKEN_PREFIX = "emb_"
 
 # action -> roles allowed to do it
-PERMISSIONS: dict[str, frozenset[str]] = {
+PERMISSIONS: dict[str, frozenset[Role]] = {
     "read": frozenset(ROLES),
     "upload_survey": frozenset({"admin", "designer", "excavator"}),
     "create_site": frozenset({"admin", "designer"}),
@@ -45,7 +46,7 @@ class Principal:
     """Who is calling: the token's id, role and sites (``("*",)`` = all)."""
 
     token_id: int | None
-    role: str
+    role: Role
     sites: tuple[str, ...]
 
     def may_see(self, site: str) -> bool:
@@ -86,7 +87,7 @@ def new_token_secret() -> str:
     return TOKEN_PREFIX + secrets.token_urlsafe(32)
 
 
-def create_token(db: Database, *, role: str, sites: list[str], label: str = "") -> tuple[int, str]:
+def create_token(db: Database, *, role: Role, sites: list[str], label: str = "") -> tuple[int, str]:
     """Store a new token (its hash) and return (id, secret); the secret is not kept."""
     if role not in ROLES:
         raise ValueError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
@@ -107,11 +108,11 @@ class TokenRecord:
     """A stored token without its secret (the secret is never kept)."""
 
     id: int
-    role: str
+    role: Role
     sites: tuple[str, ...]
     label: str
     revoked: bool
-    created_at: object
+    created_at: datetime
 
 
 def list_tokens(db: Database) -> list[TokenRecord]:

@@ -11,7 +11,7 @@ import uuid
 import httpx
 import pytest
 
-ROLES = ("admin", "designer", "excavator", "viewer")
+from embank.schemas.roles import ROLES
 
 
 def _client(server, token: str) -> httpx.Client:

@@ -40,3 +40,19 @@ def test_tokens_are_random_and_hashed_with_sha256():
     a, b = new_token_secret(), new_token_secret()
     assert a != b and a.startswith("emb_") and len(a) > 40
     assert hash_token(a) == hashlib.sha256(a.encode()).hexdigest()
+
+
+def test_the_roles_are_named_once_for_the_wire_the_permissions_and_the_command_line():
+    from embank.cli import build_parser
+    from embank.schemas.roles import ROLES
+    from embank.schemas.service import TokenCreate
+
+    assert ROLES == ("admin", "designer", "excavator", "viewer")
+    assert TokenCreate.model_json_schema()["properties"]["role"]["enum"] == list(ROLES)
+    assert PERMISSIONS["read"] == frozenset(ROLES)
+    assert all(allowed <= frozenset(ROLES) for allowed in PERMISSIONS.values())
+    parser = build_parser()
+    args = parser.parse_args(["token", "create", "--role", "excavator", "--site", "*"])
+    assert args.role == "excavator"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["token", "create", "--role", "machine", "--site", "*"])
