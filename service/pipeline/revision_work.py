@@ -18,13 +18,18 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from embank.service.pipeline import revision_checks
+from embank.service.pipeline.engine import DesignEngine
 from embank.service.pipeline.progress import Progress, progress_of
 from embank.service.storage.blobs import pack_array
 from embank.terrain.elevation_map import ElevationMap
+
+if TYPE_CHECKING:
+    from embank.design.result import RevisionResult
 
 # packs beside the progress and checks, of up to two revisions of this process at once
 _PACKERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="embank-pack")
@@ -34,16 +39,16 @@ _PACKERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="embank-pack")
 class RevisionWork:
     """A computed revision in its stored form, with its progress and its check report."""
 
-    result: object  # the engine's RevisionResult
+    result: RevisionResult
     desired_packed: tuple[bytes, str]  # storage.blobs.pack_array of desired on the site's grid
     part_packed: tuple[bytes, str]  # the part layer's, uint8
     progress: Progress
-    check_report: dict | None  # None when the engine makes no checks, or they failed
+    check_report: revision_checks.Report | None  # None: the engine makes none, or they failed
     check_error: str | None  # why the checks failed (they are advisory)
 
 
 def revision_work(
-    engine, spec_doc: dict, original: ElevationMap, current: ElevationMap
+    engine: DesignEngine, spec_doc: dict, original: ElevationMap, current: ElevationMap
 ) -> RevisionWork:
     """The engine's revision of spec_doc on original, re-balanced on current, in its stored
     form, with its progress and checks. A domain error of the compute propagates."""
@@ -54,7 +59,7 @@ def revision_work(
 
 
 def work_here(
-    engine, spec_doc: dict, original: ElevationMap, current: ElevationMap
+    engine: DesignEngine, spec_doc: dict, original: ElevationMap, current: ElevationMap
 ) -> RevisionWork:
     """revision_work in this process (a compute child calls it with its own engine)."""
     result = engine.compute(spec_doc, original, current)
@@ -68,7 +73,7 @@ def work_here(
     return RevisionWork(result, packing.result(), part_packed, progress, report, error)
 
 
-def stored_form(result, site: ElevationMap) -> tuple[ElevationMap, np.ndarray]:
+def stored_form(result: RevisionResult, site: ElevationMap) -> tuple[ElevationMap, np.ndarray]:
     """(desired, part) of a RevisionResult as the row keeps them, on the grid of `site`."""
     frame = site.frame
     desired = result.desired
