@@ -508,9 +508,9 @@ def _release(db, where: str) -> None:
 
 
 # How often _released_rate looks whether the jobs are done. The rate is timed by the jobs'
-# own finish times (_last_finish_s), so a slow poll costs no precision; a fast one cost
-# this bench process about 20 ms of CPU per revision at 20 ms, taken from the two cores
-# the workers share (session 8: the one-worker layouts had a core to spare for it).
+# own finish times (_last_finish_s), so a slow poll costs no precision; a fast one takes
+# this bench process's CPU from the two cores the workers share, which the one-worker
+# layouts can spare and the two-worker ones cannot.
 RATE_POLL_S = 0.25
 
 

@@ -34,7 +34,7 @@ DEFAULT_BOUNDS = {
 
 
 # Physical upper bounds (schemas/design_spec.schema.json holds the same numbers): an
-# embankment a walking excavator builds, not 1e6 m of smoothing that costs 16 s a revision.
+# embankment a walking excavator builds, not 1e6 m of smoothing that costs seconds a revision.
 PARAMETER_MAX = {  # lengths [m]; slopes stay in (0, 90) deg
     "swale.depth_m": 10.0,
     "swale.bottom_width_m": 50.0,

@@ -27,7 +27,7 @@ import numpy as np
 from embank.terrain.errors import GriddingError
 
 # A float64 key cell + height fraction keeps 52 - log2(cells) bits for the height; below
-# this resolution of the height we sort with lexsort instead (exact, about 3x slower).
+# this resolution of the height we sort with lexsort instead (exact, but slower).
 _KEY_HEIGHT_RESOLUTION_M = 1e-6
 # the most cells a uint64 key holds beside the 32 bits of a float32 height
 MAX_KEY_CELLS = 1 << 32

@@ -25,8 +25,7 @@ since a cell can reach its sink without climbing and its sink the outside over t
 heights of the basins in between. Why not a library: pysheds and pyflwdir (on the package
 index) compile their kernels with numba (llvmlite, and seconds of JIT warm-up in the first
 request of a service process); richdem has no release since 2018; the loop-free form here
-needs only scipy and takes about 150 ms on a 1 M-cell map, filling alone (filled_surface)
-about 90 ms (bench/design.py).
+needs only scipy (its cost on 1 M cells: ``bench/design.py --only-checks``).
 
 Border cells, where water leaves the map, are the cells on the frame edge and the cells
 next to an unknown (NaN) cell: a survey hole counts as a way out. Unknown cells hold no
@@ -153,7 +152,7 @@ def d8_receivers(z_m: np.ndarray) -> np.ndarray:
     which = np.full((rows, cols), -1, dtype=np.int8)
     slope = np.empty((rows, cols), dtype=dtype)
     steeper = np.empty((rows, cols), dtype=bool)
-    for k, (dr, dc) in enumerate(_D8):  # in place: a fresh 8 MB array costs as much as the math
+    for k, (dr, dc) in enumerate(_D8):  # in place: a fresh array costs as much as the math
         neighbour = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
         np.subtract(z_m, neighbour, out=slope)
         if _INV_DIST[k] != 1.0:
@@ -320,7 +319,7 @@ def _spill_edges(z: np.ndarray, known: np.ndarray, basin: np.ndarray):
     if not ba.size:
         return ba, bb, height, ca, cb
     key = np.minimum(ba, bb) * (int(basin.max()) + 1) + np.maximum(ba, bb)
-    order = np.argsort(key)  # one sort; the minimum per pair by reduceat (a lexsort is 4x slower)
+    order = np.argsort(key)  # one sort; the minimum per pair by reduceat (a lexsort is slower)
     key, height = key[order], height[order]
     start = np.r_[True, key[1:] != key[:-1]]
     group = np.cumsum(start) - 1

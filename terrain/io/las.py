@@ -109,7 +109,7 @@ def write_las(
 
     Offsets are the floor of the minimum coordinates; coordinates are stored to scale_m.
     The default point format 6 (LAS 1.4) is what current drone LiDAR delivers; its LAZ
-    decompresses about 1.5x faster than format 3.
+    decompresses faster than format 3's.
     """
     import laspy
 

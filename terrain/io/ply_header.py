@@ -1,6 +1,6 @@
 """The PLY header read and checked against the file's length and the limits before plyfile.
 
-plyfile reads a header line by line with no bound (a 20 MB comment costs 10 s) and sizes
+plyfile reads a header line by line with no bound (a comment of megabytes costs seconds) and sizes
 its arrays by the element counts the header claims. ``check_ply_header`` finds
 ``end_header`` within max_header_bytes, and checks every element's count: vertices against
 max_points, and every element's rows against the bytes that follow (a fixed-size binary row
