@@ -16,13 +16,14 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import logging
+from collections.abc import Callable
 from functools import cache
 
 log = logging.getLogger("embank.service.compute.memory")
 
 
 @cache
-def _libc_function(name: str, argtypes: tuple) -> object | None:
+def _libc_function(name: str, argtypes: tuple[type, ...]) -> Callable[..., int] | None:
     """The libc's function `name` with its argument types, None when the libc lacks it."""
     path = ctypes.util.find_library("c")
     if path is None:

@@ -37,14 +37,28 @@ import os
 import signal
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from datetime import datetime
+from typing import TYPE_CHECKING, TypeVar, TypeVarTuple, cast
+
+import numpy as np
 
 from embank.service.compute.memory import keep_heap_for_repeated_work
 from embank.service.compute.orphan_watch import watch_parent
 from embank.service.compute.transport import Inbox, Outbox, Packed, open_outbox
 from embank.service.pipeline.engine import CACHED_SPECS, ComputeStopped, DesignEngine, load_engine
-from embank.service.pipeline.revision_work import work_here
+from embank.service.pipeline.revision_checks import Report
+from embank.service.pipeline.revision_work import RevisionWork, work_here
+from embank.terrain.elevation_map import ElevationMap
+
+if TYPE_CHECKING:
+    from embank.design.result import RevisionResult
+
+R = TypeVar("R")
+Args = TypeVarTuple("Args")
 
 _ENGINE_IN_CHILD: list[DesignEngine] = []  # the child process's own engine (one per child)
 _CHANNEL_IN_CHILD: list[tuple[Inbox, Outbox]] = []  # the child's end of its transport
@@ -57,16 +71,25 @@ class ComputeCrashed(RuntimeError):
 PARENT_POLL_S = 0.5  # how often a child looks whether its server still lives
 
 
+@dataclass(frozen=True)
+class _Call:
+    """fn(*args), sent to a child through the transport."""
+
+    fn: Callable[..., object]
+    args: tuple[object, ...]
+
+
 def _start_child(engine_path: str, parent_outbox: str | None) -> None:
     watch_parent(PARENT_POLL_S, exit_code=0)
     keep_heap_for_repeated_work()  # each revision reuses the last one's pages
     _ENGINE_IN_CHILD.append(load_engine(engine_path))
     outbox = open_outbox("embank-from-child") if parent_outbox is not None else None
-    if outbox is not None:
-        try:
-            _CHANNEL_IN_CHILD.append((Inbox(parent_outbox), outbox))
-        except OSError:  # /proc/<parent>/fd not open to this process: use the pipe
-            outbox.close()
+    if outbox is None or parent_outbox is None:
+        return
+    try:
+        _CHANNEL_IN_CHILD.append((Inbox(parent_outbox), outbox))
+    except OSError:  # /proc/<parent>/fd not open to this process: use the pipe
+        outbox.close()
 
 
 def _hello() -> tuple[int, str | None]:
@@ -77,19 +100,23 @@ def _hello() -> tuple[int, str | None]:
 def _run_packed(packed: Packed) -> Packed:
     """A call whose arguments and result cross through the transport."""
     inbox, outbox = _CHANNEL_IN_CHILD[0]
-    fn, args = inbox.load(packed)  # type: ignore[misc]
-    return outbox.dump(fn(*args))
+    call = inbox.load(packed)
+    if not isinstance(call, _Call):
+        raise TypeError(f"a compute child takes a _Call, got {type(call).__name__}")
+    return outbox.dump(call.fn(*call.args))
 
 
-def _compute_in_child(spec_doc: dict, original, current):
+def _compute_in_child(
+    spec_doc: dict, original: ElevationMap, current: ElevationMap
+) -> RevisionResult:
     return _ENGINE_IN_CHILD[0].compute(spec_doc, original, current)
 
 
-def _check_report_in_child(spec_doc: dict, revision: dict):
+def _check_report_in_child(spec_doc: dict, revision: dict[str, object]) -> Report:
     return _ENGINE_IN_CHILD[0].check_report(spec_doc, **revision)
 
 
-def _work_in_child(spec_doc: dict, original, current):
+def _work_in_child(spec_doc: dict, original: ElevationMap, current: ElevationMap) -> RevisionWork:
     return work_here(_ENGINE_IN_CHILD[0], spec_doc, original, current)
 
 
@@ -112,7 +139,7 @@ class _Child:
         self._hello = self.executor.submit(_hello)
         self.keys: OrderedDict[str, None] = OrderedDict()  # specs computed, the latest last
 
-    def call(self, fn, *args):
+    def call(self, fn: Callable[[*Args], R], *args: *Args) -> R:
         """fn(*args) in the child, through the transport when both ends have it."""
         _, path = self._hello.result()
         if path is not None and self._outbox is not None and self._inbox is None:
@@ -122,8 +149,8 @@ class _Child:
                 self.close_transport()
         if self._inbox is None or self._outbox is None:
             return self.executor.submit(fn, *args).result()
-        packed = self.executor.submit(_run_packed, self._outbox.dump((fn, args))).result()
-        return self._inbox.load(packed)
+        packed = self.executor.submit(_run_packed, self._outbox.dump(_Call(fn, args))).result()
+        return cast(R, self._inbox.load(packed))  # what fn returned, unpickled
 
     def computed(self, key: str) -> None:
         self.keys[key] = None
@@ -160,20 +187,24 @@ class ProcessComputeEngine:
         self._free = threading.Condition()
         self._closed = False
 
-    def compute(self, spec_doc: dict, original, current):
+    def compute(
+        self, spec_doc: dict, original: ElevationMap, current: ElevationMap
+    ) -> RevisionResult:
         return self._in_child(_spec_key(spec_doc), _compute_in_child, spec_doc, original, current)
 
-    def revision_work(self, spec_doc: dict, original, current):
+    def revision_work(
+        self, spec_doc: dict, original: ElevationMap, current: ElevationMap
+    ) -> RevisionWork:
         """service.pipeline.revision_work in one call to a child: compute, progress and checks, the
         maps sent there once and the revision's stored form sent back once."""
         return self._in_child(_spec_key(spec_doc), _work_in_child, spec_doc, original, current)
 
-    def check_report(self, spec_doc: dict, **revision) -> dict:
+    def check_report(self, spec_doc: dict, **revision: object) -> Report:
         """The design checks of a stored revision (service.pipeline.revision_checks), in a child too:
         their hydrology holds the GIL most of its time, as the compute does."""
         return self._in_child(_spec_key(spec_doc), _check_report_in_child, spec_doc, revision)
 
-    def _in_child(self, key: str, fn, *args):
+    def _in_child(self, key: str, fn: Callable[[*Args], R], *args: *Args) -> R:
         child = self._take(key)
         try:
             result = child.call(fn, *args)
@@ -234,13 +265,23 @@ class ProcessComputeEngine:
     def parse(self, spec_doc: dict) -> dict:
         return self._local.parse(spec_doc)
 
-    def export(self, kind, desired, part, design_line_xy, *, created_at=None) -> bytes:
+    def export(
+        self,
+        kind: str,
+        desired: ElevationMap,
+        part: np.ndarray | None,
+        design_line_xy: np.ndarray,
+        *,
+        created_at: datetime | None = None,
+    ) -> bytes:
         return self._local.export(kind, desired, part, design_line_xy, created_at=created_at)
 
-    def picture(self, kind: str, **maps) -> bytes:
+    def picture(self, kind: str, **maps: object) -> bytes:
         return self._local.picture(kind, **maps)
 
-    def checks(self, fmt: str, spec_doc: dict, *, key, **revision):
+    def checks(
+        self, fmt: str, spec_doc: dict, *, key: object, **revision: object
+    ) -> Report | bytes:
         return self._local.checks(fmt, spec_doc, key=key, **revision)
 
 

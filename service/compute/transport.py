@@ -72,20 +72,22 @@ class Outbox(_MappedFd):
         for view in views:
             spans.append((offset, view.nbytes))
             offset += -(-view.nbytes // 64) * 64  # each buffer 64-byte aligned
-        self._reserve(offset)
+        mapped = self._reserve(offset)
         for (start, length), view in zip(spans, views, strict=True):
-            self._map[start : start + length] = view  # type: ignore[index]
+            mapped[start : start + length] = view
         return Packed(data, tuple(spans))
 
-    def _reserve(self, nbytes: int) -> None:
-        if nbytes <= self._size:
-            return
-        size = -(-int(nbytes * GROW_FACTOR) // PAGE) * PAGE
+    def _reserve(self, nbytes: int) -> mmap.mmap:
+        """The mapping, grown to hold nbytes (a page at least: an empty file maps not)."""
+        if self._map is not None and nbytes <= self._size:
+            return self._map
+        size = -(-max(int(nbytes * GROW_FACTOR), 1) // PAGE) * PAGE
         if self._map is not None:
             self._map.close()
         os.ftruncate(self._fd, size)
         self._map = mmap.mmap(self._fd, size)
         self._size = size
+        return self._map
 
 
 class Inbox(_MappedFd):
