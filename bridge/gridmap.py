@@ -77,7 +77,7 @@ def header_msg(*, ros_version: int, frame_id: str, stamp_ns: int) -> dict:
 
 def stamp_ns_of(header: Mapping) -> int:
     """Nanoseconds of a ROS 1 or ROS 2 header stamp (0 when absent)."""
-    stamp = header.get("stamp") if "stamp" in header else {}
+    stamp = header.get("stamp") or {}
     keys = ("secs", "nsecs") if "secs" in stamp else ("sec", "nanosec")  # ROS 1 : ROS 2
     secs, nsecs = (stamp.get(k, 0) for k in keys)
     return int(secs or 0) * 1_000_000_000 + int(nsecs or 0)

@@ -8,17 +8,19 @@ frame by string concatenation, byte for byte what the publisher sent (NaN litera
 from __future__ import annotations
 
 import json
-import re
-from json.decoder import scanstring
+from typing import Any
 
 from embank.bridge.errors import JsonSpanError
 
 _DECODER = json.JSONDecoder()
-_WHITESPACE = re.compile(r"[ \t\n\r]*")
+_WHITESPACE = " \t\n\r"
 
 
 def _skip(text: str, idx: int) -> int:
-    return _WHITESPACE.match(text, idx).end()
+    """The index of the first character at or after idx that is not JSON whitespace."""
+    while idx < len(text) and text[idx] in _WHITESPACE:
+        idx += 1
+    return idx
 
 
 def _expect(text: str, idx: int, char: str) -> int:
@@ -27,9 +29,9 @@ def _expect(text: str, idx: int, char: str) -> int:
     return _skip(text, idx + 1)
 
 
-def parse_object_keeping(text: str, keep: frozenset[str]) -> tuple[dict, dict[str, str]]:
+def parse_object_keeping(text: str, keep: frozenset[str]) -> tuple[dict[str, Any], dict[str, str]]:
     """(fields, raw) of a JSON object: every field parsed, and the raw text of those in keep."""
-    fields: dict = {}
+    fields: dict[str, Any] = {}
     raw: dict[str, str] = {}
     try:
         idx = _expect(text, _skip(text, 0), "{")
@@ -39,7 +41,7 @@ def parse_object_keeping(text: str, keep: frozenset[str]) -> tuple[dict, dict[st
             while True:
                 if text[idx : idx + 1] != '"':
                     raise JsonSpanError(f"expected a key at character {idx}")
-                key, idx = scanstring(text, idx + 1)
+                key, idx = _DECODER.raw_decode(text, idx)  # a JSON string: the key
                 idx = _expect(text, _skip(text, idx), ":")
                 value, end = _DECODER.raw_decode(text, idx)
                 fields[key] = value

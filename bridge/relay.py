@@ -25,8 +25,12 @@ import asyncio
 import contextlib
 import logging
 import threading
+from typing import TYPE_CHECKING
 
 from embank.bridge.relay_state import DEFAULT_MAX_FRAME_BYTES, Client, RelayState
+
+if TYPE_CHECKING:
+    from websockets.asyncio.server import ServerConnection
 
 LOGGER = logging.getLogger("embank.bridge.relay")
 
@@ -45,7 +49,7 @@ async def _sender(client: Client) -> None:
         pass
 
 
-async def _serve_client(state: RelayState, connection) -> None:
+async def _serve_client(state: RelayState, connection: ServerConnection) -> None:
     from websockets.exceptions import ConnectionClosed
 
     client = state.add_client(connection)
@@ -72,7 +76,7 @@ async def serve(
     host: str = "127.0.0.1",
     port: int = 9090,
     max_frame_bytes: int = DEFAULT_MAX_FRAME_BYTES,
-    ready: asyncio.Future | None = None,
+    ready: asyncio.Future[int] | None = None,
     stop: asyncio.Event | None = None,
 ) -> None:
     """Run the relay until ``stop`` is set (forever when None); ``ready`` gets the bound port."""
@@ -82,7 +86,7 @@ async def serve(
         raise ValueError(f"max_frame_bytes must be >= 1024, got {max_frame_bytes!r}")
     state = RelayState()
 
-    async def handler(connection) -> None:
+    async def handler(connection: ServerConnection) -> None:
         await _serve_client(state, connection)
 
     async with ws_serve(
@@ -131,11 +135,16 @@ class RelayThread:
         failure: list[BaseException] = []
 
         def run() -> None:
-            self._loop = asyncio.new_event_loop()
+            loop = self._loop = asyncio.new_event_loop()
             self._stop = asyncio.Event()
-            ready = self._loop.create_future()
-            ready.add_done_callback(lambda f: (setattr(self, "port", f.result()), started.set()))
-            task = self._loop.create_task(
+            ready: asyncio.Future[int] = loop.create_future()
+
+            def on_ready(bound: asyncio.Future[int]) -> None:
+                self.port = bound.result()
+                started.set()
+
+            ready.add_done_callback(on_ready)
+            task = loop.create_task(
                 serve(
                     host=self.host,
                     port=self.port,
@@ -145,12 +154,12 @@ class RelayThread:
                 )
             )
             try:
-                self._loop.run_until_complete(task)
+                loop.run_until_complete(task)
             except BaseException as exc:  # noqa: BLE001 - reported to start()
                 failure.append(exc)
                 started.set()
             finally:
-                self._loop.close()
+                loop.close()
 
         self._thread = threading.Thread(target=run, name="rosbridge-relay", daemon=True)
         self._thread.start()
@@ -159,7 +168,7 @@ class RelayThread:
         return self
 
     def stop(self, timeout_s: float = 10.0) -> None:
-        if self._loop is None or self._thread is None:
+        if self._loop is None or self._stop is None or self._thread is None:
             return
         with contextlib.suppress(RuntimeError):
             self._loop.call_soon_threadsafe(self._stop.set)

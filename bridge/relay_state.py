@@ -13,6 +13,7 @@ import json
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from embank.bridge.errors import RelayRequestError
 from embank.bridge.jsonspan import JsonSpanError, parse_object_keeping
@@ -52,13 +53,19 @@ class Subscription:
         return max(q for _, q in self.requests.values())
 
 
+class Connection(Protocol):
+    """What the relay needs of a client's WebSocket (websockets' ServerConnection)."""
+
+    async def send(self, message: str) -> None: ...
+
+
 @dataclass
 class Client:
     """A connected WebSocket client and what it advertised and subscribed."""
 
     number: int
-    connection: object
-    outbox: collections.deque = field(default_factory=collections.deque)
+    connection: Connection
+    outbox: collections.deque[str] = field(default_factory=collections.deque)
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     subscriptions: dict[str, Subscription] = field(default_factory=dict)
     published: dict[str, bool] = field(default_factory=dict)  # topic -> latch
@@ -97,7 +104,8 @@ class RelayState:
         self.topics: dict[str, Topic] = {}
         self.clients: dict[int, Client] = {}
         self.services: dict[str, tuple[int, str]] = {}  # name -> (client number, type)
-        self.pending_calls: dict[str, tuple[int, object, str]] = {}  # relay id -> caller
+        # relay id -> (caller's client number, caller's call id, provider's client number)
+        self.pending_calls: dict[str, tuple[int, object, int]] = {}
         self._ids = itertools.count(1)
 
     # --- dispatch -----------------------------------------------------------------------
@@ -292,7 +300,8 @@ class RelayState:
         if name.startswith("/rosapi/") and builtin is not None:
             self._respond(client, name, call_id, builtin(msg.get("args") or {}), True)
             return
-        provider = self.clients.get(self.services.get(name, (None,))[0])
+        offered = self.services.get(name)
+        provider = None if offered is None else self.clients.get(offered[0])
         if provider is None:
             text = f"Service {name} does not exist"
             self._log_rosout(client, "error", f"call_service: {text}", call_id)
@@ -355,7 +364,7 @@ class RelayState:
         client.status_level = STATUS_LEVELS[level]
 
     # --- clients ------------------------------------------------------------------------
-    def add_client(self, connection) -> Client:
+    def add_client(self, connection: Connection) -> Client:
         client = Client(number=next(self._ids), connection=connection)
         self.clients[client.number] = client
         return client

@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -59,6 +60,37 @@ def tile_topic(topic: str, index: int) -> str:
     return f"{topic}/tile_{index}"
 
 
+class FrameDoc(TypedDict):
+    """A map's grid in a manifest (terrain/frame.py's fields)."""
+
+    origin_x_m: float
+    origin_y_m: float
+    resolution_m: float
+    rows: int
+    cols: int
+    crs: str | None
+
+
+class Manifest(TypedDict):
+    """The manifest of one map (the ``data`` of ``T/tiles``); ``tiles`` holds one
+    ``[row0, col0, rows, cols]`` block per tile, none for a whole map."""
+
+    scheme: str
+    stamp_ns: int
+    revision: int | None
+    layers: list[str]
+    frame: FrameDoc
+    tiles: list[list[int]]
+
+
+class _Encoding(TypedDict):
+    """gridmap_msg's options shared by every message of one map."""
+
+    ros_version: int
+    stamp_ns: int
+    decimals: int | None
+
+
 @dataclass(frozen=True, eq=False)
 class MapMessages:
     """Everything to publish for one map: the manifest, then the whole map or its tiles.
@@ -67,16 +99,16 @@ class MapMessages:
     into the publish frame; ``whole`` and ``tiles`` parse them back (for tests and tools).
     """
 
-    manifest: dict
+    manifest: Manifest
     whole_text: str | None
     tile_texts: tuple[str, ...]
 
     @property
-    def whole(self) -> dict | None:
+    def whole(self) -> dict[str, Any] | None:
         return None if self.whole_text is None else json.loads(self.whole_text)
 
     @property
-    def tiles(self) -> tuple[dict, ...]:
+    def tiles(self) -> tuple[dict[str, Any], ...]:
         return tuple(json.loads(t) for t in self.tile_texts)
 
 
@@ -120,7 +152,7 @@ def plan_tiles(
     ]
 
 
-def _frame_doc(frame: MapFrame) -> dict:
+def _frame_doc(frame: MapFrame) -> FrameDoc:
     return {
         "origin_x_m": frame.origin_x_m,
         "origin_y_m": frame.origin_y_m,
@@ -158,7 +190,9 @@ def _row_texts(z_m: np.ndarray, *, decimals: int | None) -> list[str]:
     return [ujson.dumps(row)[1:-1] for row in values.tolist()]
 
 
-def _message_text(layers: Mapping[str, ElevationMap], data_texts: list[str], options) -> str:
+def _message_text(
+    layers: Mapping[str, ElevationMap], data_texts: list[str], options: _Encoding
+) -> str:
     """A GridMap's JSON with each layer's data list put in as text (no re-encoding)."""
     import ujson
 
@@ -186,7 +220,7 @@ def map_messages(
     if not layers:
         raise TileError("layers must hold at least one map")
     frame = next(iter(layers.values())).frame
-    options = {"ros_version": ros_version, "stamp_ns": stamp_ns, "decimals": decimals}
+    options = _Encoding(ros_version=ros_version, stamp_ns=stamp_ns, decimals=decimals)
     gridmap_msg(layers, **options, data_placeholder=True)  # validates layers and options
     budget = max_message_bytes - envelope_bytes(topic)
     rows_text = [_row_texts(m.z_m, decimals=decimals) for m in layers.values()]
@@ -202,7 +236,7 @@ def map_messages(
                 bytes_per_cell=bytes_per_cell_bound(layers, decimals=decimals),
                 max_message_bytes=max_message_bytes,
             )
-    manifest = {
+    manifest: Manifest = {
         "scheme": SCHEME,
         "stamp_ns": int(stamp_ns),
         "revision": revision,
@@ -246,12 +280,12 @@ def _row_runs(
     return blocks
 
 
-def manifest_msg(manifest: dict) -> dict:
+def manifest_msg(manifest: Manifest) -> dict[str, str]:
     """The manifest as a std_msgs/String message."""
     return {"data": json.dumps(manifest)}
 
 
-def manifest_from_msg(msg: Mapping) -> dict:
+def manifest_from_msg(msg: Mapping[str, Any]) -> Manifest:
     """Parse and check a manifest std_msgs/String message."""
     try:
         manifest = json.loads(msg["data"])
@@ -262,7 +296,33 @@ def manifest_from_msg(msg: Mapping) -> dict:
     for key in ("stamp_ns", "layers", "frame", "tiles"):
         if key not in manifest:
             raise TileError(f"the tile manifest has no {key!r}")
-    return manifest
+    layers = _list(manifest, "layers")
+    if not all(isinstance(n, str) for n in layers):
+        raise TileError(f"the tile manifest's layers must be names, got {layers!r}")
+    blocks = _list(manifest, "tiles")
+    if not all(isinstance(b, list) and len(b) == 4 for b in blocks):
+        raise TileError("the tile manifest's tiles must be [row0, col0, rows, cols] blocks")
+    revision, stamp_ns = manifest.get("revision"), manifest["stamp_ns"]
+    if not isinstance(stamp_ns, int) or not isinstance(revision, int | None):
+        raise TileError(
+            f"the tile manifest's stamp_ns and revision must be integers, got {stamp_ns!r}, "
+            f"{revision!r}"
+        )
+    return Manifest(
+        scheme=SCHEME,
+        stamp_ns=stamp_ns,
+        revision=revision,
+        layers=layers,
+        frame=manifest["frame"],
+        tiles=blocks,
+    )
+
+
+def _list(manifest: dict[str, Any], key: str) -> list[Any]:
+    value = manifest[key]
+    if not isinstance(value, list):
+        raise TileError(f"the tile manifest's {key} must be a list, got {value!r}")
+    return value
 
 
 def _frame_from_doc(doc: Mapping) -> MapFrame:
@@ -279,7 +339,7 @@ def _frame_from_doc(doc: Mapping) -> MapFrame:
         raise TileError(f"the tile manifest's frame is invalid: {exc}") from exc
 
 
-def assemble(manifest: Mapping, tiles: Mapping[int, GridMapLayers]) -> ReceivedMap:
+def assemble(manifest: Manifest, tiles: Mapping[int, GridMapLayers]) -> ReceivedMap:
     """Put the tiles of one manifest back into one map; every tile must be present and fit."""
     frame = _frame_from_doc(manifest["frame"])
     names = list(manifest["layers"])
@@ -289,9 +349,7 @@ def assemble(manifest: Mapping, tiles: Mapping[int, GridMapLayers]) -> ReceivedM
         tile = tiles.get(k)
         if tile is None:
             raise TileError(f"tile {k} of the map stamped {manifest['stamp_ns']} is missing")
-        expected = MapFrame(
-            **{**_frame_doc(frame.sub_frame(r0, c0, rows, cols)), "crs": tile.frame.crs}
-        )
+        expected = replace(frame.sub_frame(r0, c0, rows, cols), crs=tile.frame.crs)
         if not tile.frame.same_grid(expected, tol_m=tol_m) or tile.stamp_ns != manifest["stamp_ns"]:
             raise TileError(f"tile {k} does not fit block {(r0, c0, rows, cols)} of the manifest")
         for n in names:
@@ -321,11 +379,11 @@ class TileAssembler:
         self.keep_stamps = keep_stamps
         self.expect_manifest = expect_manifest
         self.last_stamp_ns = -1
-        self._manifests: dict[int, dict] = {}
+        self._manifests: dict[int, Manifest] = {}
         self._tiles: dict[int, dict[int, GridMapLayers]] = {}
-        self._wholes: dict[int, Mapping] = {}
+        self._wholes: dict[int, Mapping[str, Any]] = {}
 
-    def add_manifest(self, manifest: dict) -> ReceivedMap | None:
+    def add_manifest(self, manifest: Manifest) -> ReceivedMap | None:
         stamp = int(manifest["stamp_ns"])
         if stamp <= self.last_stamp_ns:
             return None
@@ -335,7 +393,7 @@ class TileAssembler:
             return self.add_whole(self._wholes.pop(stamp))
         return self._try(stamp)
 
-    def add_whole(self, msg: Mapping) -> ReceivedMap | None:
+    def add_whole(self, msg: Mapping[str, Any]) -> ReceivedMap | None:
         maps = gridmap_from_msg(msg, crs=self.crs)
         if maps.stamp_ns <= self.last_stamp_ns:
             return None
@@ -343,19 +401,20 @@ class TileAssembler:
             self._wholes[maps.stamp_ns] = msg
             self._prune()
             return None
-        manifest = self._manifests.get(maps.stamp_ns, {})
-        crs = (manifest.get("frame") or {}).get("crs", self.crs)
+        manifest = self._manifests.get(maps.stamp_ns)
+        crs = self.crs if manifest is None else manifest["frame"].get("crs", self.crs)
         if crs != maps.frame.crs:
             maps = GridMapLayers(
-                frame=MapFrame(**{**_frame_doc(maps.frame), "crs": crs}),
+                frame=replace(maps.frame, crs=crs),
                 layers=maps.layers,
                 basic_layers=maps.basic_layers,
                 frame_id=maps.frame_id,
                 stamp_ns=maps.stamp_ns,
             )
-        return self._deliver(ReceivedMap(maps, manifest.get("revision"), 0))
+        revision = None if manifest is None else manifest.get("revision")
+        return self._deliver(ReceivedMap(maps, revision, 0))
 
-    def add_tile(self, index: int, msg: Mapping) -> ReceivedMap | None:
+    def add_tile(self, index: int, msg: Mapping[str, Any]) -> ReceivedMap | None:
         tile = gridmap_from_msg(msg, crs=self.crs)
         if tile.stamp_ns <= self.last_stamp_ns:
             return None

@@ -129,6 +129,29 @@ def test_a_manifest_of_another_scheme_is_refused():
         manifest_from_msg({"data": json.dumps({"scheme": "other"})})
 
 
+@pytest.mark.parametrize(
+    ("field", "value", "named"),
+    [
+        ("tiles", [[0, 0, 3]], "tiles"),
+        ("tiles", {"0": [0, 0, 3, 4]}, "tiles"),
+        ("layers", ["elevation", 7], "layers"),
+        ("stamp_ns", "12", "stamp_ns"),
+        ("revision", 2.5, "revision"),
+    ],
+)
+def test_a_manifest_with_a_field_of_the_wrong_shape_is_refused_naming_it(field, value, named):
+    manifest = dict(map_messages(_layers(), stamp_ns=1, revision=2).manifest)
+    manifest[field] = value
+    with pytest.raises(TileError, match=named):
+        manifest_from_msg({"data": json.dumps(manifest)})
+
+
+def test_a_manifest_reads_back_as_written():
+    manifest = map_messages(_layers(), stamp_ns=5, revision=2, max_message_bytes=40_000).manifest
+    assert manifest["tiles"]
+    assert manifest_from_msg(json.loads(json.dumps(manifest_msg(manifest)))) == manifest
+
+
 def test_the_map_goes_whole_exactly_when_its_measured_frame_fits():
     layers = _layers()
     text = map_messages(layers, stamp_ns=5, topic="/d").whole_text
