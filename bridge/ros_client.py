@@ -28,6 +28,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from embank.bridge.gridmap import GRIDMAP_TYPE
 from embank.bridge.tiles import (
@@ -65,7 +66,19 @@ class Refusal:
     at_s: float  # time.monotonic() when it arrived
 
 
-def refusal_of(op_id: str, message: str, topics: Mapping[str, set]) -> Refusal | None:
+@dataclass(frozen=True)
+class ClientStatus:
+    """The connection as its owner reports it: up or not, and how often it came and went."""
+
+    connected: bool
+    url: str
+    last_error: str | None
+    connects: int
+    disconnects: int
+    refusals: int
+
+
+def refusal_of(op_id: object, message: str, topics: Mapping[str, set[str]]) -> Refusal | None:
     """A Refusal when op_id (roslibpy's ``op:topic:n``) is an op we do on one of topics.
 
     ``topics`` maps each topic to the ops this client sends on it (a subscriber does not
@@ -106,12 +119,13 @@ class RosClient:
         self.url = url
         self.ros_version = ros_version
         self._delays = (initial_delay_s, max_delay_s)
-        self._ros = None
-        self._topics: dict[tuple, object] = {}
+        self._ros: Any = None  # the roslibpy.Ros once started (roslibpy has no types)
+        self._topics: dict[tuple[str, str, bool], Any] = {}  # (name, type, latch) -> Topic
         self._lock = threading.Lock()
         self._connect_callbacks: list[Callable[[], None]] = []
         self._disconnect_callbacks: list[Callable[[], None]] = []
-        self._calls: queue.Queue = queue.Queue()
+        # (callback, args) for the dispatcher thread; None stops it
+        self._calls: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]] | None] = queue.Queue()
         self._dispatcher: threading.Thread | None = None
         self._stopped = threading.Event()
         self.connects = 0
@@ -147,13 +161,12 @@ class RosClient:
         self._ros = ros
         factory.manager.run()
         for rosout, log_type, error_level in ROSOUT:
-            self.subscribe(
-                rosout,
-                log_type,
-                lambda msg, level=error_level: self._on_log(msg, level),
-                on_dispatcher=False,
-            )
+            self.subscribe(rosout, log_type, self._log_reader(error_level), on_dispatcher=False)
         return self
+
+    def _log_reader(self, error_level: int) -> Callable[[dict[str, Any]], None]:
+        """A subscriber of one log topic whose lines from error_level up are errors."""
+        return lambda msg: self._on_log(msg, error_level)
 
     def wait_connected(self, timeout_s: float = 10.0) -> bool:
         end = time.monotonic() + timeout_s
@@ -199,7 +212,7 @@ class RosClient:
         """Call callback(refusal) (on the dispatcher thread) when rosbridge refuses our op."""
         self._refusal_callbacks.append(callback)
 
-    def _refused(self, op_id, message: str) -> None:
+    def _refused(self, op_id: object, message: str) -> None:
         refusal = refusal_of(op_id, message, self._own_topics)
         if refusal is None:
             return
@@ -209,11 +222,11 @@ class RosClient:
         for callback in self._refusal_callbacks:
             self._calls.put((callback, (refusal,)))
 
-    def _on_status_op(self, message) -> None:
+    def _on_status_op(self, message: Mapping[str, Any]) -> None:
         if str(message.get("level", "error")) in ("error", "err", "warning", "warn"):
             self._refused(message.get("id", ""), str(message.get("msg", "")))
 
-    def _on_log(self, msg: dict, error_level: int) -> None:
+    def _on_log(self, msg: Mapping[str, Any], error_level: int) -> None:
         match = _LOG_ID.search(str(msg.get("msg", "")))
         if match and match.group(1).startswith(f"{PROBE_OP}:"):
             self.log_live.set()
@@ -229,12 +242,13 @@ class RosClient:
         answers; the probe stops after PROBE_TRIES.
         """
         for k in range(PROBE_TRIES):
+            ros = self._ros
             if self.log_live.is_set() or self.connects != connection or not self.connected:
                 return
-            self._ros.send_on_ready({"op": PROBE_OP, "id": f"{PROBE_OP}:{k}"})
+            ros.send_on_ready({"op": PROBE_OP, "id": f"{PROBE_OP}:{k}"})
             self.log_live.wait(PROBE_INTERVAL_S)
 
-    def _on_ready(self, proto) -> None:
+    def _on_ready(self, proto: Any) -> None:
         # roslibpy registers no handler for "status" ops and drops them: read them here
         proto._message_handlers["status"] = self._on_status_op
         self.connects += 1
@@ -246,7 +260,7 @@ class RosClient:
         for callback in self._connect_callbacks:
             self._calls.put((callback, ()))
 
-    def _on_close(self, _proto) -> None:
+    def _on_close(self, _proto: Any) -> None:
         self.disconnects += 1
         if not self._stopped.is_set():
             self.last_error = "connection lost"
@@ -264,18 +278,18 @@ class RosClient:
             except Exception:  # a failing callback must not stop later ones
                 LOGGER.exception("callback %r failed", callback)
 
-    def status(self) -> dict:
-        return {
-            "connected": self.connected,
-            "url": self.url,
-            "last_error": self.last_error,
-            "connects": self.connects,
-            "disconnects": self.disconnects,
-            "refusals": self.refusals,
-        }
+    def status(self) -> ClientStatus:
+        return ClientStatus(
+            connected=self.connected,
+            url=self.url,
+            last_error=self.last_error,
+            connects=self.connects,
+            disconnects=self.disconnects,
+            refusals=self.refusals,
+        )
 
     # --- plain topics -------------------------------------------------------------------
-    def _topic(self, name: str, type_: str, *, latch: bool = False):
+    def _topic(self, name: str, type_: str, *, latch: bool = False) -> Any:
         """The publishing Topic of (name, type, latch), advertised once."""
         import roslibpy
 
@@ -287,7 +301,9 @@ class RosClient:
                 topic = self._topics[key] = roslibpy.Topic(self._ros, name, type_, latch=latch)
         return topic
 
-    def publish(self, name: str, type_: str, msg: Mapping, *, latch: bool = False) -> bool:
+    def publish(
+        self, name: str, type_: str, msg: Mapping[str, Any], *, latch: bool = False
+    ) -> bool:
         """Publish when connected; False (nothing queued) when rosbridge is away."""
         if not self.connected:
             return False
@@ -298,7 +314,7 @@ class RosClient:
         self,
         name: str,
         type_: str,
-        callback: Callable[[dict], None],
+        callback: Callable[[dict[str, Any]], None],
         *,
         throttle_ms: int = 0,
         queue_length: int = 0,
@@ -306,7 +322,7 @@ class RosClient:
     ) -> None:
         """Subscribe; roslibpy re-subscribes after reconnects. Callbacks run on the dispatcher."""
 
-        def deliver(message) -> None:
+        def deliver(message: Mapping[str, Any]) -> None:
             if on_dispatcher:
                 self._calls.put((callback, (dict(message),)))
             else:
@@ -395,10 +411,19 @@ class RosClient:
         assembler = TileAssembler(crs=crs, expect_manifest=expect_manifest)
         lock = threading.Lock()
         tile_topics: set[int] = set()
-        options = {"throttle_ms": throttle_ms, "queue_length": queue_length, "on_dispatcher": False}
         gridmap_type = GRIDMAP_TYPE[self.ros_version]
 
-        def handle(add, *args) -> None:
+        def listen(name: str, type_: str, callback: Callable[[dict[str, Any]], None]) -> None:
+            self.subscribe(
+                name,
+                type_,
+                callback,
+                throttle_ms=throttle_ms,
+                queue_length=queue_length,
+                on_dispatcher=False,
+            )
+
+        def handle(add: Callable[..., ReceivedMap | None], *args: Any) -> None:
             try:
                 with lock:
                     received = add(*args)
@@ -408,7 +433,10 @@ class RosClient:
             if received is not None:
                 self._calls.put((callback, (received,)))
 
-        def on_manifest(msg: dict) -> None:
+        def tile_handler(k: int) -> Callable[[dict[str, Any]], None]:
+            return lambda m: handle(assembler.add_tile, k, m)
+
+        def on_manifest(msg: dict[str, Any]) -> None:
             try:
                 manifest = manifest_from_msg(msg)
             except ValueError as exc:
@@ -417,13 +445,8 @@ class RosClient:
             for k in range(len(manifest["tiles"])):
                 if k not in tile_topics:
                     tile_topics.add(k)
-                    self.subscribe(
-                        tile_topic(topic, k),
-                        gridmap_type,
-                        lambda m, k=k: handle(assembler.add_tile, k, m),
-                        **options,
-                    )
+                    listen(tile_topic(topic, k), gridmap_type, tile_handler(k))
             handle(assembler.add_manifest, manifest)
 
-        self.subscribe(manifest_topic(topic), STRING_TYPE[self.ros_version], on_manifest, **options)
-        self.subscribe(topic, gridmap_type, lambda m: handle(assembler.add_whole, m), **options)
+        listen(manifest_topic(topic), STRING_TYPE[self.ros_version], on_manifest)
+        listen(topic, gridmap_type, lambda m: handle(assembler.add_whole, m))

@@ -18,7 +18,7 @@ Inside the HTTP service (created by ``create_app`` when ``settings.rosbridge_url
   another design's revision.
 * a revision counts as published only when rosbridge accepted it: no refusal of an op on
   our topics (bridge/ros_client.py reads them) within ``SETTLE_S`` of sending; a refusal
-  makes ``status()["ok"]`` false with rosbridge's own words in ``last_error`` until a
+  makes ``status().ok`` false with rosbridge's own words in ``last_error`` until a
   later revision goes through.
 """
 
@@ -27,10 +27,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from embank.bridge.path import PATH_TYPE, path_msg
 from embank.bridge.pose import POSE_TYPE, pose_from_msg
@@ -53,7 +55,7 @@ MAX_QUEUED = 32
 LOG_WAIT_S = 3.0
 
 
-def check_layers(layers) -> tuple[str, ...]:
+def check_layers(layers: Iterable[str]) -> tuple[str, ...]:
     """The layer names to send, validated: a non-empty subset of LAYERS with desired_elevation."""
     names = tuple(layers)
     unknown = [n for n in names if n not in LAYERS]
@@ -63,6 +65,29 @@ def check_layers(layers) -> tuple[str, ...]:
             f"got {list(names)}"
         )
     return names
+
+
+@dataclass(frozen=True)
+class LinkStatus:
+    """One link's state for /readyz: up and unrefused (``ok``), its errors and counters."""
+
+    ok: bool  # connected, and rosbridge refused nothing since the last accepted revision
+    connected: bool
+    url: str
+    last_error: str | None  # rosbridge's own words for a refusal, else ours, else the client's
+    refused: int
+    superseded: int  # queued revisions dropped while rosbridge was away (newest kept)
+    published: int  # revisions rosbridge accepted
+    received: int  # excavator maps handed to submit_survey
+    poses: int
+    site: str
+    latest_revision: int | None  # the newest revision queued or sent
+    published_revision: int | None
+    reconnects: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form /readyz shows."""
+        return asdict(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +118,7 @@ class ServiceRosLink:
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         ros_version: int = 1,
         decimals: int | None = None,
-        layers=LAYERS,
+        layers: Iterable[str] = LAYERS,
         initial_delay_s: float = 0.5,
         max_delay_s: float = 5.0,
     ) -> None:
@@ -160,7 +185,7 @@ class ServiceRosLink:
             self._thread.join(10)
         self.client.stop()
 
-    def status(self) -> dict:
+    def status(self) -> LinkStatus:
         """State for /readyz."""
         with self._lock:
             newest = self._queue[-1] if self._queue else self._latest
@@ -172,31 +197,31 @@ class ServiceRosLink:
             if refusal
             else None
         )
-        return {
-            "ok": bool(client["connected"]) and refusal is None,
-            "connected": client["connected"],
-            "url": client["url"],
-            "last_error": error or self.last_error or client["last_error"],
-            "refused": self.refused,
-            "superseded": self.superseded,
-            "published": self.published,
-            "received": self.received,
-            "poses": self.poses,
-            "site": self.site,
-            "latest_revision": latest,
-            "published_revision": self.published_revision,
-            "reconnects": max(0, client["connects"] - 1),
-        }
+        return LinkStatus(
+            ok=client.connected and refusal is None,
+            connected=client.connected,
+            url=client.url,
+            last_error=error or self.last_error or client.last_error,
+            refused=self.refused,
+            superseded=self.superseded,
+            published=self.published,
+            received=self.received,
+            poses=self.poses,
+            site=self.site,
+            latest_revision=latest,
+            published_revision=self.published_revision,
+            reconnects=max(0, client.connects - 1),
+        )
 
     # --- desired maps out ---------------------------------------------------------------
     def publish_revision(
         self,
         desired: ElevationMap,
-        design_line_xy,
+        design_line_xy: ArrayLike,
         *,
         revision: int,
-        part=None,
-        current=None,
+        part: ArrayLike | None = None,
+        current: ElevationMap | None = None,
         design_id: int | None = None,
     ) -> None:
         """Queue a revision to publish (thread-safe, returns at once), in order per design.
@@ -339,7 +364,7 @@ class ServiceRosLink:
             LOGGER.exception("submit_survey failed")
 
     # --- the machine's pose in ------------------------------------------------------------
-    def _on_pose(self, msg: dict) -> None:
+    def _on_pose(self, msg: dict[str, Any]) -> None:
         if self.submit_pose is None:
             return
         try:

@@ -11,21 +11,71 @@ every pose a machine publishes goes through ``pose_submitter``'s, which stores i
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING, Any
 
 from embank.service.errors import SurveyImplausible
 from embank.service.ingest.maps_in import place_on_site
-from embank.service.ros.machines import publish_result
+from embank.service.ros.machines import MachineLinkStatus, publish_result
 from embank.service.storage import store
+
+if TYPE_CHECKING:
+    from prometheus_client.metrics_core import Metric
+
+    from embank.bridge.service_link import LinkStatus, ServiceRosLink
+    from embank.design.result import RevisionResult
+    from embank.fabrication.machine import Pose2
+    from embank.service.settings import Settings
+    from embank.terrain.elevation_map import ElevationMap
 
 log = logging.getLogger("embank.service.ros.links")
 
 
-def ros_layers(settings) -> tuple[str, ...]:
+@dataclass(frozen=True)
+class RosStatus:
+    """The ROS side for /readyz: the ``--ros-site`` link's status (None without one) and
+    every machine link's; ok and connected only when every link is."""
+
+    site: LinkStatus | None
+    machines: Mapping[str, MachineLinkStatus]
+
+    @property
+    def ok(self) -> bool:
+        links = [m.link for m in self.machines.values()]
+        return all(link.ok for link in links) and (self.site is None or self.site.ok)
+
+    @property
+    def connected(self) -> bool:
+        links = [m.link for m in self.machines.values()]
+        return all(link.connected for link in links) and (self.site is None or self.site.connected)
+
+    @property
+    def last_error(self) -> str | None:
+        """The site link's error, else that of the first machine link that is not ok."""
+        if self.site is not None and self.site.last_error:
+            return self.site.last_error
+        problems = [f"{n}: {m.link.last_error}" for n, m in self.machines.items() if not m.link.ok]
+        return problems[0] if problems else None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form of /readyz's ``ros`` check: the site link's fields (when there is
+        one), the overall ok, connected and last_error, and each machine's under "machines"."""
+        return {
+            **(self.site.as_dict() if self.site is not None else {}),
+            "ok": self.ok,
+            "connected": self.connected,
+            "last_error": self.last_error,
+            "machines": {name: m.as_dict() for name, m in self.machines.items()},
+        }
+
+
+def ros_layers(settings: Settings) -> tuple[str, ...]:
     return tuple(n.strip() for n in settings.ros_layers.split(",") if n.strip())
 
 
-def check_ros_settings(settings) -> str | None:
+def check_ros_settings(settings: Settings) -> str | None:
     """Why the ROS settings cannot work (the problem for StartupError), or None."""
     from embank.bridge.service_link import check_layers
 
@@ -36,7 +86,9 @@ def check_ros_settings(settings) -> str | None:
     return None
 
 
-def _link(ctx, *, site: str | None, ros_version: int, machine_id: int | None = None, **topics):
+def _link(
+    ctx, *, site: str, ros_version: int, machine_id: int | None = None, **topics: Any
+) -> ServiceRosLink:
     from embank.bridge.service_link import ServiceRosLink
 
     settings = ctx.settings
@@ -62,13 +114,13 @@ class RosLinks:
         from embank.service.ros.machines import MachineLinks, topics_of
 
         settings = ctx.settings
-        self.site_link = None
+        self.site_link: ServiceRosLink | None = None
         if settings.rosbridge_site:
             self.site_link = _link(
                 ctx, site=settings.rosbridge_site, ros_version=settings.ros_version
             )
 
-        def machine_link(machine, site_name: str):
+        def machine_link(machine, site_name: str) -> ServiceRosLink:
             topics = topics_of(machine.ros_namespace)
             return _link(
                 ctx,
@@ -86,31 +138,27 @@ class RosLinks:
             revision_publisher(self.site_link, settings.rosbridge_site) if self.site_link else None
         )
 
-    def on_revision(self, site: str, number: int, result, current, design=None) -> None:
+    def on_revision(
+        self,
+        site: str,
+        number: int,
+        result: RevisionResult,
+        current: ElevationMap,
+        design: int | None = None,
+    ) -> None:
         if self._site_publish is not None:
             self._site_publish(site, number, result, current, design)
         self.machines.on_revision(site, number, result, current, design)
 
-    def statuses(self) -> list[dict]:
+    def statuses(self) -> list[LinkStatus]:
+        """Every link's status: the site link's first, then each machine's."""
         site = [self.site_link.status()] if self.site_link else []
-        machines = [{**st, "machine": name} for name, st in self.machines.statuses().items()]
-        return site + machines
+        return site + [m.link for m in self.machines.statuses().values()]
 
-    def status(self) -> dict:
-        """The site link's status (or an empty one) with every machine's under "machines"."""
-        base = self.site_link.status() if self.site_link else {"connected": True, "ok": True}
-        machines = self.machines.statuses()
-        ok = bool(base.get("ok")) and all(m.get("ok") for m in machines.values())
-        connected = bool(base.get("connected")) and all(m["connected"] for m in machines.values())
-        problems = [f"{n}: {m['last_error']}" for n, m in machines.items() if not m.get("ok")]
-        last_error = base.get("last_error") or (problems[0] if problems else None)
-        return {
-            **base,
-            "ok": ok,
-            "connected": connected,
-            "last_error": last_error,
-            "machines": machines,
-        }
+    def status(self) -> RosStatus:
+        return RosStatus(
+            self.site_link.status() if self.site_link else None, self.machines.statuses()
+        )
 
     def stop(self) -> None:
         self.machines.stop()
@@ -136,34 +184,33 @@ class RosCollector:
         ("superseded", "queued revisions dropped while rosbridge was away (newest kept)"),
     )
 
-    def __init__(self, statuses) -> None:
+    def __init__(self, statuses: Callable[[], list[LinkStatus]]) -> None:
         self.statuses = statuses
 
-    def collect(self):
+    def collect(self) -> Iterator[Metric]:
         from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
         statuses = self.statuses()
         for key, doc in self.COUNTERS:
             family = CounterMetricFamily(f"embank_ros_{key}", doc, labels=["site"])
             for status in statuses:
-                family.add_metric([str(status.get("site"))], float(status.get(key) or 0))
+                family.add_metric([status.site], float(getattr(status, key)))
             yield family
         up = GaugeMetricFamily(
             "embank_ros_ok", "1 when the ROS link is up and unrefused", labels=["site"]
         )
         for status in statuses:
-            up.add_metric([str(status.get("site"))], 1.0 if status.get("ok") else 0.0)
+            up.add_metric([status.site], 1.0 if status.ok else 0.0)
         yield up
 
 
-def survey_submitter(ctx, site_name: str | None, *, machine_id: int | None = None):
+def survey_submitter(
+    ctx, site_name: str, *, machine_id: int | None = None
+) -> Callable[[ElevationMap], None]:
     """A thread-safe callable that stores a map as an "excavator" survey of site_name
     (recording machine_id as the machine that sent it, when given)."""
 
-    def submit(elevation) -> None:
-        if site_name is None:
-            log.warning("a map arrived over ROS but no rosbridge_site is configured; dropped")
-            return
+    def submit(elevation: ElevationMap) -> None:
         with ctx.db.read() as session:
             site = store.get_site(session, site_name)
         on_site, reprojected_from = place_on_site(elevation, store.site_frame(site))
@@ -183,7 +230,7 @@ def survey_submitter(ctx, site_name: str | None, *, machine_id: int | None = Non
     return submit
 
 
-def pose_submitter(ctx, machine_id: int):
+def pose_submitter(ctx, machine_id: int) -> Callable[[Pose2], None]:
     """A thread-safe callable that stores a Pose2 as the pose of machine machine_id; a pose
     the service refuses (off the site: a pose in another frame) is logged and dropped."""
     from pydantic import ValidationError
@@ -193,7 +240,7 @@ def pose_submitter(ctx, machine_id: int):
     from embank.service.ros import machines
     from embank.service.storage import models
 
-    def submit(pose) -> None:
+    def submit(pose: Pose2) -> None:
         try:
             body = PoseCreate(x_m=pose.x_m, y_m=pose.y_m, heading_rad=pose.heading_rad)
             with ctx.db.write() as session:
@@ -206,11 +253,19 @@ def pose_submitter(ctx, machine_id: int):
     return submit
 
 
-def revision_publisher(link, site_name: str, *, design_id: int | None = None):
+def revision_publisher(
+    link: ServiceRosLink, site_name: str, *, design_id: int | None = None
+) -> Callable[[str, int, RevisionResult, ElevationMap, int | None], None]:
     """on_revision callback: hands each new revision of site_name (of design_id when given) to
     the ROS link (non-blocking); revisions are keyed by (design, number)."""
 
-    def publish(site: str, number: int, result, current, design: int | None = None) -> None:
+    def publish(
+        site: str,
+        number: int,
+        result: RevisionResult,
+        current: ElevationMap,
+        design: int | None = None,
+    ) -> None:
         if site != site_name or (design_id is not None and design != design_id):
             return
         publish_result(link, number, result, current, design)

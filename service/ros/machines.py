@@ -13,6 +13,9 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from sqlalchemy import select
@@ -31,7 +34,26 @@ from embank.service.http.views import aware
 from embank.service.storage import models, store
 from embank.service.storage.events import add_event, lock_site
 
+if TYPE_CHECKING:
+    from embank.bridge.service_link import LinkStatus, ServiceRosLink
+    from embank.design.result import RevisionResult
+    from embank.terrain.elevation_map import ElevationMap
+
 log = logging.getLogger("embank.service.ros.machines")
+# the ROS versions a machine row may hold (MachineCreate admits only these)
+ROS_VERSIONS: dict[int, Literal[1, 2]] = {1: 1, 2: 2}
+
+
+@dataclass(frozen=True)
+class MachineLinkStatus:
+    """A machine link's status and the design the machine builds."""
+
+    link: LinkStatus
+    design_id: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form under /readyz's ``ros.machines``: the link's fields and design_id."""
+        return {**self.link.as_dict(), "design_id": self.design_id}
 
 
 def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:
@@ -40,7 +62,7 @@ def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:
         site=site.name,
         name=machine.name,
         ros_namespace=machine.ros_namespace,
-        ros_version=machine.ros_version,
+        ros_version=ROS_VERSIONS[machine.ros_version],
         design_id=machine.design_id,
         topics=topics_of(machine.ros_namespace),
     )
@@ -186,7 +208,7 @@ def driving_path_public(session, site: models.Site, design: models.Design, numbe
     )
 
 
-def latest_revision_args(session, machine: models.Machine) -> dict | None:
+def latest_revision_args(session, machine: models.Machine) -> dict[str, Any] | None:
     """publish_revision keywords of the newest revision of the machine's design, or None."""
     design = session.get(models.Design, machine.design_id)
     if design is None or design.last_number < 1:
@@ -210,11 +232,12 @@ def latest_revision_args(session, machine: models.Machine) -> dict | None:
 class MachineLinks:
     """The ROS links of every machine, created at start and when a machine is added."""
 
-    def __init__(self, ctx, make_link) -> None:
+    def __init__(self, ctx, make_link: Callable[[models.Machine, str], ServiceRosLink]) -> None:
         self.ctx = ctx
         self.make_link = make_link  # (machine row, site name) -> started ServiceRosLink
         self._lock = threading.Lock()
-        self.links: dict[int, tuple[str, int, object]] = {}  # id -> (name, design, link)
+        # machine id -> (name, design, link)
+        self.links: dict[int, tuple[str, int, ServiceRosLink]] = {}
 
     def start(self) -> MachineLinks:
         with self.ctx.db.read() as session:
@@ -232,17 +255,25 @@ class MachineLinks:
         if args is not None:
             link.publish_revision(**args)
 
-    def on_revision(self, site: str, number: int, result, current, design=None) -> None:
+    def on_revision(
+        self,
+        site: str,
+        number: int,
+        result: RevisionResult,
+        current: ElevationMap,
+        design: int | None = None,
+    ) -> None:
         with self._lock:
             targets = [link for _, d, link in self.links.values() if d == design]
         for link in targets:
             if link.site == site:
                 publish_result(link, number, result, current, design)
 
-    def statuses(self) -> dict[str, dict]:
+    def statuses(self) -> dict[str, MachineLinkStatus]:
+        """Each machine's link status by machine name."""
         with self._lock:
             items = list(self.links.values())
-        return {name: {**link.status(), "design_id": d} for name, d, link in items}
+        return {name: MachineLinkStatus(link.status(), d) for name, d, link in items}
 
     def stop(self) -> None:
         with self._lock:
@@ -251,7 +282,13 @@ class MachineLinks:
             link.stop()
 
 
-def publish_result(link, number: int, result, current, design: int | None) -> None:
+def publish_result(
+    link: ServiceRosLink,
+    number: int,
+    result: RevisionResult,
+    current: ElevationMap | None,
+    design: int | None,
+) -> None:
     """Hand one revision (a RevisionResult and the state it was made on) to a ROS link,
     keyed by (design, number); non-blocking, and a map the link cannot send is logged."""
     try:

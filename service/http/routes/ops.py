@@ -42,10 +42,9 @@ def readyz(ctx: Context = Depends(get_context)):
         ready = False
     checks["events"] = {"ok": ctx.hub.listening}
     if ctx.ros_link is not None:
-        status = ctx.ros_link.status()
-        ok = bool(status.get("ok", status.get("connected")))
-        checks["ros"] = {"ok": ok, **status}
-        ready = ready and ok
+        ros = ctx.ros_link.status()
+        checks["ros"] = ros.as_dict()
+        ready = ready and ros.ok
     body = Health(status="ready" if ready else "not ready", checks=checks)
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
 

@@ -74,13 +74,13 @@ def test_the_ros_loop_builds_the_embankment_and_loses_no_revision_over_a_relay_r
         assert c.get("/readyz").json()["checks"]["ros"]["connected"] is True
 
         relay.stop()
-        assert wait_until(lambda: not link.status()["connected"], deadline_s=10)
+        assert wait_until(lambda: not link.status().connected, deadline_s=10)
         assert c.get("/readyz").status_code == 503
         before = _latest(c, design_id)
         _post_map(c, worker.machine.observed_map())  # a revision made while ROS is away
         assert wait_until(lambda: _latest(c, design_id) > before, deadline_s=30)
         away = _latest(c, design_id)
-        assert wait_until(lambda: link.status()["latest_revision"] == away, deadline_s=30)
+        assert wait_until(lambda: link.status().site.latest_revision == away, deadline_s=30)
 
         relay = RelayThread(port=port).start()
         assert wait_until(lambda: (worker.machine.revision or 0) >= away, deadline_s=30)

@@ -95,7 +95,7 @@ def test_link_publishes_the_revision_latched_with_its_design_line(relay, links, 
     part = np.zeros(FRAME.shape, dtype=np.uint8)
     part[10:20, :] = 2
     link.publish_revision(desired, LINE, revision=3, part=part)
-    assert wait_until(lambda: link.status()["published_revision"] == 3)
+    assert wait_until(lambda: link.status().published_revision == 3)
     late = clients(relay.url)
     got = _received(late, "/design/desired_elevation_map")
     paths = []
@@ -106,7 +106,7 @@ def test_link_publishes_the_revision_latched_with_its_design_line(relay, links, 
     assert np.array_equal(got[0].maps.layers["part"], part.astype(np.float32))
     assert np.array_equal(line_from_path_msg(paths[0]), LINE)
     status = link.status()
-    assert status["connected"] and status["published"] == 1 and status["url"] == relay.url
+    assert status.connected and status.published == 1 and status.url == relay.url
 
 
 def test_excavator_maps_become_surveys_throttled(relay, links, clients):
@@ -118,13 +118,13 @@ def test_excavator_maps_become_surveys_throttled(relay, links, clients):
 
     link = links(relay.url, submit=submit, throttle_ms=300)
     machine = clients(relay.url)
-    assert machine.wait_connected() and wait_until(lambda: link.status()["connected"])
+    assert machine.wait_connected() and wait_until(lambda: link.status().connected)
     assert wait_until(lambda: "/excavator/elevation_map/tiles" in _topics(relay))
     for k in range(8):
         machine.publish_map("/excavator/elevation_map", {"elevation": _map(float(k))})
     assert wait_until(lambda: surveys and surveys[-1].equals(_map(7.0)))
     assert len(surveys) <= 3  # a burst of 8 collapses to the newest at the throttle pace
-    assert link.status()["received"] == len(surveys)
+    assert link.status().received == len(surveys)
 
 
 def _topics(relay) -> list[str]:
@@ -150,7 +150,7 @@ def test_no_revision_is_lost_while_rosbridge_is_away(links, clients):
     link = links(url, initial_delay_s=0.2, max_delay_s=0.5)
     link.publish_revision(_map(1.0), LINE, revision=1)
     link.publish_revision(_map(2.0), LINE, revision=2)
-    assert not link.status()["connected"] and link.status()["latest_revision"] == 2
+    assert not link.status().connected and link.status().latest_revision == 2
     first = RelayThread(port=port).start()
     try:
         worker = clients(url, initial_delay_s=0.2, max_delay_s=0.5)
@@ -159,14 +159,14 @@ def test_no_revision_is_lost_while_rosbridge_is_away(links, clients):
         assert got[-1].maps.map("desired_elevation").equals(_map(2.0))
     finally:
         first.stop()
-    assert wait_until(lambda: not link.status()["connected"], deadline_s=5)
+    assert wait_until(lambda: not link.status().connected, deadline_s=5)
     link.publish_revision(_map(3.0), LINE, revision=3)
     second = RelayThread(port=port).start()
     try:
         assert wait_until(lambda: got[-1].revision == 3, deadline_s=20)
         assert got[-1].maps.map("desired_elevation").equals(_map(3.0))
-        assert wait_until(lambda: link.status()["published_revision"] == 3, deadline_s=5)
-        assert link.status()["reconnects"] >= 1
+        assert wait_until(lambda: link.status().published_revision == 3, deadline_s=5)
+        assert link.status().reconnects >= 1
     finally:
         second.stop()
 

@@ -45,7 +45,7 @@ def test_worker_builds_the_revision_and_reports_back(relay, small_design):
         assert wait_until(lambda: surveys and surveys[-1].equals(final), deadline_s=10)
         assert progress[-1]["revision"] == 1 and progress[-1]["mean_error_m"] < 0.1
         moved = np.nansum(np.abs(final.z_m - original.z_m))
-        assert moved > 0 and link.status()["received"] == len(surveys)
+        assert moved > 0 and link.status().received == len(surveys)
     finally:
         stop.set()
         thread.join(10)
