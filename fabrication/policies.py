@@ -165,7 +165,7 @@ class LookaheadPolicy:
 
     # Narrower thresholds than the paper's +-0.05 m: the simulated strokes and grading
     # passes make finishing cheap, so the machine can afford to finish closer to the design
-    # (the measurements behind the choice are in docs/fabrication.md).
+    # (how it was chosen: docs/fabrication.md; what it costs in error: docs/results.md).
     theta_plus_m: float = 0.04
     theta_minus_m: float = -0.02
     stroke_box_m: float = 1.5  # about the bucket width x stroke length of one dig
