@@ -1,5 +1,6 @@
-"""The event log: events (revision, progress, survey, survey_failed, job_failed) as table rows
-with increasing ids, written in the caller's transaction.
+"""The event log: events (service.storage.event_payloads: survey, survey_failed, revision,
+progress, job_failed, spec, pose) as table rows with increasing ids, written in the caller's
+transaction.
 
 Per-site order: an event is inserted while its site row is locked (``FOR NO KEY UPDATE`` on
 PostgreSQL, the single writer on SQLite), so ids of one site commit in increasing order and
@@ -9,10 +10,14 @@ Watchers learn of new rows through service.watch.hub.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import overload
+
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from embank.service.storage import models
+from embank.service.storage.event_payloads import Event, EventKind
 
 EVENTS_CHANNEL = "embank_events"
 JOBS_CHANNEL = "embank_jobs"
@@ -26,9 +31,34 @@ def lock_site(session: Session, site_id: int) -> None:
         )
 
 
-def add_event(session: Session, site_id: int, kind: str, payload: dict) -> models.Event:
-    """Insert an event in the caller's transaction (the caller holds the site lock)."""
-    row = models.Event(site_id=site_id, kind=kind, payload=payload)
+@overload
+def add_event(session: Session, site_id: int, event: Event, /) -> models.Event: ...
+
+
+@overload
+def add_event(
+    session: Session, site_id: int, event: EventKind, payload: Mapping[str, object], /
+) -> models.Event: ...
+
+
+def add_event(
+    session: Session,
+    site_id: int,
+    event: Event | EventKind,
+    payload: Mapping[str, object] | None = None,
+    /,
+) -> models.Event:
+    """Insert an event in the caller's transaction (the caller holds the site lock).
+
+    The (kind, payload) form is the untyped one of callers not yet passing an Event.
+    """
+    if isinstance(event, str):
+        if payload is None:
+            raise TypeError(f"add_event of kind {event!r} needs its payload")
+        kind, document = event, dict(payload)
+    else:
+        kind, document = event.kind, event.payload()
+    row = models.Event(site_id=site_id, kind=kind, payload=document)
     session.add(row)
     session.flush()
     notify(session, EVENTS_CHANNEL, str(row.id))
