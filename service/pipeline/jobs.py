@@ -25,16 +25,20 @@ import threading
 import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from typing import Literal
 
 from sqlalchemy import exists, func, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
 from embank.service.storage import models
 from embank.service.storage.db import Database
+from embank.service.storage.event_payloads import JobFailedEvent
 from embank.service.storage.events import add_event, lock_site
 
 log = logging.getLogger("embank.service.pipeline.jobs")
-UNFINISHED = ("pending", "running")
+JobState = Literal["pending", "running", "done", "failed"]
+EndState = Literal["done", "failed"]  # the states a job ends in
+UNFINISHED: tuple[JobState, ...] = ("pending", "running")
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,7 @@ def held_job(session: Session, claim: Claim) -> models.Job | None:
     return job
 
 
-def finish_job(job: models.Job, state: str, error: str | None) -> None:
+def finish_job(job: models.Job, state: EndState, error: str | None) -> None:
     job.state = state
     job.error = error
     job.finished_at = now_utc()
@@ -145,16 +149,17 @@ def fail_job(
     removes_design: the caller deletes the design instead (``design_state`` "removed").
     """
     finish_job(job, "failed", reason)
-    site = session.get(models.Site, job.site_id)
+    site = session.get_one(models.Site, job.site_id)
     lock_site(session, job.site_id)
-    payload = {"site": site.name, "design_id": job.design_id, "job_id": job.id, "error": reason}
     design = session.get(models.Design, job.design_id)
+    design_state: Literal["failed", "removed"] | None = None
     if removes_design:
-        payload["design_state"] = "removed"
+        design_state = "removed"
     elif job.cause == "design" and design is not None and design.last_number == 0:
         design.state = "failed"
-        payload["design_state"] = "failed"
-    add_event(session, job.site_id, "job_failed", payload)
+        design_state = "failed"
+    event = JobFailedEvent(site.name, job.design_id, job.id, reason, design_state)
+    add_event(session, job.site_id, event)
 
 
 def release(job: models.Job) -> None:

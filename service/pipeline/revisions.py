@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import partial
+from typing import TYPE_CHECKING, Literal
 
 from sqlalchemy import delete, select
 
@@ -37,13 +38,17 @@ from embank.service.pipeline.site_state import Overlap, overlap_of
 from embank.service.settings import Settings
 from embank.service.storage import models, store
 from embank.service.storage.db import Database
+from embank.service.storage.event_payloads import SurveyFailedEvent
 from embank.service.storage.events import add_event, lock_site
 from embank.service.watch.hub import EventHub
 from embank.terrain.elevation_map import ElevationMap
 
+if TYPE_CHECKING:
+    from embank.design.result import RevisionResult
+
 log = logging.getLogger("embank.service.pipeline.revisions")
 # (site name, revision number, RevisionResult, current state, design id) after the commit
-RevisionSubscriber = Callable[[str, int, object, ElevationMap, int], None]
+RevisionSubscriber = Callable[[str, int, "RevisionResult", ElevationMap, int], None]
 
 
 @dataclass(frozen=True)
@@ -54,12 +59,18 @@ class AcceptedSurvey:
     answer: object = None  # what accept_survey's present() made
 
 
+OutcomeKind = Literal[
+    "revised", "queued", "refused", "failed", "lost", "retry", "skipped", "stopped"
+]
+
+
 @dataclass(frozen=True)
 class Outcome:
-    """How a claimed job ended: 'revised', 'refused' (with reason), 'failed', 'lost', 'retry',
-    'skipped', 'stopped' (the service stopped during the compute; given back)."""
+    """How a claimed job ended: 'revised' (with number), 'queued' (accept_spec: left to the
+    workers), 'refused' (with reason), 'failed', 'lost', 'retry', 'skipped', 'stopped' (the
+    service stopped during the compute; given back)."""
 
-    kind: str
+    kind: OutcomeKind
     reason: str | None = None
     number: int | None = None
 
@@ -198,18 +209,10 @@ class RevisionPipeline:
             return
         with self.db.write() as session:
             lock_site(session, site.id)
-            add_event(
-                session,
-                site.id,
-                "survey_failed",
-                {
-                    "site": site.name,
-                    "source": source,
-                    "error": reason,
-                    "overlap_share": overlap.overlap_share,
-                    "median_abs_dz_m": overlap.median_abs_dz_m,
-                },
+            failed = SurveyFailedEvent(
+                site.name, source, reason, overlap.overlap_share, overlap.median_abs_dz_m
             )
+            add_event(session, site.id, failed)
         self.hub.poke()
         raise SurveyImplausible(reason)
 
@@ -359,7 +362,7 @@ class RevisionPipeline:
         except Exception as exc:
             log.exception("job %s failed unexpectedly", claim.job_id)
             return self._unexpected(claim, exc)
-        if outcome.kind == "revised":
+        if outcome.kind == "revised" and outcome.number is not None:
             self._published(inputs, outcome.number, result, time.perf_counter() - started)
         return outcome
 
@@ -368,16 +371,16 @@ class RevisionPipeline:
             job = session.get(models.Job, claim.job_id)
             if job is None or job.state != "running" or job.lease_owner != claim.owner:
                 return None
-            design = session.get(models.Design, job.design_id)
-            site = session.get(models.Site, job.site_id)
+            design = session.get_one(models.Design, job.design_id)
+            site = session.get_one(models.Site, job.site_id)
             frame = store.site_frame(site)
-            survey = session.get(models.Survey, job.survey_id)
+            survey = session.get_one(models.Survey, job.survey_id)
             current = store.state_map(survey, frame, *self.db.state_caches())
             sets_original = design.original_survey_id is None
             if sets_original or design.original_survey_id == survey.id:
                 original = current
             else:
-                base = session.get(models.Survey, design.original_survey_id)
+                base = session.get_one(models.Survey, design.original_survey_id)
                 original = store.state_map(base, frame, *self.db.state_caches())
             return _Inputs(
                 site.name,
@@ -392,7 +395,7 @@ class RevisionPipeline:
                 design.state != "active",
             )
 
-    def _store(self, claim, inputs: _Inputs, work: RevisionWork) -> Outcome:
+    def _store(self, claim: jobs.Claim, inputs: _Inputs, work: RevisionWork) -> Outcome:
         with self.db.write() as session:
             job = jobs.held_job(session, claim)
             if job is None:
@@ -405,8 +408,8 @@ class RevisionPipeline:
                 design.original_survey_id = job.survey_id
             if job.spec is not None:
                 design.spec = job.spec
-            site = session.get(models.Site, inputs.site_id)
-            survey = session.get(models.Survey, job.survey_id)
+            site = session.get_one(models.Site, inputs.site_id)
+            survey = session.get_one(models.Survey, job.survey_id)
             revision = store.insert_revision(
                 session, site, design, work, cause=inputs.cause, survey=survey
             )
@@ -419,12 +422,14 @@ class RevisionPipeline:
         log.info("revision %s of design %s (%s)", number, inputs.design_id, inputs.cause)
         return Outcome("revised", number=number)
 
-    def _published(self, inputs: _Inputs, number, result, seconds: float) -> None:
+    def _published(
+        self, inputs: _Inputs, number: int, result: RevisionResult, seconds: float
+    ) -> None:
         """Wake readers and hand the revision on (a failing hand-off, ROS, must not touch
         the finished job); it is already durable."""
-        steps = [self.hub.poke]
+        steps: list[Callable[[], object]] = [self.hub.poke]
         if self.metrics is not None:
-            steps.append(lambda: self.metrics.job_seconds.observe(seconds))
+            steps.append(partial(self.metrics.job_seconds.observe, seconds))
         for callback in self._subscribers:
             steps.append(
                 partial(
@@ -447,7 +452,9 @@ class RevisionPipeline:
         after_commit(self.hub.poke)
         return Outcome("refused", reason)
 
-    def _end(self, claim: jobs.Claim, state: str, reason: str | None, *, kind: str) -> Outcome:
+    def _end(
+        self, claim: jobs.Claim, state: jobs.EndState, reason: str | None, *, kind: OutcomeKind
+    ) -> Outcome:
         with self.db.write() as session:
             job = jobs.held_job(session, claim)
             if job is None:
@@ -505,7 +512,7 @@ def _cannot_make(cause: str, exc: Exception) -> str:
     return f"the design cannot be recomputed: {exc}"
 
 
-def _cannot_balance(result) -> str:
+def _cannot_balance(result: RevisionResult) -> str:
     return (
         "the design cannot balance cut and fill on the latest survey: "
         f"{result.imbalance_m3:+.3f} m3 left with {result.free_parameter} = {result.free_value:.3f}"
