@@ -8,11 +8,14 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+from collections.abc import AsyncIterator, Mapping
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.service.auth import TokenVerifier, has_admin_token
@@ -20,10 +23,10 @@ from embank.service.compute.processes import ProcessComputeEngine
 from embank.service.errors import PROBLEM_BASE, ServiceError, StartupError
 from embank.service.http.context import Context
 from embank.service.http.limits import BodySizeLimitMiddleware
-from embank.service.ingest.decodes import InProcessDecoder, ProcessDecoder
+from embank.service.ingest.decodes import InProcessDecoder, ProcessDecoder, SurveyDecoder
 from embank.service.logs import RequestContextMiddleware, configure_logging
 from embank.service.metrics import Metrics
-from embank.service.pipeline.engine import load_engine
+from embank.service.pipeline.engine import DesignEngine, load_engine
 from embank.service.pipeline.revisions import RevisionPipeline
 from embank.service.pipeline.workers import JobWorkers
 from embank.service.settings import Settings, compute_processes, job_threads
@@ -32,6 +35,10 @@ from embank.service.storage.db import Database
 from embank.service.watch.hub import EventHub
 from embank.service.watch.latest_cache import LatestCache
 from embank.service.watch.long_poll_path import LongPollPath
+
+if TYPE_CHECKING:
+    from embank.service.http.export_cache import ExportCache
+    from embank.service.ros.links import RosLinks
 
 log = logging.getLogger("embank.service")
 PROBLEM_MEDIA = "application/problem+json"
@@ -58,7 +65,7 @@ HTTP_TITLES = {
 }
 
 
-def _engine(settings: Settings):
+def _engine(settings: Settings) -> DesignEngine:
     """The engine named by the settings; its computes in child processes when they say so
     (a compute holds the GIL: threads alone do not compute two revisions at once)."""
     processes = compute_processes(settings)
@@ -67,7 +74,14 @@ def _engine(settings: Settings):
     return load_engine(settings.design_engine)
 
 
-def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
+class ServiceApp(FastAPI):
+    """The service's FastAPI app: its OpenAPI document is completed by _openapi."""
+
+    def openapi(self) -> dict[str, Any]:
+        return _openapi(self)
+
+
+def create_app(settings: Settings | None = None, *, engine: DesignEngine | None = None) -> FastAPI:
     """The FastAPI app on settings' database; raises StartupError when it must not start."""
     settings = settings or Settings()
     configure_logging(settings.log_level)
@@ -95,7 +109,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
     worker = JobWorkers(pipeline, hub, idle_wait_s=min(1.0, settings.poll_interval_s * 5))
 
     @contextlib.asynccontextmanager
-    async def lifespan(app: FastAPI):
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         import anyio.to_thread
 
         # Each thread reserves an 8 MB stack: bounded, so 50 stalled uploads cannot
@@ -123,7 +137,7 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
                 links.stop()
             db.dispose()
 
-    app = FastAPI(
+    app = ServiceApp(
         title="embank design service",
         version="1.0.0",
         description="Designs that re-balance cut and fill on every uploaded survey (docs/service.md).",
@@ -143,11 +157,10 @@ def create_app(settings: Settings | None = None, *, engine=None) -> FastAPI:
         max_json_bytes=settings.max_json_bytes,
     )
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
-    app.openapi = lambda: _openapi(app)
     return app
 
 
-def _decoder(settings: Settings):
+def _decoder(settings: Settings) -> SurveyDecoder:
     """Uploads decoded in worker processes that can be stopped, unless DECODE_PROCESSES=0."""
     if settings.decode_processes == 0:
         return InProcessDecoder()
@@ -158,7 +171,7 @@ def _decoder(settings: Settings):
     )
 
 
-def _export_cache(settings: Settings):
+def _export_cache(settings: Settings) -> ExportCache:
     """The export cache folder, swept of the partial files a killed process left."""
     import tempfile
     from pathlib import Path
@@ -190,7 +203,7 @@ def _check_startup(settings: Settings, db: Database) -> None:
         raise StartupError(problem)
 
 
-def _openapi(app: FastAPI) -> dict:
+def _openapi(app: FastAPI) -> dict[str, Any]:
     """FastAPI's document plus the map JSON schema and problem+json error responses."""
     if app.openapi_schema:
         return app.openapi_schema
@@ -249,7 +262,7 @@ def _include_routes(app: FastAPI) -> None:
     app.include_router(web_router)
 
 
-def _start_ros_links(ctx: Context):
+def _start_ros_links(ctx: Context) -> RosLinks:
     """The ROS links of the settings (the site's, one per machine), started; each committed
     revision goes out on them, their maps come in as surveys through the pipeline."""
     from embank.service.ros.links import start_link
@@ -260,7 +273,13 @@ def _start_ros_links(ctx: Context):
 
 
 def problem(
-    status: int, slug: str, title: str, detail: str, *, headers=None, **extra
+    status: int,
+    slug: str,
+    title: str,
+    detail: str,
+    *,
+    headers: Mapping[str, str] | None = None,
+    **extra: object,
 ) -> JSONResponse:
     body = {
         "type": PROBLEM_BASE + slug,
@@ -278,16 +297,16 @@ class UnexpectedErrorMiddleware:
     ``Exception`` handler below sits, sends it and re-raises, and uvicorn then closes the
     connection, so the client's next request on it failed too."""
 
-    def __init__(self, app):
+    def __init__(self, app: ASGIApp):
         self.app = app
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         started = False
 
-        async def tracked(message):
+        async def tracked(message: Message) -> None:
             nonlocal started
             started = started or message["type"] == "http.response.start"
             await send(message)

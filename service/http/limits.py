@@ -20,6 +20,8 @@ import json
 import time
 from collections.abc import Callable
 
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
 from embank.service.errors import (
     PROBLEM_BASE,
     MapRejected,
@@ -27,6 +29,7 @@ from embank.service.errors import (
     PayloadTooLarge,
     RequestTimeout,
 )
+from embank.service.settings import Settings
 from embank.terrain.io.limits import ReadLimits
 
 
@@ -36,7 +39,7 @@ class BodySizeLimitMiddleware:
 
     def __init__(
         self,
-        app,
+        app: ASGIApp,
         max_bytes: int,
         body_timeout_s: float | None = None,
         max_json_bytes: int | None = None,
@@ -46,11 +49,11 @@ class BodySizeLimitMiddleware:
         self.body_timeout_s = body_timeout_s
         self.max_json_bytes = max_json_bytes
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "http":
             path = scope.get("path", "")
-            declared = _header(scope, b"content-length")
-            declared = int(declared) if declared and declared.isdigit() else None
+            length = _header(scope, b"content-length")
+            declared = int(length) if length and length.isdigit() else None
             limit, what = self._limit(scope)
             if declared is not None and declared > limit:
                 detail = f"the request body of {declared:,} bytes exceeds the limit of {limit:,} bytes{what}"
@@ -71,7 +74,7 @@ class BodySizeLimitMiddleware:
             receive = _guarded_receive(receive, self.body_timeout_s, limit, what)
         await self.app(scope, receive, send)
 
-    def _limit(self, scope) -> tuple[int, str]:
+    def _limit(self, scope: Scope) -> tuple[int, str]:
         """JSON documents the routes parse (designs, sites, tokens) get max_json_bytes; survey
         uploads (map JSON too) stream through routes/surveys.py under max_bytes."""
         media = (_header(scope, b"content-type") or "").split(";")[0].strip().lower()
@@ -82,13 +85,13 @@ class BodySizeLimitMiddleware:
         return self.max_bytes, ""
 
 
-def _guarded_receive(receive, timeout_s: float | None, limit: int, what: str):
+def _guarded_receive(receive: Receive, timeout_s: float | None, limit: int, what: str) -> Receive:
     """receive() that, while the body is incomplete, raises RequestTimeout when it stalls
     for timeout_s and PayloadTooLarge when more than limit bytes arrive (chunked bodies)."""
     done = False
     size = 0
 
-    async def guarded():
+    async def guarded() -> Message:
         nonlocal done, size
         if done:
             return await receive()  # after the body: disconnect waits (SSE) are not timed
@@ -112,14 +115,14 @@ def _guarded_receive(receive, timeout_s: float | None, limit: int, what: str):
     return guarded
 
 
-def _header(scope, name: bytes) -> str | None:
+def _header(scope: Scope, name: bytes) -> str | None:
     for key, value in scope.get("headers", ()):
         if key == name:
             return value.decode("latin-1")
     return None
 
 
-async def _problem(send, status: int, slug: str, title: str, detail: str, path: str) -> None:
+async def _problem(send: Send, status: int, slug: str, title: str, detail: str, path: str) -> None:
     body = json.dumps(
         {
             "type": PROBLEM_BASE + slug,
@@ -138,7 +141,7 @@ async def _problem(send, status: int, slug: str, title: str, detail: str, path: 
     await send({"type": "http.response.body", "body": body})
 
 
-def upload_limits(settings, role: str) -> ReadLimits:
+def upload_limits(settings: Settings, role: str) -> ReadLimits:
     """The readers' limits for an upload by role: role_max_* override max_cells/max_points."""
     return ReadLimits(
         max_cells=int(settings.role_max_cells.get(role, settings.max_cells)),
@@ -168,7 +171,7 @@ class Deadline:
 MESH_FORMATS = ("landxml", "obj", "stl", "glb")
 
 
-def check_export(settings, role: str, fmt: str, cells: int) -> None:
+def check_export(settings: Settings, role: str, fmt: str, cells: int) -> None:
     """413 naming the limit when a mesh/LandXML export of cells is over the role's limit
     (export_max_cells: "role:format" wins over "role"); map formats are bounded by max_cells."""
     if fmt not in MESH_FORMATS:

@@ -77,9 +77,9 @@ def negotiate(format_param: str | None, accept: str | None, offered: tuple[str, 
             continue
         if media in ("*/*", "application/*"):
             return offered[0]
-        fmt = BY_MEDIA.get(media)
-        if fmt in offered:
-            return fmt
+        named = BY_MEDIA.get(media)
+        if named in offered:
+            return named
     raise NotAcceptable(
         f"none of Accept {accept!r} is offered here; offered: {', '.join(MEDIA[f] for f in offered)}"
     )

@@ -29,7 +29,7 @@ from embank.service.http.collector import freeze_long_lived_objects
 
 log = logging.getLogger("embank.service.http.serving")
 
-GRACEFUL_SHUTDOWN_S = 5.0
+GRACEFUL_SHUTDOWN_S = 5  # whole seconds, as uvicorn takes them
 # Stack reserved per thread started after serve() begins (request threads, job worker, event
 # hub): glibc's default is RLIMIT_STACK, 8 MB, which under a memory limit (RLIMIT_AS) made
 # "can't start new thread" a 500 once 16 request threads were alive. 4 MB is far above what
@@ -74,7 +74,7 @@ def server_for(
     )
 
 
-def serve(app, *, host: str, port: int, grace_s: float = GRACEFUL_SHUTDOWN_S) -> int:
+def serve(app, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOWN_S) -> int:
     """Serve app on host:port until SIGINT/SIGTERM; the exit code (0 after a graceful stop).
 
     uvicorn re-raises the signal it stopped on once it has restored the previous handlers;
