@@ -18,11 +18,14 @@ path of every revision.
 from __future__ import annotations
 
 import hashlib
+from typing import cast
 
 import numpy as np
 from isal import isal_zlib
 
 ISAL_LEVEL = 2  # of 0-3: level 3 gains 2 % in size at 3.6 times the time
+# isal_zlib.error is the class of its inflate errors; python-isal's stub declares an instance
+_INFLATE_ERROR = cast(type[Exception], isal_zlib.error)
 SHUFFLED = b"\x01"
 
 
@@ -45,7 +48,7 @@ def unpack_array(blob: bytes, sha256: str, dtype: str, shape: tuple[int, int]) -
     shuffled = blob[:1] == SHUFFLED
     try:
         data = isal_zlib.decompress(blob[1:] if shuffled else blob)
-    except isal_zlib.error as exc:
+    except _INFLATE_ERROR as exc:
         raise BlobCorrupted(f"stored array does not decompress: {exc}") from None
     if shuffled and width > 1:
         if len(data) % width:
