@@ -23,7 +23,8 @@ from embank.design.errors import GeometryError, SpecError
 from embank.terrain.frame import MapFrame
 
 MIN_LINE_LENGTH_M = 1.0
-MAX_LINE_VERTICES = 10_000  # schemas/design_spec.schema.json: maxItems of the points
+MAX_LINE_VERTICES = 10_000
+MAX_SMOOTHING_ITERATIONS = 8
 
 
 def parse_line(value) -> np.ndarray:
@@ -42,9 +43,10 @@ def parse_line(value) -> np.ndarray:
             if isinstance(value.get("smoothing"), dict)
             else 0
         )
-        if isinstance(smoothing, bool) or not isinstance(smoothing, int) or not 0 <= smoothing <= 8:
+        if type(smoothing) is not int or not 0 <= smoothing <= MAX_SMOOTHING_ITERATIONS:
             raise SpecError(
-                "design_line.smoothing.iterations", f"must be an integer in 0..8, got {smoothing!r}"
+                "design_line.smoothing.iterations",
+                f"must be an integer in 0..{MAX_SMOOTHING_ITERATIONS}, got {smoothing!r}",
             )
         value = value.get("points")
     try:

@@ -14,6 +14,9 @@ import numpy as np
 from embank.design.errors import SpecError
 from embank.design.line import parse_line
 
+PLAN_KEYS = ("name", "path", "vertices", "faces", "up_axis", "design_line")
+UP_AXES = ("z", "y")
+
 
 @dataclass(frozen=True, eq=False)
 class MeshPlan:
@@ -38,6 +41,11 @@ def parse_plans(value, *, base_dir: str | Path | None = None) -> tuple[MeshPlan,
         field = f"plans[{i}]"
         if not isinstance(item, dict):
             raise SpecError(field, "must be an object")
+        for key in item:
+            if key not in PLAN_KEYS:
+                raise SpecError(
+                    f"{field}.{key}", f"is not a field of a plan ({', '.join(PLAN_KEYS)})"
+                )
         if "path" in item:
             path = Path(item["path"])
             if not path.is_absolute() and base_dir is not None:
@@ -56,7 +64,7 @@ def parse_plans(value, *, base_dir: str | Path | None = None) -> tuple[MeshPlan,
                 ) from None
             default_up = "z"
         up = item.get("up_axis", default_up)
-        if up not in ("z", "y"):
+        if up not in UP_AXES:
             raise SpecError(f"{field}.up_axis", f"must be 'z' or 'y', got {up!r}")
         vertices = _to_z_up(vertices) if up == "y" else vertices
         _check_mesh(vertices, faces, field)

@@ -1,4 +1,4 @@
-"""The design spec: a JSON document parsed into frozen values (schema: schemas/design_spec.schema.json).
+"""The design spec: a JSON document parsed into frozen values.
 
 Two kinds of spec:
 
@@ -10,11 +10,17 @@ Two kinds of spec:
 Every parameter of the cross-section is a number, or varies along the station s as
 ``{"value": v, "sine": {"amplitude": a, "wavelength_m": l, "phase_rad": p}}`` (Fig. 6a)
 or ``{"table": [[s_m, v], ...]}`` (linear interpolation, held constant past the ends).
+
+The fields, their defaults and their ranges are design.spec_fields' (the spec's one
+description; its JSON Schema, schemas/design_spec.schema.json, is written from it). Here
+they are read into values, with the checks that relate one field to another (a face no
+steeper than the soil holds, balance bounds that keep the crest above the terrain).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -22,34 +28,35 @@ import numpy as np
 
 from embank.design.errors import SpecError
 from embank.design.plan_spec import MeshPlan, parse_plans
+from embank.design.spec_fields import (
+    BALANCE,
+    COMPLETION,
+    DEFAULT_BOUNDS,
+    DEFAULT_KIND,
+    DRAINAGE,
+    EXTENT,
+    KINDS,
+    MAX_TABLE_ROWS,
+    PARAMETERS,
+    REBALANCE,
+    SINE,
+    SOIL,
+    STABILITY,
+    STATION_M,
+    Choice,
+    Choices,
+    Flag,
+    Group,
+    Kind,
+    Number,
+    Pair,
+    SpecDocument,
+    Text,
+    Whole,
+    unit_of,
+)
 from embank.terrain.parts import Part
-from embank.terrain.soils import DEFAULT_SOIL, SOILS, infinite_slope_factor
-
-FREE_PARAMETERS = ("crest.height_m", "crest.width_m", "back_face.slope_deg")
-DEFAULT_BOUNDS = {
-    "crest.height_m": (0.0, 3.0),
-    "crest.width_m": (0.0, 10.0),
-    "back_face.slope_deg": (5.0, 60.0),
-}
-
-
-# Physical upper bounds (schemas/design_spec.schema.json holds the same numbers): an
-# embankment a walking excavator builds, not 1e6 m of smoothing that costs seconds a revision.
-PARAMETER_MAX = {  # lengths [m]; slopes stay in (0, 90) deg
-    "swale.depth_m": 10.0,
-    "swale.bottom_width_m": 50.0,
-    "crest.height_m": 10.0,
-    "crest.width_m": 50.0,
-}
-MAX_WAVELENGTH_M = 10_000.0
-MAX_PHASE_RAD = 100.0
-MAX_TABLE_ROWS = 10_000
-MAX_STATION_M = 1_000_000.0
-MAX_SWELL_FACTOR = 3.0
-MAX_OFFSET_M = 200.0
-MAX_SMOOTHING_M = 50.0
-MAX_COMPLETION_TOLERANCE_M = 1.0
-MAX_NAME_CHARS = 200
+from embank.terrain.soils import SOILS, infinite_slope_factor
 
 
 @dataclass(frozen=True)
@@ -101,7 +108,7 @@ class CrossSection:
     back_slope_deg: Modulated
 
 
-# field name in the spec -> attribute of CrossSection
+# field name in the spec -> attribute of CrossSection (the fields: spec_fields.PARAMETERS)
 SECTION_FIELDS = {
     "swale.depth_m": "swale_depth_m",
     "swale.bottom_width_m": "swale_bottom_width_m",
@@ -110,15 +117,6 @@ SECTION_FIELDS = {
     "crest.height_m": "crest_height_m",
     "crest.width_m": "crest_width_m",
     "back_face.slope_deg": "back_slope_deg",
-}
-SECTION_DEFAULTS = {
-    "swale.depth_m": 0.5,
-    "swale.bottom_width_m": 1.0,
-    "swale.side_slope_deg": 20.0,
-    "front_face.slope_deg": 33.7,
-    "crest.height_m": 0.6,
-    "crest.width_m": 0.5,
-    "back_face.slope_deg": 25.0,
 }
 
 
@@ -129,9 +127,9 @@ class Soil:
     soil_type: a key of terrain.soils.SOILS (spec field ``soil.type``), for the stability check.
     """
 
-    swell_factor: float = 1.05
-    max_slope_deg: float = 45.0
-    soil_type: str = DEFAULT_SOIL
+    swell_factor: float
+    max_slope_deg: float
+    soil_type: str
 
 
 @dataclass(frozen=True)
@@ -143,28 +141,28 @@ class Drainage:
     at least pond_min_depth_m deep and pond_min_volume_m3 large are reported.
     """
 
-    runoff_coefficient: float = 0.3
-    rain_intensity_mm_h: float = 100.0
-    manning_n: float = 0.03
-    min_grade_percent: float = 0.5
-    pond_min_depth_m: float = 0.02
-    pond_min_volume_m3: float = 0.01
+    runoff_coefficient: float
+    rain_intensity_mm_h: float
+    manning_n: float
+    min_grade_percent: float
+    pond_min_depth_m: float
+    pond_min_volume_m3: float
 
 
 @dataclass(frozen=True)
 class Stability:
     """Infinite-slope check of the faces: slip plane depth, warning and refusal thresholds."""
 
-    slip_depth_m: float = 1.0
-    warn_below: float = 1.3
-    refuse_below: float = 1.0  # 0 never refuses
+    slip_depth_m: float
+    warn_below: float
+    refuse_below: float  # 0 never refuses
 
 
 @dataclass(frozen=True)
 class Balance:
-    free_parameter: str = "crest.height_m"
-    bounds: tuple[float, float] = (0.0, 3.0)
-    enabled: bool = True
+    free_parameter: str
+    bounds: tuple[float, float]
+    enabled: bool
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,8 +180,8 @@ class EmbankmentSpec:
     locked_parts: tuple[Part, ...]
     max_offset_m: float
     terrain_smoothing_m: float
-    drainage: Drainage = Drainage()
-    stability: Stability = Stability()
+    drainage: Drainage
+    stability: Stability
 
     @property
     def kind(self) -> str:
@@ -207,57 +205,41 @@ class MeshPlanSpec:
     plans: tuple[MeshPlan, ...]
     completion_tolerance_m: float
     soil: Soil
-    drainage: Drainage = Drainage()
+    drainage: Drainage
 
     @property
     def kind(self) -> str:
         return "mesh_plans"
 
 
-def parse_spec(doc: dict, *, base_dir: str | Path | None = None) -> EmbankmentSpec | MeshPlanSpec:
+def parse_spec(
+    doc: SpecDocument, *, base_dir: str | Path | None = None
+) -> EmbankmentSpec | MeshPlanSpec:
     """Validate a spec document and return the frozen spec; raise SpecError naming the field.
 
     base_dir resolves relative mesh paths of a mesh-plan spec (default: the working directory).
     """
     if not isinstance(doc, dict):
         raise SpecError("spec", f"must be a JSON object, got {type(doc).__name__}")
-    kind = doc.get("kind", "embankment")
-    if kind not in KNOWN_FIELDS:
-        raise SpecError("kind", f"must be 'embankment' or 'mesh_plans', got {kind!r}")
-    _check_keys(doc, KNOWN_FIELDS[kind])
-    soil = _parse_soil(doc.get("soil", {}))
-    drainage = _parse_drainage(doc.get("drainage", {}))
-    name = _parse_name(doc.get("name", "design"))
-    if kind == "mesh_plans":
+    kind = _kind(doc.get("kind", DEFAULT_KIND))
+    _check_keys(doc, kind)
+    name = _texts(doc, kind)["name"]
+    soil = _parse_soil(_group(doc, SOIL))
+    drainage = Drainage(**_numbers(_group(doc, DRAINAGE), DRAINAGE))
+    if kind.name == "mesh_plans":
         plans = parse_plans(doc.get("plans"), base_dir=base_dir)
-        tol = _number(doc.get("completion", {}), "completion", "mean_abs_error_m", 0.05)
-        if not 0 < tol <= MAX_COMPLETION_TOLERANCE_M:
-            raise SpecError(
-                "completion.mean_abs_error_m",
-                f"must be in (0, {MAX_COMPLETION_TOLERANCE_M:g}] m, got {tol}",
-            )
-        return MeshPlanSpec(name, plans, tol, soil, drainage)
+        tolerance_m = _numbers(_group(doc, COMPLETION), COMPLETION)["mean_abs_error_m"]
+        return MeshPlanSpec(name, plans, tolerance_m, soil, drainage)
     from embank.design.line import parse_line
 
     line_xy = parse_line(doc.get("design_line"))
     section = _parse_section(doc)
     _check_section(section, soil)
-    balance = _parse_balance(doc.get("balance", {}), section, soil)
-    stability = _parse_stability(doc.get("stability", {}))
+    balance = _parse_balance(_group(doc, BALANCE), section, soil)
+    stability = Stability(**_numbers(_group(doc, STABILITY), STABILITY))
     _check_stability(section, balance, soil, stability)
-    locked = _parse_locked(doc.get("rebalance", {}), balance)
-    extent = doc.get("extent", {})
-    max_offset_m = _number(extent, "extent", "max_offset_m", 15.0)
-    if not 0 < max_offset_m <= MAX_OFFSET_M:
-        raise SpecError(
-            "extent.max_offset_m", f"must be in (0, {MAX_OFFSET_M:g}] m, got {max_offset_m}"
-        )
-    smoothing_m = _number(extent, "extent", "terrain_smoothing_m", 1.0)
-    if not 0 <= smoothing_m <= MAX_SMOOTHING_M:
-        raise SpecError(
-            "extent.terrain_smoothing_m",
-            f"must be in [0, {MAX_SMOOTHING_M:g}] m, got {smoothing_m}",
-        )
+    locked = _parse_locked(_group(doc, REBALANCE), balance)
+    extent = _numbers(_group(doc, EXTENT), EXTENT)
     return EmbankmentSpec(
         name,
         line_xy,
@@ -265,54 +247,66 @@ def parse_spec(doc: dict, *, base_dir: str | Path | None = None) -> EmbankmentSp
         soil,
         balance,
         locked,
-        max_offset_m,
-        smoothing_m,
+        extent["max_offset_m"],
+        extent["terrain_smoothing_m"],
         drainage,
         stability,
     )
 
 
-# --- helpers ------------------------------------------------------------------------------
-_COMMON = {"kind": None, "name": None, "description": None, "version": None}
-_SOIL = {"swell_factor": None, "max_slope_deg": None, "type": None}
-_DRAINAGE = {k: None for k in Drainage.__dataclass_fields__}
-_STABILITY = {k: None for k in Stability.__dataclass_fields__}
-KNOWN_FIELDS = {
-    "embankment": {
-        **_COMMON,
-        "design_line": None,
-        "swale": {"depth_m": None, "bottom_width_m": None, "side_slope_deg": None},
-        "front_face": {"slope_deg": None},
-        "crest": {"height_m": None, "width_m": None},
-        "back_face": {"slope_deg": None},
-        "soil": _SOIL,
-        "balance": {"free_parameter": None, "bounds": None, "enabled": None},
-        "rebalance": {"locked_parts": None},
-        "extent": {"max_offset_m": None, "terrain_smoothing_m": None},
-        "drainage": _DRAINAGE,
-        "stability": _STABILITY,
-    },
-    "mesh_plans": {
-        **_COMMON,
-        "plans": None,
-        "completion": {"mean_abs_error_m": None},
-        "soil": _SOIL,
-        "drainage": _DRAINAGE,
-    },
-}
+# --- the fields ---------------------------------------------------------------------------
+def _kind(value: object) -> Kind:
+    kind = KINDS.get(value) if isinstance(value, str) else None
+    if kind is None:
+        raise SpecError("kind", f"must be {' or '.join(map(repr, KINDS))}, got {value!r}")
+    return kind
 
 
-def _check_keys(doc: dict, known: dict, prefix: str = "") -> None:
+def _refuse_unknown(obj: dict, known: Iterable[str], path: str = "") -> None:
     """Refuse fields the spec does not define (a typo would otherwise fall back to a default)."""
-    for key, value in doc.items():
-        field = f"{prefix}{key}"
+    known = tuple(known)
+    for key in obj:
         if key not in known:
-            raise SpecError(field, f"is not a field of this spec kind (known: {', '.join(known)})")
-        if known[key] is not None and isinstance(value, dict):
-            _check_keys(value, known[key], f"{field}.")
+            raise SpecError(
+                f"{path}{key}", f"is not a field of this spec kind (known: {', '.join(known)})"
+            )
 
 
-def _number(obj, path: str, key: str, default: float | None = None) -> float:
+def _check_keys(doc: SpecDocument, kind: Kind) -> None:
+    _refuse_unknown(doc, ("kind", *(m.key for m in kind.members)))
+    for member in kind.members:
+        if isinstance(member, Group) and isinstance(doc.get(member.key), dict):
+            _refuse_unknown(doc[member.key], (f.key for f in member.fields), f"{member.key}.")
+
+
+def _texts(doc: SpecDocument, kind: Kind) -> dict[str, str]:
+    """The top-level texts by key, each its default when left out (if it has one), checked;
+    the top-level integers checked too."""
+    texts = {}
+    for member in kind.members:
+        value = doc.get(member.key)
+        if isinstance(member, Whole) and value is not None and type(value) is not int:
+            raise SpecError(member.key, f"must be an integer, got {value!r}")
+        if not isinstance(member, Text) or (value := doc.get(member.key, member.default)) is None:
+            continue
+        if not isinstance(value, str):
+            raise SpecError(member.key, f"must be a string, got {type(value).__name__}")
+        if member.max_chars is not None and len(value) > member.max_chars:
+            raise SpecError(
+                member.key, f"must be at most {member.max_chars} characters, got {len(value)}"
+            )
+        texts[member.key] = value
+    return texts
+
+
+def _group(doc: SpecDocument, group: Group) -> dict:
+    obj = doc.get(group.key, {})
+    if not isinstance(obj, dict):
+        raise SpecError(group.key, f"must be an object, got {type(obj).__name__}")
+    return obj
+
+
+def _number(obj: dict, path: str, key: str, default: float | None = None) -> float:
     if not isinstance(obj, dict):
         raise SpecError(path, f"must be an object, got {type(obj).__name__}")
     value = obj.get(key, default)
@@ -324,50 +318,37 @@ def _number(obj, path: str, key: str, default: float | None = None) -> float:
     return float(value)
 
 
-def _parse_name(value) -> str:
-    if not isinstance(value, str):
-        raise SpecError("name", f"must be a string, got {type(value).__name__}")
-    if len(value) > MAX_NAME_CHARS:
-        raise SpecError("name", f"must be at most {MAX_NAME_CHARS} characters, got {len(value)}")
+def _numbers(obj: dict, group: Group, path: str | None = None) -> dict[str, float]:
+    """The numbers of a group by key, each its default when left out, each in its range.
+
+    path: where the group is (default: its key at the top)."""
+    path = group.key if path is None else path
+    values = {}
+    for field in group.fields:
+        if isinstance(field, Number):
+            value = _number(obj, path, field.key, field.default)
+            if value not in field.range:
+                raise SpecError(
+                    f"{path}.{field.key}",
+                    f"must be {field.range.text(unit_of(field.key))}, got {value}",
+                )
+            values[field.key] = value
+    return values
+
+
+def _choice(obj: dict, group: Group, key: str) -> str:
+    field = group.field(key, Choice)
+    value = obj.get(key, field.default)
+    if value not in field.options:
+        raise SpecError(
+            f"{group.key}.{key}", f"must be one of {', '.join(field.options)}, got {value!r}"
+        )
     return value
 
 
-def _parse_soil(obj) -> Soil:
-    swell = _number(obj, "soil", "swell_factor", 1.05)
-    if not 0 < swell <= MAX_SWELL_FACTOR:
-        raise SpecError("soil.swell_factor", f"must be in (0, {MAX_SWELL_FACTOR:g}], got {swell}")
-    max_slope = _number(obj, "soil", "max_slope_deg", 45.0)
-    if not 0 < max_slope < 90:
-        raise SpecError("soil.max_slope_deg", f"must be in (0, 90), got {max_slope}")
-    key = obj.get("type", DEFAULT_SOIL)
-    if key not in SOILS:
-        raise SpecError("soil.type", f"must be one of {', '.join(SOILS)}, got {key!r}")
-    return Soil(swell, max_slope, key)
-
-
-def _parse_drainage(obj) -> Drainage:
-    values = {k: _number(obj, "drainage", k, v) for k, v in vars(Drainage()).items()}
-    if not 0 < values["runoff_coefficient"] <= 1:
-        raise SpecError(
-            "drainage.runoff_coefficient", f"must lie in (0, 1], got {values['runoff_coefficient']}"
-        )
-    for key in ("rain_intensity_mm_h", "manning_n"):
-        if not values[key] > 0:
-            raise SpecError(f"drainage.{key}", f"must be > 0, got {values[key]}")
-    for key in ("min_grade_percent", "pond_min_depth_m", "pond_min_volume_m3"):
-        if not values[key] >= 0:
-            raise SpecError(f"drainage.{key}", f"must be >= 0, got {values[key]}")
-    return Drainage(**values)
-
-
-def _parse_stability(obj) -> Stability:
-    values = {k: _number(obj, "stability", k, v) for k, v in vars(Stability()).items()}
-    if not values["slip_depth_m"] > 0:
-        raise SpecError("stability.slip_depth_m", f"must be > 0, got {values['slip_depth_m']}")
-    for key in ("warn_below", "refuse_below"):
-        if not values[key] >= 0:
-            raise SpecError(f"stability.{key}", f"must be >= 0, got {values[key]}")
-    return Stability(**values)
+def _parse_soil(obj: dict) -> Soil:
+    numbers = _numbers(obj, SOIL)
+    return Soil(numbers["swell_factor"], numbers["max_slope_deg"], _choice(obj, SOIL, "type"))
 
 
 def face_slopes_deg(section: CrossSection, balance: Balance) -> dict[str, float]:
@@ -382,7 +363,9 @@ def face_slopes_deg(section: CrossSection, balance: Balance) -> dict[str, float]
     return slopes
 
 
-def _check_stability(section: CrossSection, balance: Balance, soil: Soil, stability) -> None:
+def _check_stability(
+    section: CrossSection, balance: Balance, soil: Soil, stability: Stability
+) -> None:
     """Refuse a face whose infinite-slope factor (saturated, the lower) is below stability.refuse_below."""
     table = SOILS[soil.soil_type]
     for field, slope in face_slopes_deg(section, balance).items():
@@ -395,7 +378,11 @@ def _check_stability(section: CrossSection, balance: Balance, soil: Soil, stabil
             )
 
 
-def _parse_modulated(value, field: str) -> Modulated:
+# --- the section ----------------------------------------------------------------------------
+MODULATED_KEYS = ("value", "sine")
+
+
+def _parse_modulated(value: object, field: str) -> Modulated:
     if isinstance(value, bool):
         raise SpecError(field, f"must be a number or an object, got {value!r}")
     if isinstance(value, int | float):
@@ -405,27 +392,21 @@ def _parse_modulated(value, field: str) -> Modulated:
     if not isinstance(value, dict):
         raise SpecError(field, f"must be a number or an object, got {value!r}")
     if "table" in value:
+        _refuse_unknown(value, ("table",), f"{field}.")
         return _parse_table(value["table"], field)
+    _refuse_unknown(value, MODULATED_KEYS, f"{field}.")
     base = _number(value, field, "value")
     sine = value.get("sine")
     if sine is None:
         return Modulated(base)
-    amplitude = _number(sine, f"{field}.sine", "amplitude")
-    wavelength = _number(sine, f"{field}.sine", "wavelength_m")
-    phase = _number(sine, f"{field}.sine", "phase_rad", 0.0)
-    if not 0 < wavelength <= MAX_WAVELENGTH_M:
-        raise SpecError(
-            f"{field}.sine.wavelength_m",
-            f"must be in (0, {MAX_WAVELENGTH_M:g}] m, got {wavelength}",
-        )
-    if not abs(phase) <= MAX_PHASE_RAD:
-        raise SpecError(
-            f"{field}.sine.phase_rad", f"must be within +-{MAX_PHASE_RAD:g} rad, got {phase}"
-        )
-    return Modulated(base, amplitude, wavelength, phase)
+    if not isinstance(sine, dict):
+        raise SpecError(f"{field}.sine", f"must be an object, got {type(sine).__name__}")
+    _refuse_unknown(sine, (f.key for f in SINE.fields), f"{field}.sine.")
+    wave = _numbers(sine, SINE, f"{field}.sine")
+    return Modulated(base, wave["amplitude"], wave["wavelength_m"], wave["phase_rad"])
 
 
-def _parse_table(table, field: str) -> Modulated:
+def _parse_table(table: object, field: str) -> Modulated:
     try:
         arr = np.asarray(table, dtype=np.float64)
     except (TypeError, ValueError):
@@ -436,79 +417,77 @@ def _parse_table(table, field: str) -> Modulated:
         raise SpecError(
             f"{field}.table", f"must have at most {MAX_TABLE_ROWS:,} rows, got {arr.shape[0]:,}"
         )
-    if np.abs(arr[:, 0]).max() > MAX_STATION_M:
-        raise SpecError(f"{field}.table", f"stations must lie within +-{MAX_STATION_M:g} m")
+    if not (arr[:, 0].min() in STATION_M and arr[:, 0].max() in STATION_M):
+        raise SpecError(f"{field}.table", f"stations must lie {STATION_M.text('m')}")
     if np.any(np.diff(arr[:, 0]) <= 0):
         raise SpecError(f"{field}.table", "stations must be strictly increasing")
     return Modulated(float(arr[0, 1]), table_s_m=tuple(arr[:, 0]), table_value=tuple(arr[:, 1]))
 
 
-def _parse_section(doc: dict) -> CrossSection:
+def _parse_section(doc: SpecDocument) -> CrossSection:
     values = {}
-    for field, attr in SECTION_FIELDS.items():
+    for field, parameter in PARAMETERS.items():
         group, key = field.split(".")
         obj = doc.get(group, {})
         if not isinstance(obj, dict):
             raise SpecError(group, f"must be an object, got {type(obj).__name__}")
-        values[attr] = _parse_modulated(obj.get(key, SECTION_DEFAULTS[field]), field)
+        values[SECTION_FIELDS[field]] = _parse_modulated(obj.get(key, parameter.default), field)
     return CrossSection(**values)
 
 
 def _check_section(section: CrossSection, soil: Soil) -> None:
-    for field, attr in SECTION_FIELDS.items():
-        low, high = getattr(section, attr).bounds()
-        if field.endswith("_deg"):
-            if not (low > 0 and high < 90):
-                raise SpecError(field, f"must stay in (0, 90) deg, got {low:g} .. {high:g}")
-            if high > soil.max_slope_deg:
-                face = field.split(".")[0]
-                raise SpecError(
-                    field,
-                    f"{high:g} deg makes the {face} steeper than soil.max_slope_deg {soil.max_slope_deg:g}",
-                )
-            continue
-        if high > PARAMETER_MAX[field]:
-            raise SpecError(field, f"must be <= {PARAMETER_MAX[field]:g} m, got {high:g}")
-        if field == "crest.height_m":
-            if not low > 0:
-                raise SpecError(field, f"must be > 0, got {low:g}")
-        elif not low >= 0:
-            raise SpecError(field, f"must be >= 0, got {low:g}")
+    """Every value a parameter takes along the stations lies in its range; no face is
+    steeper than the soil holds."""
+    for field, parameter in PARAMETERS.items():
+        low, high = getattr(section, SECTION_FIELDS[field]).bounds()
+        for end, value in zip(parameter.range.ends(), (low, high), strict=True):
+            if value not in end:
+                raise SpecError(field, f"must be {end.text(unit_of(field))}, got {value:g}")
+        if field.endswith("_deg") and high > soil.max_slope_deg:
+            face = field.split(".")[0]
+            raise SpecError(
+                field,
+                f"{high:g} deg makes the {face} steeper than soil.max_slope_deg {soil.max_slope_deg:g}",
+            )
 
 
-def _parse_balance(obj, section: CrossSection, soil: Soil) -> Balance:
-    if not isinstance(obj, dict):
-        raise SpecError("balance", f"must be an object, got {type(obj).__name__}")
-    free = obj.get("free_parameter", "crest.height_m")
-    if free not in FREE_PARAMETERS:
-        raise SpecError(
-            "balance.free_parameter", f"must be one of {', '.join(FREE_PARAMETERS)}, got {free!r}"
-        )
-    if getattr(section, SECTION_FIELDS[free]).is_table:
+# --- balance and re-balance -------------------------------------------------------------------
+def _pair(obj: dict, group: Group, key: str, default: tuple[float, float]) -> tuple[float, float]:
+    field = group.field(key, Pair)
+    path = f"{group.key}.{key}"
+    pair = obj.get(key, default)
+    if not (isinstance(pair, list | tuple) and len(pair) == 2):
+        raise SpecError(path, f"must be [low, high], got {pair!r}")
+    low, high = (_number({"v": b}, path, "v") for b in pair)
+    if not (low in field.range and high in field.range):
+        raise SpecError(path, f"must be {field.range.text()}, got {low:g} .. {high:g}")
+    if not low < high:
+        raise SpecError(path, f"low must be < high, got {low} .. {high}")
+    return low, high
+
+
+def _parse_balance(obj: dict, section: CrossSection, soil: Soil) -> Balance:
+    free = _choice(obj, BALANCE, "free_parameter")
+    modulated = getattr(section, SECTION_FIELDS[free])
+    if modulated.is_table:
         raise SpecError(
             "balance.free_parameter",
             f"{free} is a table; a free parameter must be a number or a sine",
         )
     default = DEFAULT_BOUNDS[free]
-    amplitude = abs(getattr(section, SECTION_FIELDS[free]).amplitude)
+    amplitude = abs(modulated.amplitude)
     if free == "back_face.slope_deg":  # never steeper than the soil holds
         default = (default[0], soil.max_slope_deg - amplitude)
     if free == "crest.height_m":  # never below the terrain at the line
         default = (max(default[0], amplitude), default[1])
-    bounds = obj.get("bounds", default)
-    if not (isinstance(bounds, list | tuple) and len(bounds) == 2):
-        raise SpecError("balance.bounds", f"must be [low, high], got {bounds!r}")
-    low, high = (_number({"v": b}, "balance.bounds", "v") for b in bounds)
-    if not low < high:
-        raise SpecError("balance.bounds", f"low must be < high, got {low} .. {high}")
-    if free.endswith("_deg") and not (low > 0 and high < 90):
-        raise SpecError("balance.bounds", f"slopes must stay in (0, 90) deg, got {low} .. {high}")
-    if free.endswith("_m") and low < 0:
-        raise SpecError("balance.bounds", f"must be >= 0, got {low}")
-    if free.endswith("_m") and high > PARAMETER_MAX[free]:
+    low, high = _pair(obj, BALANCE, "bounds", default)
+    own = PARAMETERS[free].range
+    if free.endswith("_deg") and not (low in own and high in own):
         raise SpecError(
-            "balance.bounds", f"{free} must stay <= {PARAMETER_MAX[free]:g} m, got {high}"
+            "balance.bounds", f"slopes must stay {own.text('deg')}, got {low} .. {high}"
         )
+    if free.endswith("_m") and own.high is not None and high > own.high:
+        raise SpecError("balance.bounds", f"{free} must stay <= {own.high:g} m, got {high}")
     if free == "back_face.slope_deg" and high + amplitude > soil.max_slope_deg:
         raise SpecError(
             "balance.bounds",
@@ -519,23 +498,27 @@ def _parse_balance(obj, section: CrossSection, soil: Soil) -> Balance:
         raise SpecError(
             "balance.bounds", f"let the crest height reach {low - amplitude:g} m; it must stay >= 0"
         )
-    enabled = obj.get("enabled", True)
-    if not isinstance(enabled, bool):
-        raise SpecError("balance.enabled", f"must be true or false, got {enabled!r}")
+    enabled = _flag(obj, BALANCE, "enabled")
     return Balance(free, (low, high), enabled)
 
 
-def _parse_locked(obj, balance: Balance) -> tuple[Part, ...]:
-    if not isinstance(obj, dict):
-        raise SpecError("rebalance", f"must be an object, got {type(obj).__name__}")
-    keys = obj.get("locked_parts", ["swale", "front_face"])
+def _flag(obj: dict, group: Group, key: str) -> bool:
+    field = group.field(key, Flag)
+    value = obj.get(key, field.default)
+    if not isinstance(value, bool):
+        raise SpecError(f"{group.key}.{key}", f"must be true or false, got {value!r}")
+    return value
+
+
+def _parse_locked(obj: dict, balance: Balance) -> tuple[Part, ...]:
+    field = REBALANCE.field("locked_parts", Choices)
+    keys = obj.get("locked_parts", list(field.default))
     if not isinstance(keys, list):
         raise SpecError("rebalance.locked_parts", f"must be a list, got {keys!r}")
-    parts = []
     for key in keys:
-        if key not in ("swale", "front_face", "crest", "back_face"):
+        if key not in field.options:
             raise SpecError("rebalance.locked_parts", f"unknown part {key!r}")
-        parts.append(Part.from_key(key))
+    parts = [Part.from_key(key) for key in keys]
     free_part = {"crest.height_m": Part.CREST, "crest.width_m": Part.CREST}.get(
         balance.free_parameter, Part.BACK_FACE
     )
