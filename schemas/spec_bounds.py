@@ -1,13 +1,13 @@
 """The section parameters of an embankment spec with their bounds, read from the spec's
-JSON Schema (schemas/design_spec.schema.json), so sliders span what the schema admits."""
+JSON Schema (schemas/design_spec.schema.json, written from design.spec_fields), so sliders
+span what the schema admits. A section parameter is a field that is a number or varies
+along the station (oneOf a number, a sine and a table)."""
 
 from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
 from embank.schemas.spec_components import design_spec_schema
-
-SECTION_PARTS = ("swale", "front_face", "crest", "back_face")  # paper Fig. 5, in order
 
 
 class SectionParameter(BaseModel):
@@ -21,14 +21,15 @@ class SectionParameter(BaseModel):
 
 
 def section_parameters(schema: dict | None = None) -> list[SectionParameter]:
-    """Every numeric parameter of the section parts, in the schema's order, with the
-    bounds of its plain-number form (a modulated value's base obeys the same bounds)."""
+    """Every section parameter, in the schema's order (paper Fig. 5), with the bounds of its
+    plain-number form (a modulated value's base obeys the same bounds)."""
     doc = design_spec_schema() if schema is None else schema
     parts = doc["oneOf"][0]["properties"]
     out = []
-    for part in SECTION_PARTS:
-        for name, node in parts[part]["properties"].items():
-            number = next((n for n in node.get("oneOf", [node]) if n.get("type") == "number"), None)
+    for part, group in parts.items():
+        for name, node in group.get("properties", {}).items():
+            forms = node.get("oneOf", [])
+            number = next((n for n in forms if n.get("type") == "number"), None)
             if number is None:
                 continue
             low_open, high_open = "exclusiveMinimum" in number, "exclusiveMaximum" in number

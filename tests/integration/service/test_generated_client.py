@@ -44,7 +44,8 @@ def test_the_spec_is_typed_in_the_generated_models(generated):
     models = importlib.import_module("embank_api.models")
     spec = models.EmbankmentSpec.from_dict(SPEC)
     assert isinstance(spec.crest, models.SpecCrest)
-    assert isinstance(spec.crest.height_m, models.ModulatedValue)
+    assert isinstance(spec.crest.height_m, models.CrestHeightMModulatedValue)
+    assert isinstance(spec.crest.height_m.sine, models.Sine)
     assert spec.crest.height_m.sine.wavelength_m == 20.0
     assert spec.to_dict() == SPEC
 
