@@ -1,7 +1,10 @@
-"""`embank demo --small`: the whole loop in real processes, its table, its pictures, its cleanup."""
+"""`embank demo --small`: the whole loop in real processes, its table, its pictures, its cleanup,
+and what it built: the error bound and the cut/fill balance, recomputed from its maps."""
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import re
 import signal
@@ -9,9 +12,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import httpx
+import numpy as np
 import pytest
 
 from embank.cli import main
+from embank.design.balance import ABS_TOL_M3, REL_TOL
+from embank.examples import example_path
+from embank.processes import start_service, stop
 
 PNG = b"\x89PNG\r\n\x1a\n"
 PICTURES = (
@@ -42,12 +50,94 @@ def alive(pid: int) -> bool:
     return state not in ("Z", "X")  # a zombie has exited
 
 
-def table_value(printed: str, label: str) -> float:
-    """The final-revision column of the table row that starts with ``label``."""
+def table_value(printed: str, label: str, column: int = -1) -> float:
+    """A column of the table row that starts with ``label``: by default the final revision's
+    (the first figure of a row that has only final and paper figures), or ``column`` 0 or 1
+    of a row with a revision 1 figure (0: revision 1, 1: final)."""
     for line in printed.splitlines():
         if line.startswith(label):
-            return float(line[len(label) :].split()[0])
+            figures = line[len(label) :].split()
+            return float(figures[0] if column == -1 else figures[column])
     raise AssertionError(f"no row {label!r} in:\n{printed}")
+
+
+# the paper's S-curve (FACTS.md, Sect. 4.1): mean error per cell overall and on the concave
+# first part, the figures the demo's table sets its own beside
+PAPER_ERROR_M, PAPER_FIRST_PART_ERROR_M = 0.056, 0.038
+SWELL = json.loads(example_path("s-curve.json").read_text())["soil"]["swell_factor"]
+WORKED = (1, 2)  # the part labels of the swale and the front face (terrain/parts.py)
+
+
+def geotiff_m(data: bytes) -> tuple[np.ndarray, float]:
+    """(heights [m] float64 with row 0 the southernmost, as the maps' rows run; cell size [m])
+    of a north-up GeoTIFF, by rasterio."""
+    from rasterio.io import MemoryFile
+
+    with MemoryFile(data) as memory, memory.open() as src:
+        assert src.transform.a == -src.transform.e  # square cells, north up
+        return src.read(1)[::-1].astype(np.float64), src.transform.a
+
+
+def cut_fill_m3(original, desired, cell_m) -> tuple[float, float]:
+    """Bank cut and placed fill of desired against original over the cells both know."""
+    known = np.isfinite(original) & np.isfinite(desired)
+    dz = (desired - original)[known]
+    return -dz[dz < 0].sum() * cell_m**2, dz[dz > 0].sum() * cell_m**2
+
+
+def soil_budget_m3(original, current, desired, part, cell_m) -> tuple[float, float]:
+    """(needed, available) placed volume as design/balance.py states it: on the footprint
+    max(D - Tc, 0) needed, max(Tc - max(D, T0), 0) + swell max(min(Tc, T0) - D, 0) available;
+    off it the net Tc - T0 available; Tc unknown is T0."""
+    known = np.isfinite(original) & np.isfinite(desired)
+    now = np.where(np.isfinite(current), current, original)
+    on, off = known & (part != 0), known & (part == 0)
+    needed = np.maximum(desired - now, 0.0)[on].sum()
+    loose = np.maximum(now - np.maximum(desired, original), 0.0)
+    bank = SWELL * np.maximum(np.minimum(now, original) - desired, 0.0)
+    available = (loose + bank)[on].sum() + (now - original)[off].sum()
+    return needed * cell_m**2, available * cell_m**2
+
+
+def mean_normal_error_m(built, desired, part, cell_m) -> float:
+    """Mean |built - desired| along the desired surface's normal, e = dz / sqrt(1 + zx^2 + zy^2)
+    (FACTS.md), over the worked parts' cells both maps know; a gradient next to an unknown
+    cell counts as flat."""
+    zy, zx = (np.nan_to_num(g) for g in np.gradient(desired, cell_m))
+    error = (built - desired) / np.sqrt(1.0 + zx**2 + zy**2)
+    cells = np.isin(part, WORKED) & np.isfinite(error)
+    return float(np.abs(error[cells]).mean())
+
+
+class StoppedDemo:
+    """The demo's database served again (no ROS link) to read its revisions and maps."""
+
+    def __init__(self, out: Path, log_dir: Path):
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.child, url = start_service(f"sqlite:///{out / 'embank.db'}", log_dir=log_dir)
+        self.http = httpx.Client(base_url=url + "/v1/sites/s-curve", timeout=60)
+
+    def close(self) -> None:
+        self.http.close()
+        stop(self.child)
+
+    def revisions(self) -> list[dict]:
+        return self.http.get("/designs/1/revisions").raise_for_status().json()
+
+    def survey_m(self, survey_id: int) -> np.ndarray:
+        params = {"format": "tif"}
+        return geotiff_m(self.http.get(f"/surveys/{survey_id}/map", params=params).content)[0]
+
+    def desired_m(self, number: int) -> np.ndarray:
+        path = f"/designs/1/revisions/{number}/desired"
+        return geotiff_m(self.http.get(path, params={"format": "tif"}).content)[0]
+
+    def part(self, number: int) -> np.ndarray:
+        path = f"/designs/1/revisions/{number}/parts"
+        return np.load(io.BytesIO(self.http.get(path, params={"format": "npy"}).content))
+
+    def latest_survey_id(self) -> int:
+        return self.http.get("/surveys").raise_for_status().json()[-1]["id"]
 
 
 def demo(out: Path, *extra: str, **popen) -> subprocess.Popen:
@@ -96,6 +186,50 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
     assert "stopped relay, service, worker" in printed
     pids = child_pids(printed)
     assert len(pids) == 3 and not any(alive(pid) for pid in pids)
+    built_within_the_papers_error_and_balanced(out, printed, tmp_path / "reread-logs")
+
+
+def built_within_the_papers_error_and_balanced(out: Path, printed: str, log_dir: Path) -> None:
+    """What the demo built, from its maps: its reported error recomputed and within the paper's,
+    and revision 1 and the final revision balanced within the design's tolerance."""
+    original, cell_m = geotiff_m((out / "survey.tif").read_bytes())  # what the demo wrote
+    demo = StoppedDemo(out, log_dir)
+    try:
+        revisions = demo.revisions()
+        first, final = revisions[0], revisions[-1]
+        assert first["number"] == 1 and first["survey_id"] == 1
+        np.testing.assert_array_equal(demo.survey_m(1), original)
+        # revision 1, on the first survey: placed fill = swell x bank cut (design/balance.py)
+        cut, fill = cut_fill_m3(original, demo.desired_m(1), cell_m)
+        assert (cut, fill) == pytest.approx(
+            (first["volumes"]["cut_m3"], first["volumes"]["fill_m3"]), abs=1e-6
+        )
+        assert abs(fill - SWELL * cut) <= max(REL_TOL * fill, ABS_TOL_M3)
+        for label, value in (("cut (bank) [m3]", cut), ("fill (placed) [m3]", fill)):
+            assert table_value(printed, label, 0) == pytest.approx(value, abs=0.005)
+        # the final revision, on the excavator's last map: soil lost on the way leaves less
+        # to place than swell x cut, and the free parameter balanced what the site holds now
+        desired, part = demo.desired_m(final["number"]), demo.part(final["number"])
+        current = demo.survey_m(final["survey_id"])
+        needed, available = soil_budget_m3(original, current, desired, part, cell_m)
+        volumes = final["volumes"]
+        assert (needed, available) == pytest.approx(
+            (volumes["needed_m3"], volumes["available_m3"]), abs=1e-5
+        )
+        assert final["balanced"] and abs(needed - available) <= max(REL_TOL * needed, ABS_TOL_M3)
+        cut, fill = cut_fill_m3(original, desired, cell_m)
+        assert fill < SWELL * cut
+        for label, value in (("cut (bank) [m3]", cut), ("fill (placed) [m3]", fill)):
+            assert table_value(printed, label, 1) == pytest.approx(value, abs=0.005)
+        # the built surface: the excavator's last map over the drone survey (demo_report.py)
+        latest = demo.survey_m(demo.latest_survey_id())
+        built = np.where(np.isfinite(latest), latest, original)
+        error = mean_normal_error_m(built, desired, part, cell_m)
+    finally:
+        demo.close()
+    assert table_value(printed, "mean |error| overall [m]") == pytest.approx(error, abs=5e-4)
+    assert error <= PAPER_ERROR_M
+    assert table_value(printed, "  first half of the line [m]") <= PAPER_FIRST_PART_ERROR_M
 
 
 @pytest.mark.slow
