@@ -92,7 +92,7 @@ def _answer(conn: Connection, body: bytes, fmt: str, frame, limits, timeout_s: f
     z = np.ascontiguousarray(decoded.elevation.z_m, dtype=np.float32)
     head = (decoded.elevation.frame, decoded.input_format, decoded.reprojected_from, z.shape)
     conn.send(("ok", *head))
-    conn.send_bytes(memoryview(z).cast("B"))
+    conn.send_bytes(z.data.cast("B"))
 
 
 def _memory_detail(fmt: str) -> str:

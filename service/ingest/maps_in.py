@@ -101,15 +101,17 @@ def multipart_file(body: bytes, content_type: str) -> tuple[bytes, str | None]:
     def on_part_data(data: bytes, start: int, end: int) -> None:
         parts[-1]["data"].append(data[start:end])
 
-    callbacks = {
-        "on_part_begin": on_part_begin,
-        "on_header_field": on_header_field,
-        "on_header_value": on_header_value,
-        "on_header_end": on_header_end,
-        "on_part_data": on_part_data,
-    }
     try:
-        parser = MultipartParser(boundary, callbacks)
+        parser = MultipartParser(
+            boundary,
+            {
+                "on_part_begin": on_part_begin,
+                "on_header_field": on_header_field,
+                "on_header_value": on_header_value,
+                "on_header_end": on_header_end,
+                "on_part_data": on_part_data,
+            },
+        )
         parser.write(body)
         parser.finalize()
     except Exception as exc:  # python-multipart raises its own error types for bad framing
@@ -246,26 +248,30 @@ def place_on_site(elevation: ElevationMap, site_frame: MapFrame) -> tuple[Elevat
     if _same_crs(site_frame.crs, map_crs):
         local = ElevationMap(_with_crs(elevation.frame, site_frame.crs), elevation.z_m)
         return local.resampled_to(site_frame), None
-    return ElevationMap(site_frame, _reprojected_z(elevation, site_frame)), map_crs
+    z = _reprojected_z(elevation, site_frame, map_crs=map_crs, site_crs=site_frame.crs)
+    return ElevationMap(site_frame, z), map_crs
 
 
-def _reprojected_z(elevation: ElevationMap, site_frame: MapFrame) -> np.ndarray:
+def _reprojected_z(
+    elevation: ElevationMap, site_frame: MapFrame, *, map_crs: str, site_crs: str
+) -> np.ndarray:
+    """The map's heights sampled at the site's cell centres, carried from site_crs to map_crs."""
     from pyproj import Transformer
     from pyproj.exceptions import CRSError, ProjError
 
     try:
-        transformer = Transformer.from_crs(site_frame.crs, elevation.frame.crs, always_xy=True)
+        transformer = Transformer.from_crs(site_crs, map_crs, always_xy=True)
         x_site, y_site = site_frame.cell_centers()
         x_map, y_map = transformer.transform(x_site, y_site, errcheck=True)
     except (CRSError, ProjError) as exc:
         raise MapRejected(
-            f"the map in CRS {_short(elevation.frame.crs)} cannot be reprojected to the site's "
-            f"CRS {_short(site_frame.crs)}: {str(exc).splitlines()[0]}"
+            f"the map in CRS {_short(map_crs)} cannot be reprojected to the site's "
+            f"CRS {_short(site_crs)}: {str(exc).splitlines()[0]}"
         ) from None
     x_map, y_map = np.asarray(x_map), np.asarray(y_map)
     if not (np.isfinite(x_map).all() and np.isfinite(y_map).all()):
         raise MapRejected(
-            f"the map in CRS {_short(elevation.frame.crs)} does not reproject to finite site coordinates"
+            f"the map in CRS {_short(map_crs)} does not reproject to finite site coordinates"
         )
     return elevation.sample_bilinear(x_map, y_map)
 
