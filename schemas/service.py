@@ -13,6 +13,7 @@ from embank.schemas.roles import Role
 SurveySource = Literal["drone", "excavator", "manual"]
 DesignState = Literal["active", "archived", "failed"]  # failed: revision 1 never made
 DesignChoice = Literal["active", "archived"]  # what a PATCH may set
+RevisionCause = Literal["design", "survey", "spec"]  # of a revision and of its job
 SITE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 SITE_SCOPE_PATTERN = r"^(\*|[A-Za-z0-9][A-Za-z0-9_.-]{0,63})$"
 MAX_ID = 2**62  # ids are 64-bit signed integers in both databases
@@ -192,7 +193,7 @@ class RevisionChecksPublic(BaseModel):
 class RevisionPublic(BaseModel):
     design_id: int
     number: int
-    cause: Literal["design", "survey", "spec"]
+    cause: RevisionCause
     survey_id: int | None
     created_at: datetime
     volumes: dict[str, Any] = Field(
@@ -257,7 +258,7 @@ class JobPublic(BaseModel):
     survey_id: int
     state: Literal["pending", "running", "done", "failed"]
     error: str | None
-    cause: Literal["design", "survey", "spec"] = "survey"
+    cause: RevisionCause = "survey"
     attempts: int = Field(default=0, description="claims so far (a crash during one counts)")
 
 

@@ -1,16 +1,28 @@
-"""ORM rows -> wire models (schemas.service)."""
+"""ORM rows -> wire models (schemas.service).
+
+The routes hand rows from service.storage over unread; the columns are read here. A text
+column holding one of a Literal's values (a survey's source, a design's state) is cast to it:
+the service writes nothing else there.
+"""
 
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import cast
 
 from embank.schemas.maps import FramePayload
 from embank.schemas.service import (
+    DesignLinePublic,
     DesignPublic,
+    DesignState,
+    JobPublic,
+    RevisionCause,
     RevisionChecksPublic,
     RevisionPublic,
     SitePublic,
+    StateSurvey,
     SurveyPublic,
+    SurveySource,
 )
 from embank.service.pipeline.engine import spec_summary
 from embank.service.storage import models, store
@@ -44,7 +56,7 @@ def survey_public(
     return SurveyPublic(
         id=survey.id,
         site=site.name,
-        source=survey.source,
+        source=cast(SurveySource, survey.source),
         taken_at=aware(survey.taken_at),
         created_at=aware(survey.created_at),
         input_format=survey.input_format,
@@ -66,11 +78,25 @@ def design_public(design: models.Design, site: models.Site) -> DesignPublic:
         max_slope_deg=summary["max_slope_deg"],
         locked_parts=summary["locked_parts"],
         free_parts=summary["free_parts"],
-        state=design.state,
+        state=cast(DesignState, design.state),
         original_survey_id=design.original_survey_id,
         created_at=aware(design.created_at),
         latest_revision=design.last_number,
     )
+
+
+def state_survey(survey: models.Survey, counts: dict[int, int]) -> StateSurvey:
+    """A survey of a site's fused state, with how many cells it set (counts: by survey id)."""
+    return StateSurvey(
+        survey_id=survey.id,
+        source=survey.source,
+        taken_at=aware(survey.taken_at),
+        cells=counts[survey.id],
+    )
+
+
+def job_public(job: models.Job) -> JobPublic:
+    return JobPublic.model_validate(job, from_attributes=True)
 
 
 def _checks_headline(stored: dict | None) -> RevisionChecksPublic | None:
@@ -86,7 +112,7 @@ def revision_public(revision: models.Revision) -> RevisionPublic:
     return RevisionPublic(
         design_id=revision.design_id,
         number=revision.number,
-        cause=revision.cause,
+        cause=cast(RevisionCause, revision.cause),
         survey_id=revision.survey_id,
         created_at=aware(revision.created_at),
         volumes=revision.volumes,
@@ -101,3 +127,7 @@ def revision_public(revision: models.Revision) -> RevisionPublic:
         checks=_checks_headline((revision.volumes or {}).get("checks")),
         etag=etag_of(revision.design_id, revision.number),
     )
+
+
+def design_line_public(revision: models.Revision) -> DesignLinePublic:
+    return DesignLinePublic(design_line_xy=[list(map(float, xy)) for xy in revision.design_line])

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from embank.service.errors import NotFound
+from embank.service.errors import Conflict, NotFound
 from embank.service.pipeline import revision_checks
 from embank.service.pipeline.revision_work import RevisionWork
 from embank.service.pipeline.site_state import FusedState, first_state, fuse_survey, taken_of_cells
@@ -49,6 +50,26 @@ def site_frame(site: models.Site) -> MapFrame:
     return MapFrame(
         site.origin_x_m, site.origin_y_m, site.resolution_m, site.rows, site.cols, site.crs
     )
+
+
+def add_site(session: Session, name: str, frame: MapFrame, *, description: str) -> models.Site:
+    """A new site on frame (its id assigned); Conflict when the name is taken."""
+    site = models.Site(
+        name=name,
+        origin_x_m=frame.origin_x_m,
+        origin_y_m=frame.origin_y_m,
+        resolution_m=frame.resolution_m,
+        rows=frame.rows,
+        cols=frame.cols,
+        crs=frame.crs,
+        description=description,
+    )
+    session.add(site)
+    try:
+        session.flush()
+    except IntegrityError:
+        raise Conflict(f"site {name!r} exists already") from None
+    return site
 
 
 def get_site(session: Session, name: str) -> models.Site:
@@ -91,6 +112,24 @@ def get_survey(session: Session, site: models.Site, survey_id: int) -> models.Su
     return survey
 
 
+def survey_jobs(session: Session, survey: models.Survey) -> list[models.Job]:
+    """The revision jobs the survey queued, in order."""
+    stmt = select(models.Job).where(models.Job.survey_id == survey.id).order_by(models.Job.id)
+    return list(session.execute(stmt).scalars())
+
+
+def keyed_survey(session: Session, site: models.Site, key: str) -> tuple[str, models.Survey] | None:
+    """(the request sha256 stored with the Idempotency-Key, its survey); None for a new key."""
+    row = session.execute(
+        select(models.IdempotencyKey).where(
+            models.IdempotencyKey.site_id == site.id, models.IdempotencyKey.key == key
+        )
+    ).scalar_one_or_none()
+    if row is None:
+        return None
+    return row.request_sha256, get_survey(session, site, row.survey_id)
+
+
 def latest_survey(session: Session, site_id: int) -> models.Survey | None:
     stmt = (
         select(models.Survey)
@@ -122,6 +161,11 @@ def desired_map(revision: models.Revision, frame: MapFrame) -> ElevationMap:
 
 def part_array(revision: models.Revision, frame: MapFrame) -> np.ndarray:
     return unpack_array(revision.part_zlib, revision.part_sha256, "u1", frame.shape)
+
+
+def design_line_xy(revision: models.Revision) -> np.ndarray:
+    """The revision's design line, shape (N, 2) [m]."""
+    return np.asarray(revision.design_line, dtype=float).reshape(-1, 2)
 
 
 def taken_s(moment: datetime) -> float:
@@ -318,6 +362,19 @@ def _same_fusion(previous: FusedState | None, prepared_at: datetime, accepted_at
     return not bool(np.any((previous.taken_s > lo) & (previous.taken_s <= hi)))
 
 
+def rename_design(design: models.Design, *, name: str | None, state: str | None) -> None:
+    """Give the design a new name or state (None: keep it); written at the flush."""
+    if state is not None:
+        design.state = state
+    if name is not None:
+        design.name = name
+
+
+def record_spec_change(session: Session, site: models.Site, change: dict) -> None:
+    """The "spec" event of a design's spec change (what changed, whether it was confirmed)."""
+    add_event(session, site.id, "spec", {"site": site.name, **change})
+
+
 def lock_design(session: Session, design_id: int) -> models.Design:
     """The design row, locked for the rest of the transaction (its number is assigned)."""
     return session.execute(
@@ -394,14 +451,6 @@ def json_ready(value):
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
-
-
-def survey_count(session: Session, site_id: int) -> int:
-    return int(
-        session.execute(
-            select(func.count(models.Survey.id)).where(models.Survey.site_id == site_id)
-        ).scalar_one()
-    )
 
 
 def _volumes_document(work: RevisionWork, design_id: int, number: int, session) -> dict:

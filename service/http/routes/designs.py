@@ -7,7 +7,6 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Body, Depends, Query, Response
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
-from sqlalchemy import select
 
 from embank.schemas.service import DesignCreate, DesignPatch, DesignPublic
 from embank.service.auth import Principal
@@ -17,8 +16,7 @@ from embank.service.http.routes.params import DesignId, SiteName
 from embank.service.http.views import design_public
 from embank.service.pipeline.engine import spec_summary
 from embank.service.pipeline.revisions import after_commit
-from embank.service.storage import models, store
-from embank.service.storage.events import add_event
+from embank.service.storage import queries, store
 
 router = APIRouter(prefix="/v1/sites/{site}/designs", tags=["designs"])
 
@@ -99,14 +97,9 @@ def list_designs(
     who.require("read", site)
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
-        stmt = (
-            select(models.Design)
-            .where(models.Design.site_id == site_row.id)
-            .order_by(models.Design.id)
-        )
-        if state is not None:
-            stmt = stmt.where(models.Design.state == state)
-        return [design_public(d, site_row) for d in session.execute(stmt).scalars()]
+        return [
+            design_public(d, site_row) for d in queries.designs_of(session, site_row, state=state)
+        ]
 
 
 @router.get("/{design_id}", response_model=DesignPublic)
@@ -140,7 +133,7 @@ def patch_design(
     with ctx.db.write() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id, for_update=True)
-        if body.state is not None and design.state == "failed":
+        if body.state is not None and queries.design_facts(design).state == "failed":
             raise Conflict(
                 "the design failed: its first revision could not be made (see its "
                 "job_failed event); create a new design instead"
@@ -149,7 +142,7 @@ def patch_design(
         if body.spec is not None or body.overrides is not None:
             change = _spec_change(ctx, session, design, body)
         if change is None:  # name and state alone: this one transaction
-            _rename_or_archive(design, body)
+            store.rename_design(design, name=body.name, state=body.state)
             public = design_public(design, site_row)
     if change is None:
         after_commit(ctx.hub.poke)
@@ -157,10 +150,10 @@ def patch_design(
     spec, record = change
     answer: list[DesignPublic] = []
 
-    def finish(session, site_row: models.Site, design: models.Design) -> None:
+    def finish(session, site_row, design) -> None:
         """Name, state and the spec event, committed with the spec (or its queued job)."""
-        _rename_or_archive(design, body)
-        add_event(session, site_row.id, "spec", {"site": site_row.name, **record})
+        store.rename_design(design, name=body.name, state=body.state)
+        store.record_spec_change(session, site_row, record)
         answer.append(design_public(design, site_row))
 
     outcome = ctx.pipeline.accept_spec(site, design_id, spec, finish=finish)
@@ -170,59 +163,38 @@ def patch_design(
     return answer[0]
 
 
-def _rename_or_archive(design: models.Design, body: DesignPatch) -> None:
-    if body.state is not None:
-        design.state = body.state
-    if body.name is not None:
-        design.name = body.name
-
-
-def _spec_change(
-    ctx: Context, session, design: models.Design, body: DesignPatch
-) -> tuple[dict, dict] | None:
+def _spec_change(ctx: Context, session, design, body: DesignPatch) -> tuple[dict, dict] | None:
     """The new spec and the record of its change, or None when nothing changes. Refuses an
     invalid spec, and a change of a locked part or the line once building has started unless
     it is confirmed."""
     from embank.design.overrides import spec_changes, spec_with_overrides, touches_parts
 
+    current = queries.design_facts(design)
     try:
         spec = (
-            body.spec if body.spec is not None else spec_with_overrides(design.spec, body.overrides)
+            body.spec
+            if body.spec is not None
+            else spec_with_overrides(current.spec, body.overrides)
         )
         summary = ctx.engine.parse(spec)
     except DOMAIN_ERRORS as exc:
         raise DesignRejected(f"spec: {exc}") from None
-    changes = spec_changes(design.spec, spec)
+    changes = spec_changes(current.spec, spec)
     if not changes:
         return None
     paths = [path for path, _, _ in changes]
-    locked = spec_summary(design.spec)["locked_parts"] + summary.get("locked_parts", [])
+    locked = spec_summary(current.spec)["locked_parts"] + summary.get("locked_parts", [])
     touched = touches_parts(paths, sorted(set(locked)))
-    started = _building_started(session, design)
+    started = queries.building_started(session, design)
     if touched and started and not body.confirm_locked_change:
         raise Conflict(
             f"building has started: {', '.join(touched)} change a locked part "
             f"({', '.join(sorted(set(locked)))}) or the line; send confirm_locked_change: true"
         )
     record = {
-        "design_id": design.id,
+        "design_id": current.id,
         "changed": paths,
         "locked_changed": touched if started else [],
         "confirmed": bool(body.confirm_locked_change),
     }
     return spec, record
-
-
-def _building_started(session, design: models.Design) -> bool:
-    """A revision from a survey after the original one: the machine has been at work."""
-    return (
-        session.execute(
-            select(models.Revision.id)
-            .where(
-                models.Revision.design_id == design.id,
-                models.Revision.survey_id != design.original_survey_id,
-            )
-            .limit(1)
-        ).first()
-        is not None
-    )

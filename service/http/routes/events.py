@@ -11,7 +11,7 @@ from fastapi.responses import StreamingResponse
 from embank.service.auth import Principal
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
-from embank.service.storage.events import events_after
+from embank.service.storage.queries import event_rows
 from embank.service.watch.feed import FeedEvent, feed_event
 
 router = APIRouter(prefix="/v1/sites/{site}", tags=["events"])
@@ -93,4 +93,4 @@ async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_
 
 def _read(ctx: Context, site_id: int, after: int) -> list[FeedEvent]:
     with ctx.db.read() as session:
-        return [feed_event(e.id, e.kind, e.payload) for e in events_after(session, site_id, after)]
+        return [feed_event(*row) for row in event_rows(session, site_id, after)]

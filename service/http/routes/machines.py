@@ -16,7 +16,7 @@ from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
 from embank.service.pipeline.revisions import after_commit
 from embank.service.ros import machines
-from embank.service.storage import models, store
+from embank.service.storage import store
 
 router = APIRouter(prefix="/v1/sites/{site}/machines", tags=["machines"])
 MachineName = Path(pattern=MACHINE_NAME_PATTERN, description="machine name")
@@ -45,7 +45,8 @@ def post_machine(
 
         def start_link() -> None:
             with ctx.db.read() as session:
-                links.add(session.get(models.Machine, public.id), site)
+                row = machines.get_machine(session, store.get_site(session, site), public.name)
+                links.add(row, site)
 
         after_commit(start_link)
     response.headers["Location"] = f"/v1/sites/{site}/machines/{public.name}"

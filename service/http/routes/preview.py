@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 from embank.schemas.maps import FramePayload
 from embank.schemas.service import PreviewCreate, PreviewPublic
 from embank.service.auth import Principal
-from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable, NotFound
+from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.maps_out import (
     DESIRED_FORMATS,
@@ -23,7 +23,8 @@ from embank.service.http.maps_out import (
     every_step,
 )
 from embank.service.http.routes.params import DesignId, SiteName
-from embank.service.storage import models, store
+from embank.service.storage import queries
+from embank.terrain.elevation_map import ElevationMap
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["designs"])
 PreviewFormat = Literal[
@@ -142,26 +143,13 @@ def preview_result(
     return result, original, current, survey_id
 
 
-def _inputs(ctx: Context, site: str, design_id, spec, survey_id):
+def _inputs(
+    ctx: Context, site: str, design_id: int | None, spec: dict | None, survey_id: int | None
+) -> tuple[dict, ElevationMap, ElevationMap, int]:
     with ctx.db.read() as session:
-        site_row = store.get_site(session, site)
-        design = None if design_id is None else store.get_design(session, site_row, design_id)
-        frame = store.site_frame(site_row)
-        if survey_id is None:
-            survey = store.latest_survey(session, site_row.id)
-            if survey is None:
-                raise NotFound(f"site {site!r} has no survey to compute the design on")
-        else:
-            survey = session.get(models.Survey, survey_id)
-            if survey is None or survey.site_id != site_row.id:
-                raise NotFound(f"survey {survey_id} does not exist on site {site!r}")
-        caches = ctx.db.state_caches()  # the site's fused heights after each survey
-        current = original = store.state_map(survey, frame, *caches)
-        if design is not None and design.original_survey_id not in (None, survey.id):
-            row = session.get(models.Survey, design.original_survey_id)
-            original = store.state_map(row, frame, *caches)
-        if spec is None:
-            if design is None:
-                raise DesignRejected("spec: give a spec or a design whose spec to use")
-            spec = design.spec
-    return spec, original, current, survey.id
+        basis = queries.preview_basis(session, site, design_id, survey_id, ctx.db.state_caches())
+    if spec is None:
+        if basis.spec is None:
+            raise DesignRejected("spec: give a spec or a design whose spec to use")
+        spec = basis.spec
+    return spec, basis.original, basis.current, basis.survey_id

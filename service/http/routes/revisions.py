@@ -6,11 +6,9 @@ from __future__ import annotations
 import json
 from typing import Literal
 
-import numpy as np
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
-from sqlalchemy import select
 
 from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
 from embank.service.auth import Principal
@@ -31,10 +29,11 @@ from embank.service.http.maps_out import (
     negotiate,
 )
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
-from embank.service.http.views import aware, etag_of, revision_public
+from embank.service.http.views import aware, design_line_public, etag_of, revision_public
 from embank.service.pipeline import revision_checks
 from embank.service.pipeline.progress import error_map_m, progress_of
-from embank.service.storage import models, store
+from embank.service.storage import queries, store
+from embank.service.storage.queries import RevisionMaps
 from embank.service.watch import long_poll
 from embank.service.watch.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
 from embank.terrain.elevation_map import ElevationMap
@@ -99,16 +98,7 @@ async def latest_revision(
 
 def _last_number(ctx: Context, site: str, design_id: int) -> int:
     with ctx.db.read() as session:
-        row = session.execute(
-            select(models.Design.last_number)
-            .join(models.Site, models.Site.id == models.Design.site_id)
-            .where(models.Design.id == design_id, models.Site.name == site)
-        ).first()
-        if row is None:
-            store.get_design(
-                session, store.get_site(session, site), design_id
-            )  # raises the right 404
-        return int(row.last_number)
+        return queries.last_number(session, site, design_id)
 
 
 def _revision_summary(ctx: Context, site: str, design_id: int, number: int) -> RevisionPublic:
@@ -171,30 +161,35 @@ def get_desired(
     return _cached_desired(ctx, who, site, design_id, number, fmt, headers)
 
 
-def _created_at(ctx: Context, site: str, design_id: int, number: int):
-    with ctx.db.read() as session:
-        design = store.get_design(session, store.get_site(session, site), design_id)
-        return aware(store.get_revision(session, design, number).created_at)
-
-
-def _cached_desired(ctx, who, site, design_id, number, fmt, headers) -> Response:
+def _cached_desired(
+    ctx: Context,
+    who: Principal,
+    site: str,
+    design_id: int,
+    number: int,
+    fmt: str,
+    headers: dict[str, str],
+) -> Response:
     """The export, bounded per role (service.http.limits) and made once (service.http.export_cache)."""
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         revision = store.get_revision(
             session, store.get_design(session, site_row, design_id), number
         )
-        check_export(ctx.settings, who.role, fmt, site_row.rows * site_row.cols)
-        key = ctx.exports.key(
-            revision.desired_sha256,
-            revision.part_sha256,
-            repr(revision.design_line),
-            repr(store.site_frame(site_row)),
-            repr(aware(revision.created_at)),  # LandXML is dated with the revision
-            "map"
-            if fmt in MAP_FORMATS
-            else f"{type(ctx.engine).__module__}.{type(ctx.engine).__qualname__}",
-        )
+        basis = queries.export_basis(site_row, revision)
+    cells = basis.frame.cell_count
+    check_export(ctx.settings, who.role, fmt, cells)
+    created_at = aware(basis.created_at)  # LandXML is dated with the revision
+    key = ctx.exports.key(
+        basis.desired_sha256,
+        basis.part_sha256,
+        repr(basis.design_line),
+        repr(basis.frame),
+        repr(created_at),
+        "map"
+        if fmt in MAP_FORMATS
+        else f"{type(ctx.engine).__module__}.{type(ctx.engine).__qualname__}",
+    )
 
     def make() -> bytes:
         maps = _revision_maps(ctx, site, design_id, number)
@@ -206,14 +201,14 @@ def _cached_desired(ctx, who, site, design_id, number, fmt, headers) -> Response
             maps["desired"],
             maps["part"],
             maps["design_line_xy"],
-            created_at=_created_at(ctx, site, design_id, number),
+            created_at=created_at,
         )
 
     try:
         handle, size = ctx.exports.open(key, fmt, make)
     except MemoryError:
         raise PayloadTooLarge(
-            f"the {fmt} export of {site_row.rows * site_row.cols:,} cells needs more memory than "
+            f"the {fmt} export of {cells:,} cells needs more memory than "
             "the service has free; lower export_max_cells or ask for format=tif"
         ) from None
     return StreamingResponse(
@@ -270,10 +265,7 @@ def get_line(
     who.require("read", site)
     with ctx.db.read() as session:
         design = store.get_design(session, store.get_site(session, site), design_id)
-        revision = store.get_revision(session, design, number)
-        return DesignLinePublic(
-            design_line_xy=[list(map(float, xy)) for xy in revision.design_line]
-        )
+        return design_line_public(store.get_revision(session, design, number))
 
 
 @router.get(
@@ -330,39 +322,31 @@ def get_checks(
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
         revision = store.get_revision(session, design, number)
-        report, revision_id = (revision.checks if fmt == "json" else None), revision.id
+        report = queries.kept_checks(revision) if fmt == "json" else None
+        inputs = None
         if report is None:
-            maps = _maps(
-                ctx,
-                session,
-                site_row,
-                design,
-                revision,
-                session.get(models.Survey, revision.survey_id),
+            inputs = queries.checks_inputs(
+                session, site_row, design, revision, ctx.db.state_caches()
             )
-            spec_doc = revision.spec if revision.spec is not None else design.spec
-            first = revision.survey_id == design.original_survey_id
-            free = {"free_parameter": revision.free_parameter, "free_value": revision.free_value}
-        before = store.get_revision(session, design, number - 1).volumes if number > 1 else {}
-    if report is None:
-        if first:
-            maps["current"] = maps["original"]
+        drained = revision_checks.previous_drains(session, design_id, number)
+    if inputs is not None:
         if fmt == "png":
             checks = getattr(ctx.engine, "checks", None)
             if checks is None:
                 raise NotAcceptable("design checks are not available in this installation")
             return Response(
-                checks("png", spec_doc, key=(site, design_id, number), **maps, **free),
+                checks(
+                    "png", inputs.spec, key=(site, design_id, number), **inputs.maps, **inputs.free
+                ),
                 media_type="image/png",
                 headers={"Cache-Control": "private, max-age=86400"},
             )
         # A revision stored before its report was kept (migration 0006): made once, kept.
-        report = revision_checks.report_of(ctx.engine, spec_doc, **maps, **free)
+        report = revision_checks.report_of(ctx.engine, inputs.spec, **inputs.maps, **inputs.free)
         if report is None:
             raise NotAcceptable("design checks are not available in this installation")
         with ctx.db.write() as session:
-            revision_checks.keep_report(session, revision_id, report)
-    drained = (before.get("checks") or {}).get("drains")
+            revision_checks.keep_report(session, inputs.revision_id, report)
     body = {
         "design_id": design_id,
         "revision": number,
@@ -377,37 +361,16 @@ def get_checks(
     )
 
 
-def _revision_maps(ctx: Context, site: str, design_id: DesignId, number: int) -> dict:
+def _revision_maps(ctx: Context, site: str, design_id: int, number: int) -> RevisionMaps:
     """The maps of one revision, with the survey that caused it as 'current'."""
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
         revision = store.get_revision(session, design, number)
-        survey = session.get(models.Survey, revision.survey_id)
-        return _maps(ctx, session, site_row, design, revision, survey)
+        return queries.revision_maps(session, site_row, design, revision, ctx.db.state_caches())
 
 
-def _maps(ctx: Context, session, site_row, design, revision, current_survey) -> dict:
-    """desired, part, design line, current and original maps for pictures and progress.
-
-    current and original are the site's fused states after the survey and after the
-    design's original survey (service.pipeline.site_state).
-    """
-    frame = store.site_frame(site_row)
-    original = (
-        session.get(models.Survey, design.original_survey_id) if design.original_survey_id else None
-    )
-    caches = ctx.db.state_caches()
-    return {
-        "desired": store.desired_map(revision, frame),
-        "part": store.part_array(revision, frame),
-        "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
-        "current": store.state_map(current_survey, frame, *caches),
-        "original": store.state_map(original or current_survey, frame, *caches),
-    }
-
-
-def _picture(ctx: Context, kind: str, maps: dict) -> bytes:
+def _picture(ctx: Context, kind: str, maps: RevisionMaps) -> bytes:
     return _engine_call(ctx.engine.picture, kind, **maps)
 
 
@@ -467,13 +430,9 @@ def get_error_map(
     return Response(encode_map(error, fmt), media_type=MEDIA[fmt], headers=disposition)
 
 
-def _latest_maps(ctx: Context, site: str, design_id: int) -> tuple[int, int, dict]:
+def _latest_maps(ctx: Context, site: str, design_id: int) -> tuple[int, int, RevisionMaps]:
     """(revision number, survey id, maps) of the latest revision against the latest survey."""
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
-        if design.last_number == 0:
-            raise NotFound(f"design {design_id} has no revision yet")
-        revision = store.get_revision(session, design, design.last_number)
-        survey = store.latest_survey(session, site_row.id)
-        return revision.number, survey.id, _maps(ctx, session, site_row, design, revision, survey)
+        return queries.latest_maps(session, site_row, design, ctx.db.state_caches())

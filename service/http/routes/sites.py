@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Response
-from sqlalchemy import func, select
-from sqlalchemy.exc import IntegrityError
 
 from embank.schemas.service import (
     MAX_ID,
@@ -17,11 +15,11 @@ from embank.schemas.service import (
 )
 from embank.service import auth
 from embank.service.auth import ALL_SITES, Principal, create_token
-from embank.service.errors import Conflict, NotFound, Unprocessable
+from embank.service.errors import NotFound, Unprocessable
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
 from embank.service.http.views import site_public
-from embank.service.storage import models, store
+from embank.service.storage import queries, store
 from embank.terrain.frame import FrameError
 
 router = APIRouter(prefix="/v1", tags=["sites"])
@@ -86,24 +84,11 @@ def list_sites(
 ) -> list[SitePublic]:
     who.require("read")
     with ctx.db.read() as session:
-        stats = dict(
-            (row[0], (row[1], row[2]))
-            for row in session.execute(
-                select(
-                    models.Survey.site_id, func.count(models.Survey.id), func.max(models.Survey.id)
-                ).group_by(models.Survey.site_id)
-            )
-        )
-        sites = session.execute(select(models.Site).order_by(models.Site.id)).scalars()
-        return [
-            site_public(
-                s,
-                survey_count=stats.get(s.id, (0, None))[0],
-                latest_survey_id=stats.get(s.id, (0, None))[1],
-            )
-            for s in sites
-            if who.may_see(s.name)
+        sites = [
+            site_public(site, survey_count=count, latest_survey_id=latest)
+            for site, count, latest in queries.sites_with_surveys(session)
         ]
+    return [s for s in sites if who.may_see(s.name)]
 
 
 @router.post("/sites", status_code=201, response_model=SitePublic)
@@ -124,23 +109,9 @@ def post_site(
         )
     if frame.crs is not None:
         _check_crs(frame.crs)
-    row = models.Site(
-        name=body.name,
-        origin_x_m=frame.origin_x_m,
-        origin_y_m=frame.origin_y_m,
-        resolution_m=frame.resolution_m,
-        rows=frame.rows,
-        cols=frame.cols,
-        crs=frame.crs,
-        description=body.description,
-    )
-    try:
-        with ctx.db.write() as session:
-            session.add(row)
-            session.flush()
-            return site_public(row, survey_count=0, latest_survey_id=None)  # before the commit
-    except IntegrityError:
-        raise Conflict(f"site {body.name!r} exists already") from None
+    with ctx.db.write() as session:
+        row = store.add_site(session, body.name, frame, description=body.description)
+        return site_public(row, survey_count=0, latest_survey_id=None)  # before the commit
 
 
 @router.get("/sites/{site}", response_model=SitePublic)
@@ -150,12 +121,8 @@ def get_site(
     who.require("read", site)
     with ctx.db.read() as session:
         row = store.get_site(session, site)
-        latest = store.latest_survey(session, row.id)
-        return site_public(
-            row,
-            survey_count=store.survey_count(session, row.id),
-            latest_survey_id=None if latest is None else latest.id,
-        )
+        count, latest = queries.survey_stats(session, row)
+        return site_public(row, survey_count=count, latest_survey_id=latest)
 
 
 def _check_crs(crs: str) -> None:

@@ -12,7 +12,7 @@ from embank.service.auth import Principal
 from embank.service.errors import NotFound
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
-from embank.service.storage import store
+from embank.service.storage import queries
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisions"])
 bounds_router = APIRouter(prefix="/v1/spec", tags=["designs"])
@@ -37,7 +37,7 @@ def get_revision_spec(
     """The spec the revision was computed with (schemas/design_spec.schema.json)."""
     who.require("read", site)
     with ctx.db.read() as session:
-        return _spec(session, site, design_id, number)
+        return queries.revision_spec(session, site, design_id, number)
 
 
 @router.get("/revisions/{number}/spec/diff", response_model=SpecDiffPublic)
@@ -59,19 +59,11 @@ def get_revision_spec_diff(
     if other < 1:
         raise NotFound(f"revision {number} is the first: give ?against= another revision")
     with ctx.db.read() as session:
-        before = _spec(session, site, design_id, other)
-        after = _spec(session, site, design_id, number)
+        before = queries.revision_spec(session, site, design_id, other)
+        after = queries.revision_spec(session, site, design_id, number)
     return SpecDiffPublic(
         design_id=design_id,
         from_number=other,
         to_number=number,
         changes=[SpecChange(path=p, before=a, after=b) for p, a, b in spec_changes(before, after)],
     )
-
-
-def _spec(session, site: str, design_id: int, number: int) -> dict:
-    design = store.get_design(session, store.get_site(session, site), design_id)
-    revision = store.get_revision(session, design, number)
-    if revision.spec is None:
-        raise NotFound(f"revision {number} was stored before revisions kept their spec")
-    return revision.spec

@@ -8,12 +8,10 @@ from typing import Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request, Response
-from sqlalchemy import select
 
 from embank.schemas.maps import FramePayload
-from embank.schemas.service import StateProvenancePublic, StateSurvey
+from embank.schemas.service import StateProvenancePublic
 from embank.service.auth import Principal
-from embank.service.errors import NotFound
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.maps_out import (
     MEDIA,
@@ -23,27 +21,16 @@ from embank.service.http.maps_out import (
     negotiate,
 )
 from embank.service.http.routes.params import SiteName
-from embank.service.http.views import aware
-from embank.service.pipeline.site_state import NEVER_KNOWN, FusedState
-from embank.service.storage import models, store
+from embank.service.http.views import state_survey
+from embank.service.storage import queries
+from embank.service.storage.queries import SiteState
 
 router = APIRouter(prefix="/v1/sites/{site}/state", tags=["state"])
 
 
-def _state(ctx: Context, site: str) -> tuple[models.Site, models.Survey, FusedState, dict]:
+def _state(ctx: Context, site: str) -> SiteState:
     with ctx.db.read() as session:
-        row = store.get_site(session, site)
-        latest, state = store.current_state(session, row, ctx.db.states)
-        if latest is None or state is None:
-            raise NotFound(f"site {site!r} has no survey yet, so no state")
-        ids = [int(i) for i in np.unique(state.survey_id) if i != NEVER_KNOWN]
-        surveys = {
-            s.id: s
-            for s in session.execute(
-                select(models.Survey).where(models.Survey.id.in_(ids))
-            ).scalars()
-        }
-        return row, latest, state, surveys
+        return queries.site_state(session, site, ctx.db.states)
 
 
 @router.get(
@@ -61,13 +48,14 @@ def get_state(
     """The site's fused state: the newest known height of every cell (NaN: never known)."""
     who.require("read", site)
     fmt = negotiate(format, request.headers.get("accept"), ("json", "tif", "npy"))
-    _, latest, state, _ = _state(ctx, site)
+    current = _state(ctx, site)
+    latest_id = current.latest_survey_id
     return Response(
-        encode_map(state.elevation, fmt),
+        encode_map(current.state.elevation, fmt),
         media_type=MEDIA[fmt],
         headers={
-            "X-Latest-Survey-Id": str(latest.id),
-            "Content-Disposition": content_disposition(f"{site}-state{latest.id}", fmt),
+            "X-Latest-Survey-Id": str(latest_id),
+            "Content-Disposition": content_disposition(f"{site}-state{latest_id}", fmt),
         },
     )
 
@@ -88,8 +76,9 @@ def get_provenance(
     with the ids (base64) and the surveys (source, taken_at, cells)."""
     who.require("read", site)
     fmt = negotiate(format, request.headers.get("accept"), ("json", "npy"))
-    row, latest, state, surveys = _state(ctx, site)
-    ids = np.ascontiguousarray(state.survey_id, dtype="<i4")
+    current = _state(ctx, site)
+    latest_id = current.latest_survey_id
+    ids = np.ascontiguousarray(current.state.survey_id, dtype="<i4")
     if fmt == "npy":
         out = io.BytesIO()
         np.save(out, ids, allow_pickle=False)
@@ -97,25 +86,18 @@ def get_provenance(
             out.getvalue(),
             media_type=MEDIA["npy"],
             headers={
-                "X-Latest-Survey-Id": str(latest.id),
+                "X-Latest-Survey-Id": str(latest_id),
                 "Content-Disposition": content_disposition(
-                    f"{site}-state{latest.id}-provenance", "npy"
+                    f"{site}-state{latest_id}-provenance", "npy"
                 ),
             },
         )
-    counts = dict(zip(*np.unique(ids, return_counts=True), strict=True))
+    values, cells = np.unique(ids, return_counts=True)
+    counts = {int(v): int(n) for v, n in zip(values, cells, strict=True)}
     return StateProvenancePublic(
-        site=row.name,
-        latest_survey_id=latest.id,
-        frame=FramePayload.from_domain(store.site_frame(row)),
+        site=current.site_name,
+        latest_survey_id=latest_id,
+        frame=FramePayload.from_domain(current.frame),
         survey_id_b64=base64.b64encode(ids.tobytes()).decode(),
-        surveys=[
-            StateSurvey(
-                survey_id=s.id,
-                source=s.source,
-                taken_at=aware(s.taken_at),
-                cells=int(counts[s.id]),
-            )
-            for s in sorted(surveys.values(), key=lambda s: s.id)
-        ],
+        surveys=[state_survey(s, counts) for s in current.surveys],
     )
