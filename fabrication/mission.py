@@ -13,7 +13,9 @@ This is the binding interface of the excavator worker (docs/ARCHITECTURE.md)::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +69,23 @@ class CycleReport:
     seconds: dict = field(default_factory=dict)
     mean_error_m: float = float("nan")
     done: bool = False
+
+
+@dataclass(frozen=True)
+class MissionProgress:
+    """Where a mission stands: its cycles, the soil it moved, its error and machine time."""
+
+    cycles: int
+    volume_moved_m3: float  # bank volume dug
+    mean_error_m: float  # on the true ground, over the reachable parts (NaN: none known)
+    mean_error_map_m: float  # the same on the machine's own map (Sect. 4)
+    machine_hours: Mapping[str, float]  # hours per activity plus "total"
+    driving_m: float
+    lost_m3: float  # bank volume lost on the way
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields by name (machine_hours a plain dict)."""
+        return {**asdict(self), "machine_hours": dict(self.machine_hours)}
 
 
 class Mission:
@@ -208,16 +227,16 @@ class Mission:
         return float(np.nanmean(np.abs(self.error_map_now_m()[self.reach_mask])))
 
     @property
-    def progress(self) -> dict:
-        return {
-            "cycles": self.cycles,
-            "volume_moved_m3": self.volume_moved_m3,
-            "mean_error_m": self.mean_error_m(),
-            "mean_error_map_m": self.mean_error_map_m(),
-            "machine_hours": self.clock.hours(),
-            "driving_m": self.driving_m,
-            "lost_m3": self.site.ledger.lost_bank_m3,
-        }
+    def progress(self) -> MissionProgress:
+        return MissionProgress(
+            cycles=self.cycles,
+            volume_moved_m3=float(self.volume_moved_m3),
+            mean_error_m=self.mean_error_m(),
+            mean_error_map_m=self.mean_error_map_m(),
+            machine_hours=self.clock.hours(),
+            driving_m=float(self.driving_m),
+            lost_m3=float(self.site.ledger.lost_bank_m3),
+        )
 
     def _context(self) -> PlanContext:
         pose = self.site.pose

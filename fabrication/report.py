@@ -147,7 +147,7 @@ def build_report(result: Any) -> dict:
         "cycles": int(mission.cycles),
         "strokes": int(led.strokes),
         "dumps": int(led.dumps),
-        "machine_hours": progress["machine_hours"],
+        "machine_hours": dict(progress.machine_hours),
         "driving_m": float(mission.driving_m),
         "revisions": [{"cycle": c, "message": m} for c, m in result.revisions],
         "extra": dict(result.extra),

@@ -11,16 +11,25 @@ from __future__ import annotations
 import logging
 import threading
 
-from embank.worker.http import HttpWorker
+from embank.bridge.service_link import ServiceRosLink
+from embank.worker.http import SiteFollower
 
 LOGGER = logging.getLogger("embank.worker.revision_feed")
 
 
-class RevisionFeed(HttpWorker):
+class RevisionFeed(SiteFollower):
     """Publish every new revision of the site's active design through ``link``."""
 
-    def __init__(self, base_url: str, *, token: str, site: str, link, design_id: int | None = None):
-        super().__init__(base_url, token=token, site=site, machine=None, design_id=design_id)
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        token: str,
+        site: str,
+        link: ServiceRosLink,
+        design_id: int | None = None,
+    ) -> None:
+        super().__init__(base_url, token=token, site=site, design_id=design_id)
         self.link = link
         self.fed: list[int] = []
 

@@ -19,12 +19,14 @@ HTTP mode (``--service URL``) is in worker/http.py.
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import math
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,7 +35,10 @@ from embank.bridge.pose import POSE_TYPE, pose_msg
 from embank.bridge.ros_client import STRING_TYPE, RosClient
 from embank.bridge.tiles import DEFAULT_MAX_MESSAGE_BYTES, ReceivedMap
 from embank.terrain.elevation_map import ElevationMap
-from embank.worker.sim import SimExcavator, dig_once
+from embank.worker.sim import SimExcavator, WorkerProgress, dig_once
+
+if TYPE_CHECKING:
+    from embank.fabrication.machine import Pose2
 
 LOGGER = logging.getLogger("embank.worker.ros")
 
@@ -50,11 +55,10 @@ def design_of(received: ReceivedMap) -> tuple[ElevationMap, np.ndarray | None, E
     return desired, part, ground
 
 
-def progress_msg(progress: dict) -> dict:
-    """std_msgs/String with the progress as JSON (NaN as null)."""
-    clean = {
-        k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in progress.items()
-    }
+def progress_msg(progress: WorkerProgress, *, cycles_run: int) -> dict[str, str]:
+    """std_msgs/String with the progress and the cycles this worker ran as JSON (NaN as null)."""
+    doc = {**progress.as_dict(), "cycles_run": cycles_run}
+    clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in doc.items()}
     return {"data": json.dumps(clean)}
 
 
@@ -100,7 +104,7 @@ class RosWorker:
         self.cycles = 0
         self.published = 0
         self.poses_sent = 0
-        self._pose_sent = None  # the last pose published
+        self._pose_sent: Pose2 | None = None  # the last pose published
         self.last_error: str | None = None
 
     def start(self) -> RosWorker:
@@ -115,7 +119,7 @@ class RosWorker:
         if self.on_design is not None:
             self.on_design(received)
 
-    def _on_path(self, msg: dict) -> None:
+    def _on_path(self, msg: dict[str, Any]) -> None:
         from embank.bridge.gridmap import stamp_ns_of
 
         try:
@@ -162,11 +166,9 @@ class RosWorker:
                 {"elevation": observed},
                 max_message_bytes=self.max_message_bytes,
             )
-        progress = {**self.machine.progress(), "cycles_run": self.cycles}
+        msg = progress_msg(self.machine.progress(), cycles_run=self.cycles)
         ok = (
-            self.client.publish(
-                self.progress_topic, STRING_TYPE[self.client.ros_version], progress_msg(progress)
-            )
+            self.client.publish(self.progress_topic, STRING_TYPE[self.client.ros_version], msg)
             and ok
         )
         if ok:
@@ -216,7 +218,7 @@ class RosWorker:
         return 0
 
 
-def worker_topics(args) -> dict[str, str]:
+def worker_topics(args: argparse.Namespace) -> dict[str, str]:
     """The topics by role: each --<role>-topic given, else the one under --namespace."""
     from embank.bridge.topics import topics_of
 
@@ -226,7 +228,7 @@ def worker_topics(args) -> dict[str, str]:
     }
 
 
-def run_from_args(args) -> int:
+def run_from_args(args: argparse.Namespace) -> int:
     """`embank worker`: ROS mode with --rosbridge, HTTP mode with --service."""
     import logging as _logging
     import signal
@@ -245,7 +247,7 @@ def run_from_args(args) -> int:
     if args.service:
         from embank.worker.http import HttpWorker
 
-        worker = HttpWorker(
+        http_worker = HttpWorker(
             args.service,
             token=args.token,
             site=args.site,
@@ -255,7 +257,7 @@ def run_from_args(args) -> int:
             machine_name=getattr(args, "machine", None),
         )
         try:
-            return worker.run(stop)
+            return http_worker.run(stop)
         except KeyboardInterrupt:
             return 130
     client = RosClient(args.rosbridge, ros_version=args.ros_version).start()

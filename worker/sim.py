@@ -9,10 +9,19 @@ is (``Mission.set_design``), as the machine does when the design adapts mid-buil
 from __future__ import annotations
 
 import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from embank.terrain.elevation_map import ElevationMap
+
+if TYPE_CHECKING:  # fabrication.mission (scipy.ndimage) is imported once a design comes
+    from embank.fabrication.machine import Pose2
+    from embank.fabrication.mission import CycleReport, Mission, MissionProgress
 
 LOGGER = logging.getLogger("embank.worker.sim")
 
@@ -37,7 +46,53 @@ def filled_ground(ground: ElevationMap, desired: ElevationMap) -> ElevationMap:
     return ground.with_z(z)
 
 
-def soil_changed(report) -> bool:
+@dataclass(frozen=True)
+class WorkerProgress:
+    """What the simulated machine reports: the revision it builds, whether it still works
+    on it, and its mission's progress (None before its first design)."""
+
+    revision: int | None
+    active: bool
+    done: bool
+    mission: MissionProgress | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form of the progress message: these fields and the mission's, flat."""
+        doc: dict[str, Any] = {"revision": self.revision, "active": self.active, "done": self.done}
+        return doc if self.mission is None else {**doc, **self.mission.as_dict()}
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> WorkerProgress:
+        """Read the JSON form back; a figure sent as null (NaN) reads as NaN.
+
+        Raises KeyError, TypeError or ValueError for a document of another form.
+        """
+        from embank.fabrication.mission import MissionProgress
+
+        def number(name: str) -> float:
+            return math.nan if doc[name] is None else float(doc[name])
+
+        mission = None
+        if "cycles" in doc:
+            mission = MissionProgress(
+                cycles=int(doc["cycles"]),
+                volume_moved_m3=number("volume_moved_m3"),
+                mean_error_m=number("mean_error_m"),
+                mean_error_map_m=number("mean_error_map_m"),
+                machine_hours={str(k): float(v) for k, v in dict(doc["machine_hours"]).items()},
+                driving_m=number("driving_m"),
+                lost_m3=number("lost_m3"),
+            )
+        revision = doc["revision"]
+        return cls(
+            revision=None if revision is None else int(revision),
+            active=bool(doc["active"]),
+            done=bool(doc["done"]),
+            mission=mission,
+        )
+
+
+def soil_changed(report: CycleReport | None) -> bool:
     """True when a cycle moved soil (a cycle that only looked leaves the ground as it was)."""
     return report is not None and (report.dug_bank_m3 > 0 or report.placed_m3 > 0)
 
@@ -59,7 +114,7 @@ class SimExcavator:
         self.ground = ground
         self.policy_name = policy
         self.seed = seed
-        self.mission = None
+        self.mission: Mission | None = None
         self.revision: int | None = None
 
     @property
@@ -67,7 +122,13 @@ class SimExcavator:
         return self.mission is not None and not self.mission.done
 
     def set_design(
-        self, desired: ElevationMap, part, design_line_xy, *, revision=None, ground_hint=None
+        self,
+        desired: ElevationMap,
+        part: ArrayLike | None,
+        design_line_xy: ArrayLike,
+        *,
+        revision: int | None = None,
+        ground_hint: ElevationMap | None = None,
     ) -> None:
         """Start the mission on the first design, re-plan on later ones (the soil stays)."""
         from embank.fabrication.mission import Mission
@@ -97,25 +158,24 @@ class SimExcavator:
         self.revision = revision
         LOGGER.info("building revision %s", revision)
 
-    def step(self):
+    def step(self) -> CycleReport | None:
         """One dig cycle, or None when there is nothing to do."""
-        if not self.active:
+        if self.mission is None or self.mission.done:
             return None
         return self.mission.step()
 
-    def pose(self):
+    def pose(self) -> Pose2 | None:
         """Where the machine stands (fabrication Pose2), None before its first design."""
         return None if self.mission is None else self.mission.site.pose
 
     def observed_map(self) -> ElevationMap | None:
         return None if self.mission is None else self.mission.observed_map()
 
-    def progress(self) -> dict:
-        out = {
-            "revision": self.revision,
-            "active": self.active,
-            "done": bool(self.mission and self.mission.done),
-        }
-        if self.mission is not None:
-            out.update(self.mission.progress)
-        return out
+    def progress(self) -> WorkerProgress:
+        mission = self.mission
+        return WorkerProgress(
+            revision=self.revision,
+            active=self.active,
+            done=mission is not None and mission.done,
+            mission=None if mission is None else mission.progress,
+        )

@@ -84,7 +84,7 @@ def test_the_ros_loop_builds_the_embankment_and_loses_no_revision_over_a_relay_r
 
         relay = RelayThread(port=port).start()
         assert wait_until(lambda: (worker.machine.revision or 0) >= away, deadline_s=30)
-        assert wait_until(lambda: worker.machine.progress()["done"], deadline_s=120)
+        assert wait_until(lambda: worker.machine.progress().done, deadline_s=120)
         # the loop settles: the worker holds the service's newest revision
         assert wait_until(lambda: worker.machine.revision == _latest(c, design_id), deadline_s=60)
         status = c.get("/readyz").json()["checks"]["ros"]

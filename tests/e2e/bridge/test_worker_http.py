@@ -36,7 +36,7 @@ def test_http_worker_builds_the_design_and_revisions_flow_both_ways(db_url):
                 assert wait_until(lambda: len(worker.adopted) >= 2, deadline_s=60), (
                     worker.last_error
                 )
-                assert wait_until(lambda: worker.machine.progress()["done"], deadline_s=120)
+                assert wait_until(lambda: worker.machine.progress().done, deadline_s=120)
             finally:
                 stop.set()
                 thread.join(20)

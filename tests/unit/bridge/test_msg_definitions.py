@@ -22,6 +22,7 @@ from embank.fabrication.machine import Pose2
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 from embank.worker.ros import progress_msg
+from embank.worker.sim import WorkerProgress
 from tests.support.rosmsg import check, fields_of
 
 FRAME = MapFrame(2600000.0, 1200000.0, 0.1, rows=30, cols=40)
@@ -97,7 +98,7 @@ def test_the_design_line_path_matches_nav_msgs_path(version):
 def test_manifest_and_progress_strings_match_std_msgs_string(version):
     manifest = map_messages(_layers(), stamp_ns=1, ros_version=version).manifest
     assert check(manifest_msg(manifest), STRING_TYPE[version], version) == []
-    progress = progress_msg({"revision": 2, "mean_error_m": float("nan"), "done": False})
+    progress = progress_msg(WorkerProgress(2, active=True, done=False), cycles_run=0)
     assert check(progress, STRING_TYPE[version], version) == []
 
 

@@ -9,10 +9,17 @@ import numpy as np
 import pytest
 
 from embank.bridge.tiles import TileAssembler, map_messages
+from embank.fabrication.mission import MissionProgress
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 from embank.worker.ros import design_of, progress_msg
-from embank.worker.sim import SimExcavator, WorkerError, filled_ground, soil_changed
+from embank.worker.sim import (
+    SimExcavator,
+    WorkerError,
+    WorkerProgress,
+    filled_ground,
+    soil_changed,
+)
 
 FRAME = MapFrame(0.0, 0.0, 0.5, rows=3, cols=4)
 
@@ -42,9 +49,45 @@ def test_design_message_without_part_or_ground_gives_none():
     assert part is None and ground is None
 
 
-def test_progress_message_is_json_with_nan_as_null():
-    msg = progress_msg({"revision": 3, "mean_error_m": float("nan"), "done": False})
-    assert json.loads(msg["data"]) == {"revision": 3, "mean_error_m": None, "done": False}
+MISSION = MissionProgress(
+    cycles=12,
+    volume_moved_m3=3.25,
+    mean_error_m=float("nan"),
+    mean_error_map_m=0.125,
+    machine_hours={"dig": 0.5, "total": 0.75},
+    driving_m=8.0,
+    lost_m3=0.0625,
+)
+
+
+def test_progress_message_is_flat_json_with_nan_as_null():
+    msg = progress_msg(WorkerProgress(3, active=True, done=False, mission=MISSION), cycles_run=5)
+    assert json.loads(msg["data"]) == {
+        "revision": 3,
+        "active": True,
+        "done": False,
+        "cycles": 12,
+        "volume_moved_m3": 3.25,
+        "mean_error_m": None,
+        "mean_error_map_m": 0.125,
+        "machine_hours": {"dig": 0.5, "total": 0.75},
+        "driving_m": 8.0,
+        "lost_m3": 0.0625,
+        "cycles_run": 5,
+    }
+
+
+@pytest.mark.parametrize("mission", [MISSION, None])
+def test_progress_reads_back_from_its_message(mission):
+    progress = WorkerProgress(3, active=False, done=True, mission=mission)
+    back = WorkerProgress.from_dict(json.loads(progress_msg(progress, cycles_run=5)["data"]))
+    assert back.mission is None or np.isnan(back.mission.mean_error_m)  # null read as NaN
+    # NaN != NaN: compare the texts, where NaN is spelled alike
+    assert json.dumps(back.as_dict()) == json.dumps(progress.as_dict())
+
+
+def test_a_machine_without_a_design_reports_no_mission():
+    assert SimExcavator().progress() == WorkerProgress(None, active=False, done=False)
 
 
 def test_unknown_ground_is_filled_from_desired_then_nearest():

@@ -40,8 +40,8 @@ def test_small_mission_converges_and_conserves_mass(small, policy):
     mission, site, start_error, start_volume, reports = _run(small, policy)
     progress = mission.progress
     assert start_error > 0.1
-    assert progress["mean_error_m"] < 0.05
-    assert progress["cycles"] == len([r for r in reports if r.attack_xy_m is not None])
+    assert progress.mean_error_m < 0.05
+    assert progress.cycles == len([r for r in reports if r.attack_xy_m is not None])
     led = site.ledger
     # the bucket's account: every bank m3 dug is lost, dumped, or still in the bucket
     assert led.cut_bank_m3 == pytest.approx(
@@ -51,7 +51,7 @@ def test_small_mission_converges_and_conserves_mass(small, policy):
     placed = led.dumped_bank_m3 * site.soil.swell_factor
     expected = start_volume - led.removed_ground_m3 + placed
     assert site.ground_volume_m3() == pytest.approx(expected, rel=1e-9)
-    hours = progress["machine_hours"]
+    hours = progress.machine_hours
     assert hours["total"] == pytest.approx(sum(v for k, v in hours.items() if k != "total"))
     assert hours["dig"] > 0 and hours["dump"] > 0
 
