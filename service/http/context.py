@@ -11,6 +11,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from embank.service.auth import Principal, TokenVerifier
 from embank.service.http.export_cache import ExportCache
 from embank.service.ingest.decodes import InProcessDecoder, SurveyDecoder
+from embank.service.ingest.upload import Uploads
 from embank.service.metrics import Metrics
 from embank.service.pipeline.engine import DesignEngine
 from embank.service.pipeline.revisions import RevisionPipeline, RevisionSubscriber
@@ -38,6 +39,14 @@ class Context:
     decoder: SurveyDecoder = field(default_factory=InProcessDecoder)  # survey uploads
     ros_link: RosLinks | None = None  # set when the app starts with a rosbridge URL
     reads: SingleFlight = field(default_factory=SingleFlight)  # shared long-poll reads
+
+    @property
+    def uploads(self) -> Uploads:
+        """What survey uploads are handled with (service.ingest.upload.handle_upload)."""
+        return Uploads(self.db, self.decoder, self.pipeline, self.settings, self._closing)
+
+    def _closing(self) -> bool:
+        return self.hub.closing
 
     @property
     def on_revision(self) -> RevisionSubscriber | None:

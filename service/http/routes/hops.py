@@ -22,7 +22,9 @@ from embank.schemas.hops import HopsComponent, HopsInputError, HopsParam, item, 
 from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
 from embank.service.http.context import Context, get_context
 from embank.service.http.routes.preview import preview_result
-from embank.service.storage import store
+from embank.service.http.views import revision_public, survey_public
+from embank.service.ingest.upload import SurveyUpload, handle_upload
+from embank.service.storage import queries, store
 
 router = APIRouter(tags=["hops"])
 
@@ -247,7 +249,6 @@ def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
 
 
 def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
-    from embank.service.http.routes.surveys import _accept
     from embank.terrain.gridding import grid_points
 
     site = inputs["site"]
@@ -261,17 +262,8 @@ def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     elevation = grid_points(points, frame=frame, min_points=1)
     out = io.BytesIO()
     np.save(out, np.asarray(elevation.z_m, dtype=np.float32), allow_pickle=False)
-    survey, _ = _accept(
-        ctx,
-        site,
-        out.getvalue(),
-        "npy",
-        source=source,
-        taken_at=None,  # taken when accepted
-        key=None,
-        replaces_reference=False,
-        role=who.role,
-    )
+    upload = SurveyUpload(site, out.getvalue(), "npy", source, role=who.role)  # taken now
+    survey = handle_upload(ctx.uploads, upload, survey_public).answer
     return {
         "survey": item("Integer", survey.id),
         "valid_share": item("Number", survey.valid_share),
@@ -284,23 +276,22 @@ def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     who.require("read", site)
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
-        design = store.get_design(session, site_row, inputs["design"])
-        if design.last_number == 0:
-            raise NotFound(f"design {design.id} has no revision yet")
-        revision = store.get_revision(session, design, design.last_number)
+        revision = queries.latest_revision(
+            session, store.get_design(session, site_row, inputs["design"])
+        )
         frame = store.site_frame(site_row)
         desired = store.desired_map(revision, frame)
         part = store.part_array(revision, frame)
-        line = np.asarray(revision.design_line, dtype=float).reshape(-1, 2)
-        number, volumes, free_value = revision.number, revision.volumes, revision.free_value
-        balanced = revision.balanced
+        line = store.design_line_xy(revision)
+        public = revision_public(revision)
     meshes = _meshes(desired, part, inputs["step"] or 1)
+    volumes = public.volumes
     return {
-        "number": item("Integer", number),
+        "number": item("Integer", public.number),
         "mesh": _geometry("Mesh", meshes.get("desired")),
         "line": _geometry("Curve", _polyline(desired, line)),
-        **_volumes(volumes.get("cut_m3", 0.0), volumes.get("fill_m3", 0.0), free_value),
-        "balanced": item("Boolean", bool(balanced)),
+        **_volumes(volumes.get("cut_m3", 0.0), volumes.get("fill_m3", 0.0), public.free_value),
+        "balanced": item("Boolean", bool(public.balanced)),
     }
 
 

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import hashlib
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
 
 from embank.schemas.service import JobPublic, SurveyPublic, SurveySource
 from embank.service.auth import Principal
 from embank.service.compute.memory import release_free_memory
-from embank.service.errors import PayloadTooLarge, Unprocessable, UnsupportedMediaType
+from embank.service.errors import PayloadTooLarge, UnsupportedMediaType
 from embank.service.http.context import Context, get_context, get_principal
-from embank.service.http.limits import upload_limits
 from embank.service.http.maps_out import (
     MEDIA,
     content_disposition,
@@ -25,9 +21,10 @@ from embank.service.http.maps_out import (
     negotiate,
 )
 from embank.service.http.routes.params import SiteName, SurveyId
-from embank.service.http.views import survey_public
+from embank.service.http.views import job_public, survey_public
 from embank.service.ingest.maps_in import multipart_file, upload_format
-from embank.service.storage import models, store
+from embank.service.ingest.upload import SurveyUpload, checked_key, handle_upload, taken_at_utc
+from embank.service.storage import queries, store
 
 router = APIRouter(prefix="/v1/sites/{site}/surveys", tags=["surveys"])
 
@@ -102,10 +99,7 @@ async def post_survey(
 ) -> SurveyPublic:
     """Upload a survey; every active design of the site gets a new revision from it."""
     who.require("upload_survey", site)
-    if idempotency_key is not None and not (
-        idempotency_key.isascii() and idempotency_key.isprintable()
-    ):
-        raise Unprocessable("Idempotency-Key must be printable ASCII")
+    key = checked_key(idempotency_key)
     content_type = request.headers.get("content-type") or ""
     multipart = content_type.split(";")[0].strip().lower() == "multipart/form-data"
     octets = content_type.split(";")[0].strip().lower() == "application/octet-stream"
@@ -114,61 +108,38 @@ async def post_survey(
             "an application/octet-stream upload needs ?format=json|tif|npy|las|laz|ply"
         )
     fmt = None if multipart else upload_format(None if octets else content_type, format)
-    given_taken_at = _sane_taken_at(taken_at)
+    taken = taken_at_utc(taken_at)
     body = await _read_limited(request, ctx.settings.max_upload_bytes)
-    if multipart:
+    if fmt is None:  # multipart: the file part names it
         body, part_format = multipart_file(body, content_type)
         if part_format is None and not format:
             raise UnsupportedMediaType(
                 "the file part names no upload format: give it a Content-Type or a file name "
                 "ending .json, .tif, .npy, .las, .laz or .ply, or add ?format="
             )
-        fmt = upload_format(MEDIA_OF.get(part_format), format)
+        fmt = upload_format(None if part_format is None else MEDIA_OF[part_format], format)
     trim_after = len(body) >= TRIM_AFTER_BYTES
+    upload = SurveyUpload(
+        site,
+        body,
+        fmt,
+        source,
+        taken_at=taken,
+        replaces_reference=replaces_reference,
+        idempotency_key=key,
+        role=who.role,
+    )
     try:
-        survey, replayed = await run_in_threadpool(
-            _accept,
-            ctx,
-            site,
-            body,
-            fmt,
-            source=source,
-            taken_at=given_taken_at,
-            key=idempotency_key,
-            replaces_reference=replaces_reference,
-            role=who.role,
-        )
+        uploaded = await run_in_threadpool(handle_upload, ctx.uploads, upload, survey_public)
     finally:
-        del body  # the decoded cloud or raster is gone too: give its pages back
+        del body, upload  # the decoded cloud or raster is gone too: give its pages back
         if trim_after:
             await run_in_threadpool(release_free_memory)
-    if replayed:
+    if uploaded.replayed:
         response.status_code = 200
         response.headers["Idempotent-Replayed"] = "true"
-    response.headers["Location"] = f"/v1/sites/{site}/surveys/{survey.id}"
-    return survey
-
-
-TAKEN_AT_RANGE = (datetime(1970, 1, 1, tzinfo=UTC), datetime(2200, 1, 1, tzinfo=UTC))
-
-
-def _sane_taken_at(taken_at: datetime | None) -> datetime | None:
-    """taken_at in UTC (SQLite keeps no offset, so a local time would read back shifted),
-    422 outside 1970..2200 (checked on the wall time first: 9999-12-31T23:59:59-14:00
-    overflows when converted)."""
-    if taken_at is None:
-        return None
-    low, high = TAKEN_AT_RANGE
-    if not low.year <= taken_at.year < high.year:
-        raise Unprocessable(
-            f"taken_at {taken_at.isoformat()} is outside {low.date()} .. {high.date()}"
-        )
-    taken = taken_at.replace(tzinfo=UTC) if taken_at.tzinfo is None else taken_at.astimezone(UTC)
-    if not low <= taken < high:
-        raise Unprocessable(
-            f"taken_at {taken_at.isoformat()} is outside {low.date()} .. {high.date()}"
-        )
-    return taken
+    response.headers["Location"] = f"/v1/sites/{site}/surveys/{uploaded.answer.id}"
+    return uploaded.answer
 
 
 async def _read_limited(request: Request, limit: int) -> bytes:
@@ -183,82 +154,6 @@ async def _read_limited(request: Request, limit: int) -> bytes:
     return b"".join(chunks)
 
 
-def _accept(
-    ctx: Context,
-    site_name: str,
-    body: bytes,
-    fmt: str,
-    *,
-    source,
-    taken_at,
-    key,
-    replaces_reference: bool,
-    role: str = "admin",
-) -> tuple[SurveyPublic, bool]:
-    request_hash = None
-    if key is not None:  # what a retry must repeat to be the same upload
-        parts = [fmt.encode(), source.encode(), str(replaces_reference).encode(), body]
-        if taken_at is not None:  # absent: the hash of keys stored before it counted
-            parts.append(taken_at.isoformat().encode())
-        request_hash = hashlib.sha256(b"|".join(parts)).hexdigest()
-    with ctx.db.read() as session:
-        site = store.get_site(session, site_name)
-        frame = store.site_frame(site)
-        if key is not None:
-            replay = _replay(session, site, key, request_hash)
-            if replay is not None:
-                return replay, True
-    decoded = ctx.decoder.decode(
-        body,
-        fmt,
-        frame,
-        limits=upload_limits(ctx.settings, role),
-        timeout_s=ctx.settings.decode_timeout_s,
-        stopping=lambda: ctx.hub.closing,
-    )
-    try:
-        accepted = ctx.pipeline.accept_survey(
-            site_name,
-            decoded.elevation,
-            source=source,
-            taken_at=taken_at,
-            input_format=decoded.input_format,
-            reprojected_from=decoded.reprojected_from,
-            replaces_reference=replaces_reference,
-            idempotency=None if key is None else (key, request_hash),
-            present=survey_public,
-        )
-        return accepted.answer, False
-    except IntegrityError:
-        if key is None:
-            raise
-    with ctx.db.read() as session:  # a concurrent upload with the same key won
-        replay = _replay(session, site, key, request_hash)
-        if replay is None:
-            raise Unprocessable(f"Idempotency-Key {key!r} could not be stored")
-        return replay, True
-
-
-def _replay(session, site: models.Site, key: str, request_hash: str) -> SurveyPublic | None:
-    row = session.execute(
-        select(models.IdempotencyKey).where(
-            models.IdempotencyKey.site_id == site.id, models.IdempotencyKey.key == key
-        )
-    ).scalar_one_or_none()
-    if row is None:
-        return None
-    if row.request_sha256 != request_hash:
-        raise Unprocessable(
-            f"Idempotency-Key {key!r} was used before for a different upload "
-            "(its format, source, taken_at or bytes differ)"
-        )
-    survey = session.get(models.Survey, row.survey_id)
-    jobs = session.execute(
-        select(models.Job.id).where(models.Job.survey_id == survey.id).order_by(models.Job.id)
-    ).scalars()
-    return survey_public(survey, site, list(jobs))
-
-
 @router.get("", response_model=list[SurveyPublic])
 def list_surveys(
     site: SiteName,
@@ -269,13 +164,7 @@ def list_surveys(
     who.require("read", site)
     with ctx.db.read() as session:
         row = store.get_site(session, site)
-        stmt = (
-            select(models.Survey)
-            .where(models.Survey.site_id == row.id)
-            .order_by(models.Survey.id.desc())
-            .limit(limit)
-        )
-        return [survey_public(s, row) for s in reversed(list(session.execute(stmt).scalars()))]
+        return [survey_public(s, row) for s in queries.surveys_of(session, row, limit=limit)]
 
 
 @router.get("/{survey_id}", response_model=SurveyPublic)
@@ -302,21 +191,7 @@ def get_survey_jobs(
     who.require("read", site)
     with ctx.db.read() as session:
         survey = store.get_survey(session, store.get_site(session, site), survey_id)
-        jobs = session.execute(
-            select(models.Job).where(models.Job.survey_id == survey.id).order_by(models.Job.id)
-        )
-        return [
-            JobPublic(
-                id=j.id,
-                design_id=j.design_id,
-                survey_id=j.survey_id,
-                state=j.state,
-                error=j.error,
-                cause=j.cause,
-                attempts=j.attempts,
-            )
-            for j in jobs.scalars()
-        ]
+        return [job_public(job) for job in store.survey_jobs(session, survey)]
 
 
 @router.get(
