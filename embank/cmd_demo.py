@@ -24,8 +24,10 @@ import math
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from embank import demo_report
 from embank.examples import example_path
@@ -39,6 +41,10 @@ from embank.processes import (
     stop_all,
     wait_tcp_ready,
 )
+
+if TYPE_CHECKING:
+    from embank.clients.design_client import DesignClient
+    from embank.worker.sim import WorkerProgress
 
 SITE = "s-curve"
 MACHINE = "heap1"  # the machine of the demo, on ROS namespace /heap1
@@ -63,7 +69,7 @@ class DemoOptions:
     keep: bool = False
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     demo = subparsers.add_parser(
         "demo",
         help="run the whole loop: relay, service, simulated excavator, S-curve design",
@@ -122,7 +128,7 @@ def run_demo(args: argparse.Namespace) -> int:
         old.unlink()
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     children: list[Child] = []
-    cleanups: list = []
+    cleanups: list[Callable[[], object]] = []
     try:
         return _run(options, logs, children, cleanups)
     except (RuntimeError, DesignClientError, httpx.HTTPError, OSError) as exc:
@@ -141,11 +147,13 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
-def _raise_interrupt(*_):
+def _raise_interrupt(*_: object) -> None:
     raise KeyboardInterrupt
 
 
-def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list) -> int:
+def _run(
+    options: DemoOptions, logs: Path, children: list[Child], cleanups: list[Callable[[], object]]
+) -> int:
     from embank.clients.design_client import DesignClient
 
     started = time.monotonic()
@@ -154,7 +162,7 @@ def _run(options: DemoOptions, logs: Path, children: list[Child], cleanups: list
     cleanups.append(client.close)
     survey_paths = _survey(client, options)
     design = client.create_design(SITE, EXAMPLE_SPEC, name="s-curve")
-    first = client.latest_revision(SITE, design.id)
+    first = demo_report.latest_revision(client, SITE, design.id)
     _say(
         f"design   {design.id}: revision 1 balanced, {first.free_parameter} = {first.free_value:.3f}"
     )
@@ -219,7 +227,7 @@ def _track_line(poses) -> str:
     )
 
 
-def _survey(client, options: DemoOptions) -> tuple[Path, ...]:
+def _survey(client: DesignClient, options: DemoOptions) -> tuple[Path, ...]:
     """Write the synthetic drone survey as LAZ, create the site, upload it; the files written."""
     from embank.terrain.frame import MapFrame
     from embank.terrain.io import write_map
@@ -245,19 +253,24 @@ def _survey(client, options: DemoOptions) -> tuple[Path, ...]:
 
 
 class ProgressWatch:
-    """The newest /excavator/progress message of the worker (std_msgs/String JSON)."""
+    """The newest /excavator/progress message of the worker (std_msgs/String JSON), None
+    before the first; a message of another form is skipped."""
 
-    def __init__(self):
-        self.latest: dict = {}
+    def __init__(self) -> None:
+        self.latest: WorkerProgress | None = None
 
-    def on_message(self, msg: dict) -> None:
+    def on_message(self, msg: dict[str, Any]) -> None:
         import json
 
-        with contextlib.suppress(ValueError, TypeError):
-            self.latest = json.loads(msg.get("data") or "{}")
+        from embank.worker.sim import WorkerProgress
+
+        with contextlib.suppress(ValueError, TypeError, KeyError):
+            self.latest = WorkerProgress.from_dict(json.loads(msg.get("data") or "{}"))
 
 
-def _watch_progress(rosbridge: str, topic: str, cleanups: list) -> ProgressWatch:
+def _watch_progress(
+    rosbridge: str, topic: str, cleanups: list[Callable[[], object]]
+) -> ProgressWatch:
     from embank.bridge.ros_client import STRING_TYPE, RosClient
 
     watch = ProgressWatch()
@@ -269,7 +282,7 @@ def _watch_progress(rosbridge: str, topic: str, cleanups: list) -> ProgressWatch
     return watch
 
 
-def _wait_published(client, *, timeout_s: float = 30.0) -> None:
+def _wait_published(client: DesignClient, *, timeout_s: float = 30.0) -> None:
     """Wait until the machine's ROS link has published a revision (it does after each commit)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -281,14 +294,19 @@ def _wait_published(client, *, timeout_s: float = 30.0) -> None:
     )
 
 
-def _ros_status(client) -> dict:
-    """The /readyz status of the machine's ROS link."""
+def _ros_status(client: DesignClient) -> dict[str, Any]:
+    """The /readyz status of the machine's ROS link (LinkStatus.as_dict's form)."""
     ros = client.readiness().get("checks", {}).get("ros", {})
     return ros.get("machines", {}).get(MACHINE, {})
 
 
 def _follow(
-    client, design_id: int, watch: ProgressWatch, children: list[Child], *, deadline: float
+    client: DesignClient,
+    design_id: int,
+    watch: ProgressWatch,
+    children: list[Child],
+    *,
+    deadline: float,
 ) -> bool:
     """Show progress until the worker is done with the newest revision; True when it was."""
     from tqdm import tqdm
@@ -302,16 +320,17 @@ def _follow(
                 check_alive(child)
             progress = client.progress(SITE, design_id)
             worker = watch.latest
+            cycles = 0 if worker is None or worker.mission is None else worker.mission.cycles
             bar.n = round(100 * progress.moved_share, 1)
             error = (
                 "n/a" if progress.mean_error_m is None else f"{1000 * progress.mean_error_m:.0f} mm"
             )
             bar.set_description_str(
-                f"revision {progress.revision}, cycles {worker.get('cycles', 0)}, error {error}",
+                f"revision {progress.revision}, cycles {cycles}, error {error}",
                 refresh=False,
             )
             bar.refresh()
-            done = worker.get("done") and worker.get("revision") == progress.revision
+            done = worker is not None and worker.done and worker.revision == progress.revision
             settled = settled + 1 if done and not _jobs_pending(client) else 0
             if settled >= 3:
                 return True
@@ -325,5 +344,5 @@ def _follow(
     return False
 
 
-def _jobs_pending(client) -> int:
+def _jobs_pending(client: DesignClient) -> int:
     return int(client.readiness().get("checks", {}).get("jobs", {}).get("pending", 0))

@@ -14,6 +14,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+if TYPE_CHECKING:
+    from embank.clients.design_client import DesignClient
+    from embank.fabrication.mission import MissionProgress
+    from embank.schemas.service import RevisionPublic
+    from embank.terrain.elevation_map import ElevationMap
+    from embank.terrain.parts import Part
+    from embank.worker.sim import WorkerProgress
 
 # the paper's S-curve (Sect. 4.1, FACTS.md): cut, fill, mean error per cell overall and on the
 # concave first part, machine hours
@@ -26,10 +35,20 @@ PAPER = {
 }
 
 
-def pictures(client, site: str, design_id: int, first_number: int, out: Path) -> tuple[Path, ...]:
+def latest_revision(client: DesignClient, site: str, design_id: int) -> RevisionPublic:
+    """The design's newest revision; RuntimeError when it has none."""
+    revision = client.latest_revision(site, design_id)
+    if revision is None:
+        raise RuntimeError(f"design {design_id} of site {site!r} has no revision")
+    return revision
+
+
+def pictures(
+    client: DesignClient, site: str, design_id: int, first_number: int, out: Path
+) -> tuple[Path, ...]:
     """The service's pictures of the first and the final revision, and the built surface."""
-    final = client.latest_revision(site, design_id).number
-    wanted = {
+    final = latest_revision(client, site, design_id).number
+    wanted: dict[str, tuple[Literal["cutfill", "section"], int]] = {
         "design-cutfill.png": ("cutfill", first_number),
         "final-cutfill.png": ("cutfill", final),
         "final-section.png": ("section", final),
@@ -44,15 +63,22 @@ def pictures(client, site: str, design_id: int, first_number: int, out: Path) ->
     return tuple(written)
 
 
-def built_surface(client, site: str, design_id: int):
+def built_surface(client: DesignClient, site: str, design_id: int) -> ElevationMap:
     """The latest survey, with the cells it does not know (the excavator sees only around
     itself) taken from the design's original survey: what stands on the site now."""
     import numpy as np
 
     design = client.design(site, design_id)
-    original = client.survey_map(site, design.original_survey_id)
+    original = _survey_map(client, site, design.original_survey_id, of=f"design {design_id}")
     latest = client.survey_map(site, client.surveys(site)[-1].id)
     return latest.with_z(np.where(np.isnan(latest.z_m), original.z_m, latest.z_m))
+
+
+def _survey_map(client: DesignClient, site: str, survey_id: int | None, *, of: str) -> ElevationMap:
+    """The map of the survey ``of`` (a design, a revision) names; RuntimeError when none."""
+    if survey_id is None:
+        raise RuntimeError(f"site {site!r}: {of} names no survey")
+    return client.survey_map(site, survey_id)
 
 
 def _write(path: Path, data: bytes) -> Path:
@@ -95,7 +121,7 @@ class PartErrors:
     with cells, the two halves of the line over the worked parts; ``worked_cells`` counted."""
 
     overall_m: float
-    by_part_m: dict
+    by_part_m: dict[Part, float]
     first_half_m: float
     second_half_m: float
     worked_cells: int
@@ -112,7 +138,9 @@ def _mean_abs_m(err, cells) -> float:
     return float(values.mean()) if values.size else float("nan")
 
 
-def _part_errors(client, site: str, design_id: int, final) -> PartErrors:
+def _part_errors(
+    client: DesignClient, site: str, design_id: int, final: RevisionPublic
+) -> PartErrors:
     """The built surface's errors against the final revision, on fabrication's footprint."""
     import numpy as np
 
@@ -121,8 +149,8 @@ def _part_errors(client, site: str, design_id: int, final) -> PartErrors:
     from embank.terrain.parts import WORKED_PARTS, Part
 
     design = client.design(site, design_id)
-    original = client.survey_map(site, design.original_survey_id)
-    basis = client.survey_map(site, final.survey_id)
+    original = _survey_map(client, site, design.original_survey_id, of=f"design {design_id}")
+    basis = _survey_map(client, site, final.survey_id, of=f"revision {final.number}")
     # the service's revision, recomputed here for its part layer (same code, same inputs)
     result = compute_revision(design.spec, original, basis)
     built = built_surface(client, site, design_id)
@@ -131,8 +159,9 @@ def _part_errors(client, site: str, design_id: int, final) -> PartErrors:
     part = evaluation_parts(measured)
     err = final_errors_m(measured)  # along the desired surface's normal (Sect. 4)
     worked = np.isin(part, WORKED_PARTS)
-    by_part = {p: _mean_abs_m(err, part == p) for p in Part if p is not Part.OUTSIDE}
-    by_part = {p: v for p, v in by_part.items() if (part == p).any()}
+    by_part: dict[Part, float] = {
+        p: _mean_abs_m(err, part == p) for p in Part if p is not Part.OUTSIDE and (part == p).any()
+    }
     # the paper reports the first (concave) part of the S apart from the whole (Sect. 4.1)
     first = _station_share(result.desired.frame, result.design_line_xy) < 0.5
     return PartErrors(
@@ -164,7 +193,9 @@ NOT_WORKED_NOTES = {
 }
 
 
-def _error_rows(errors: PartErrors, worker: dict) -> list[tuple[str, str, str, str]]:
+def _error_rows(
+    errors: PartErrors, mission: MissionProgress | None
+) -> list[tuple[str, str, str, str]]:
     """The error rows: overall over the worked parts, then every part, then the halves."""
     from embank.terrain.parts import WORKED_PARTS
 
@@ -174,7 +205,7 @@ def _error_rows(errors: PartErrors, worker: dict) -> list[tuple[str, str, str, s
         (
             "  simulator's true ground, parts in reach incl. crest [m]",
             "",
-            _f(worker.get("mean_error_m"), 3),
+            _f(None if mission is None else mission.mean_error_m, 3),
             "",
         ),
     ]
@@ -218,10 +249,18 @@ def _notes(errors: PartErrors) -> tuple[str, ...]:
     return tuple(textwrap.fill(text, width=90, subsequent_indent="  ") for text in paragraphs)
 
 
-def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s: float) -> None:
-    final = client.latest_revision(site, design_id)
+def print_metrics(
+    client: DesignClient,
+    site: str,
+    design_id: int,
+    first: RevisionPublic,
+    worker: WorkerProgress | None,
+    wall_s: float,
+) -> None:
+    final = latest_revision(client, site, design_id)
     errors = _part_errors(client, site, design_id, final)
-    hours = worker.get("machine_hours") or {}
+    mission = None if worker is None else worker.mission
+    hours = None if mission is None else mission.machine_hours.get("total")
     excavator_surveys = sum(s.source == "excavator" for s in client.surveys(site))
     rows = [
         ("", "revision 1", f"final ({final.number})", "paper"),
@@ -238,11 +277,11 @@ def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s
             _f(PAPER["fill_m3"]),
         ),
         (first.free_parameter + " [m]", _f(first.free_value, 3), _f(final.free_value, 3), ""),
-        *_error_rows(errors, worker),
-        ("moved, bank [m3]", "", _f(worker.get("volume_moved_m3")), ""),
-        ("lost on the way [m3]", "", _f(worker.get("lost_m3")), ""),
-        ("dig cycles", "", str(worker.get("cycles", "")), ""),
-        ("machine hours", "", _f(hours.get("total")), _f(PAPER["hours"], 1)),
+        *_error_rows(errors, mission),
+        ("moved, bank [m3]", "", _f(None if mission is None else mission.volume_moved_m3), ""),
+        ("lost on the way [m3]", "", _f(None if mission is None else mission.lost_m3), ""),
+        ("dig cycles", "", "" if mission is None else str(mission.cycles), ""),
+        ("machine hours", "", _f(hours), _f(PAPER["hours"], 1)),
         ("revisions / excavator surveys", "", f"{final.number} / {excavator_surveys}", ""),
         ("wall time [s]", "", _f(wall_s, 0), ""),
     ]
@@ -260,7 +299,7 @@ def print_metrics(client, site: str, design_id: int, first, worker: dict, wall_s
     print()
 
 
-def _f(value, digits: int = 2) -> str:
+def _f(value: float | None, digits: int = 2) -> str:
     import math
 
     if value is None or (isinstance(value, float) and math.isnan(value)):
@@ -269,8 +308,11 @@ def _f(value, digits: int = 2) -> str:
 
 
 def write_survey_png(
-    elevation, path, *, title: str = "synthetic drone survey, lowest-cluster ground"
-):
+    elevation: ElevationMap,
+    path: Path | str,
+    *,
+    title: str = "synthetic drone survey, lowest-cluster ground",
+) -> Path:
     """A shaded height picture of the map (matplotlib, no pyplot state); returns the path."""
     import numpy as np
     from matplotlib.colors import LightSource
@@ -291,7 +333,9 @@ def write_survey_png(
     )
     ax.imshow(shade, origin="lower", extent=extent)
     image = ax.imshow(z, origin="lower", extent=extent, cmap=_cmap(), alpha=0.0)
-    fig.colorbar(image, ax=ax, label="height [m]", shrink=0.8).solids.set_alpha(1.0)
+    bar = fig.colorbar(image, ax=ax, label="height [m]", shrink=0.8)
+    if bar.solids is not None:  # the bar opaque, though the image it scales is not
+        bar.solids.set_alpha(1.0)
     ax.set_title(f"{title}\n{frame.rows} x {frame.cols} cells at {frame.resolution_m} m")
     ax.set_xlabel("x (east) [m]")
     ax.set_ylabel("y (north) [m]")
