@@ -37,19 +37,28 @@ import os
 import signal
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from datetime import datetime
-from typing import TYPE_CHECKING, TypeVar, TypeVarTuple, cast
+from typing import TYPE_CHECKING, Literal, TypeVar, TypeVarTuple, Unpack, cast
 
 import numpy as np
 
 from embank.service.compute.memory import keep_heap_for_repeated_work
 from embank.service.compute.orphan_watch import watch_parent
 from embank.service.compute.transport import Inbox, Outbox, Packed, open_outbox
-from embank.service.pipeline.engine import CACHED_SPECS, ComputeStopped, DesignEngine, load_engine
+from embank.service.pipeline.engine import (
+    CACHED_SPECS,
+    ComputeStopped,
+    DesignEngine,
+    PictureKind,
+    PictureMaps,
+    SpecSummary,
+    StoredRevision,
+    load_engine,
+)
 from embank.service.pipeline.revision_checks import Report
 from embank.service.pipeline.revision_work import RevisionWork, work_here
 from embank.terrain.elevation_map import ElevationMap
@@ -112,7 +121,7 @@ def _compute_in_child(
     return _ENGINE_IN_CHILD[0].compute(spec_doc, original, current)
 
 
-def _check_report_in_child(spec_doc: dict, revision: dict[str, object]) -> Report:
+def _check_report_in_child(spec_doc: dict, revision: StoredRevision) -> Report:
     return _ENGINE_IN_CHILD[0].check_report(spec_doc, **revision)
 
 
@@ -199,7 +208,7 @@ class ProcessComputeEngine:
         maps sent there once and the revision's stored form sent back once."""
         return self._in_child(_spec_key(spec_doc), _work_in_child, spec_doc, original, current)
 
-    def check_report(self, spec_doc: dict, **revision: object) -> Report:
+    def check_report(self, spec_doc: dict, **revision: Unpack[StoredRevision]) -> Report:
         """The design checks of a stored revision (service.pipeline.revision_checks), in a child too:
         their hydrology holds the GIL most of its time, as the compute does."""
         return self._in_child(_spec_key(spec_doc), _check_report_in_child, spec_doc, revision)
@@ -262,7 +271,7 @@ class ProcessComputeEngine:
             self._free.notify()
 
     # --- the rest runs here ----------------------------------------------------------
-    def parse(self, spec_doc: dict) -> dict:
+    def parse(self, spec_doc: dict) -> SpecSummary:
         return self._local.parse(spec_doc)
 
     def export(
@@ -276,11 +285,16 @@ class ProcessComputeEngine:
     ) -> bytes:
         return self._local.export(kind, desired, part, design_line_xy, created_at=created_at)
 
-    def picture(self, kind: str, **maps: object) -> bytes:
+    def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
         return self._local.picture(kind, **maps)
 
     def checks(
-        self, fmt: str, spec_doc: dict, *, key: object, **revision: object
+        self,
+        fmt: Literal["json", "png"],
+        spec_doc: dict,
+        *,
+        key: Hashable,
+        **revision: Unpack[StoredRevision],
     ) -> Report | bytes:
         return self._local.checks(fmt, spec_doc, key=key, **revision)
 

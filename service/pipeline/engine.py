@@ -8,19 +8,69 @@
 from __future__ import annotations
 
 import importlib
+import math
 import threading
 from collections import OrderedDict
-from typing import TYPE_CHECKING, Protocol
+from collections.abc import Callable, Hashable
+from datetime import datetime
+from typing import (
+    TYPE_CHECKING,
+    Any,
+    Generic,
+    Literal,
+    NotRequired,
+    Protocol,
+    TypedDict,
+    TypeVar,
+    Unpack,
+)
 
 import numpy as np
 
 from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
+    from embank.design.checks import DesignChecks
     from embank.design.result import RevisionResult
+    from embank.design.spec_fields import SpecDocument
 
 
 CACHED_SPECS = 8  # designs whose section models an engine keeps (its RevisionCache)
+PictureKind = Literal["cutfill", "error", "section", "heights"]
+CheckReport = dict[str, Any]  # the JSON report of design.checks (DesignChecks.report)
+T = TypeVar("T")
+
+
+class SpecSummary(TypedDict):
+    """What a design shows besides its spec (schemas.service.DesignPublic)."""
+
+    kind: str
+    swell_factor: float
+    max_slope_deg: float
+    locked_parts: list[str]
+    free_parts: list[str]
+
+
+class PictureMaps(TypedDict):
+    """The maps a picture of a revision draws (keyword arguments of DesignEngine.picture)."""
+
+    original: ElevationMap
+    desired: ElevationMap
+    current: ElevationMap
+    design_line_xy: np.ndarray
+    part: NotRequired[np.ndarray | None]
+
+
+class StoredRevision(TypedDict):
+    """A stored revision as its design checks read it (keyword arguments of the checks)."""
+
+    desired: ElevationMap
+    part: np.ndarray
+    design_line_xy: np.ndarray
+    original: ElevationMap
+    current: ElevationMap
+    free_parameter: str
+    free_value: float
 
 
 class ComputeStopped(RuntimeError):
@@ -29,13 +79,14 @@ class ComputeStopped(RuntimeError):
 
 
 class DesignEngine(Protocol):
-    def parse(self, spec_doc: dict) -> dict:
-        """A summary of a valid spec ({kind, swell_factor, ...}); raises a domain error
-        (design.errors.SpecError) naming the field."""
+    def parse(self, spec_doc: SpecDocument) -> SpecSummary:
+        """The summary of a valid spec; raises a domain error (design.errors.SpecError)
+        naming the field."""
+        ...
 
     def compute(
         self,
-        spec_doc: dict,
+        spec_doc: SpecDocument,
         original: ElevationMap,
         current: ElevationMap,
     ) -> RevisionResult:
@@ -43,21 +94,43 @@ class DesignEngine(Protocol):
         DOMAIN_ERRORS) when the design cannot be made. Safe to call from several threads.
         It makes no design checks: service.pipeline.revision_work makes them from the revision's
         stored form (service.pipeline.revision_checks), and a preview shows none."""
+        ...
 
     def export(
-        self, kind: str, desired: ElevationMap, part, design_line_xy, *, created_at=None
+        self,
+        kind: str,
+        desired: ElevationMap,
+        part: np.ndarray | None,
+        design_line_xy: np.ndarray,
+        *,
+        created_at: datetime | None = None,
     ) -> bytes:
         """Bytes of a mesh (obj, stl, glb, ply, 3dm), COMPAS JSON (compas) or LandXML
         (landxml, dated created_at) of the desired surface."""
+        ...
 
-    def picture(self, kind: str, **maps) -> bytes:
-        """PNG bytes of a picture kind (cutfill, error, section, heights)."""
+    def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
+        """PNG bytes of a picture of the revision."""
+        ...
 
-    def checks(self, fmt: str, spec_doc: dict, *, key, **revision) -> dict | bytes:
-        """The design checks of a stored revision (design/checks.py): the JSON report or a PNG."""
+    # The design checks: a stand-in engine may make none (callers look for these with getattr).
+    def checks(
+        self,
+        fmt: Literal["json", "png"],
+        spec_doc: SpecDocument,
+        *,
+        key: Hashable,
+        **revision: Unpack[StoredRevision],
+    ) -> CheckReport | bytes:
+        """The design checks of a stored revision (design/checks.py): the JSON report or a
+        PNG; key names the revision (its checks are made once)."""
+        ...
 
-    def check_report(self, spec_doc: dict, **revision) -> dict:
+    def check_report(
+        self, spec_doc: SpecDocument, **revision: Unpack[StoredRevision]
+    ) -> CheckReport:
         """The JSON report of the design checks of a revision (service.pipeline.revision_checks)."""
+        ...
 
 
 def load_engine(path: str) -> DesignEngine:
@@ -80,9 +153,9 @@ class DesignPackageEngine:
         from embank.design.revision_cache import RevisionCache
 
         self._cache = RevisionCache(capacity=CACHED_SPECS)
-        self._checks = _Memo(size=2)  # DesignChecks by revision: a revision never changes
+        self._checks: _Memo[DesignChecks] = _Memo(size=2)  # by revision: it never changes
 
-    def parse(self, spec_doc: dict) -> dict:
+    def parse(self, spec_doc: SpecDocument) -> SpecSummary:
         from embank.design.spec import parse_spec
 
         _refuse_server_paths(spec_doc)
@@ -91,7 +164,7 @@ class DesignPackageEngine:
 
     def compute(
         self,
-        spec_doc: dict,
+        spec_doc: SpecDocument,
         original: ElevationMap,
         current: ElevationMap,
     ) -> RevisionResult:
@@ -100,39 +173,53 @@ class DesignPackageEngine:
         # The checks are made from the stored form (service.pipeline.revision_work), not here.
         return compute_revision(spec_doc, original, current, cache=self._cache)
 
-    def checks(self, fmt: str, spec_doc: dict, *, key, **revision) -> dict | bytes:
+    def checks(
+        self,
+        fmt: Literal["json", "png"],
+        spec_doc: SpecDocument,
+        *,
+        key: Hashable,
+        **revision: Unpack[StoredRevision],
+    ) -> CheckReport | bytes:
         from embank.design.pictures import checks_png
 
-        result = self._checks.get(key, lambda: self._design_checks(spec_doc, **revision))
+        result = self._checks.get(key, lambda: self._design_checks(spec_doc, revision))
         return result.report if fmt == "json" else checks_png(revision["desired"], result)
 
-    def check_report(self, spec_doc: dict, **revision) -> dict:
-        return self._design_checks(spec_doc, **revision).report
+    def check_report(
+        self, spec_doc: SpecDocument, **revision: Unpack[StoredRevision]
+    ) -> CheckReport:
+        return self._design_checks(spec_doc, revision).report
 
-    def _design_checks(
-        self,
-        spec_doc: dict,
-        *,
-        desired,
-        part,
-        design_line_xy,
-        original,
-        current,
-        free_parameter: str,
-        free_value: float,
-    ):
+    def _design_checks(self, spec_doc: SpecDocument, revision: StoredRevision) -> DesignChecks:
         from embank.design.checks import design_checks
-        from embank.design.result import RevisionResult
+        from embank.design.result import RevisionResult, Volumes
         from embank.design.spec import parse_spec
 
-        revision = RevisionResult(
-            desired, part, design_line_xy, {}, free_parameter, free_value, True, 0.0
+        # the checks read no volumes
+        unread = Volumes(cut_m3=math.nan, fill_m3=math.nan, swell_factor=math.nan)
+        result = RevisionResult(
+            revision["desired"],
+            revision["part"],
+            revision["design_line_xy"],
+            unread,
+            revision["free_parameter"],
+            revision["free_value"],
+            True,
+            0.0,
         )
+        current, original = revision["current"], revision["original"]
         built = None if current is original else current
-        return design_checks(parse_spec(spec_doc), revision, current=built, cache=self._cache)
+        return design_checks(parse_spec(spec_doc), result, current=built, cache=self._cache)
 
     def export(
-        self, kind: str, desired: ElevationMap, part, design_line_xy, *, created_at=None
+        self,
+        kind: str,
+        desired: ElevationMap,
+        part: np.ndarray | None,
+        design_line_xy: np.ndarray,
+        *,
+        created_at: datetime | None = None,
     ) -> bytes:
         from embank.design import exports
 
@@ -140,8 +227,11 @@ class DesignPackageEngine:
             desired, kind, part=part, design_line_xy=design_line_xy, created=created_at
         )
 
-    def picture(self, kind: str, *, original, desired, current, design_line_xy, part=None) -> bytes:
+    def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
         from embank.design import pictures
+
+        original, desired, current = maps["original"], maps["desired"], maps["current"]
+        design_line_xy, part = maps["design_line_xy"], maps.get("part")
 
         if kind == "cutfill":
             return pictures.plan_png(original, desired, design_line_xy=design_line_xy)
@@ -160,15 +250,15 @@ class DesignPackageEngine:
         raise ValueError(f"picture kind must be cutfill, error, section or heights, got {kind!r}")
 
 
-class _Memo:
+class _Memo(Generic[T]):
     """A small thread-safe LRU memo owned by the engine (no module-level cache)."""
 
     def __init__(self, *, size: int) -> None:
         self._size = size
-        self._items: OrderedDict = OrderedDict()
+        self._items: OrderedDict[Hashable, T] = OrderedDict()
         self._lock = threading.Lock()
 
-    def get(self, key, make):
+    def get(self, key: Hashable, make: Callable[[], T]) -> T:
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
@@ -181,7 +271,12 @@ class _Memo:
         return value
 
 
-def _error_png(current, desired, part, design_line_xy) -> bytes:
+def _error_png(
+    current: ElevationMap,
+    desired: ElevationMap,
+    part: np.ndarray | None,
+    design_line_xy: np.ndarray,
+) -> bytes:
     """The survey's error along the desired normal over the design's footprint, paper colours."""
     from embank.fabrication.pictures import error_plan_png_bytes
     from embank.terrain.metrics import mean_abs_error_m, normal_error_m
@@ -196,7 +291,7 @@ def _error_png(current, desired, part, design_line_xy) -> bytes:
     )
 
 
-def _refuse_server_paths(spec_doc: dict) -> None:
+def _refuse_server_paths(spec_doc: SpecDocument) -> None:
     """Mesh plans come inline over the API: a "path" would read a file of the server."""
     from embank.design.errors import SpecError
 
@@ -210,37 +305,37 @@ def _refuse_server_paths(spec_doc: dict) -> None:
             )
 
 
-def _mid_station_m(line_xy) -> float:
-    import numpy as np
-
+def _mid_station_m(line_xy: np.ndarray) -> float:
     line = np.asarray(line_xy, dtype=float).reshape(-1, 2)
     if len(line) < 2:
         raise NotImplementedError("a section needs a design line of at least two points")
     return 0.5 * float(np.hypot(*np.diff(line, axis=0).T).sum())
 
 
-def spec_summary(spec_doc: dict) -> dict:
+def spec_summary(spec_doc: SpecDocument) -> SpecSummary:
     """What a design shows besides its spec: kind, swell factor, slope, locked and free parts.
 
-    Read from the spec document as design.spec defines it (soil.*, rebalance.locked_parts,
-    balance.free_parameter), with design.spec's defaults where a field is left out.
+    Read from the stored document without parsing it (a stand-in engine's spec is no design
+    spec): a field left out, or not of its type, takes the default design.spec_fields declares
+    for the spec's kind (an unknown kind: the default kind's).
     """
-    soil = spec_doc.get("soil") if isinstance(spec_doc.get("soil"), dict) else {}
-    rebalance = spec_doc.get("rebalance") if isinstance(spec_doc.get("rebalance"), dict) else {}
-    balance = spec_doc.get("balance") if isinstance(spec_doc.get("balance"), dict) else {}
-    kind = str(spec_doc.get("kind", "embankment"))
-    locked = rebalance.get("locked_parts", ["swale", "front_face"] if kind == "embankment" else [])
-    free = balance.get("free_parameter", "crest.height_m" if kind == "embankment" else None)
+    from embank.design.spec_fields import DEFAULT_KIND, KINDS, default_of, is_number
+
+    kind = str(spec_doc.get("kind", DEFAULT_KIND))
+    declared = kind if kind in KINDS else DEFAULT_KIND
+
+    def given(path: str, fits: Callable[[object], bool]) -> Any:
+        group, key = path.split(".")
+        holder = spec_doc.get(group)
+        value = holder.get(key) if isinstance(holder, dict) else None
+        return value if fits(value) else default_of(declared, path)
+
+    locked = given("rebalance.locked_parts", lambda v: isinstance(v, list))
+    free = given("balance.free_parameter", lambda v: isinstance(v, str))
     return {
         "kind": kind,
-        "swell_factor": _number_or(soil.get("swell_factor"), 1.05),
-        "max_slope_deg": _number_or(soil.get("max_slope_deg"), 45.0),
-        "locked_parts": [str(p) for p in locked] if isinstance(locked, list) else [],
-        "free_parts": [] if free is None else [str(free)],
+        "swell_factor": float(given("soil.swell_factor", is_number)),
+        "max_slope_deg": float(given("soil.max_slope_deg", is_number)),
+        "locked_parts": [str(part) for part in locked or ()],
+        "free_parts": [] if free is None else [free],
     }
-
-
-def _number_or(value, default: float) -> float:
-    return (
-        float(value) if isinstance(value, int | float) and not isinstance(value, bool) else default
-    )
