@@ -25,9 +25,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import partial
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Generic, Literal, TypeVar, overload
 
 from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
 
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, SurveyImplausible
 from embank.service.metrics import Metrics
@@ -49,14 +50,16 @@ if TYPE_CHECKING:
 log = logging.getLogger("embank.service.pipeline.revisions")
 # (site name, revision number, RevisionResult, current state, design id) after the commit
 RevisionSubscriber = Callable[[str, int, "RevisionResult", ElevationMap, int], None]
+Answer = TypeVar("Answer", covariant=True)  # what a request makes of a stored change
+Made = TypeVar("Made")
 
 
 @dataclass(frozen=True)
-class AcceptedSurvey:
+class AcceptedSurvey(Generic[Answer]):
     survey: models.Survey
     site: models.Site
     job_ids: list[int]
-    answer: object = None  # what accept_survey's present() made
+    answer: Answer  # what accept_survey's present() made (None without one)
 
 
 OutcomeKind = Literal[
@@ -116,6 +119,7 @@ class RevisionPipeline:
         return tuple(self._subscribers)
 
     # --- surveys ----------------------------------------------------------------------
+    @overload
     def accept_survey(
         self,
         site_name: str,
@@ -128,8 +132,39 @@ class RevisionPipeline:
         replaces_reference: bool = False,
         idempotency: tuple[str, str] | None = None,
         machine_id: int | None = None,
-        present=None,
-    ) -> AcceptedSurvey:
+        present: None = None,
+    ) -> AcceptedSurvey[None]: ...
+
+    @overload
+    def accept_survey(
+        self,
+        site_name: str,
+        elevation: ElevationMap,
+        *,
+        source: str,
+        taken_at: datetime | None = None,
+        input_format: str,
+        reprojected_from: str | None = None,
+        replaces_reference: bool = False,
+        idempotency: tuple[str, str] | None = None,
+        machine_id: int | None = None,
+        present: Callable[[models.Survey, models.Site, list[int]], Made],
+    ) -> AcceptedSurvey[Made]: ...
+
+    def accept_survey(
+        self,
+        site_name: str,
+        elevation: ElevationMap,
+        *,
+        source: str,
+        taken_at: datetime | None = None,
+        input_format: str,
+        reprojected_from: str | None = None,
+        replaces_reference: bool = False,
+        idempotency: tuple[str, str] | None = None,
+        machine_id: int | None = None,
+        present: Callable[[models.Survey, models.Site, list[int]], Made] | None = None,
+    ) -> AcceptedSurvey[Made | None]:
         """Check a survey on the site's grid against the site's state, fuse it and queue its jobs.
 
         taken_at None: taken when accepted (fused in the order surveys are accepted).
@@ -217,12 +252,19 @@ class RevisionPipeline:
         raise SurveyImplausible(reason)
 
     # --- designs and specs ------------------------------------------------------------
-    def create_design(self, site_name: str, name: str, spec: dict, *, present=None):
+    def create_design(
+        self,
+        site_name: str,
+        name: str,
+        spec: dict,
+        *,
+        present: Callable[[Session, models.Design], Made],
+    ) -> Made:
         """A new design; with a survey on the site its revision 1 is made through the job path.
 
-        Returns present(session, design) (default: the design row), made in a read after the
-        last commit. Raises DesignRejected when the spec is invalid or revision 1 cannot be
-        made or balanced; the design is then not kept. Any other failure after the design
+        Returns present(session, design), made in a read after the last commit. Raises
+        DesignRejected when the spec is invalid or revision 1 cannot be made or balanced;
+        the design is then not kept. Any other failure after the design
         was committed removes it again (service.pipeline.undo) before it propagates.
         """
         self._parse(spec)
@@ -250,8 +292,7 @@ class RevisionPipeline:
                 if outcome.kind == "refused":
                     raise DesignRejected(outcome.reason or "the design cannot be made")
             with self.db.read() as session:
-                row = session.get(models.Design, design_id)
-                answer = row if present is None else present(session, row)
+                answer = present(session, session.get_one(models.Design, design_id))
         except DesignRejected:
             raise
         except Exception:
@@ -260,7 +301,14 @@ class RevisionPipeline:
         after_commit(self.hub.poke, self.hub.poke_jobs)
         return answer
 
-    def accept_spec(self, site_name: str, design_id: int, spec: dict, *, finish=None) -> Outcome:
+    def accept_spec(
+        self,
+        site_name: str,
+        design_id: int,
+        spec: dict,
+        *,
+        finish: Callable[[Session, models.Site, models.Design], None] | None = None,
+    ) -> Outcome:
         """A new spec for a design: a job carrying it; the design takes the spec with the
         revision it makes (a refused spec leaves the design as it was).
 
