@@ -9,6 +9,10 @@ import sys
 import time
 import uuid
 
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from embank.service.metrics import Metrics
+
 request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar(
     "request_id", default=None
 )
@@ -49,11 +53,11 @@ access_log = logging.getLogger("embank.service.access")
 class RequestContextMiddleware:
     """Pure ASGI: a request id per request (X-Request-ID in and out), access log, metrics."""
 
-    def __init__(self, app, metrics):
+    def __init__(self, app: ASGIApp, metrics: Metrics):
         self.app = app
         self.metrics = metrics
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
@@ -62,7 +66,7 @@ class RequestContextMiddleware:
         started = time.perf_counter()
         status = {"code": 500}
 
-        async def send_wrapper(message):
+        async def send_wrapper(message: Message) -> None:
             if message["type"] == "http.response.start":
                 status["code"] = message["status"]
                 message.setdefault("headers", [])
@@ -91,7 +95,7 @@ class RequestContextMiddleware:
             request_id_var.reset(token)
 
 
-def _header(scope, name: bytes) -> str | None:
+def _header(scope: Scope, name: bytes) -> str | None:
     for key, value in scope.get("headers", ()):
         if key == name:
             text = value.decode("latin-1").strip()

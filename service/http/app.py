@@ -331,7 +331,7 @@ def _internal_error(exc: Exception) -> JSONResponse:
 
 def _install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
-    async def _service_error(request: Request, exc: ServiceError):
+    async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
         return problem(
             exc.status,
             exc.slug,
@@ -342,7 +342,7 @@ def _install_problem_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(RequestValidationError)
-    async def _validation_error(request: Request, exc: RequestValidationError):
+    async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         errors = [
             {
                 "loc": [str(p) for p in e.get("loc", ())],
@@ -363,7 +363,7 @@ def _install_problem_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http_error(request: Request, exc: StarletteHTTPException):
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         cause = exc.__cause__
         if isinstance(cause, ServiceError):  # raised while FastAPI read the body (408)
             return await _service_error(request, cause)
@@ -393,7 +393,7 @@ def _install_problem_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(BlobCorrupted)
-    async def _corrupted(request: Request, exc: BlobCorrupted):
+    async def _corrupted(request: Request, exc: BlobCorrupted) -> JSONResponse:
         log.error("stored data corrupted on %s: %s", request.url.path, exc)
         return problem(
             500,
@@ -404,6 +404,8 @@ def _install_problem_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception):  # a middleware's own bug
+    async def _unexpected(
+        request: Request, exc: Exception
+    ) -> JSONResponse:  # a middleware's own bug
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return _internal_error(exc)

@@ -17,6 +17,7 @@ import secrets
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 CHUNK_BYTES = 1 << 20
 
@@ -42,7 +43,7 @@ class ExportCache:
             removed += 1
         return removed
 
-    def open(self, key: str, fmt: str, make: Callable[[], bytes]):
+    def open(self, key: str, fmt: str, make: Callable[[], bytes]) -> tuple[BinaryIO, int]:
         """(an open binary file of the export, its size); make() runs when it is not cached."""
         path = self.directory / f"{key}.{fmt}"
         handle = _open_or_none(path)
@@ -85,7 +86,7 @@ class ExportCache:
                 total -= size
 
 
-def chunks(handle) -> Iterator[bytes]:
+def chunks(handle: BinaryIO) -> Iterator[bytes]:
     """The file's bytes in CHUNK_BYTES pieces; closes it at the end or when abandoned."""
     try:
         while block := handle.read(CHUNK_BYTES):
@@ -94,7 +95,7 @@ def chunks(handle) -> Iterator[bytes]:
         handle.close()
 
 
-def _open_or_none(path: Path):
+def _open_or_none(path: Path) -> BinaryIO | None:
     try:
         return open(path, "rb")  # noqa: SIM115 - the caller streams and closes it
     except FileNotFoundError:

@@ -150,7 +150,7 @@ def encode_map(elevation: ElevationMap, fmt: str) -> bytes:
     return map_to_bytes(elevation, fmt)
 
 
-def encode_parts(part: np.ndarray, frame, fmt: str) -> bytes:
+def encode_parts(part: np.ndarray, frame: MapFrame, fmt: str) -> bytes:
     """A part layer (uint8 labels of design/parts.py) as NPY of uint8, or the JSON map
     payload with the labels as float32 values."""
     if fmt == "json":

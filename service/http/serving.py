@@ -21,9 +21,12 @@ import signal
 import socket
 import sys
 import threading
+from collections.abc import Callable
+from types import FrameType
 from typing import NoReturn
 
 import uvicorn
+from fastapi import FastAPI
 
 from embank.service.http.collector import freeze_long_lived_objects
 
@@ -42,7 +45,13 @@ class StreamClosingServer(uvicorn.Server):
     """A uvicorn server that closes the app's event streams when it begins to shut down, and
     with freeze_when_started freezes the objects alive once it has started."""
 
-    def __init__(self, config: uvicorn.Config, *, on_shutdown, freeze_when_started: bool = False):
+    def __init__(
+        self,
+        config: uvicorn.Config,
+        *,
+        on_shutdown: Callable[[], None],
+        freeze_when_started: bool = False,
+    ):
         super().__init__(config)
         self._on_shutdown = on_shutdown
         self._freeze = freeze_when_started
@@ -59,7 +68,7 @@ class StreamClosingServer(uvicorn.Server):
 
 
 def server_for(
-    app, config: uvicorn.Config, *, freeze_when_started: bool = False
+    app: FastAPI, config: uvicorn.Config, *, freeze_when_started: bool = False
 ) -> StreamClosingServer:
     """The server of ``service.http.app.create_app``'s app under config; freeze_when_started for a
     server that owns its process (not one of a test's several apps)."""
@@ -74,7 +83,7 @@ def server_for(
     )
 
 
-def serve(app, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOWN_S) -> int:
+def serve(app: FastAPI, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOWN_S) -> int:
     """Serve app on host:port until SIGINT/SIGTERM; the exit code (0 after a graceful stop).
 
     uvicorn re-raises the signal it stopped on once it has restored the previous handlers;
@@ -110,5 +119,5 @@ def exit_now(code: int) -> NoReturn:
     os._exit(code)
 
 
-def _stopped_by_signal(signum, frame) -> None:
+def _stopped_by_signal(signum: int, frame: FrameType | None) -> None:
     """The re-raised SIGTERM after uvicorn's graceful stop: nothing left to do."""

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 Report = dict[str, Any]  # design.checks' JSON report
 
 
-def stored_line(design_line_xy) -> list[list[float]]:
+def stored_line(design_line_xy: np.ndarray) -> list[list[float]]:
     """The design line as a revision row keeps it: [x, y] vertices rounded to 0.1 mm."""
     return np.asarray(design_line_xy, dtype=float).reshape(-1, 2).round(4).tolist()
 

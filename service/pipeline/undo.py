@@ -13,8 +13,10 @@ design) is left, with an error in the log: removing it would undo another reques
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
 
 from embank.service.storage import models, store
 from embank.service.storage.db import Database
@@ -76,7 +78,9 @@ def undo_spec_change(
     log.warning("spec revision %s of design %s removed: its request failed", number, design_id)
 
 
-def _delete_events(session, site_id: int, matches) -> None:
+def _delete_events(
+    session: Session, site_id: int, matches: Callable[[dict[str, object]], bool]
+) -> None:
     """Delete the site's events whose payload matches (read in Python: JSON differs by
     database; the site lock orders it with the inserts)."""
     from embank.service.storage.events import lock_site
