@@ -16,6 +16,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from embank.service.errors import NotFound
+from embank.service.pipeline.revision_checks import Report
 from embank.service.pipeline.site_state import NEVER_KNOWN, FusedState
 from embank.service.storage import models, store
 from embank.service.storage.events import events_after
@@ -217,11 +218,6 @@ def latest_maps(
     return revision.number, survey.id, maps
 
 
-def kept_checks(revision: models.Revision) -> dict | None:
-    """The design checks' report stored with the revision (None: not kept)."""
-    return revision.checks
-
-
 @dataclass(frozen=True)
 class ChecksInputs:
     """What a revision's design checks are made from (service.pipeline.revision_checks)."""
@@ -232,13 +228,19 @@ class ChecksInputs:
     free: dict[str, Any]  # free_parameter, free_value
 
 
-def checks_inputs(
+def checks_basis(
     session: Session,
     site: models.Site,
     design: models.Design,
     revision: models.Revision,
     caches: StateCaches,
-) -> ChecksInputs:
+    *,
+    kept: bool,
+) -> Report | ChecksInputs:
+    """The design checks' report kept with the revision when `kept` asks for it and there is
+    one, else what to make them from."""
+    if kept and revision.checks is not None:
+        return revision.checks
     maps = revision_maps(session, site, design, revision, caches)
     if revision.survey_id == design.original_survey_id:
         maps["current"] = maps["original"]

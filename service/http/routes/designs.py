@@ -174,7 +174,7 @@ def _spec_change(ctx: Context, session, design, body: DesignPatch) -> tuple[dict
         spec = (
             body.spec
             if body.spec is not None
-            else spec_with_overrides(current.spec, body.overrides)
+            else spec_with_overrides(current.spec, body.overrides or {})
         )
         summary = ctx.engine.parse(spec)
     except DOMAIN_ERRORS as exc:

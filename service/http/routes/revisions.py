@@ -32,8 +32,9 @@ from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
 from embank.service.http.views import aware, design_line_public, etag_of, revision_public
 from embank.service.pipeline import revision_checks
 from embank.service.pipeline.progress import error_map_m, progress_of
+from embank.service.pipeline.revision_checks import Report
 from embank.service.storage import queries, store
-from embank.service.storage.queries import RevisionMaps
+from embank.service.storage.queries import ChecksInputs, RevisionMaps
 from embank.service.watch import long_poll
 from embank.service.watch.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
 from embank.terrain.elevation_map import ElevationMap
@@ -322,31 +323,25 @@ def get_checks(
         site_row = store.get_site(session, site)
         design = store.get_design(session, site_row, design_id)
         revision = store.get_revision(session, design, number)
-        report = queries.kept_checks(revision) if fmt == "json" else None
-        inputs = None
-        if report is None:
-            inputs = queries.checks_inputs(
-                session, site_row, design, revision, ctx.db.state_caches()
-            )
+        basis = queries.checks_basis(
+            session, site_row, design, revision, ctx.db.state_caches(), kept=fmt == "json"
+        )
         drained = revision_checks.previous_drains(session, design_id, number)
-    if inputs is not None:
+    if isinstance(basis, ChecksInputs):
         if fmt == "png":
             checks = getattr(ctx.engine, "checks", None)
             if checks is None:
                 raise NotAcceptable("design checks are not available in this installation")
             return Response(
                 checks(
-                    "png", inputs.spec, key=(site, design_id, number), **inputs.maps, **inputs.free
+                    "png", basis.spec, key=(site, design_id, number), **basis.maps, **basis.free
                 ),
                 media_type="image/png",
                 headers={"Cache-Control": "private, max-age=86400"},
             )
-        # A revision stored before its report was kept (migration 0006): made once, kept.
-        report = revision_checks.report_of(ctx.engine, inputs.spec, **inputs.maps, **inputs.free)
-        if report is None:
-            raise NotAcceptable("design checks are not available in this installation")
-        with ctx.db.write() as session:
-            revision_checks.keep_report(session, inputs.revision_id, report)
+        report = _report_kept_now(ctx, basis)
+    else:
+        report = basis
     body = {
         "design_id": design_id,
         "revision": number,
@@ -359,6 +354,17 @@ def get_checks(
         media_type="application/json",
         headers={"Cache-Control": "private, max-age=86400"},
     )
+
+
+def _report_kept_now(ctx: Context, inputs: ChecksInputs) -> Report:
+    """The checks of a revision stored before its report was kept (migration 0006): made
+    once, then kept with it."""
+    report = revision_checks.report_of(ctx.engine, inputs.spec, **inputs.maps, **inputs.free)
+    if report is None:
+        raise NotAcceptable("design checks are not available in this installation")
+    with ctx.db.write() as session:
+        revision_checks.keep_report(session, inputs.revision_id, report)
+    return report
 
 
 def _revision_maps(ctx: Context, site: str, design_id: int, number: int) -> RevisionMaps:
