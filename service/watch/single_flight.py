@@ -9,17 +9,21 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable, Hashable
-from typing import Any
+from typing import Any, TypeVar, TypeVarTuple
 
 from fastapi.concurrency import run_in_threadpool
+
+R = TypeVar("R")
+Args = TypeVarTuple("Args")
 
 
 class SingleFlight:
     def __init__(self) -> None:
-        self._running: dict[Hashable, asyncio.Future] = {}
+        self._running: dict[Hashable, asyncio.Future[Any]] = {}  # each key's fn's answer
 
-    async def run(self, key: Hashable, fn: Callable[..., Any], *args: Any) -> Any:
-        """fn(*args) in the thread pool, shared with every caller of the same key meanwhile."""
+    async def run(self, key: Hashable, fn: Callable[[*Args], R], *args: *Args) -> R:
+        """fn(*args) in the thread pool, shared with every caller of the same key meanwhile
+        (a key names one read: the same fn and args)."""
         future = self._running.get(key)
         if future is None:
             future = asyncio.ensure_future(run_in_threadpool(fn, *args))
