@@ -30,21 +30,25 @@ from embank.design.errors import SpecError
 from embank.design.plan_spec import MeshPlan, parse_plans
 from embank.design.spec_fields import (
     BALANCE,
+    BALANCE_BOUNDS,
+    BALANCE_ENABLED,
     COMPLETION,
     DEFAULT_BOUNDS,
     DEFAULT_KIND,
     DRAINAGE,
     EXTENT,
+    FREE_PARAMETER,
     KINDS,
+    LOCKED_PARTS,
     MAX_TABLE_ROWS,
     PARAMETERS,
     REBALANCE,
     SINE,
     SOIL,
+    SOIL_TYPE,
     STABILITY,
     STATION_M,
     Choice,
-    Choices,
     Flag,
     Group,
     Kind,
@@ -336,19 +340,18 @@ def _numbers(obj: dict, group: Group, path: str | None = None) -> dict[str, floa
     return values
 
 
-def _choice(obj: dict, group: Group, key: str) -> str:
-    field = group.field(key, Choice)
-    value = obj.get(key, field.default)
+def _choice(obj: dict, group: Group, field: Choice) -> str:
+    value = obj.get(field.key, field.default)
     if value not in field.options:
         raise SpecError(
-            f"{group.key}.{key}", f"must be one of {', '.join(field.options)}, got {value!r}"
+            f"{group.key}.{field.key}", f"must be one of {', '.join(field.options)}, got {value!r}"
         )
     return value
 
 
 def _parse_soil(obj: dict) -> Soil:
     numbers = _numbers(obj, SOIL)
-    return Soil(numbers["swell_factor"], numbers["max_slope_deg"], _choice(obj, SOIL, "type"))
+    return Soil(numbers["swell_factor"], numbers["max_slope_deg"], _choice(obj, SOIL, SOIL_TYPE))
 
 
 def face_slopes_deg(section: CrossSection, balance: Balance) -> dict[str, float]:
@@ -452,10 +455,11 @@ def _check_section(section: CrossSection, soil: Soil) -> None:
 
 
 # --- balance and re-balance -------------------------------------------------------------------
-def _pair(obj: dict, group: Group, key: str, default: tuple[float, float]) -> tuple[float, float]:
-    field = group.field(key, Pair)
-    path = f"{group.key}.{key}"
-    pair = obj.get(key, default)
+def _pair(
+    obj: dict, group: Group, field: Pair, default: tuple[float, float]
+) -> tuple[float, float]:
+    path = f"{group.key}.{field.key}"
+    pair = obj.get(field.key, default)
     if not (isinstance(pair, list | tuple) and len(pair) == 2):
         raise SpecError(path, f"must be [low, high], got {pair!r}")
     low, high = (_number({"v": b}, path, "v") for b in pair)
@@ -467,7 +471,7 @@ def _pair(obj: dict, group: Group, key: str, default: tuple[float, float]) -> tu
 
 
 def _parse_balance(obj: dict, section: CrossSection, soil: Soil) -> Balance:
-    free = _choice(obj, BALANCE, "free_parameter")
+    free = _choice(obj, BALANCE, FREE_PARAMETER)
     modulated = getattr(section, SECTION_FIELDS[free])
     if modulated.is_table:
         raise SpecError(
@@ -480,7 +484,7 @@ def _parse_balance(obj: dict, section: CrossSection, soil: Soil) -> Balance:
         default = (default[0], soil.max_slope_deg - amplitude)
     if free == "crest.height_m":  # never below the terrain at the line
         default = (max(default[0], amplitude), default[1])
-    low, high = _pair(obj, BALANCE, "bounds", default)
+    low, high = _pair(obj, BALANCE, BALANCE_BOUNDS, default)
     own = PARAMETERS[free].range
     if free.endswith("_deg") and not (low in own and high in own):
         raise SpecError(
@@ -498,25 +502,23 @@ def _parse_balance(obj: dict, section: CrossSection, soil: Soil) -> Balance:
         raise SpecError(
             "balance.bounds", f"let the crest height reach {low - amplitude:g} m; it must stay >= 0"
         )
-    enabled = _flag(obj, BALANCE, "enabled")
+    enabled = _flag(obj, BALANCE, BALANCE_ENABLED)
     return Balance(free, (low, high), enabled)
 
 
-def _flag(obj: dict, group: Group, key: str) -> bool:
-    field = group.field(key, Flag)
-    value = obj.get(key, field.default)
+def _flag(obj: dict, group: Group, field: Flag) -> bool:
+    value = obj.get(field.key, field.default)
     if not isinstance(value, bool):
-        raise SpecError(f"{group.key}.{key}", f"must be true or false, got {value!r}")
+        raise SpecError(f"{group.key}.{field.key}", f"must be true or false, got {value!r}")
     return value
 
 
 def _parse_locked(obj: dict, balance: Balance) -> tuple[Part, ...]:
-    field = REBALANCE.field("locked_parts", Choices)
-    keys = obj.get("locked_parts", list(field.default))
+    keys = obj.get(LOCKED_PARTS.key, list(LOCKED_PARTS.default))
     if not isinstance(keys, list):
         raise SpecError("rebalance.locked_parts", f"must be a list, got {keys!r}")
     for key in keys:
-        if key not in field.options:
+        if key not in LOCKED_PARTS.options:
             raise SpecError("rebalance.locked_parts", f"unknown part {key!r}")
     parts = [Part.from_key(key) for key in keys]
     free_part = {"crest.height_m": Part.CREST, "crest.width_m": Part.CREST}.get(

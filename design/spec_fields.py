@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import reduce
-from typing import Any, TypeAlias, TypeVar
+from typing import Any, TypeAlias
 
 from embank.terrain.soils import DEFAULT_SOIL, SOILS
 
@@ -55,12 +55,15 @@ class Range:
         )
 
     def hull(self, other: Range) -> Range:
-        """The smallest range holding both; both must be bounded."""
-        if self.low is None or self.high is None or other.low is None or other.high is None:
-            raise ValueError(f"a hull needs bounded ranges, got {self} and {other}")
-        low = min((self.low, self.low_open), (other.low, other.low_open))  # closed wins a tie
-        high = max((self.high, not self.high_open), (other.high, not other.high_open))
-        return Range(low[0], high[0], low[1], not high[1])
+        """The smallest range holding both (an end free in either is free)."""
+        low: tuple[float | None, bool] = (None, False)
+        high: tuple[float | None, bool] = (None, False)
+        if self.low is not None and other.low is not None:  # the closed end wins a tie
+            low = min((self.low, self.low_open), (other.low, other.low_open))
+        if self.high is not None and other.high is not None:
+            top = max((self.high, not self.high_open), (other.high, not other.high_open))
+            high = (top[0], not top[1])
+        return Range(low[0], high[0], low[1], high[1])
 
 
 def unit_of(key: str) -> str:
@@ -155,7 +158,6 @@ class Plans:
 
 
 Field: TypeAlias = Number | Choice | Choices | Flag | Pair | Text | Whole | Line | Plans
-F = TypeVar("F")
 
 
 @dataclass(frozen=True)
@@ -166,12 +168,8 @@ class Group:
     fields: tuple[Field, ...]
     description: str = ""
 
-    def field(self, key: str, kind: type[F]) -> F:
-        """The field of that key, which is a `kind`."""
-        found = next(f for f in self.fields if f.key == key)
-        if not isinstance(found, kind):
-            raise TypeError(f"{self.key}.{key} is a {type(found).__name__}, not a {kind.__name__}")
-        return found
+    def get(self, key: str) -> Field | None:
+        return next((f for f in self.fields if f.key == key), None)
 
 
 @dataclass(frozen=True)
@@ -243,6 +241,12 @@ DEFAULT_BOUNDS = {
 }
 PART_KEYS = ("swale", "front_face", "crest", "back_face")  # terrain.parts.Part keys, Fig. 5
 
+SOIL_TYPE = Choice(
+    "type",
+    DEFAULT_SOIL,
+    tuple(SOILS),
+    "soil of the faces, a key of terrain/soils.py (unit weights, friction angle, cohesion, repose)",
+)
 SOIL = Group(
     "soil",
     (
@@ -253,39 +257,27 @@ SOIL = Group(
             "placed (fill) volume = swell_factor x bank (cut) volume",
         ),
         Number("max_slope_deg", 45.0, SLOPE, "faces steeper than this are refused"),
-        Choice(
-            "type",
-            DEFAULT_SOIL,
-            tuple(SOILS),
-            "soil of the faces, a key of terrain/soils.py (unit weights, friction angle, "
-            "cohesion, repose)",
-        ),
+        SOIL_TYPE,
     ),
 )
-BALANCE = Group(
-    "balance",
-    (
-        Choice("free_parameter", FREE_PARAMETERS[0], FREE_PARAMETERS, "the balanced parameter"),
-        Pair(
-            "bounds",
-            reduce(Range.hull, (PARAMETERS[p].range for p in FREE_PARAMETERS)),
-            "[low, high] of the free parameter's search; default by free parameter: "
-            + ", ".join(f"{p} {list(b)}" for p, b in DEFAULT_BOUNDS.items()),
-        ),
-        Flag("enabled", True, "false keeps the free parameter at its value"),
-    ),
+FREE_PARAMETER = Choice(
+    "free_parameter", FREE_PARAMETERS[0], FREE_PARAMETERS, "the balanced parameter"
 )
-REBALANCE = Group(
-    "rebalance",
-    (
-        Choices(
-            "locked_parts",
-            PART_KEYS[:2],
-            PART_KEYS,
-            "parts a later survey leaves as they are (Sect. 2.3)",
-        ),
-    ),
+BALANCE_BOUNDS = Pair(
+    "bounds",
+    reduce(Range.hull, (PARAMETERS[p].range for p in FREE_PARAMETERS)),
+    "[low, high] of the free parameter's search; default by free parameter: "
+    + ", ".join(f"{p} {list(b)}" for p, b in DEFAULT_BOUNDS.items()),
 )
+BALANCE_ENABLED = Flag("enabled", True, "false keeps the free parameter at its value")
+BALANCE = Group("balance", (FREE_PARAMETER, BALANCE_BOUNDS, BALANCE_ENABLED))
+LOCKED_PARTS = Choices(
+    "locked_parts",
+    PART_KEYS[:2],
+    PART_KEYS,
+    "parts a later survey leaves as they are (Sect. 2.3)",
+)
+REBALANCE = Group("rebalance", (LOCKED_PARTS,))
 EXTENT = Group(
     "extent",
     (
@@ -396,9 +388,8 @@ def default_of(kind: str, path: str) -> Any:
     group_key, _, key = path.rpartition(".")
     spec_kind = KINDS.get(kind)
     holder = spec_kind.member(group_key) if spec_kind is not None and group_key else None
-    if not isinstance(holder, Group) or key not in {f.key for f in holder.fields}:
-        return None
-    return getattr(holder.field(key, object), "default", None)
+    field = holder.get(key) if isinstance(holder, Group) else None
+    return getattr(field, "default", None)
 
 
 def is_number(value: object) -> bool:

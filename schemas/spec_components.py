@@ -103,8 +103,10 @@ def _hoisted(node: dict, components: dict, *, where: str, option: int | None = N
         name = role
     else:
         name = where if where.endswith(role) else where + role
-    if components.get(name, node) != node:
-        raise ValueError(f"two shapes of spec object would be named {name}")
+    base, n = name, 1
+    while components.get(name, node) != node:  # never two shapes under one name
+        n += 1
+        name = f"{base}{n}"
     components[name] = node
     return {"$ref": REF + name}
 
