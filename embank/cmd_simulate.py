@@ -13,6 +13,13 @@ The trade-off (hours against error over settings of `lookahead`) runs on the tun
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from embank.experiments.compare import ComparisonRow
+    from embank.experiments.tradeoff import TradeoffRow
 
 EXPERIMENTS = ("s-curve", "s-curve-symmetric", "corner", "repair")
 POLICIES = ("paper", "lookahead")
@@ -142,7 +149,6 @@ def _single(args) -> int:
     import os
     import shutil
     import tempfile
-    from pathlib import Path
 
     from embank.experiments.run import run_experiment
     from embank.fabrication.pictures import write_pictures
@@ -184,7 +190,6 @@ def _single(args) -> int:
 
 
 def _compare(args) -> int:
-    from pathlib import Path
 
     from embank.experiments.compare import compare_policies, table_markdown
 
@@ -210,7 +215,7 @@ def _compare(args) -> int:
     return 0
 
 
-def _keep_report(folder, *, tagged: bool = False):
+def _keep_report(folder: Path, *, tagged: bool = False) -> Callable[[dict[str, Any]], None]:
     """Writes each run's report.json as ``POLICY-seedN.json`` under the folder; ``tagged``
     puts the report's ``setting`` in the name too (``POLICY-SETTING-seedN.json``)."""
     import re
@@ -219,7 +224,7 @@ def _keep_report(folder, *, tagged: bool = False):
 
     folder.mkdir(parents=True, exist_ok=True)
 
-    def keep(report: dict) -> None:
+    def keep(report: dict[str, Any]) -> None:
         tag = ""
         if tagged and report.get("setting") not in (None, report["policy"]):
             tag = "-" + re.sub(r"[^A-Za-z0-9.-]+", "_", str(report["setting"])).strip("_")
@@ -228,10 +233,9 @@ def _keep_report(folder, *, tagged: bool = False):
     return keep
 
 
-def _read_reports(paths: list[str]) -> list[dict]:
+def _read_reports(paths: list[str]) -> list[dict[str, Any]]:
     """The report.json files named, or every ``*.json`` in a folder named."""
     import json
-    from pathlib import Path
 
     from embank.cli import UsageError
 
@@ -259,7 +263,7 @@ def _read_reports(paths: list[str]) -> list[dict]:
     return reports
 
 
-def _gather(args, out) -> int:
+def _gather(args: argparse.Namespace, out: Path | None) -> int:
     """The comparison's table of runs made apart, by the comparison's own code."""
     from embank.cli import UsageError
     from embank.experiments.compare import gathered_rows, table_markdown
@@ -288,7 +292,7 @@ def _gather(args, out) -> int:
     return 0
 
 
-def _write_table(out, command: str, rows: list[dict], text: str) -> None:
+def _write_table(out: Path | None, command: str, rows: list[ComparisonRow], text: str) -> None:
     """compare.json (the command and the rows) and compare.md (the table) under ``out``."""
     from embank.fabrication.report import write_json_atomic
 
@@ -301,7 +305,6 @@ def _write_table(out, command: str, rows: list[dict], text: str) -> None:
 
 def _tradeoff(args) -> int:
     """Hours against error over the settings, the baseline on the same seeds."""
-    from pathlib import Path
 
     from embank.cli import UsageError
     from embank.experiments.compare import progress_line
@@ -318,7 +321,7 @@ def _tradeoff(args) -> int:
     out = Path(args.out) if args.out else None
     keep = None if out is None else _keep_report(out / "runs", tagged=True)
 
-    def on_row(row: dict, report: dict) -> None:
+    def on_row(row: TradeoffRow, report: dict[str, Any]) -> None:
         if keep is not None:
             keep({**report, "setting": row["setting"]})
         if not args.no_progress:
@@ -344,7 +347,6 @@ def _tradeoff(args) -> int:
 
 def _gather_tradeoff(args) -> int:
     """The trade-off's table of runs made apart, by the trade-off's own code."""
-    from pathlib import Path
 
     from embank.cli import UsageError
     from embank.experiments.run import ExperimentError
@@ -369,7 +371,9 @@ def _gather_tradeoff(args) -> int:
     return 0
 
 
-def _write_tradeoff(out, command: str, rows: list[dict], experiment: str, policy: str) -> None:
+def _write_tradeoff(
+    out: Path | None, command: str, rows: list[TradeoffRow], experiment: str, policy: str
+) -> None:
     """Prints the trade-off's table; with ``out`` also tradeoff.json, .md and .png there."""
     from embank.experiments.tradeoff import tradeoff_markdown, tradeoff_png
     from embank.fabrication.report import write_json_atomic

@@ -6,9 +6,11 @@ reports the held-out seeds 10-19.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from multiprocessing import get_context
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -20,7 +22,9 @@ BASELINE = "paper"
 TARGET_SAVING = 0.30  # the issue's target: 30 % fewer machine hours
 
 
-def verdict(hours: float, mean_m: float, p95_m: float, base: tuple[float, float, float]):
+def verdict(
+    hours: float, mean_m: float, p95_m: float, base: tuple[float, float, float]
+) -> tuple[float, bool, bool, bool]:
     """(saving, mean_ok, p95_ok, met) of a policy's mean machine hours and map errors against
     the baseline's (hours, mean, p95): met is the target of >= 30 % fewer hours at an equal
     or lower mean and p95 error."""
@@ -43,11 +47,44 @@ KEYS = (
 )
 
 
-def row_of(report: dict) -> dict:
+class ComparisonRow(TypedDict):
+    """One run's figures in the comparison (each of compare.json's ``runs``): its errors
+    [m] on the true ground and on the machine's map, machine hours and effort."""
+
+    policy: str
+    seed: int
+    mean_error_m: float
+    p95_abs_error_m: float
+    mean_error_map_m: float
+    p95_abs_error_map_m: float
+    concave_map_m: float
+    convex_map_m: float
+    concave_m: float
+    convex_m: float
+    machine_hours: float
+    cycles: int
+    driving_m: float
+    cut_m3: float
+    wall_time_s: float
+
+
+@dataclass(frozen=True)
+class PolicySummary:
+    """A policy's figures over its runs: (mean, sample standard deviation) of each of KEYS
+    that has a finite value, by name."""
+
+    figures: Mapping[str, tuple[float, float]]
+    runs: int
+
+
+Report = Mapping[str, Any]  # a run's report.json (fabrication.report.build_report)
+
+
+def row_of(report: Report) -> ComparisonRow:
     """The comparison's figures of one report.json."""
     by_line = report["mean_error_by_line_part_map_m"]
     return {
-        "policy": report["policy"],
+        "policy": str(report["policy"]),
         "seed": int(report["seed"]),
         "mean_error_m": report["mean_error_m"],
         "p95_abs_error_m": report["p95_abs_error_m"],
@@ -68,7 +105,7 @@ def row_of(report: dict) -> dict:
 Task = tuple[str, str, int, int | None, tuple[tuple[str, float], ...]]
 
 
-def run_one(task: Task) -> dict:
+def run_one(task: Task) -> dict[str, Any]:
     """One run, (experiment, policy, seed, max_cycles, policy options as (name, value)
     pairs) -> its report.json (a plain dict, so it crosses a process boundary)."""
     experiment, policy, seed, max_cycles, options = task
@@ -77,7 +114,7 @@ def run_one(task: Task) -> dict:
     )
 
 
-def run_reports(tasks: list[Task], *, jobs: int = 1) -> Iterable[dict]:
+def run_reports(tasks: list[Task], *, jobs: int = 1) -> Iterator[dict[str, Any]]:
     """The report of each task in the tasks' order: with jobs > 1 the runs go to that many
     worker processes, and the reports still come back in this order."""
     if jobs <= 1:
@@ -94,7 +131,7 @@ def compare_reports(
     *,
     jobs: int = 1,
     max_cycles: int | None = None,
-) -> Iterable[dict]:
+) -> Iterator[dict[str, Any]]:
     """The report of each (policy, seed), policy by policy and seed by seed: with jobs > 1
     the runs go to that many worker processes, and the reports still come back in this
     order, so the table is the serial run's."""
@@ -102,7 +139,7 @@ def compare_reports(
     return run_reports(tasks, jobs=jobs)
 
 
-def progress_line(row: dict) -> str:
+def progress_line(row: ComparisonRow) -> str:
     """The line printed per run as the comparison goes."""
     return (
         f"  {row['policy']:9s} seed {row['seed']}: {row['machine_hours']:.2f} h, error on the "
@@ -120,8 +157,8 @@ def compare_policies(
     progress: bool = False,
     max_cycles: int | None = None,
     jobs: int = 1,
-    on_report=None,
-) -> list[dict]:
+    on_report: Callable[[dict[str, Any]], object] | None = None,
+) -> list[ComparisonRow]:
     """One row per (policy, seed), in that order whatever ``jobs`` is; ``on_report`` gets
     each run's full report as it arrives (in the same order)."""
     rows = []
@@ -134,13 +171,13 @@ def compare_policies(
     return rows
 
 
-def gathered_rows(reports: Iterable[dict], policies: Iterable[str]) -> list[dict]:
+def gathered_rows(reports: Iterable[Report], policies: Iterable[str]) -> list[ComparisonRow]:
     """The rows of reports made apart (split seed ranges, single runs) in the order a
     comparison makes them: policy by policy (in ``policies``' order), seed by seed. A run
     given twice is kept once when its figures agree (a seed fixes a run; wall time aside)
     and refused when they do not."""
     order = {p: i for i, p in enumerate(policies)}
-    kept: dict[tuple[str, int], dict] = {}
+    kept: dict[tuple[str, int], ComparisonRow] = {}
     for report in reports:
         row = row_of(report)
         if row["policy"] not in order:
@@ -152,34 +189,34 @@ def gathered_rows(reports: Iterable[dict], policies: Iterable[str]) -> list[dict
     return [kept[k] for k in sorted(kept, key=lambda k: (order[k[0]], k[1]))]
 
 
-def _figures(row: dict) -> str:
+def _figures(row: ComparisonRow) -> str:
     return repr(sorted((k, v) for k, v in row.items() if k != "wall_time_s"))
 
 
-def summary(rows: list[dict]) -> dict:
+def summary(rows: list[ComparisonRow]) -> dict[str, PolicySummary]:
     """Per policy: mean and sample standard deviation of each figure (NaN-free ones)."""
-    out: dict = {}
+    out = {}
     for policy in dict.fromkeys(r["policy"] for r in rows):
-        sel = [r for r in rows if r["policy"] == policy]
-        out[policy] = {}
+        sel: list[Mapping[str, Any]] = [r for r in rows if r["policy"] == policy]
+        figures = {}
         for key in KEYS:
             values = np.array([r.get(key, np.nan) for r in sel], dtype=np.float64)
             values = values[np.isfinite(values)]
             if values.size:
                 spread = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
-                out[policy][key] = (float(values.mean()), spread)
-        out[policy]["runs"] = len(sel)
+                figures[key] = (float(values.mean()), spread)
+        out[policy] = PolicySummary(figures, len(sel))
     return out
 
 
-def _cell(st: dict, key: str, fmt: str) -> str:
-    if key not in st:
+def _cell(st: PolicySummary, key: str, fmt: str) -> str:
+    if key not in st.figures:
         return "n/a"
-    mean, spread = st[key]
+    mean, spread = st.figures[key]
     return f"{mean:{fmt}} ± {spread:{fmt}}"
 
 
-def table_markdown(rows: list[dict], *, experiment: str, command: str) -> str:
+def table_markdown(rows: list[ComparisonRow], *, experiment: str, command: str) -> str:
     """A Markdown table (mean ± standard deviation over the seeds) and the verdict against
     the baseline: hours saved, and whether the mean and p95 errors are equal or lower."""
     stats = summary(rows)
@@ -208,22 +245,30 @@ def table_markdown(rows: list[dict], *, experiment: str, command: str) -> str:
         ]
         lines.append(f"| {policy} | " + " | ".join(cells) + " |")
     if BASELINE in stats and len(stats) > 1:
-        base = stats[BASELINE]
+        base = _verdict_figures(stats[BASELINE])
         for policy, st in stats.items():
             if policy == BASELINE:
                 continue
-            keys = ("machine_hours", "mean_error_map_m", "p95_abs_error_map_m")
-            saved, mean_ok, p95_ok, met = verdict(
-                *(st[k][0] for k in keys), tuple(base[k][0] for k in keys)
-            )
+            hours, mean_m, p95_m = _verdict_figures(st)
+            saved, mean_ok, p95_ok, met = verdict(hours, mean_m, p95_m, base)
             lines += [
                 "",
                 f"`{policy}` uses {saved:.0%} fewer machine hours than `{BASELINE}`; on the "
-                f"machine's map its mean error is {st['mean_error_map_m'][0]:.4f} m against "
-                f"{base['mean_error_map_m'][0]:.4f} m ({'equal or lower' if mean_ok else 'higher'}"
-                f") and its p95 {st['p95_abs_error_map_m'][0]:.4f} m against "
-                f"{base['p95_abs_error_map_m'][0]:.4f} m ({'equal or lower' if p95_ok else 'higher'}"
+                f"machine's map its mean error is {mean_m:.4f} m against "
+                f"{base[1]:.4f} m ({'equal or lower' if mean_ok else 'higher'}"
+                f") and its p95 {p95_m:.4f} m against "
+                f"{base[2]:.4f} m ({'equal or lower' if p95_ok else 'higher'}"
                 f"). Target (>= 30 % fewer hours at an equal or lower mean and p95): "
                 f"{'met' if met else 'not met'}.",
             ]
     return "\n".join(lines)
+
+
+def _verdict_figures(st: PolicySummary) -> tuple[float, float, float]:
+    """The mean machine hours and the map's mean and p95 error, as verdict takes them."""
+    figures = st.figures
+    return (
+        figures["machine_hours"][0],
+        figures["mean_error_map_m"][0],
+        figures["p95_abs_error_map_m"][0],
+    )

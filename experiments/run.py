@@ -275,7 +275,9 @@ def corner_site(*, resolution_m: float = 0.1, base_m: float = 449.8) -> Elevatio
     return ElevationMap(frame, np.full(frame.shape, base_m))
 
 
-def plan_design(original: ElevationMap, heights, active: int):
+def plan_design(
+    original: ElevationMap, heights: list[np.ndarray], active: int
+) -> tuple[ElevationMap, np.ndarray, np.ndarray]:
     """(desired, part, line) with plans 0..active built and only the active one worked;
     finished plans are labelled CREST so the machine neither digs nor dumps there."""
     from embank.fabrication.driving_path import face_line_xy
@@ -291,7 +293,8 @@ def plan_design(original: ElevationMap, heights, active: int):
     # mitre tilts; the machine drives along the toe: the line across the plan's face.
     cells = ~np.isnan(heights[active])
     x_m, y_m = original.frame.cell_centers()
-    gy, gx = np.gradient(z, original.frame.resolution_m)
+    gy = np.gradient(z, original.frame.resolution_m, axis=0)
+    gx = np.gradient(z, original.frame.resolution_m, axis=1)
     line = face_line_xy(np.c_[x_m[cells], y_m[cells]], -np.c_[gx[cells], gy[cells]])
     return original.with_z(z), part, line
 
@@ -300,9 +303,11 @@ def _plans_heights(doc: dict, original: ElevationMap) -> list[np.ndarray]:
     """Desired heights of each plan (NaN outside it), rasterised from the example's meshes
     (face 1 the eastern leg, face 2 the northern one, sharing the mitre's diagonal)."""
     from embank.design.mesh_plan import rasterize_mesh
-    from embank.design.spec import parse_spec
+    from embank.design.spec import MeshPlanSpec, parse_spec
 
     spec = parse_spec(doc, base_dir=EXAMPLES)
+    if not isinstance(spec, MeshPlanSpec):
+        raise ExperimentError(f"the corner's spec must be mesh plans, got {type(spec).__name__}")
     return [rasterize_mesh(original.frame, p.vertices_m, p.faces) for p in spec.plans]
 
 
@@ -435,7 +440,7 @@ def repair_passes(*, step_m: float = 0.5) -> list:
     ]
 
 
-def _repair_errors(mission: Mission, whole: np.ndarray, stretch: np.ndarray) -> dict:
+def _repair_errors(mission: Mission, whole: np.ndarray, stretch: np.ndarray) -> dict[str, float]:
     """Mean |normal error| of the torn stretch and of the whole design, on the true ground
     and on the machine's map."""
     truth = np.abs(mission.error_now_m())

@@ -31,9 +31,9 @@ def _rows(look_p95=0.1):
 
 def test_summary_is_mean_and_sample_spread():
     st = summary(_rows())
-    assert st["paper"]["machine_hours"] == pytest.approx((4.5, 0.7071067811865476))
-    assert st["lookahead"]["mean_error_map_m"] == pytest.approx((0.02, 0.0))
-    assert st["paper"]["runs"] == 2
+    assert st["paper"].figures["machine_hours"] == pytest.approx((4.5, 0.7071067811865476))
+    assert st["lookahead"].figures["mean_error_map_m"] == pytest.approx((0.02, 0.0))
+    assert st["paper"].runs == 2
 
 
 def test_table_names_command_seeds_and_the_verdict():

@@ -60,14 +60,14 @@ def test_parse_setting_names_the_bad_item(text, message):
 
 def test_summary_is_per_setting_against_the_baseline():
     stats = tradeoff_summary(_rows())
-    assert [s["setting"] for s in stats] == ["paper", "defaults", "theta_plus_m=0.06"]
+    assert [s.setting for s in stats] == ["paper", "defaults", "theta_plus_m=0.06"]
     base, default, wide = stats
-    assert base["hours_mean"] == 5.0 and base["hours_sd"] == pytest.approx(math.sqrt(2.0))
-    assert base["mean_map_m"] == pytest.approx(0.035) and base["p95_map_m"] == pytest.approx(0.1)
+    assert base.hours_mean == 5.0 and base.hours_sd == pytest.approx(math.sqrt(2.0))
+    assert base.mean_map_m == pytest.approx(0.035) and base.p95_map_m == pytest.approx(0.1)
     # 3.25 h against 5 h: 35 % fewer, mean error lower, p95 equal: the target is met.
-    assert default["saving"] == pytest.approx(0.35) and default["met"]
+    assert default.saving == pytest.approx(0.35) and default.met
     # 40 % fewer hours, the mean error 0.034 below 0.035 and the p95 equal: met.
-    assert wide["saving"] == pytest.approx(0.4) and wide["met"] and wide["cycles"] == 85
+    assert wide.saving == pytest.approx(0.4) and wide.met and wide.cycles == 85
 
 
 def test_a_higher_p95_or_too_few_hours_saved_fails_the_target():
@@ -75,8 +75,8 @@ def test_a_higher_p95_or_too_few_hours_saved_fails_the_target():
     rows[2]["p95_abs_error_map_m"] = 0.2  # defaults: p95 0.15 against 0.10
     rows[4]["machine_hours"] = rows[5]["machine_hours"] = 4.0  # 20 % fewer only
     _, default, wide = tradeoff_summary(rows)
-    assert not default["met"] and not wide["met"]
-    assert wide["saving"] == pytest.approx(0.2)
+    assert not default.met and not wide.met
+    assert wide.saving == pytest.approx(0.2)
 
 
 def test_the_rows_must_start_with_the_baseline():
@@ -140,7 +140,7 @@ def test_gathered_rows_keep_the_seeds_every_setting_has_baseline_first():
         ("theta_plus_m=0.06", 0),
         ("theta_plus_m=0.06", 1),
     ]
-    assert tradeoff_summary(rows)[0]["hours_mean"] == 5.5
+    assert tradeoff_summary(rows)[0].hours_mean == 5.5
 
 
 def test_gathering_refuses_an_untagged_policy_run_and_a_missing_baseline():
