@@ -51,6 +51,7 @@ from embank.service.compute.orphan_watch import watch_parent
 from embank.service.compute.transport import Inbox, Outbox, Packed, open_outbox
 from embank.service.pipeline.engine import (
     CACHED_SPECS,
+    CheckReport,
     ComputeStopped,
     DesignEngine,
     PictureKind,
@@ -59,7 +60,6 @@ from embank.service.pipeline.engine import (
     StoredRevision,
     load_engine,
 )
-from embank.service.pipeline.revision_checks import Report
 from embank.service.pipeline.revision_work import RevisionWork, work_here
 from embank.terrain.elevation_map import ElevationMap
 
@@ -121,7 +121,7 @@ def _compute_in_child(
     return _ENGINE_IN_CHILD[0].compute(spec_doc, original, current)
 
 
-def _check_report_in_child(spec_doc: dict, revision: StoredRevision) -> Report:
+def _check_report_in_child(spec_doc: dict, revision: StoredRevision) -> CheckReport:
     return _ENGINE_IN_CHILD[0].check_report(spec_doc, **revision)
 
 
@@ -208,7 +208,7 @@ class ProcessComputeEngine:
         maps sent there once and the revision's stored form sent back once."""
         return self._in_child(_spec_key(spec_doc), _work_in_child, spec_doc, original, current)
 
-    def check_report(self, spec_doc: dict, **revision: Unpack[StoredRevision]) -> Report:
+    def check_report(self, spec_doc: dict, **revision: Unpack[StoredRevision]) -> CheckReport:
         """The design checks of a stored revision (service.pipeline.revision_checks), in a child too:
         their hydrology holds the GIL most of its time, as the compute does."""
         return self._in_child(_spec_key(spec_doc), _check_report_in_child, spec_doc, revision)
@@ -295,7 +295,7 @@ class ProcessComputeEngine:
         *,
         key: Hashable,
         **revision: Unpack[StoredRevision],
-    ) -> Report | bytes:
+    ) -> CheckReport | bytes:
         return self._local.checks(fmt, spec_doc, key=key, **revision)
 
 

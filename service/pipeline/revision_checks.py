@@ -20,14 +20,12 @@ import numpy as np
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from embank.service.pipeline.engine import DesignEngine
+from embank.service.pipeline.engine import CheckReport, DesignEngine
 from embank.service.storage import models
 from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
     from embank.design.result import RevisionResult
-
-Report = dict[str, Any]  # design.checks' JSON report
 
 
 def stored_line(design_line_xy: np.ndarray) -> list[list[float]]:
@@ -35,7 +33,7 @@ def stored_line(design_line_xy: np.ndarray) -> list[list[float]]:
     return np.asarray(design_line_xy, dtype=float).reshape(-1, 2).round(4).tolist()
 
 
-def report_of(engine: DesignEngine, spec_doc: dict, **revision: object) -> Report | None:
+def report_of(engine: DesignEngine, spec_doc: dict, **revision: object) -> CheckReport | None:
     """The engine's check report of a stored revision (desired, part, design_line_xy,
     original, current, free_parameter, free_value); None when the engine makes none."""
     make = getattr(engine, "check_report", None)
@@ -50,7 +48,7 @@ def report_of_result(
     part: np.ndarray,
     original: ElevationMap,
     current: ElevationMap,
-) -> tuple[Report | None, str | None]:
+) -> tuple[CheckReport | None, str | None]:
     """(report, None), or (None, the error) when the checks fail: the report of a computed
     revision as it will be stored (desired on the site's grid, part as uint8)."""
     try:
@@ -70,7 +68,7 @@ def report_of_result(
         return None, f"{type(exc).__name__}: {exc}"
 
 
-def storable(report: Report | None) -> Report | None:
+def storable(report: CheckReport | None) -> CheckReport | None:
     """The report if a JSON column takes it as it is (PostgreSQL's JSON refuses NaN), else None."""
     if report is None:
         return None
@@ -94,7 +92,7 @@ def previous_drains(session: Session, design_id: int, number: int) -> bool | Non
 
 
 def headline(
-    report: Report | None, error: str | None, previous: bool | None
+    report: CheckReport | None, error: str | None, previous: bool | None
 ) -> dict[str, Any] | None:
     """What the revision summary carries of its checks (schemas.service.RevisionChecksPublic):
     design.checks.headline, or the error when the checks failed."""
@@ -105,7 +103,7 @@ def headline(
     return design_headline(report, previous)
 
 
-def keep_report(session: Session, revision_id: int, report: Report) -> None:
+def keep_report(session: Session, revision_id: int, report: CheckReport) -> None:
     """Store the report of a revision stored without one (the first writer wins)."""
     if storable(report) is None:
         return

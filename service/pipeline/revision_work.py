@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from embank.service.pipeline import revision_checks
-from embank.service.pipeline.engine import DesignEngine
+from embank.service.pipeline.engine import CheckReport, DesignEngine
 from embank.service.pipeline.progress import Progress, progress_of
 from embank.service.storage.blobs import pack_array
 from embank.terrain.elevation_map import ElevationMap
@@ -43,7 +43,7 @@ class RevisionWork:
     desired_packed: tuple[bytes, str]  # storage.blobs.pack_array of desired on the site's grid
     part_packed: tuple[bytes, str]  # the part layer's, uint8
     progress: Progress
-    check_report: revision_checks.Report | None  # None: the engine makes none, or they failed
+    check_report: CheckReport | None  # None: the engine makes none, or they failed
     check_error: str | None  # why the checks failed (they are advisory)
 
 

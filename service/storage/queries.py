@@ -16,7 +16,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from embank.service.errors import NotFound
-from embank.service.pipeline.revision_checks import Report
+from embank.service.pipeline.engine import CheckReport
 from embank.service.pipeline.site_state import NEVER_KNOWN, FusedState
 from embank.service.storage import models, store
 from embank.service.storage.events import events_after
@@ -236,7 +236,7 @@ def checks_basis(
     caches: StateCaches,
     *,
     kept: bool,
-) -> Report | ChecksInputs:
+) -> CheckReport | ChecksInputs:
     """The design checks' report kept with the revision when `kept` asks for it and there is
     one, else what to make them from."""
     if kept and revision.checks is not None:

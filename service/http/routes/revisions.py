@@ -31,8 +31,8 @@ from embank.service.http.maps_out import (
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
 from embank.service.http.views import aware, design_line_public, etag_of, revision_public
 from embank.service.pipeline import revision_checks
+from embank.service.pipeline.engine import CheckReport
 from embank.service.pipeline.progress import error_map_m, progress_of
-from embank.service.pipeline.revision_checks import Report
 from embank.service.storage import queries, store
 from embank.service.storage.queries import ChecksInputs, RevisionMaps
 from embank.service.watch import long_poll
@@ -356,7 +356,7 @@ def get_checks(
     )
 
 
-def _report_kept_now(ctx: Context, inputs: ChecksInputs) -> Report:
+def _report_kept_now(ctx: Context, inputs: ChecksInputs) -> CheckReport:
     """The checks of a revision stored before its report was kept (migration 0006): made
     once, then kept with it."""
     report = revision_checks.report_of(ctx.engine, inputs.spec, **inputs.maps, **inputs.free)
