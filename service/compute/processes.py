@@ -65,6 +65,7 @@ from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
     from embank.design.result import RevisionResult
+    from embank.design.spec_fields import SpecDocument
 
 R = TypeVar("R")
 Args = TypeVarTuple("Args")
@@ -116,16 +117,18 @@ def _run_packed(packed: Packed) -> Packed:
 
 
 def _compute_in_child(
-    spec_doc: dict, original: ElevationMap, current: ElevationMap
+    spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
 ) -> RevisionResult:
     return _ENGINE_IN_CHILD[0].compute(spec_doc, original, current)
 
 
-def _check_report_in_child(spec_doc: dict, revision: StoredRevision) -> CheckReport:
+def _check_report_in_child(spec_doc: SpecDocument, revision: StoredRevision) -> CheckReport:
     return _ENGINE_IN_CHILD[0].check_report(spec_doc, **revision)
 
 
-def _work_in_child(spec_doc: dict, original: ElevationMap, current: ElevationMap) -> RevisionWork:
+def _work_in_child(
+    spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
+) -> RevisionWork:
     return work_here(_ENGINE_IN_CHILD[0], spec_doc, original, current)
 
 
@@ -197,18 +200,20 @@ class ProcessComputeEngine:
         self._closed = False
 
     def compute(
-        self, spec_doc: dict, original: ElevationMap, current: ElevationMap
+        self, spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
     ) -> RevisionResult:
         return self._in_child(_spec_key(spec_doc), _compute_in_child, spec_doc, original, current)
 
     def revision_work(
-        self, spec_doc: dict, original: ElevationMap, current: ElevationMap
+        self, spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
     ) -> RevisionWork:
         """service.pipeline.revision_work in one call to a child: compute, progress and checks, the
         maps sent there once and the revision's stored form sent back once."""
         return self._in_child(_spec_key(spec_doc), _work_in_child, spec_doc, original, current)
 
-    def check_report(self, spec_doc: dict, **revision: Unpack[StoredRevision]) -> CheckReport:
+    def check_report(
+        self, spec_doc: SpecDocument, **revision: Unpack[StoredRevision]
+    ) -> CheckReport:
         """The design checks of a stored revision (service.pipeline.revision_checks), in a child too:
         their hydrology holds the GIL most of its time, as the compute does."""
         return self._in_child(_spec_key(spec_doc), _check_report_in_child, spec_doc, revision)
@@ -271,7 +276,7 @@ class ProcessComputeEngine:
             self._free.notify()
 
     # --- the rest runs here ----------------------------------------------------------
-    def parse(self, spec_doc: dict) -> SpecSummary:
+    def parse(self, spec_doc: SpecDocument) -> SpecSummary:
         return self._local.parse(spec_doc)
 
     def export(
@@ -291,7 +296,7 @@ class ProcessComputeEngine:
     def checks(
         self,
         fmt: Literal["json", "png"],
-        spec_doc: dict,
+        spec_doc: SpecDocument,
         *,
         key: Hashable,
         **revision: Unpack[StoredRevision],
@@ -308,6 +313,6 @@ def _best_child(idle: list[_Child], key: str) -> int:
     return min(range(len(idle)), key=lambda i: len(idle[i].keys))
 
 
-def _spec_key(spec_doc: dict) -> str:
+def _spec_key(spec_doc: SpecDocument) -> str:
     text = json.dumps(spec_doc, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()

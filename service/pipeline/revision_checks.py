@@ -26,6 +26,7 @@ from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
     from embank.design.result import RevisionResult
+    from embank.design.spec_fields import SpecDocument
 
 
 def stored_line(design_line_xy: np.ndarray) -> list[list[float]]:
@@ -33,7 +34,9 @@ def stored_line(design_line_xy: np.ndarray) -> list[list[float]]:
     return np.asarray(design_line_xy, dtype=float).reshape(-1, 2).round(4).tolist()
 
 
-def report_of(engine: DesignEngine, spec_doc: dict, **revision: object) -> CheckReport | None:
+def report_of(
+    engine: DesignEngine, spec_doc: SpecDocument, **revision: object
+) -> CheckReport | None:
     """The engine's check report of a stored revision (desired, part, design_line_xy,
     original, current, free_parameter, free_value); None when the engine makes none."""
     make = getattr(engine, "check_report", None)
@@ -42,7 +45,7 @@ def report_of(engine: DesignEngine, spec_doc: dict, **revision: object) -> Check
 
 def report_of_result(
     engine: DesignEngine,
-    spec_doc: dict,
+    spec_doc: SpecDocument,
     result: RevisionResult,
     desired: ElevationMap,
     part: np.ndarray,

@@ -30,6 +30,7 @@ from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
     from embank.design.result import RevisionResult
+    from embank.design.spec_fields import SpecDocument
 
 # packs beside the progress and checks, of up to two revisions of this process at once
 _PACKERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="embank-pack")
@@ -48,7 +49,7 @@ class RevisionWork:
 
 
 def revision_work(
-    engine: DesignEngine, spec_doc: dict, original: ElevationMap, current: ElevationMap
+    engine: DesignEngine, spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
 ) -> RevisionWork:
     """The engine's revision of spec_doc on original, re-balanced on current, in its stored
     form, with its progress and checks. A domain error of the compute propagates."""
@@ -59,7 +60,7 @@ def revision_work(
 
 
 def work_here(
-    engine: DesignEngine, spec_doc: dict, original: ElevationMap, current: ElevationMap
+    engine: DesignEngine, spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
 ) -> RevisionWork:
     """revision_work in this process (a compute child calls it with its own engine)."""
     result = engine.compute(spec_doc, original, current)

@@ -46,6 +46,7 @@ from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
     from embank.design.result import RevisionResult
+    from embank.design.spec_fields import SpecDocument
 
 log = logging.getLogger("embank.service.pipeline.revisions")
 # (site name, revision number, RevisionResult, current state, design id) after the commit
@@ -84,7 +85,7 @@ class _Inputs:
     site_id: int
     design_id: int
     cause: str
-    spec: dict
+    spec: SpecDocument
     original: ElevationMap
     current: ElevationMap
     sets_original: bool
@@ -256,7 +257,7 @@ class RevisionPipeline:
         self,
         site_name: str,
         name: str,
-        spec: dict,
+        spec: SpecDocument,
         *,
         present: Callable[[Session, models.Design], Made],
     ) -> Made:
@@ -305,7 +306,7 @@ class RevisionPipeline:
         self,
         site_name: str,
         design_id: int,
-        spec: dict,
+        spec: SpecDocument,
         *,
         finish: Callable[[Session, models.Site, models.Design], None] | None = None,
     ) -> Outcome:
@@ -366,7 +367,7 @@ class RevisionPipeline:
             after_commit(self.hub.poke_jobs)
         return outcome
 
-    def _parse(self, spec: dict) -> None:
+    def _parse(self, spec: SpecDocument) -> None:
         try:
             self.engine.parse(spec)
         except DOMAIN_ERRORS as exc:

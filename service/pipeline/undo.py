@@ -14,12 +14,16 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from embank.service.storage import models, store
 from embank.service.storage.db import Database
+
+if TYPE_CHECKING:
+    from embank.design.spec_fields import SpecDocument
 
 log = logging.getLogger("embank.service.pipeline.undo")
 
@@ -44,7 +48,7 @@ def remove_new_design(db: Database, design_id: int) -> None:
 
 
 def undo_spec_change(
-    db: Database, design_id: int, job_id: int, *, old_spec: dict, number: int | None
+    db: Database, design_id: int, job_id: int, *, old_spec: SpecDocument, number: int | None
 ) -> None:
     """Delete a spec change's job and, when it made revision `number`, that revision and its
     events, the design's spec and number set back; a later revision keeps them."""
