@@ -8,6 +8,7 @@ import uuid
 from collections.abc import Iterator
 
 PG_ADMIN_DSN = "postgresql://postgres@127.0.0.1:5432/test"
+PG_SERVER = "postgres@127.0.0.1:5432"
 
 
 def postgres_available() -> bool:
@@ -21,15 +22,26 @@ def postgres_available() -> bool:
 
 
 @contextlib.contextmanager
-def fresh_database(prefix: str = "embank_test") -> Iterator[str]:
-    """A new empty database: yields its psycopg DSN, drops it (closing its sessions) at the end."""
+def fresh_database(prefix: str = "embank_test", *, template: str | None = None) -> Iterator[str]:
+    """A new database, empty or a copy of the database named template (which no session may
+    be connected to): yields its psycopg DSN, drops it (closing its sessions) at the end."""
     import psycopg
 
     name = f"{prefix}_{uuid.uuid4().hex[:10]}"
+    copy = "" if template is None else f' TEMPLATE "{template}"'
     with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
+        conn.execute(f'CREATE DATABASE "{name}"{copy}')
     try:
-        yield f"postgresql://postgres@127.0.0.1:5432/{name}"
+        yield f"postgresql://{PG_SERVER}/{name}"
     finally:
         with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
             conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def sqlalchemy_url(dsn: str) -> str:
+    """The SQLAlchemy URL (psycopg 3 driver) of a psycopg DSN of fresh_database."""
+    return dsn.replace("postgresql://", "postgresql+psycopg://", 1)
+
+
+def database_name(dsn: str) -> str:
+    return dsn.rsplit("/", 1)[1]

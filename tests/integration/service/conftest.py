@@ -1,4 +1,6 @@
-"""Fixtures: a real uvicorn server on a loopback socket, on SQLite and on PostgreSQL."""
+"""Fixtures: the app in this process (svc_helpers.InProcessServer), on SQLite, and on
+PostgreSQL too for the modules marked ``both_databases`` (the whole-API pass); databases of
+one test alone."""
 
 from __future__ import annotations
 
@@ -6,43 +8,53 @@ import sys
 import uuid
 from pathlib import Path
 
-import httpx
 import pytest
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # svc_helpers and the stand-in engine, by name
 
-from svc_helpers import PG_ADMIN_DSN, postgres_available, start_server  # noqa: E402
+from svc_helpers import start_server  # noqa: E402
+
+from tests.support.postgres import (  # noqa: E402
+    database_name,
+    fresh_database,
+    postgres_available,
+    sqlalchemy_url,
+)
+
+
+def _need_postgres() -> None:
+    if not postgres_available():
+        pytest.skip("PostgreSQL on 127.0.0.1:5432 is not running (start it with .ci/run)")
 
 
 @pytest.fixture(scope="session")
 def pg_url():
     """A fresh PostgreSQL database for this test session, dropped at the end."""
-    if not postgres_available():
-        pytest.skip("PostgreSQL on 127.0.0.1:5432 is not running (start it with .ci/run)")
-    import psycopg
+    _need_postgres()
+    with fresh_database("embank_test") as dsn:
+        yield sqlalchemy_url(dsn)
 
-    name = f"embank_test_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
-    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+@pytest.fixture(scope="session")
+def pg_template():
+    """The name of a migrated PostgreSQL database of this session, for own_pg_url to copy."""
+    from embank.service.storage.db import Database
+
+    _need_postgres()
+    with fresh_database("embank_template") as dsn:
+        db = Database(sqlalchemy_url(dsn))
+        db.migrate()
+        db.dispose()  # a template has no open session
+        yield database_name(dsn)
 
 
 @pytest.fixture()
-def own_pg_url():
-    """A PostgreSQL database of one test alone: no other test's server claims its jobs."""
-    if not postgres_available():
-        pytest.skip("PostgreSQL on 127.0.0.1:5432 is not running (start it with .ci/run)")
-    import psycopg
-
-    name = f"embank_own_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
-    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+def own_pg_url(pg_template):
+    """A PostgreSQL database of one test alone (no other test's server claims its jobs),
+    migrated: a copy of pg_template."""
+    with fresh_database("embank_own", template=pg_template) as dsn:
+        yield sqlalchemy_url(dsn)
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
@@ -58,20 +70,33 @@ def sqlite_url(tmp_path_factory):
     return f"sqlite:///{tmp_path_factory.mktemp('svc') / 'embank.db'}"
 
 
-@pytest.fixture(scope="session", params=["sqlite", "postgres"])
-def server(request):
-    url = request.getfixturevalue("sqlite_url" if request.param == "sqlite" else "pg_url")
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "both_databases: the tests' `server` runs on SQLite and on PostgreSQL (else SQLite alone)",
+    )
+
+
+def pytest_generate_tests(metafunc):
+    if "db_backend" in metafunc.fixturenames:
+        both = metafunc.definition.get_closest_marker("both_databases") is not None
+        backends = ["sqlite", "postgres"] if both else ["sqlite"]
+        metafunc.parametrize("db_backend", backends, scope="session")
+
+
+@pytest.fixture(scope="session")
+def server(request, db_backend):
+    """The app with the stand-in engine, in process, shared by the session's tests."""
+    url = request.getfixturevalue("sqlite_url" if db_backend == "sqlite" else "pg_url")
     running = start_server(url)
-    running.backend = request.param
+    running.backend = db_backend
     yield running
     running.stop()
 
 
 @pytest.fixture()
 def admin(server):
-    with httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=30
-    ) as c:
+    with server.client(server.admin_token) as c:
         yield c
 
 

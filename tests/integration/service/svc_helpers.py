@@ -6,14 +6,16 @@ import socket
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
+import httpx
 import numpy as np
 
 from embank.schemas.maps import MapPayload
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
-from tests.support.postgres import PG_ADMIN_DSN, postgres_available  # noqa: F401 (shared)
+from tests.support.polling import wait_until
 
 HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
@@ -30,29 +32,38 @@ def free_socket() -> socket.socket:
     return sock
 
 
-class RunningServer:
-    """create_app(settings) served by uvicorn in a thread on a loopback socket."""
+def _client(base_url: str, token: str | None, timeout_s: float, **options) -> httpx.Client:
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    return httpx.Client(base_url=base_url, headers=headers, timeout=timeout_s, **options)
 
-    def __init__(self, settings):
+
+class RunningServer:
+    """An app of create_app(settings) served by uvicorn in a thread on a loopback socket.
+
+    lifespan "off" serves an app whose lifespan runs elsewhere (InProcessServer.url)."""
+
+    def __init__(self, app, *, lifespan: str = "on"):
         import uvicorn
 
-        from embank.service.http.app import create_app
         from embank.service.http.serving import server_for
 
-        self.app = create_app(settings)
+        self.app = app
         self.sock = free_socket()
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
-        config = uvicorn.Config(self.app, log_level="warning", access_log=False, lifespan="on")
-        self.server = server_for(self.app, config)  # stop() ends open SSE streams, as serve does
+        config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan=lifespan)
+        self.server = server_for(app, config)  # stop() ends open SSE streams, as serve does
         self.thread = threading.Thread(
             target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
         )
         self.thread.start()
-        deadline = time.monotonic() + 15
-        while not self.server.started:
-            if time.monotonic() > deadline or not self.thread.is_alive():
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
+        up = lambda: self.server.started or not self.thread.is_alive()  # noqa: E731
+        wait_until(up, deadline_s=15, poll_s=0.01)
+        if not self.server.started:
+            raise RuntimeError("uvicorn did not start")
+
+    def client(self, token: str | None = None, *, timeout_s: float = 60.0) -> httpx.Client:
+        """A client of this server (with token as its bearer token)."""
+        return _client(self.url, token, timeout_s)
 
     def stop(self) -> None:
         self.server.should_exit = True
@@ -60,8 +71,64 @@ class RunningServer:
         self.sock.close()
 
 
-def start_server(url: str, **overrides):
+class _SharedTransport(httpx.BaseTransport):
+    """The in-process transport of one app, shared by its clients: closing one client does
+    not end the others' open requests (the server's stop() ends them)."""
+
+    def __init__(self, transport: httpx.BaseTransport):
+        self._transport = transport
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        return self._transport.handle_request(request)
+
+
+class InProcessServer:
+    """An app of create_app(settings) in this process, with no socket: starlette's TestClient
+    runs its lifespan (job workers, event hub, decode workers) and carries each request into
+    the app's ASGI interface, streamed responses included, on one event loop thread.
+
+    ``url`` serves the same app on a loopback socket as well, started at the first use, for a
+    client that needs a socket (a generated client, a raw request head, a disconnect)."""
+
+    BASE_URL = "http://testserver"
+
+    def __init__(self, settings):
+        from embank.service.http.app import create_app
+
+        with warnings.catch_warnings():  # it would rather have httpx2, which it would then use
+            warnings.filterwarnings("ignore", "Using `httpx` with `starlette.testclient`")
+            from starlette.testclient import TestClient
+
+        self.app = create_app(settings)
+        self._test_client = TestClient(self.app, raise_server_exceptions=False)
+        self._test_client.__enter__()
+        self._transport = _SharedTransport(self._test_client._transport)
+        self._socket: RunningServer | None = None
+        self._socket_lock = threading.Lock()
+
+    def client(self, token: str | None = None, *, timeout_s: float = 60.0) -> httpx.Client:
+        """A client of this app (with token as its bearer token). Requests have no timeout
+        in process: timeout_s only keeps the signature of RunningServer.client."""
+        return _client(self.BASE_URL, token, timeout_s, transport=self._transport)
+
+    @property
+    def url(self) -> str:
+        with self._socket_lock:
+            if self._socket is None:
+                self._socket = RunningServer(self.app, lifespan="off")
+            return self._socket.url
+
+    def stop(self) -> None:
+        if self._socket is not None:
+            self._socket.stop()
+        self._test_client.__exit__(None, None, None)
+
+
+def start_server(url: str, *, over_socket: bool = False, **overrides):
+    """The app on database url with an admin token (``admin_token``), the stand-in engine and
+    a quick event poll, in process (InProcessServer) or over_socket (RunningServer)."""
     from embank.service.auth import create_token
+    from embank.service.http.app import create_app
     from embank.service.settings import Settings
     from embank.service.storage.db import Database
 
@@ -79,7 +146,7 @@ def start_server(url: str, **overrides):
         **overrides,
     }
     settings = Settings(database_url=url, **options)
-    server = RunningServer(settings)
+    server = RunningServer(create_app(settings)) if over_socket else InProcessServer(settings)
     server.admin_token = admin
     return server
 
@@ -145,15 +212,16 @@ def npy_bytes(z: np.ndarray) -> bytes:
 def wait_served(proc, url: str, *, timeout_s: float = 60.0, log_path: Path | None = None) -> None:
     """Return once `url`/healthz answers 200; else kill the `embank serve` process and raise
     (with its log when log_path is given)."""
-    import httpx
 
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    def healthy() -> bool:
         try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return
+            return httpx.get(url + "/healthz", timeout=1).status_code == 200
         except httpx.TransportError:
-            time.sleep(0.1)
+            return False
+
+    up = wait_until(lambda: proc.poll() is not None or healthy(), deadline_s=timeout_s)
+    if up and proc.poll() is None:
+        return
     proc.kill()
     log = "" if log_path is None else ": " + log_path.read_text()
     raise RuntimeError("embank serve did not come up" + log)

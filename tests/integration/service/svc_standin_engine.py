@@ -6,8 +6,9 @@ terrain outside it as surveyed; ``{"impossible": true}`` never balances.
 
 For the crash and worker tests: in a process whose environment sets KILL_ENV (the crash
 tests' `embank serve`), a current map holding a height of KILLER_HEIGHT_M or more SIGKILLs
-the process computing it (a revision that always kills its worker), and
-``"sleep_s": t`` in the spec makes each compute take t seconds longer. For the worker tests
+the process computing it (a revision that always kills its worker),
+``"sleep_s": t`` in the spec makes each compute take t seconds longer, and
+``"started_file": path`` has each compute create that file as it begins (a test waits for it). For the worker tests
 (in-process servers), on a later survey (original is not current): ``"meet": true`` waits
 until a second compute meets this one at MEETING (or fails), ``"hold": true`` until HOLD is set.
 """
@@ -50,6 +51,8 @@ class StandinEngine:
         self.parse(spec_doc)
         if os.environ.get(KILL_ENV) == "1" and np.nanmax(current.z_m) >= KILLER_HEIGHT_M:
             os.kill(os.getpid(), signal.SIGKILL)
+        if spec_doc.get("started_file"):
+            Path(spec_doc["started_file"]).touch()
         time.sleep(float(spec_doc.get("sleep_s", 0.0)))
         if original is not current:
             _wait_for_others(spec_doc)

@@ -1,7 +1,6 @@
 """A 5xx from any writing route leaves the database as it was (issue 16 item 6).
 
-A real server (create_app under uvicorn, no job workers, so only the request writes) on
-SQLite and PostgreSQL. For each writing route a fault is injected at every write step of
+The app in process (no job workers, so only the request writes) on SQLite and PostgreSQL. For each writing route a fault is injected at every write step of
 the request in turn: the k-th ORM flush that writes rows raises (k = 1 .. the flushes a
 clean request makes), and separately the answer's view raises. Every answer that is a 500
 (problem+json, the injected bug) must leave every table row for row as it was; a fault the
@@ -81,8 +80,7 @@ def snapshot(db: Database) -> dict[str, list[tuple]]:
 
 
 def _client(server) -> httpx.Client:
-    headers = {"Authorization": f"Bearer {server.admin_token}"}
-    return httpx.Client(base_url=server.url, headers=headers, timeout=60)
+    return server.client(server.admin_token)
 
 
 def _unique(prefix: str) -> str:

@@ -15,8 +15,7 @@ from embank.service.storage.db import Database
 
 
 def _client(server, token: str | None) -> httpx.Client:
-    headers = {"Authorization": f"Bearer {token}"} if token else {}
-    return httpx.Client(base_url=server.url, headers=headers, timeout=30)
+    return server.client(token)
 
 
 def _token(admin, role: str, sites: list[str]) -> str:
@@ -43,8 +42,8 @@ def test_missing_and_unknown_tokens_get_401_problem(server, site_name):
         assert r.headers["content-type"] == "application/problem+json"
         assert r.headers["www-authenticate"].startswith("Bearer")
         assert r.json()["status"] == 401
-    with httpx.Client(base_url=server.url, headers={"Authorization": "Basic abc"}) as c:
-        assert c.get("/v1/sites").status_code == 401
+    with server.client() as c:
+        assert c.get("/v1/sites", headers={"Authorization": "Basic abc"}).status_code == 401
 
 
 def test_viewer_reads_but_cannot_write(server, admin, built_site):
@@ -154,16 +153,16 @@ def ramp_frame() -> dict:
 
 
 def test_insecure_dev_lets_requests_without_a_token_act_as_admin(tmp_path):
-    from svc_helpers import RunningServer
+    from svc_helpers import InProcessServer
 
     url = f"sqlite:///{tmp_path / 'dev.db'}"
-    server = RunningServer(
+    server = InProcessServer(
         Settings(
             database_url=url, insecure_dev=True, design_engine="svc_standin_engine:StandinEngine"
         )
     )
     try:
-        with httpx.Client(base_url=server.url) as c:
+        with server.client() as c:
             assert (
                 c.post("/v1/sites", json={"name": "demo", "frame": ramp_frame()}).status_code == 201
             )

@@ -26,8 +26,7 @@ def limited(tmp_path_factory):
 
 @pytest.fixture()
 def client(limited):
-    headers = {"Authorization": f"Bearer {limited.admin_token}"}
-    with httpx.Client(base_url=limited.url, headers=headers, timeout=30) as c:
+    with limited.client(limited.admin_token) as c:
         yield c
 
 
@@ -222,13 +221,16 @@ def test_any_declared_body_over_the_limit_is_413_before_it_is_read(client, site_
     assert_problem(r, 413, "exceeds the limit of 100,000 bytes")
 
 
-def test_a_chunked_upload_over_the_limit_is_413_as_it_streams(client, site_name):
+def test_a_chunked_upload_over_the_limit_is_413_as_it_streams(limited, client, site_name):
     make_site(client, site_name)
     chunks = (b"0" * 40_000 for _ in range(4))  # no Content-Length: sent chunked
-    r = client.post(
-        f"/v1/sites/{site_name}/surveys",
-        content=chunks,
-        headers={"Content-Type": "application/x-npy"},
-    )
+    # over the socket: the chunks reach the app one by one (in process they arrive as one)
+    headers = {"Authorization": f"Bearer {limited.admin_token}"}
+    with httpx.Client(base_url=limited.url, headers=headers, timeout=30) as chunked:
+        r = chunked.post(
+            f"/v1/sites/{site_name}/surveys",
+            content=chunks,
+            headers={"Content-Type": "application/x-npy"},
+        )
     assert_problem(r, 413, "exceeds the limit of 100,000 bytes")
     assert survey_count(client, site_name) == 0

@@ -62,8 +62,7 @@ def plane_design(c: httpx.Client) -> int:
 
 
 def test_checks_of_a_draining_swale_as_json_and_png(server):
-    auth = {"Authorization": f"Bearer {server.admin_token}"}
-    with httpx.Client(base_url=server.url, headers=auth, timeout=60) as c:
+    with server.client(server.admin_token) as c:
         base = f"/v1/sites/plane/designs/{plane_design(c)}/revisions"
         summary = c.get(f"{base}/1").json()
         assert summary["volumes"]["checks"]["drains"] is True

@@ -63,8 +63,7 @@ def _wait(c: httpx.Client, base: str, number: int) -> dict:
 
 
 def test_stored_report_is_the_report_made_from_the_row_bit_for_bit(server):
-    auth = {"Authorization": f"Bearer {server.admin_token}"}
-    with httpx.Client(base_url=server.url, headers=auth, timeout=120) as c:
+    with server.client(server.admin_token) as c:
         design_id = plane_design(c)
         design = f"/v1/sites/plane/designs/{design_id}"
         base = f"{design}/revisions"

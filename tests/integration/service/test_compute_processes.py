@@ -20,6 +20,7 @@ from embank.service.pipeline.engine import ComputeStopped, load_engine
 from embank.service.pipeline.revision_work import revision_work, work_here
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
+from tests.support.polling import wait_until
 
 REAL_ENGINE = "embank.service.pipeline.engine:DesignPackageEngine"
 
@@ -164,19 +165,21 @@ def test_processes_must_be_positive():
         ProcessComputeEngine(ENGINE, processes=0)
 
 
-def test_close_ends_a_compute_in_progress_at_once_and_says_the_service_stopped():
+def test_close_ends_a_compute_in_progress_at_once_and_says_the_service_stopped(tmp_path):
     engine = ProcessComputeEngine(ENGINE, processes=1)
     outcome: dict = {}
+    computing = tmp_path / "computing"
+    spec = {"pad": PAD, "sleep_s": 30.0, "started_file": str(computing)}
 
     def compute() -> None:
         try:
-            engine.compute({"pad": PAD, "sleep_s": 30.0}, ramp_map(), ramp_map(offset_m=0.1))
+            engine.compute(spec, ramp_map(), ramp_map(offset_m=0.1))
         except ComputeStopped as exc:
             outcome["stopped"] = str(exc)
 
     worker = threading.Thread(target=compute)
     worker.start()
-    time.sleep(2.0)  # the child has started and sleeps in the compute
+    assert wait_until(computing.exists, deadline_s=60)  # the child sleeps in the compute
     started = time.monotonic()
     engine.close()
     worker.join(timeout=10)
@@ -211,9 +214,5 @@ def test_the_children_of_a_killed_server_exit_with_it(tmp_path):
         parent.kill()
         parent.wait()
     assert len(pids) >= 2  # the two compute children (and the resource tracker, if any)
-    deadline = time.monotonic() + 10.0
-    alive = pids
-    while alive and time.monotonic() < deadline:
-        time.sleep(0.2)
-        alive = [pid for pid in pids if process_alive(pid)]
-    assert alive == []
+    alive = lambda: [pid for pid in pids if process_alive(pid)]  # noqa: E731
+    assert wait_until(lambda: not alive(), deadline_s=10.0), alive()

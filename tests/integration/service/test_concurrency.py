@@ -6,16 +6,18 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import httpx
 import pytest
-from svc_helpers import PAD, RunningServer, make_site, ramp_map, upload
+from svc_helpers import PAD, InProcessServer, make_site, ramp_map, upload
 
 UPLOADS = 16
+pytestmark = pytest.mark.both_databases  # SQLite's write lock; PostgreSQL's row locks
 
 
 @pytest.fixture()
 def second(server):
-    other = RunningServer(server.app.state.ctx.settings)
+    """A second instance of the service on the server's database (its own hub, workers and
+    caches)."""
+    other = InProcessServer(server.app.state.ctx.settings)
     yield other
     other.stop()
 
@@ -26,12 +28,11 @@ def test_concurrent_uploads_to_one_design_give_gapless_numbers(server, second, a
     design_id = admin.post(
         f"/v1/sites/{site_name}/designs", json={"name": "d", "spec": {"pad": PAD}}
     ).json()["id"]
-    headers = dict(admin.headers)
 
     def send(i: int) -> tuple[int, float]:
-        url = (server.url, second.url)[i % 2]
+        instance = (server, second)[i % 2]
         offset_m = 0.25 * (i + 1)
-        with httpx.Client(base_url=url, headers=headers, timeout=60) as c:
+        with instance.client(server.admin_token) as c:
             r = upload(c, site_name, ramp_map(offset_m=offset_m))
             assert r.status_code == 201, r.text
             return r.json()["id"], offset_m
@@ -39,7 +40,7 @@ def test_concurrent_uploads_to_one_design_give_gapless_numbers(server, second, a
     with ThreadPoolExecutor(max_workers=8) as pool:
         offsets = dict(pool.map(send, range(UPLOADS)))
     survey_ids = sorted(offsets)
-    with httpx.Client(base_url=second.url, headers=headers, timeout=60) as c:
+    with second.client(server.admin_token) as c:
         deadline = time.monotonic() + 60
         while True:
             revisions = c.get(

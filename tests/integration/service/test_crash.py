@@ -29,6 +29,7 @@ from svc_helpers import (
 )
 
 from embank.schemas.maps import MapPayload
+from tests.support.polling import wait_until
 
 EMBANK = [sys.executable, "-m", "embank"]
 
@@ -125,8 +126,7 @@ def test_sigkill_during_uploads_loses_no_acknowledged_survey_or_revision(
         threads = [threading.Thread(target=keep_uploading) for _ in range(3)]
         for t in threads:
             t.start()
-        while len(acknowledged) < 10:
-            time.sleep(0.02)
+        assert wait_until(lambda: len(acknowledged) >= 10, deadline_s=60, poll_s=0.02)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
         stop.set()
@@ -144,10 +144,8 @@ def test_sigkill_during_uploads_loses_no_acknowledged_survey_or_revision(
                 for s in c.get(f"/v1/sites/{site_name}/surveys", params={"limit": 1000}).json()
             ]
             assert set(acknowledged) <= set(surveys)
-            deadline = time.monotonic() + 60
-            while (ready := c.get("/readyz").json())["checks"]["jobs"]["pending"] > 0:
-                assert time.monotonic() < deadline, ready
-                time.sleep(0.1)
+            pending = lambda: c.get("/readyz").json()["checks"]["jobs"]["pending"]  # noqa: E731
+            assert wait_until(lambda: pending() == 0, deadline_s=60), pending()
             revisions = c.get(
                 f"/v1/sites/{site_name}/designs/{design_id}/revisions", params={"limit": 1000}
             ).json()
@@ -438,9 +436,7 @@ def test_sigterm_ends_open_event_streams_and_long_polls_and_exits_0(tmp_path, si
         opened.wait(timeout=10)
         time.sleep(0.3)  # the long-poll request is in the server
         proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 10
-        while proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: proc.poll() is not None, deadline_s=10)
         assert proc.poll() == 0
         for t in threads:
             t.join(timeout=5)
@@ -468,32 +464,27 @@ def test_sigterm_during_a_compute_in_a_child_exits_at_once_and_gives_the_job_bac
     )
     headers = {"Authorization": f"Bearer {_token_in_process(db_url)}"}
     proc, url = _serve(db_url, EMBANK_WORKERS="2")
+    computing = tmp_path / "computing"
+    spec = {"pad": PAD, "sleep_s": 30.0, "started_file": str(computing)}
     try:
         with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
             make_site(c, site_name)
-            design = c.post(
-                f"/v1/sites/{site_name}/designs",
-                json={"name": "slow", "spec": {"pad": PAD, "sleep_s": 30.0}},
-            )
+            design = c.post(f"/v1/sites/{site_name}/designs", json={"name": "slow", "spec": spec})
             assert design.status_code == 201, design.text  # no survey yet: nothing computed
             r = upload(c, site_name, ramp_map())
             assert r.status_code == 201, r.text
             jobs_path = f"/v1/sites/{site_name}/surveys/{r.json()['id']}/jobs"
-            deadline = time.monotonic() + 30
-            while c.get(jobs_path).json()[0]["state"] != "running":
-                assert time.monotonic() < deadline, "the job was never claimed"
-                time.sleep(0.1)
-        time.sleep(1.0)  # the child is inside the compute
+            running = lambda: c.get(jobs_path).json()[0]["state"] == "running"  # noqa: E731
+            assert wait_until(running, deadline_s=30), "the job was never claimed"
+        assert wait_until(computing.exists, deadline_s=30)  # the child is inside the compute
         children = child_pids(proc.pid)
         assert len(children) >= 2  # the two compute processes
         started = time.monotonic()
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=15) == 0
         assert time.monotonic() - started < 8.0  # not the 30 s of the compute
-        deadline = time.monotonic() + 5
-        while any(process_alive(pid) for pid in children):
-            assert time.monotonic() < deadline, "a compute process outlived its server"
-            time.sleep(0.1)
+        outlived = lambda: [pid for pid in children if process_alive(pid)]  # noqa: E731
+        assert wait_until(lambda: not outlived(), deadline_s=5), "a compute outlived its server"
         engine = create_engine(db_url)
         with engine.connect() as conn:
             job = conn.execute(text("SELECT state, attempts, lease_owner FROM jobs")).one()

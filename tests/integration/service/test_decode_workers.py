@@ -62,8 +62,7 @@ def quick_limit(own_db_url):
 
 
 def _client(server) -> httpx.Client:
-    headers = {"Authorization": f"Bearer {server.admin_token}"}
-    return httpx.Client(base_url=server.url, headers=headers, timeout=60)
+    return server.client(server.admin_token)
 
 
 def _ready(server) -> None:

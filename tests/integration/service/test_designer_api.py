@@ -7,7 +7,6 @@ import io
 import json
 from importlib.resources import files
 
-import httpx
 import numpy as np
 import pytest
 from svc_helpers import start_server
@@ -35,9 +34,7 @@ def real(tmp_path_factory):
 @pytest.fixture(scope="module")
 def design(real):
     """The example site.tif uploaded as a multipart form, the bare s-curve.json posted."""
-    with httpx.Client(
-        base_url=real.url, headers={"Authorization": f"Bearer {real.admin_token}"}, timeout=60
-    ) as c:
+    with real.client(real.admin_token) as c:
         assert c.post("/v1/sites", json={"name": "example", "frame": FRAME}).status_code == 201
         r = c.post(
             "/v1/sites/example/surveys",
@@ -55,9 +52,7 @@ def design(real):
 
 @pytest.fixture()
 def client(real):
-    with httpx.Client(
-        base_url=real.url, headers={"Authorization": f"Bearer {real.admin_token}"}, timeout=60
-    ) as c:
+    with real.client(real.admin_token) as c:
         yield c
 
 

@@ -55,8 +55,7 @@ def _site_with_design(c: httpx.Client, site_name: str) -> int:
 
 
 def test_one_upload_reaches_every_stream_and_long_poll_with_a_few_reads(served, site_name):
-    headers = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+    with served.client(served.admin_token) as c:
         design_id = _site_with_design(c, site_name)
     connected = threading.Barrier(STREAMS + POLLS + 1, timeout=30)
     got: list[str] = []
@@ -64,7 +63,7 @@ def test_one_upload_reaches_every_stream_and_long_poll_with_a_few_reads(served, 
 
     def stream() -> None:
         with (
-            httpx.Client(base_url=served.url, headers=headers, timeout=30) as c,
+            served.client(served.admin_token) as c,
             c.stream("GET", f"/v1/sites/{site_name}/events", params={"max_events": 1}) as r,
         ):
             lines = r.iter_lines()
@@ -75,7 +74,7 @@ def test_one_upload_reaches_every_stream_and_long_poll_with_a_few_reads(served, 
             got.extend(kinds)
 
     def poll() -> None:
-        with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+        with served.client(served.admin_token) as c:
             connected.wait()  # the long-poll starts now; the upload waits for none of them
             r = c.get(
                 f"/v1/sites/{site_name}/designs/{design_id}/revisions",
@@ -91,7 +90,7 @@ def test_one_upload_reaches_every_stream_and_long_poll_with_a_few_reads(served, 
     connected.wait()
     reads = EventReads(served.app.state.ctx.db.read_engine)
     try:
-        with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+        with served.client(served.admin_token) as c:
             assert upload(c, site_name, ramp_map(offset_m=0.5)).status_code == 201
         for t in threads:
             t.join(timeout=30)
@@ -115,8 +114,7 @@ class TableReads(EventReads):
 def test_long_polls_that_poll_again_after_a_revision_read_the_table_once(served, site_name):
     """After a revision every long-poll asks again with after = its number: the first answer
     from the table goes in the process's latest-number cache, the others are served from it."""
-    headers = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+    with served.client(served.admin_token) as c:
         design_id = _site_with_design(c, site_name)
         path = f"/v1/sites/{site_name}/designs/{design_id}/revisions"
         upload(c, site_name, ramp_map(offset_m=0.5))
@@ -138,8 +136,7 @@ def test_one_commit_of_several_events_wakes_the_waiters_once_on_postgres(pg_url,
 
     server = start_server(pg_url)
     try:
-        headers = {"Authorization": f"Bearer {server.admin_token}"}
-        with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
+        with server.client(server.admin_token) as c:
             site_id = make_site(c, site_name)["id"]
             hub = server.app.state.ctx.hub
             got: list[str] = []

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 from importlib.resources import files
 
-import httpx
 import numpy as np
 import pytest
 import rhino3dm
@@ -35,9 +34,7 @@ def hops(tmp_path_factory):
         f"sqlite:///{tmp_path_factory.mktemp('hops') / 'h.db'}",
         design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
-    admin = httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=60
-    )
+    admin = server.client(server.admin_token)
     assert admin.post("/v1/sites", json={"name": "gh", "frame": FRAME}).status_code == 201
     up = admin.post(
         "/v1/sites/gh/surveys", content=SITE_TIF, headers={"Content-Type": "image/tiff"}
@@ -46,7 +43,7 @@ def hops(tmp_path_factory):
     design = admin.post("/v1/sites/gh/designs", json=SPEC).json()
     viewer = admin.post("/v1/tokens", json={"role": "viewer", "sites": ["gh"]}).json()["token"]
     # Grasshopper sends no Authorization header: the token goes in as an input
-    plain = httpx.Client(base_url=server.url, timeout=120)
+    plain = server.client()
     yield {"server": server, "admin": admin, "plain": plain, "design": design, "viewer": viewer}
     plain.close()
     admin.close()

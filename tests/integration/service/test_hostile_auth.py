@@ -15,9 +15,7 @@ from embank.schemas.roles import ROLES
 
 
 def _client(server, token: str) -> httpx.Client:
-    return httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {token}"}, timeout=30
-    )
+    return server.client(token)
 
 
 def _mint(admin, role: str, sites: list[str]) -> dict:
@@ -125,10 +123,10 @@ def test_global_admin_creates_lists_and_revokes_any_token(server, admin, sites):
     assert listed[made["id"]]["revoked"] and listed[scoped["id"]]["revoked"]
 
 
-def test_token_cli_lists_and_revokes(server, sites, tmp_path):
-    import subprocess
-    import sys
-
+def test_token_cli_lists_and_revokes(sites, tmp_path, capsys):
+    """`embank token list` and `embank token revoke`, run by the command's main() here (the
+    command as a process: test_crash.py)."""
+    from embank.cli import main
     from embank.service.auth import create_token
     from embank.service.storage.db import Database
 
@@ -137,9 +135,15 @@ def test_token_cli_lists_and_revokes(server, sites, tmp_path):
     db.migrate()
     token_id, _ = create_token(db, role="excavator", sites=[sites[0]], label="digger")
     db.dispose()
-    cmd = [sys.executable, "-m", "embank", "token"]
-    out = subprocess.run([*cmd, "list", "--db", url], capture_output=True, text=True, check=True)
-    fields = out.stdout.strip().split("\t")
+
+    def token(*argv: str) -> tuple[int, str, str]:
+        code = main(["token", *argv, "--db", url])
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    code, listed, _ = token("list")
+    assert code == 0
+    fields = listed.strip().split("\t")
     assert (fields[0], fields[1], fields[2], fields[3], fields[5]) == (
         str(token_id),
         "excavator",
@@ -147,14 +151,11 @@ def test_token_cli_lists_and_revokes(server, sites, tmp_path):
         "active",
         "digger",
     )
-    out = subprocess.run(
-        [*cmd, "revoke", str(token_id), "--db", url], capture_output=True, text=True, check=True
-    )
-    assert out.stdout.strip() == f"revoked token {token_id} (excavator, {sites[0]})"
-    out = subprocess.run([*cmd, "list", "--db", url], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().split("\t")[3] == "revoked"
-    missing = subprocess.run(
-        [*cmd, "revoke", "424242", "--db", url], capture_output=True, text=True
-    )
-    assert missing.returncode != 0
-    assert "token 424242 does not exist" in missing.stderr
+    code, revoked, _ = token("revoke", str(token_id))
+    assert code == 0
+    assert revoked.strip() == f"revoked token {token_id} (excavator, {sites[0]})"
+    code, listed, _ = token("list")
+    assert code == 0 and listed.strip().split("\t")[3] == "revoked"
+    code, _, refused = token("revoke", "424242")
+    assert code != 0
+    assert "token 424242 does not exist" in refused

@@ -30,9 +30,7 @@ def exports_server(tmp_path, sqlite_url):
 
 def _as(server, admin, role: str, sites: list[str]) -> httpx.Client:
     token = admin.post("/v1/tokens", json={"role": role, "sites": sites}).json()["token"]
-    return httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {token}"}, timeout=30
-    )
+    return server.client(token)
 
 
 def _design(admin, site: str) -> str:
@@ -48,11 +46,7 @@ def test_partial_export_files_are_swept_at_start_up(exports_server):
 
 
 def test_mesh_exports_are_bounded_per_role_and_format(exports_server, site_name):
-    with httpx.Client(
-        base_url=exports_server.url,
-        headers={"Authorization": f"Bearer {exports_server.admin_token}"},
-        timeout=30,
-    ) as admin:
+    with exports_server.client(exports_server.admin_token) as admin:
         desired = _design(admin, site_name)
         with _as(exports_server, admin, "viewer", [site_name]) as viewer:
             r = viewer.get(desired, params={"format": "obj"})
@@ -70,11 +64,7 @@ def test_mesh_exports_are_bounded_per_role_and_format(exports_server, site_name)
 
 
 def test_an_export_is_made_once_then_streamed_from_the_cache(exports_server, site_name):
-    with httpx.Client(
-        base_url=exports_server.url,
-        headers={"Authorization": f"Bearer {exports_server.admin_token}"},
-        timeout=30,
-    ) as admin:
+    with exports_server.client(exports_server.admin_token) as admin:
         desired = _design(admin, site_name)
         made = ExportingStandinEngine.made
         first = admin.get(desired, params={"format": "landxml"})
@@ -93,11 +83,7 @@ def test_an_export_is_made_once_then_streamed_from_the_cache(exports_server, sit
 def test_upload_point_limits_are_per_role(exports_server, site_name, tmp_path):
     points = [[0.2, 0.2, 1.0], [0.4, 0.2, 1.0], [0.2, 0.4, 1.0], [0.4, 0.4, 1.0]]  # one cell
     data = write_las(tmp_path / "c.las", points).read_bytes()
-    with httpx.Client(
-        base_url=exports_server.url,
-        headers={"Authorization": f"Bearer {exports_server.admin_token}"},
-        timeout=30,
-    ) as admin:
+    with exports_server.client(exports_server.admin_token) as admin:
         make_site(admin, site_name)
         with _as(exports_server, admin, "excavator", [site_name]) as digger:
             r = digger.post(
@@ -117,11 +103,7 @@ def test_gridding_stops_at_the_decode_deadline(tmp_path, site_name):
     points = [[x + 0.5, y + 0.5, 1.0] for x in range(5) for y in range(4)]
     data = write_las(tmp_path / "c.las", points).read_bytes()
     try:
-        with httpx.Client(
-            base_url=running.url,
-            headers={"Authorization": f"Bearer {running.admin_token}"},
-            timeout=30,
-        ) as admin:
+        with running.client(running.admin_token) as admin:
             make_site(admin, site_name)
             r = admin.post(f"/v1/sites/{site_name}/surveys", content=data, params={"format": "las"})
             assert r.status_code == 422

@@ -1,7 +1,7 @@
-"""The long-poll short way (service.watch.long_poll_path) on a real server: it answers what the
+"""The long-poll short way (service.watch.long_poll_path) in the app: it answers what the
 route would, refuses a revoked token once the token cache time has passed, and leaves every
-request it cannot answer, errors included, to the app. Also: an SSE stream whose client
-leaves stops waiting (its disconnect is no longer checked at every event)."""
+request it cannot answer, errors included, to the app. Also, over a socket: an SSE stream
+whose client leaves stops waiting (its disconnect is no longer checked at every event)."""
 
 from __future__ import annotations
 
@@ -14,12 +14,15 @@ import httpx
 import pytest
 from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
+from tests.support.polling import wait_until
+
 TOKEN_CACHE_S = 2.0  # Settings' default: a revoked token is refused within this
 
 
-@pytest.fixture(params=["sqlite", "postgres"])
+@pytest.fixture()
 def db_url(request, tmp_path):
-    if request.param == "sqlite":
+    """SQLite; PostgreSQL too where a test is parametrised with it (a wake-up by NOTIFY)."""
+    if getattr(request, "param", "sqlite") == "sqlite":
         return f"sqlite:///{tmp_path / 'short.db'}"
     return request.getfixturevalue("pg_url")
 
@@ -52,8 +55,7 @@ def _site_with_two_revisions(c: httpx.Client, site: str) -> int:
 
 
 def test_a_cached_tokens_long_polls_take_the_short_way_and_answer_as_the_route(served, site_name):
-    headers = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+    with served.client(served.admin_token) as c:
         design_id = _site_with_two_revisions(c, site_name)  # the token is in the cache now
         path = f"/v1/sites/{site_name}/designs/{design_id}/revisions"
         short_before, app_before = _answers(c, "short"), _answers(c, "app")
@@ -71,13 +73,13 @@ def test_a_cached_tokens_long_polls_take_the_short_way_and_answer_as_the_route(s
     assert none_newer.status_code == 200 and none_newer.content == b"[]"
 
 
+@pytest.mark.parametrize("db_url", ["sqlite", "postgres"], indirect=True)
 def test_a_long_poll_that_wakes_on_a_revision_answers_it_the_short_way(served, site_name):
-    headers = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+    with served.client(served.admin_token) as c:
         design_id = _site_with_two_revisions(c, site_name)
         path = f"/v1/sites/{site_name}/designs/{design_id}/revisions"
         short_before = _answers(c, "short")
-        with httpx.Client(base_url=served.url, headers=headers, timeout=30) as poller:
+        with served.client(served.admin_token) as poller:
             sock = poller.build_request("GET", path, params={"after": 2, "timeout": 20})
             started = time.monotonic()
             assert upload(c, site_name, ramp_map(offset_m=1.0)).status_code == 201
@@ -95,8 +97,7 @@ def test_a_revoked_token_is_refused_once_the_token_cache_time_has_passed(db_url,
 
 
 def _revoked_token_is_refused(served, site_name: str) -> None:
-    admin = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=admin, timeout=30) as c:
+    with served.client(served.admin_token) as c:
         design_id = _site_with_two_revisions(c, site_name)
         made = c.post("/v1/tokens", json={"role": "viewer", "sites": [site_name]}).json()
         path = f"/v1/sites/{site_name}/designs/{design_id}/revisions"
@@ -116,7 +117,7 @@ def _revoked_token_is_refused(served, site_name: str) -> None:
 
 def test_requests_the_short_way_cannot_answer_get_the_routes_problems(served, site_name):
     admin = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=admin, timeout=30) as c:
+    with served.client(served.admin_token) as c, served.client() as anonymous:
         design_id = _site_with_two_revisions(c, site_name)
         make_site(c, f"{site_name}-other")
         scoped = c.post("/v1/tokens", json={"role": "viewer", "sites": [f"{site_name}-other"]})
@@ -131,7 +132,7 @@ def test_requests_the_short_way_cannot_answer_get_the_routes_problems(served, si
         }
         got = {q: c.get(f"{path}?{q}", headers=h) for q, (_, _, h) in cases.items()}
         cases["after=1&timeout=0.1"] = (401, "unauthorized", {})
-        got["after=1&timeout=0.1"] = httpx.get(f"{served.url}{path}?after=1&timeout=0.1")
+        got["after=1&timeout=0.1"] = anonymous.get(f"{path}?after=1&timeout=0.1")
         missing_design = c.get(
             f"/v1/sites/{site_name}/designs/{design_id + 1000}/revisions?after=0&timeout=5"
         )
@@ -149,11 +150,10 @@ def test_requests_the_short_way_cannot_answer_get_the_routes_problems(served, si
 
 
 def test_an_sse_stream_whose_client_leaves_stops_waiting(served, site_name):
-    headers = {"Authorization": f"Bearer {served.admin_token}"}
-    with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+    with served.client(served.admin_token) as c:
         make_site(c, site_name)
     hub = served.app.state.ctx.hub
-    host, port = served.url.removeprefix("http://").split(":")
+    host, port = served.url.removeprefix("http://").split(":")  # a socket: its client leaves
     clients = []
     for _ in range(3):
         sock = socket.create_connection((host, int(port)))
@@ -163,15 +163,10 @@ def test_an_sse_stream_whose_client_leaves_stops_waiting(served, site_name):
         )
         assert b"retry: 2000" in _read_until(sock, b"retry: 2000")
         clients.append(sock)
-    deadline = time.monotonic() + 10
-    while hub.waiting < 3:
-        assert time.monotonic() < deadline, hub.waiting
-        time.sleep(0.02)
+    assert wait_until(lambda: hub.waiting >= 3, poll_s=0.02), hub.waiting
     for sock in clients:
         sock.close()
-    while hub.waiting > 0:
-        assert time.monotonic() < deadline, hub.waiting
-        time.sleep(0.02)
+    assert wait_until(lambda: hub.waiting == 0, poll_s=0.02), hub.waiting
 
 
 def _read_until(sock: socket.socket, marker: bytes) -> bytes:
@@ -189,8 +184,7 @@ def test_long_polls_take_the_short_way_after_the_tokens_cache_entry_expired(db_u
     the long-polls that ask just then are not sent through the whole app."""
     served = start_server(db_url, token_cache_s=0.1)
     try:
-        headers = {"Authorization": f"Bearer {served.admin_token}"}
-        with httpx.Client(base_url=served.url, headers=headers, timeout=30) as c:
+        with served.client(served.admin_token) as c:
             design_id = _site_with_two_revisions(c, site_name)
             path = f"/v1/sites/{site_name}/designs/{design_id}/revisions"
             short_before, app_before = _answers(c, "short"), _answers(c, "app")

@@ -1,6 +1,6 @@
 """The machine on the map through the API: a revision's driving path (as the worker plans
-it) and the poses a machine reports, stored in order and sent as ``pose`` events; on SQLite
-and PostgreSQL, with the real design package."""
+it) and the poses a machine reports, stored in order and sent as ``pose`` events, with the
+real design package (on SQLite; test_atomic_errors.py writes poses on PostgreSQL too)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import json
 import math
 import uuid
 
-import httpx
 import numpy as np
 import pytest
 import shapely
@@ -21,19 +20,14 @@ from embank.schemas.maps import MapPayload
 RES_M = 0.2
 
 
-@pytest.fixture(scope="module", params=["sqlite", "postgres"])
-def real(request, tmp_path_factory):
+@pytest.fixture(scope="module")
+def real(tmp_path_factory):
     """(server, admin client, site name, design id) with the S-curve at revision 1."""
-    if request.param == "sqlite":
-        url = f"sqlite:///{tmp_path_factory.mktemp('track') / 'track.db'}"
-    else:
-        url = request.getfixturevalue("pg_url")
+    url = f"sqlite:///{tmp_path_factory.mktemp('track') / 'track.db'}"
     server = start_server(url, design_engine="embank.service.pipeline.engine:DesignPackageEngine")
     ground = sloping_site(resolution_m=RES_M)
     site = f"track-{uuid.uuid4().hex[:6]}"
-    client = httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=60
-    )
+    client = server.client(server.admin_token)
     try:
         frame = {"origin_x_m": 0.0, "origin_y_m": 0.0, "resolution_m": RES_M}
         frame |= {"rows": ground.frame.rows, "cols": ground.frame.cols}
@@ -101,11 +95,10 @@ def _machine(c, site, design_id) -> str:
 def _pose_events(server, site, machine: str, count: int) -> list[dict]:
     """The first ``count`` pose events of a machine in the site's stream (from its start)."""
     found = []
-    headers = {"Authorization": f"Bearer {server.admin_token}"}
-    with httpx.stream(
-        "GET", f"{server.url}/v1/sites/{site}/events", params={"after": 0}, headers=headers,
-        timeout=30,
-    ) as r:  # fmt: skip
+    with (
+        server.client(server.admin_token) as c,
+        c.stream("GET", f"/v1/sites/{site}/events", params={"after": 0}) as r,
+    ):
         kind = None
         for line in r.iter_lines():
             if line.startswith("event:"):

@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import logging
 
+import pytest
 from svc_helpers import PAD, make_site, ramp_map, upload
 
 from embank.service.logs import JsonFormatter
 
 
+@pytest.mark.both_databases
 def test_healthz_and_readyz_report_database_and_backlog(admin, server):
     assert admin.get("/healthz").json() == {"status": "ok", "checks": {}}
     ready = admin.get("/readyz")
@@ -24,6 +26,7 @@ def test_healthz_and_readyz_report_database_and_backlog(admin, server):
     assert "ros" not in checks
 
 
+@pytest.mark.both_databases
 def test_metrics_count_requests_revisions_and_job_lag(admin, site_name):
     make_site(admin, site_name)
     upload(admin, site_name, ramp_map())
@@ -64,7 +67,6 @@ def test_request_id_is_echoed_and_logged_as_json(admin):
 
 
 def test_readyz_reports_an_unreachable_ros_bridge(tmp_path):
-    import httpx
     from svc_helpers import free_socket, start_server
 
     sock = free_socket()
@@ -76,7 +78,8 @@ def test_readyz_reports_an_unreachable_ros_bridge(tmp_path):
         rosbridge_site="s",
     )
     try:
-        r = httpx.get(server.url + "/readyz", timeout=10)
+        with server.client() as c:
+            r = c.get("/readyz")
         assert r.status_code == 503
         ros = r.json()["checks"]["ros"]
         assert ros["ok"] is False and ros["connected"] is False and ros["url"].endswith(str(port))

@@ -20,8 +20,7 @@ def served(tmp_path_factory):
 
 
 def _client(server) -> httpx.Client:
-    headers = {"Authorization": f"Bearer {server.admin_token}"}
-    return httpx.Client(base_url=server.url, headers=headers, timeout=30)
+    return server.client(server.admin_token)
 
 
 def _pad_design(c: httpx.Client, site_name: str) -> int:

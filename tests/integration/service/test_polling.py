@@ -6,9 +6,13 @@ import json
 import threading
 import time
 
-import httpx
 import numpy as np
+import pytest
 from svc_helpers import PAD, make_site, ramp_map, upload
+
+from tests.support.polling import wait_until
+
+pytestmark = pytest.mark.both_databases  # the events' wake-ups: LISTEN/NOTIFY or a poll
 
 
 def _design(admin, site: str) -> int:
@@ -34,10 +38,9 @@ def test_latest_has_an_etag_and_answers_304_until_a_new_revision(admin, site_nam
         and unchanged.headers["etag"] == etag
     )
     upload(admin, site_name, ramp_map(offset_m=2.0))
-    deadline = time.monotonic() + 20
-    while (r := admin.get(url, headers={"If-None-Match": etag})).status_code == 304:
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
+    changed = lambda: admin.get(url, headers={"If-None-Match": etag})  # noqa: E731
+    assert wait_until(lambda: changed().status_code != 304, deadline_s=20)
+    r = changed()
     assert r.status_code == 200 and r.json()["number"] == 2 and r.headers["etag"] != etag
 
 
@@ -60,10 +63,11 @@ def test_latest_before_any_revision_is_404(admin, site_name):
 
 def test_long_poll_returns_when_the_revision_arrives(admin, site_name, server):
     design_id = _design(admin, site_name)
+    hub = server.app.state.ctx.hub
     result = {}
 
     def poll():
-        with httpx.Client(base_url=server.url, headers=admin.headers, timeout=40) as c:
+        with server.client(server.admin_token) as c:
             started = time.monotonic()
             r = c.get(
                 f"/v1/sites/{site_name}/designs/{design_id}/revisions",
@@ -72,9 +76,10 @@ def test_long_poll_returns_when_the_revision_arrives(admin, site_name, server):
             result["numbers"] = [v["number"] for v in r.json()]
             result["waited_s"] = time.monotonic() - started
 
+    waiting = hub.waiting
     thread = threading.Thread(target=poll)
     thread.start()
-    time.sleep(0.3)
+    assert wait_until(lambda: hub.waiting > waiting, poll_s=0.01)  # the long-poll waits
     upload(admin, site_name, ramp_map(offset_m=1.0))
     thread.join(timeout=40)
     assert result["numbers"] == [2]
@@ -92,15 +97,19 @@ def test_long_poll_times_out_with_an_empty_list(admin, site_name):
 def test_sse_streams_survey_revision_and_progress_events(admin, site_name, server):
     design_id = _design(admin, site_name)
     events = []
+    opened = threading.Event()
 
     def listen():
         with (
-            httpx.Client(base_url=server.url, headers=admin.headers, timeout=30) as c,
+            server.client(server.admin_token) as c,
             c.stream("GET", f"/v1/sites/{site_name}/events", params={"max_events": 3}) as r,
         ):
             assert r.headers["content-type"].startswith("text/event-stream")
+            lines = r.iter_lines()
+            assert next(lines) == "retry: 2000"
+            opened.set()  # the stream starts at the site's newest event, before the upload
             block = {}
-            for line in r.iter_lines():
+            for line in lines:
                 if line.startswith(("id:", "event:", "data:")):
                     key, _, value = line.partition(":")
                     block[key] = value.strip()
@@ -110,7 +119,7 @@ def test_sse_streams_survey_revision_and_progress_events(admin, site_name, serve
 
     thread = threading.Thread(target=listen)
     thread.start()
-    time.sleep(0.5)
+    assert opened.wait(timeout=20)
     upload(admin, site_name, ramp_map(offset_m=1.0))
     thread.join(timeout=30)
     assert [e["event"] for e in events] == ["survey", "revision", "progress"]
@@ -161,10 +170,9 @@ def test_a_survey_the_design_cannot_use_fails_its_job_by_name(admin, site_name):
     z[:2, :2] = np.nan  # exactly the pad's cells are unknown in this survey
     survey = upload(admin, site_name, holes.with_z(z)).json()
     url = f"/v1/sites/{site_name}/surveys/{survey['id']}/jobs"
-    deadline = time.monotonic() + 20
-    while (jobs := admin.get(url).json())[0]["state"] in ("pending", "running"):
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
+    settled = lambda: admin.get(url).json()[0]["state"] not in ("pending", "running")  # noqa: E731
+    assert wait_until(settled, deadline_s=20)
+    jobs = admin.get(url).json()
     assert jobs == [
         {
             "id": survey["jobs"][0],

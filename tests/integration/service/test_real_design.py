@@ -51,9 +51,7 @@ def db_url(tmp_path_factory):
 
 
 def _client(server) -> httpx.Client:
-    return httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=60
-    )
+    return server.client(server.admin_token)
 
 
 def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):

@@ -3,22 +3,16 @@ published as a GridMap, and an excavator map from ROS becomes an 'excavator' sur
 
 from __future__ import annotations
 
+import functools
 import io
-import time
 
-import httpx
 import numpy as np
 import pytest
 from svc_helpers import FRAME, PAD, make_site, ramp_map, start_server, upload
 
+from tests.support.polling import wait_until
 
-def _wait(predicate, deadline_s: float = 20.0) -> bool:
-    end = time.monotonic() + deadline_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return bool(predicate())
+_wait = functools.partial(wait_until, deadline_s=20.0)
 
 
 @pytest.fixture()
@@ -42,9 +36,7 @@ def test_revisions_go_out_and_excavator_maps_come_in_over_ros(relay, tmp_path):
         assert excavator.wait_connected()
         got = []
         excavator.subscribe_map("/design/desired_elevation_map", got.append, expect_manifest=True)
-        with httpx.Client(
-            base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}
-        ) as c:
+        with server.client(server.admin_token) as c:
             assert _wait(lambda: c.get("/readyz").status_code == 200)
             make_site(c, site)
             upload(c, site, ramp_map())

@@ -1,4 +1,4 @@
-"""The site's fused state over real HTTP: excavator windows and partial surveys fuse onto it,
+"""The site's fused state through the API: excavator windows and partial surveys fuse onto it,
 designs re-balance on it (the real S-curve design), and implausible surveys are refused."""
 
 from __future__ import annotations
@@ -28,9 +28,7 @@ def real(tmp_path_factory):
         design_engine="embank.service.pipeline.engine:DesignPackageEngine",
         max_datum_offset_m=1.0,
     )
-    with httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=60
-    ) as client:
+    with server.client(server.admin_token) as client:
         yield client
     server.stop()
 
@@ -41,9 +39,7 @@ def checked(tmp_path_factory):
     server = start_server(
         f"sqlite:///{tmp_path_factory.mktemp('plaus') / 'plaus.db'}", max_datum_offset_m=1.0
     )
-    with httpx.Client(
-        base_url=server.url, headers={"Authorization": f"Bearer {server.admin_token}"}, timeout=30
-    ) as client:
+    with server.client(server.admin_token) as client:
         yield client
     server.stop()
 
@@ -246,8 +242,7 @@ def test_a_survey_that_sets_every_cell_stores_the_state_once(tmp_path, site_name
     full = ground.with_z(ground.z_m - np.float32(0.125))
     states = []
     try:
-        headers = {"Authorization": f"Bearer {server.admin_token}"}
-        with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
+        with server.client(server.admin_token) as c:
             make_site(c, site_name)
             for survey in (ground, _window(ground, dug, 1, 2, 2, 2), full):
                 assert upload(c, site_name, survey).status_code == 201
@@ -282,8 +277,7 @@ def test_the_heights_a_revision_reads_are_the_fused_states_bit_for_bit(tmp_path,
     dug = ground.z_m.copy()
     dug[1:3, 2:4] -= np.float32(0.25)
     try:
-        headers = {"Authorization": f"Bearer {server.admin_token}"}
-        with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
+        with server.client(server.admin_token) as c:
             make_site(c, site_name)
             for survey in (
                 ground,

@@ -1,8 +1,12 @@
-"""The main loop over a real socket: site, survey, design, revisions on every survey."""
+"""The main loop through the app: site, survey, design, revisions on every survey; on SQLite
+and on PostgreSQL (the whole-API pass)."""
 
 from __future__ import annotations
 
+import pytest
 from svc_helpers import FRAME, PAD, make_site, ramp_map, upload, wait_revision
+
+pytestmark = pytest.mark.both_databases
 
 
 def test_design_rebalances_on_every_survey(admin, site_name):

@@ -11,18 +11,20 @@ import pytest
 import svc_standin_engine as standin
 from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
+from tests.support.polling import wait_until
 
-@pytest.fixture(params=["sqlite", "postgres"])
+
+@pytest.fixture()
 def url(request, tmp_path):
-    """A database of this test alone: no other test's server may claim its jobs."""
-    if request.param == "sqlite":
+    """A database of this test alone: no other test's server may claim its jobs. SQLite, or
+    PostgreSQL where a test is parametrised with it (jobs claimed at once, row locks)."""
+    if getattr(request, "param", "sqlite") == "sqlite":
         return f"sqlite:///{tmp_path / 'workers.db'}"
     return request.getfixturevalue("own_pg_url")
 
 
 def _client(server) -> httpx.Client:
-    headers = {"Authorization": f"Bearer {server.admin_token}"}
-    return httpx.Client(base_url=server.url, headers=headers, timeout=30)
+    return server.client(server.admin_token)
 
 
 def _designs(c: httpx.Client, names: list[str], spec: dict) -> list[int]:
@@ -37,17 +39,14 @@ def _designs(c: httpx.Client, names: list[str], spec: dict) -> list[int]:
 
 
 def _settled(c: httpx.Client, site: str, survey_id: int) -> dict:
-    deadline = time.monotonic() + 30
-    while (job := c.get(f"/v1/sites/{site}/surveys/{survey_id}/jobs").json()[0])["state"] in (
-        "pending",
-        "running",
-    ):
-        assert time.monotonic() < deadline, job
-        time.sleep(0.05)
-    return job
+    job = lambda: c.get(f"/v1/sites/{site}/surveys/{survey_id}/jobs").json()[0]  # noqa: E731
+    assert wait_until(lambda: job()["state"] not in ("pending", "running"), deadline_s=30), job()
+    return job()
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize(
+    ("url", "workers"), [("sqlite", 1), ("sqlite", 2), ("postgres", 2)], indirect=["url"]
+)
 def test_two_workers_compute_two_designs_at_once_and_one_cannot(url, workers, site_name):
     """Each compute waits for a second one to meet it: only two workers can. Threads (the
     stand-in's barrier is of this process), as with compute_processes=0."""
@@ -126,6 +125,7 @@ def test_with_compute_children_one_thread_more_takes_the_next_job(
         assert longest_s < 0.5
 
 
+@pytest.mark.parametrize("url", ["sqlite", "postgres"], indirect=True)
 def test_an_upload_to_another_site_does_not_wait_for_a_revision(url, site_name):
     server = start_server(url, workers=1)
     held, other = f"{site_name}-held", f"{site_name}-other"
@@ -136,10 +136,8 @@ def test_an_upload_to_another_site_does_not_wait_for_a_revision(url, site_name):
             make_site(c, other)
             survey = upload(c, held, ramp_map(offset_m=0.5)).json()
             jobs_url = f"/v1/sites/{held}/surveys/{survey['id']}/jobs"
-            deadline = time.monotonic() + 20
-            while c.get(jobs_url).json()[0]["state"] != "running":
-                assert time.monotonic() < deadline
-                time.sleep(0.02)
+            running = lambda: c.get(jobs_url).json()[0]["state"] == "running"  # noqa: E731
+            assert wait_until(running, deadline_s=20, poll_s=0.02)
             r = upload(c, other, ramp_map())  # the held compute is still running
             assert r.status_code == 201, r.text
             assert c.get(jobs_url).json()[0]["state"] == "running"
