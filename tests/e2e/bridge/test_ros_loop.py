@@ -56,13 +56,13 @@ def test_the_ros_loop_builds_the_embankment_and_loses_no_revision_over_a_relay_r
     threads = []
     client = None
     try:
-        link = service.http.app.state.ctx.ros_link
+        link = service.app.state.ctx.ros_link
         c = service.client()
         design_id = make_site(c, SITE)
         client = RosClient(relay.url, initial_delay_s=0.2, max_delay_s=1.0).start()
         worker = RosWorker(client, SimExcavator(seed=0), publish_hz=1.0).start()
         targets = [worker.run]
-        if getattr(service.http.app.state.ctx, "on_revision", None) is None:
+        if getattr(service.app.state.ctx, "on_revision", None) is None:
             feed = RevisionFeed(service.url, token=service.token, site=SITE, link=link)
             targets.append(feed.run)
         for target in targets:

@@ -92,7 +92,10 @@ def _copy_project(dest: Path) -> None:
         return
     for name in filter(None, (raw.decode() for raw in listed)):
         source = REPO / name
-        if source.is_file():
+        if source.is_symlink():  # embank/terrain -> ../terrain: the link, not what it names
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            (dest / name).symlink_to(os.readlink(source))
+        elif source.is_file():
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(source, dest / name)
 
