@@ -22,6 +22,12 @@ from embank.service.pipeline.revision_work import RevisionWork
 from embank.service.pipeline.site_state import FusedState, first_state, fuse_survey, taken_of_cells
 from embank.service.storage import models
 from embank.service.storage.blobs import pack_array, unpack_array
+from embank.service.storage.event_payloads import (
+    Event,
+    ProgressEvent,
+    RevisionEvent,
+    SurveyEvent,
+)
 from embank.service.storage.events import JOBS_CHANNEL, add_event, lock_site, notify
 from embank.service.storage.map_cache import MapCache
 from embank.terrain.elevation_map import ElevationMap
@@ -342,9 +348,7 @@ def add_survey(
     jobs = [models.Job(site_id=site.id, design_id=d.id, survey_id=survey.id) for d in designs]
     session.add_all(jobs)
     session.flush()
-    add_event(
-        session, site.id, "survey", {"site": site.name, "survey_id": survey.id, "source": source}
-    )
+    add_event(session, site.id, SurveyEvent(site=site.name, survey_id=survey.id, source=source))
     if jobs:
         notify(session, JOBS_CHANNEL, str(survey.id))
     if state_cache is not None:
@@ -370,9 +374,9 @@ def rename_design(design: models.Design, *, name: str | None, state: str | None)
         design.name = name
 
 
-def record_spec_change(session: Session, site: models.Site, change: dict) -> None:
-    """The "spec" event of a design's spec change (what changed, whether it was confirmed)."""
-    add_event(session, site.id, "spec", {"site": site.name, **change})
+def record_event(session: Session, site: models.Site, event: Event) -> None:
+    """An event of the site in the caller's transaction (a spec change, ...)."""
+    add_event(session, site.id, event)
 
 
 def lock_design(session: Session, design_id: int) -> models.Design:
@@ -423,19 +427,31 @@ def insert_revision(
     design.last_number = number
     session.flush()
     lock_site(session, site.id)
-    base = {"site": site.name, "design_id": design.id, "number": number, "survey_id": survey.id}
-    add_event(session, site.id, "revision", {**base, "balanced": revision.balanced, "cause": cause})
     add_event(
         session,
         site.id,
-        "progress",
-        {
-            **base,
-            "moved_share": progress.moved_share,
-            "mean_error_m": progress.mean_error_m,
-            "mean_error_by_part_m": dict(progress.mean_error_by_part_m),
-            "p95_abs_error_m": progress.p95_abs_error_m,
-        },
+        RevisionEvent(
+            site=site.name,
+            design_id=design.id,
+            number=number,
+            survey_id=survey.id,
+            balanced=revision.balanced,
+            cause=cause,
+        ),
+    )
+    add_event(
+        session,
+        site.id,
+        ProgressEvent(
+            site=site.name,
+            design_id=design.id,
+            number=number,
+            survey_id=survey.id,
+            moved_share=progress.moved_share,
+            mean_error_m=progress.mean_error_m,
+            mean_error_by_part_m=dict(progress.mean_error_by_part_m),
+            p95_abs_error_m=progress.p95_abs_error_m,
+        ),
     )
     return revision
 

@@ -17,6 +17,7 @@ from embank.service.http.views import design_public
 from embank.service.pipeline.engine import spec_summary
 from embank.service.pipeline.revisions import after_commit
 from embank.service.storage import queries, store
+from embank.service.storage.event_payloads import SpecEvent
 
 router = APIRouter(prefix="/v1/sites/{site}/designs", tags=["designs"])
 
@@ -140,7 +141,7 @@ def patch_design(
             )
         change = None
         if body.spec is not None or body.overrides is not None:
-            change = _spec_change(ctx, session, design, body)
+            change = _spec_change(ctx, session, site, design, body)
         if change is None:  # name and state alone: this one transaction
             store.rename_design(design, name=body.name, state=body.state)
             public = design_public(design, site_row)
@@ -153,7 +154,7 @@ def patch_design(
     def finish(session, site_row, design) -> None:
         """Name, state and the spec event, committed with the spec (or its queued job)."""
         store.rename_design(design, name=body.name, state=body.state)
-        store.record_spec_change(session, site_row, record)
+        store.record_event(session, site_row, record)
         answer.append(design_public(design, site_row))
 
     outcome = ctx.pipeline.accept_spec(site, design_id, spec, finish=finish)
@@ -163,7 +164,9 @@ def patch_design(
     return answer[0]
 
 
-def _spec_change(ctx: Context, session, design, body: DesignPatch) -> tuple[dict, dict] | None:
+def _spec_change(
+    ctx: Context, session, site: str, design, body: DesignPatch
+) -> tuple[dict, SpecEvent] | None:
     """The new spec and the record of its change, or None when nothing changes. Refuses an
     invalid spec, and a change of a locked part or the line once building has started unless
     it is confirmed."""
@@ -191,10 +194,11 @@ def _spec_change(ctx: Context, session, design, body: DesignPatch) -> tuple[dict
             f"building has started: {', '.join(touched)} change a locked part "
             f"({', '.join(sorted(set(locked)))}) or the line; send confirm_locked_change: true"
         )
-    record = {
-        "design_id": current.id,
-        "changed": paths,
-        "locked_changed": touched if started else [],
-        "confirmed": bool(body.confirm_locked_change),
-    }
+    record = SpecEvent(
+        site=site,
+        design_id=current.id,
+        changed=tuple(paths),
+        locked_changed=tuple(touched) if started else (),
+        confirmed=bool(body.confirm_locked_change),
+    )
     return spec, record
