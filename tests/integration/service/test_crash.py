@@ -41,6 +41,9 @@ def _env(**extra: str) -> dict:
     env["EMBANK_POLL_INTERVAL_S"] = "0.05"
     env["EMBANK_JOB_LEASE_S"] = "1.0"  # a killed worker's job is claimed again after 1 s
     env["EMBANK_STANDIN_KILLS"] = "1"  # svc_standin_engine.KILL_ENV
+    # the uploads here are small map JSON, decoded in the request thread with or without
+    # decode workers (their crashes and kills: test_decode_workers.py)
+    env["EMBANK_DECODE_PROCESSES"] = "0"
     return env
 
 
