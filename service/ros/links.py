@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 from embank.service.errors import SurveyImplausible
 from embank.service.ingest.maps_in import place_on_site
-from embank.service.ros.machines import MachineLinkStatus, publish_result
-from embank.service.storage import store
+from embank.service.ros.machines import MachineLinkStatus, RosContext, publish_result
+from embank.service.storage import models, store
 
 if TYPE_CHECKING:
     from prometheus_client.metrics_core import Metric
@@ -31,6 +31,8 @@ if TYPE_CHECKING:
     from embank.terrain.elevation_map import ElevationMap
 
 log = logging.getLogger("embank.service.ros.links")
+# on_revision's callback: (site name, number, RevisionResult, current state, design id)
+RevisionPublisher = Callable[[str, int, "RevisionResult", "ElevationMap", "int | None"], None]
 
 
 @dataclass(frozen=True)
@@ -87,11 +89,13 @@ def check_ros_settings(settings: Settings) -> str | None:
 
 
 def _link(
-    ctx, *, site: str, ros_version: int, machine_id: int | None = None, **topics: Any
+    ctx: RosContext, *, site: str, ros_version: int, machine_id: int | None = None, **topics: Any
 ) -> ServiceRosLink:
     from embank.bridge.service_link import ServiceRosLink
 
     settings = ctx.settings
+    if settings.rosbridge_url is None:
+        raise ValueError("a ROS link needs settings.rosbridge_url")
     if machine_id is not None:
         topics["submit_pose"] = pose_submitter(ctx, machine_id)
     return ServiceRosLink(
@@ -110,17 +114,19 @@ class RosLinks:
     """The service's ROS side: the site link (``--ros-site``, standard topics) and one link
     per machine (service/ros/machines.py); /readyz reads ``status()``."""
 
-    def __init__(self, ctx) -> None:
+    def __init__(self, ctx: RosContext) -> None:
         from embank.service.ros.machines import MachineLinks, topics_of
 
         settings = ctx.settings
         self.site_link: ServiceRosLink | None = None
+        self._site_publish: RevisionPublisher | None = None
         if settings.rosbridge_site:
             self.site_link = _link(
                 ctx, site=settings.rosbridge_site, ros_version=settings.ros_version
             )
+            self._site_publish = revision_publisher(self.site_link, settings.rosbridge_site)
 
-        def machine_link(machine, site_name: str) -> ServiceRosLink:
+        def machine_link(machine: models.Machine, site_name: str) -> ServiceRosLink:
             topics = topics_of(machine.ros_namespace)
             return _link(
                 ctx,
@@ -134,9 +140,6 @@ class RosLinks:
             )
 
         self.machines = MachineLinks(ctx, machine_link).start()
-        self._site_publish = (
-            revision_publisher(self.site_link, settings.rosbridge_site) if self.site_link else None
-        )
 
     def on_revision(
         self,
@@ -166,7 +169,7 @@ class RosLinks:
             self.site_link.stop()
 
 
-def start_link(ctx) -> RosLinks:
+def start_link(ctx: RosContext) -> RosLinks:
     """The started ROS links of the settings, their counters on /metrics."""
     links = RosLinks(ctx)
     ctx.metrics.registry.register(RosCollector(links.statuses))
@@ -205,7 +208,7 @@ class RosCollector:
 
 
 def survey_submitter(
-    ctx, site_name: str, *, machine_id: int | None = None
+    ctx: RosContext, site_name: str, *, machine_id: int | None = None
 ) -> Callable[[ElevationMap], None]:
     """A thread-safe callable that stores a map as an "excavator" survey of site_name
     (recording machine_id as the machine that sent it, when given)."""
@@ -230,7 +233,7 @@ def survey_submitter(
     return submit
 
 
-def pose_submitter(ctx, machine_id: int) -> Callable[[Pose2], None]:
+def pose_submitter(ctx: RosContext, machine_id: int) -> Callable[[Pose2], None]:
     """A thread-safe callable that stores a Pose2 as the pose of machine machine_id; a pose
     the service refuses (off the site: a pose in another frame) is logged and dropped."""
     from pydantic import ValidationError
@@ -238,14 +241,13 @@ def pose_submitter(ctx, machine_id: int) -> Callable[[Pose2], None]:
     from embank.schemas.machines import PoseCreate
     from embank.service.errors import Unprocessable
     from embank.service.ros import machines
-    from embank.service.storage import models
 
     def submit(pose: Pose2) -> None:
         try:
             body = PoseCreate(x_m=pose.x_m, y_m=pose.y_m, heading_rad=pose.heading_rad)
             with ctx.db.write() as session:
-                machine = session.get(models.Machine, machine_id)
-                site = session.get(models.Site, machine.site_id)
+                machine = session.get_one(models.Machine, machine_id)
+                site = session.get_one(models.Site, machine.site_id)
                 machines.record_pose(session, site, machine, body)
         except (ValidationError, Unprocessable) as exc:
             log.warning("a pose from ROS of machine %s was refused: %s", machine_id, exc)
@@ -255,7 +257,7 @@ def pose_submitter(ctx, machine_id: int) -> Callable[[Pose2], None]:
 
 def revision_publisher(
     link: ServiceRosLink, site_name: str, *, design_id: int | None = None
-) -> Callable[[str, int, RevisionResult, ElevationMap, int | None], None]:
+) -> RevisionPublisher:
     """on_revision callback: hands each new revision of site_name (of design_id when given) to
     the ROS link (non-blocking); revisions are keyed by (design, number)."""
 

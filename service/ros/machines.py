@@ -15,11 +15,12 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
 
 from embank.bridge.topics import topics_of
 from embank.schemas.machines import (
@@ -37,11 +38,29 @@ from embank.service.storage.events import add_event, lock_site
 if TYPE_CHECKING:
     from embank.bridge.service_link import LinkStatus, ServiceRosLink
     from embank.design.result import RevisionResult
+    from embank.service.metrics import Metrics
+    from embank.service.pipeline.revisions import RevisionPipeline
+    from embank.service.settings import Settings
+    from embank.service.storage.db import Database
     from embank.terrain.elevation_map import ElevationMap
 
 log = logging.getLogger("embank.service.ros.machines")
 # the ROS versions a machine row may hold (MachineCreate admits only these)
 ROS_VERSIONS: dict[int, Literal[1, 2]] = {1: 1, 2: 2}
+
+
+class RosContext(Protocol):
+    """What the ROS side uses of the service's Context (service/http/context.py, which
+    imports the ROS side and so cannot be imported back)."""
+
+    @property
+    def settings(self) -> Settings: ...
+    @property
+    def db(self) -> Database: ...
+    @property
+    def pipeline(self) -> RevisionPipeline: ...
+    @property
+    def metrics(self) -> Metrics: ...
 
 
 @dataclass(frozen=True)
@@ -68,7 +87,7 @@ def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:
     )
 
 
-def add_machine(session, site: models.Site, body: MachineCreate) -> models.Machine:
+def add_machine(session: Session, site: models.Site, body: MachineCreate) -> models.Machine:
     """Store a machine; NotFound for a design of another site, Conflict for a taken name."""
     design = store.get_design(session, site, body.design_id)
     taken = session.execute(
@@ -96,14 +115,14 @@ def add_machine(session, site: models.Site, body: MachineCreate) -> models.Machi
     return machine
 
 
-def list_machines(session, site: models.Site | None = None) -> list[models.Machine]:
+def list_machines(session: Session, site: models.Site | None = None) -> list[models.Machine]:
     query = select(models.Machine).order_by(models.Machine.id)
     if site is not None:
         query = query.where(models.Machine.site_id == site.id)
     return list(session.execute(query).scalars())
 
 
-def get_machine(session, site: models.Site, name: str) -> models.Machine:
+def get_machine(session: Session, site: models.Site, name: str) -> models.Machine:
     machine = session.execute(
         select(models.Machine).where(models.Machine.site_id == site.id, models.Machine.name == name)
     ).scalar_one_or_none()
@@ -112,7 +131,7 @@ def get_machine(session, site: models.Site, name: str) -> models.Machine:
     return machine
 
 
-def machine_survey_ids(session, machine: models.Machine) -> list[int]:
+def machine_survey_ids(session: Session, machine: models.Machine) -> list[int]:
     rows = session.execute(
         select(models.MachineSurvey.survey_id)
         .where(models.MachineSurvey.machine_id == machine.id)
@@ -126,7 +145,9 @@ def machine_survey_ids(session, machine: models.Machine) -> list[int]:
 POSE_MARGIN_M = 10.0
 
 
-def record_pose(session, site: models.Site, machine: models.Machine, body: PoseCreate):
+def record_pose(
+    session: Session, site: models.Site, machine: models.Machine, body: PoseCreate
+) -> PosePublic:
     """Store a pose the machine reports and publish it as a ``pose`` event of its site.
 
     Unprocessable when the position lies more than POSE_MARGIN_M off the site's grid.
@@ -162,7 +183,9 @@ def pose_public(row: models.MachinePose, machine: models.Machine) -> PosePublic:
     )
 
 
-def machine_poses(session, machine: models.Machine, *, after: int, limit: int) -> list[PosePublic]:
+def machine_poses(
+    session: Session, machine: models.Machine, *, after: int, limit: int
+) -> list[PosePublic]:
     """The newest ``limit`` poses of the machine with an id above ``after``, oldest first."""
     rows = session.execute(
         select(models.MachinePose)
@@ -173,7 +196,9 @@ def machine_poses(session, machine: models.Machine, *, after: int, limit: int) -
     return [pose_public(r, machine) for r in reversed(list(rows))]
 
 
-def driving_path_public(session, site: models.Site, design: models.Design, number: int):
+def driving_path_public(
+    session: Session, site: models.Site, design: models.Design, number: int
+) -> DrivingPathPublic:
     """The driving path of revision ``number`` as the simulated machine plans it (its
     default MachineSpec and MissionConfig clearance); Unprocessable when none exists."""
     from embank.fabrication.driving_path import design_driving_path
@@ -208,17 +233,16 @@ def driving_path_public(session, site: models.Site, design: models.Design, numbe
     )
 
 
-def latest_revision_args(session, machine: models.Machine) -> dict[str, Any] | None:
+def latest_revision_args(session: Session, machine: models.Machine) -> dict[str, Any] | None:
     """publish_revision keywords of the newest revision of the machine's design, or None."""
     design = session.get(models.Design, machine.design_id)
     if design is None or design.last_number < 1:
         return None
-    site = session.get(models.Site, design.site_id)
-    frame = store.site_frame(site)
+    frame = store.site_frame(session.get_one(models.Site, design.site_id))
     revision = store.get_revision(session, design, design.last_number)
     current = None
     if revision.survey_id is not None:
-        current = store.survey_map(session.get(models.Survey, revision.survey_id), frame)
+        current = store.survey_map(session.get_one(models.Survey, revision.survey_id), frame)
     return {
         "desired": store.desired_map(revision, frame),
         "design_line_xy": np.asarray(revision.design_line, dtype=float).reshape(-1, 2),
@@ -232,7 +256,9 @@ def latest_revision_args(session, machine: models.Machine) -> dict[str, Any] | N
 class MachineLinks:
     """The ROS links of every machine, created at start and when a machine is added."""
 
-    def __init__(self, ctx, make_link: Callable[[models.Machine, str], ServiceRosLink]) -> None:
+    def __init__(
+        self, ctx: RosContext, make_link: Callable[[models.Machine, str], ServiceRosLink]
+    ) -> None:
         self.ctx = ctx
         self.make_link = make_link  # (machine row, site name) -> started ServiceRosLink
         self._lock = threading.Lock()
@@ -241,7 +267,9 @@ class MachineLinks:
 
     def start(self) -> MachineLinks:
         with self.ctx.db.read() as session:
-            rows = [(m, session.get(models.Site, m.site_id).name) for m in list_machines(session)]
+            rows = [
+                (m, session.get_one(models.Site, m.site_id).name) for m in list_machines(session)
+            ]
         for machine, site_name in rows:
             self.add(machine, site_name)
         return self
@@ -251,7 +279,7 @@ class MachineLinks:
         with self._lock:
             self.links[machine.id] = (machine.name, machine.design_id, link)
         with self.ctx.db.read() as session:
-            args = latest_revision_args(session, session.get(models.Machine, machine.id))
+            args = latest_revision_args(session, session.get_one(models.Machine, machine.id))
         if args is not None:
             link.publish_revision(**args)
 
