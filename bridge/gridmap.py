@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -67,7 +68,7 @@ class GridMapLayers:
 
 
 # --- headers ------------------------------------------------------------------------------
-def header_msg(*, ros_version: int, frame_id: str, stamp_ns: int) -> dict:
+def header_msg(*, ros_version: int, frame_id: str, stamp_ns: int) -> dict[str, Any]:
     """std_msgs/Header as JSON for ROS 1 (seq, secs/nsecs) or ROS 2 (sec/nanosec)."""
     secs, nsecs = divmod(int(stamp_ns), 1_000_000_000)
     if ros_version == 1:
@@ -129,7 +130,9 @@ def short_float32_values(values32: np.ndarray) -> np.ndarray:
     return out
 
 
-def multiarray_msg(z_m: np.ndarray, *, decimals: int | None = None, data: object = None) -> dict:
+def multiarray_msg(
+    z_m: np.ndarray, *, decimals: int | None = None, data: object = None
+) -> dict[str, Any]:
     """std_msgs/Float32MultiArray of one layer in grid_map's column-major layout.
 
     ``data`` replaces the values (bridge/tiles.py puts a placeholder there and splices in
@@ -157,7 +160,7 @@ def gridmap_msg(
     basic_layers: tuple[str, ...] | None = None,
     decimals: int | None = None,
     data_placeholder: bool = False,
-) -> dict:
+) -> dict[str, Any]:
     """A grid_map_msgs/GridMap as rosbridge JSON from maps that share one grid.
 
     ``basic_layers`` defaults to ``("elevation",)`` when that layer is present, else none.

@@ -8,8 +8,10 @@ vertex keeps the heading of the last segment. Heights go into position.z when gi
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from embank.bridge.errors import PathError
 from embank.bridge.gridmap import DEFAULT_FRAME_ID, header_msg
@@ -26,13 +28,13 @@ def _headings_rad(line_xy: np.ndarray) -> np.ndarray:
 
 
 def path_msg(
-    line_xy,
+    line_xy: ArrayLike,
     *,
     ros_version: int = 1,
     frame_id: str = DEFAULT_FRAME_ID,
     stamp_ns: int = 0,
-    z_m=None,
-) -> dict:
+    z_m: ArrayLike | None = None,
+) -> dict[str, Any]:
     """nav_msgs/Path of a polyline.
 
     Parameters

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 from embank.bridge.errors import PoseError
 from embank.bridge.gridmap import DEFAULT_FRAME_ID, header_msg
@@ -20,7 +21,7 @@ POSE_TYPE = {1: "geometry_msgs/PoseStamped", 2: "geometry_msgs/msg/PoseStamped"}
 
 def pose_msg(
     pose: Pose2, *, ros_version: int = 1, frame_id: str = DEFAULT_FRAME_ID, stamp_ns: int = 0
-) -> dict:
+) -> dict[str, Any]:
     """geometry_msgs/PoseStamped of a planar pose (z = 0)."""
     if not all(math.isfinite(v) for v in (pose.x_m, pose.y_m, pose.heading_rad)):
         raise PoseError(f"the pose must be finite, got {pose}")

@@ -179,5 +179,5 @@ class RelayThread:
     def __enter__(self) -> RelayThread:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()

@@ -12,8 +12,9 @@ import itertools
 import json
 import logging
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 from embank.bridge.errors import RelayRequestError
 from embank.bridge.jsonspan import JsonSpanError, parse_object_keeping
@@ -88,12 +89,11 @@ class Topic:
     publishers: set[int] = field(default_factory=set)
 
 
-def _field(msg: dict, name: str, kind: type = str):
+def _field(msg: Mapping[str, Any], name: str) -> str:
+    """The non-empty string field ``name`` of a request; RelayRequestError naming it else."""
     value = msg.get(name)
-    if not isinstance(value, kind) or (kind is str and not value):
-        raise RelayRequestError(
-            f"{msg.get('op')}: field {name!r} must be a {kind.__name__}, got {value!r}"
-        )
+    if not isinstance(value, str) or not value:
+        raise RelayRequestError(f"{msg.get('op')}: field {name!r} must be a str, got {value!r}")
     return value
 
 
@@ -128,19 +128,25 @@ class RelayState:
             self.status(client, "error", f"{op}: invalid field: {exc}", msg.get("id"))
 
     def status(
-        self, client: Client, level: str, text: str, msg_id=None, *, rosout: bool = True
+        self,
+        client: Client,
+        level: str,
+        text: str,
+        msg_id: object = None,
+        *,
+        rosout: bool = True,
     ) -> None:
         """Tell the client (a status op, if its set_level asks) and log it on /rosout_agg."""
         LOGGER.info("client %d: %s: %s", client.number, level, text)
         if rosout:
             self._log_rosout(client, level, text, msg_id)
         if STATUS_LEVELS[level] <= client.status_level:
-            out = {"op": "status", "level": level, "msg": text}
+            out: dict[str, object] = {"op": "status", "level": level, "msg": text}
             if msg_id is not None:
                 out["id"] = msg_id
             client.send(json.dumps(out))
 
-    def _log_rosout(self, client: Client, level: str, text: str, msg_id) -> None:
+    def _log_rosout(self, client: Client, level: str, text: str, msg_id: object) -> None:
         """A rosgraph_msgs/Log on /rosout_agg worded as rosbridge_server's own log lines."""
         if ROSOUT_TOPIC not in self.topics or level not in ROSOUT_LEVELS:
             return
@@ -334,24 +340,26 @@ class RelayState:
             )
 
     @staticmethod
-    def _respond(client: Client, service: str, call_id, values, result: bool) -> None:
+    def _respond(
+        client: Client, service: str, call_id: object, values: object, result: bool
+    ) -> None:
         out = {"op": "service_response", "service": service, "values": values, "result": result}
         if call_id is not None:
             out["id"] = call_id
         client.send(json.dumps(out))
 
-    def rosapi_topics(self, args: dict) -> dict:
+    def rosapi_topics(self, args: Mapping[str, Any]) -> dict[str, Any]:
         names = sorted(self.topics)
         return {"topics": names, "types": [self.topics[n].type or "" for n in names]}
 
-    def rosapi_topic_type(self, args: dict) -> dict:
+    def rosapi_topic_type(self, args: Mapping[str, Any]) -> dict[str, Any]:
         topic = self.topics.get(str(args.get("topic")))
         return {"type": (topic.type or "") if topic else ""}
 
-    def rosapi_services(self, args: dict) -> dict:
+    def rosapi_services(self, args: Mapping[str, Any]) -> dict[str, Any]:
         return {"services": sorted(self.services)}
 
-    def rosapi_get_time(self, args: dict) -> dict:
+    def rosapi_get_time(self, args: Mapping[str, Any]) -> dict[str, Any]:
         secs, nsecs = divmod(time.time_ns(), 1_000_000_000)
         return {"time": {"secs": secs, "nsecs": nsecs}}
 

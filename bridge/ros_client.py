@@ -151,7 +151,7 @@ class RosClient:
         factory.delay = self._delays[0]
         original_failed = factory.clientConnectionFailed
 
-        def connection_failed(connector, reason) -> None:
+        def connection_failed(connector: Any, reason: Any) -> None:  # Twisted's
             self.last_error = f"connection failed: {reason.getErrorMessage()}"
             original_failed(connector, reason)
 

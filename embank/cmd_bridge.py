@@ -7,7 +7,7 @@ import argparse
 from embank.bridge.topics import topics_of
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     relay = subparsers.add_parser(
         "relay",
         help="run a local rosbridge v2 protocol server (a real site runs rosbridge_server)",

@@ -69,7 +69,7 @@ class DemoOptions:
     keep: bool = False
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     demo = subparsers.add_parser(
         "demo",
         help="run the whole loop: relay, service, simulated excavator, S-curve design",

@@ -7,7 +7,7 @@ import argparse
 EXPORT_FORMATS = ("obj", "stl", "ply", "glb", "3dm", "landxml", "compas")
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "design",
         help="balanced parametric embankment (or CAD plans) on a survey map",

@@ -8,7 +8,7 @@ import os
 from embank.schemas.roles import ROLES
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     serve = subparsers.add_parser("serve", help="run the design service (REST API)")
     serve.add_argument(
         "--db",

@@ -25,7 +25,7 @@ EXPERIMENTS = ("s-curve", "s-curve-symmetric", "corner", "repair")
 POLICIES = ("paper", "lookahead")
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "simulate",
         help="run an experiment in the excavator simulator",

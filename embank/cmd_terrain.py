@@ -8,7 +8,7 @@ import math
 import sys
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     grid = subparsers.add_parser(
         "grid",
         help="grid a point cloud (LAS/LAZ/PLY/XYZ/CSV/NPY) into an elevation map",
