@@ -44,7 +44,7 @@ def site_public(
         name=site.name,
         frame=FramePayload.from_domain(store.site_frame(site)),
         description=site.description,
-        created_at=aware(site.created_at),
+        created_at=site.created_at,
         survey_count=survey_count,
         latest_survey_id=latest_survey_id,
     )
@@ -57,8 +57,8 @@ def survey_public(
         id=survey.id,
         site=site.name,
         source=cast(SurveySource, survey.source),
-        taken_at=aware(survey.taken_at),
-        created_at=aware(survey.created_at),
+        taken_at=survey.taken_at,
+        created_at=survey.created_at,
         input_format=survey.input_format,
         valid_share=survey.valid_share,
         reprojected_from=survey.reprojected_from,
@@ -80,7 +80,7 @@ def design_public(design: models.Design, site: models.Site) -> DesignPublic:
         free_parts=summary["free_parts"],
         state=cast(DesignState, design.state),
         original_survey_id=design.original_survey_id,
-        created_at=aware(design.created_at),
+        created_at=design.created_at,
         latest_revision=design.last_number,
     )
 
@@ -90,7 +90,7 @@ def state_survey(survey: models.Survey, counts: dict[int, int]) -> StateSurvey:
     return StateSurvey(
         survey_id=survey.id,
         source=survey.source,
-        taken_at=aware(survey.taken_at),
+        taken_at=survey.taken_at,
         cells=counts[survey.id],
     )
 
@@ -114,7 +114,7 @@ def revision_public(revision: models.Revision) -> RevisionPublic:
         number=revision.number,
         cause=cast(RevisionCause, revision.cause),
         survey_id=revision.survey_id,
-        created_at=aware(revision.created_at),
+        created_at=revision.created_at,
         volumes=revision.volumes,
         free_parameter=revision.free_parameter,
         free_value=revision.free_value,

@@ -161,7 +161,7 @@ def taken_at_utc(taken_at: datetime | None) -> datetime | None:
     outside = f"taken_at {taken_at.isoformat()} is outside {low.date()} .. {high.date()}"
     if not low.year <= taken_at.year < high.year:
         raise Unprocessable(outside)
-    taken = taken_at.replace(tzinfo=UTC) if taken_at.tzinfo is None else taken_at.astimezone(UTC)
+    taken = models.as_utc(taken_at)
     if not low <= taken < high:
         raise Unprocessable(outside)
     return taken

@@ -204,10 +204,6 @@ class LeaseKeeper:
                 log.warning("lease renewal of job %s failed: %s", self._claim.job_id, exc)
 
 
-def aware(moment: datetime) -> datetime:
-    return moment if moment.tzinfo is not None else moment.replace(tzinfo=UTC)
-
-
 def pending_backlog(session: Session) -> tuple[int, float]:
     """(number of unfinished jobs, age in seconds of the oldest one)."""
     count, oldest = session.execute(
@@ -215,5 +211,5 @@ def pending_backlog(session: Session) -> tuple[int, float]:
             models.Job.state.in_(UNFINISHED)
         )
     ).one()
-    age = 0.0 if oldest is None else max(0.0, (now_utc() - aware(oldest)).total_seconds())
+    age = 0.0 if oldest is None else max(0.0, (now_utc() - oldest).total_seconds())
     return int(count), age

@@ -176,7 +176,7 @@ class RevisionPipeline:
         present(survey, site, job ids): the request's answer, made before the commit (so a
         failure making it stores nothing), returned as AcceptedSurvey.answer.
         """
-        taken = None if taken_at is None else _utc(taken_at)
+        taken = None if taken_at is None else models.as_utc(taken_at)
         with self.db.read() as session:
             site = store.get_site(session, site_name)
             latest, previous = store.current_state(session, site, self.db.states)
@@ -463,7 +463,7 @@ class RevisionPipeline:
                 session, site, design, work, cause=inputs.cause, survey=survey
             )
             jobs.finish_job(job, "done", None)
-            lag_s = (jobs.now_utc() - jobs.aware(job.created_at)).total_seconds()
+            lag_s = (jobs.now_utc() - job.created_at).total_seconds()
             number = revision.number
         if self.metrics is not None:
             self.metrics.revisions.inc()
@@ -566,8 +566,3 @@ def _cannot_balance(result: RevisionResult) -> str:
         "the design cannot balance cut and fill on the latest survey: "
         f"{result.imbalance_m3:+.3f} m3 left with {result.free_parameter} = {result.free_value:.3f}"
     )
-
-
-def _utc(moment: datetime) -> datetime:
-    """Stored in UTC: SQLite keeps no offset, so a local time would read back shifted."""
-    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)

@@ -36,6 +36,12 @@ def utcnow() -> datetime:
     return datetime.now(UTC)
 
 
+def as_utc(moment: datetime) -> datetime:
+    """A moment given at an edge (an upload's taken_at, a machine's stamp) in UTC; a naive one
+    is read as UTC. What is stored goes through UtcDateTime, which refuses naive values."""
+    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
+
+
 class UtcDateTime(TypeDecorator[datetime]):
     """A moment, stored in UTC and read back as an aware UTC datetime on every database.
 

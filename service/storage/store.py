@@ -175,8 +175,8 @@ def design_line_xy(revision: models.Revision) -> np.ndarray:
 
 
 def taken_s(moment: datetime) -> float:
-    """Seconds since the epoch of a stored time (SQLite keeps no offset: stored in UTC)."""
-    return (moment if moment.tzinfo is not None else moment.replace(tzinfo=UTC)).timestamp()
+    """Seconds since the epoch of an aware moment (UtcDateTime reads every stored one so)."""
+    return moment.timestamp()
 
 
 def survey_state(

@@ -29,7 +29,7 @@ from embank.service.http.maps_out import (
     negotiate,
 )
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
-from embank.service.http.views import aware, design_line_public, etag_of, revision_public
+from embank.service.http.views import design_line_public, etag_of, revision_public
 from embank.service.pipeline import revision_checks
 from embank.service.pipeline.engine import CheckReport
 from embank.service.pipeline.progress import error_map_m, progress_of
@@ -180,7 +180,7 @@ def _cached_desired(
         basis = queries.export_basis(site_row, revision)
     cells = basis.frame.cell_count
     check_export(ctx.settings, who.role, fmt, cells)
-    created_at = aware(basis.created_at)  # LandXML is dated with the revision
+    created_at = basis.created_at  # LandXML is dated with the revision
     key = ctx.exports.key(
         basis.desired_sha256,
         basis.part_sha256,
