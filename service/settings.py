@@ -6,7 +6,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_DATABASE_URL = "sqlite:///embank.db"
-# A 1 M-cell mesh export peaks at about 0.7 GB and takes up to 11 s (docs/service.md).
+# A mesh export's memory and time grow with its cells (docs/service.md, Limits).
 DEFAULT_EXPORT_MAX_CELLS = {
     "viewer": 250_000,
     "excavator": 1_000_000,

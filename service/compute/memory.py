@@ -58,8 +58,8 @@ def keep_heap_for_repeated_work(*, trim_threshold_bytes: int = 512 * 1024**2) ->
     For a compute child (service.compute.processes), whose every revision allocates and frees
     the same few hundred MB of arrays: blocks up to 32 MB come from the heap, not from their
     own mmap, and up to trim_threshold_bytes of free heap stay mapped, so the next revision's
-    arrays reuse the pages instead of faulting in fresh zeroed ones. A warm 1 M-cell revision
-    in a child's main thread: 13.7 k -> 0.9 k minor faults, 36 -> 8-24 ms of system time.
+    arrays reuse the pages instead of faulting in fresh zeroed ones, which saves most of a
+    warm revision's minor faults and system time.
     The child keeps its peak heap between revisions (it is there to compute the next).
     True when the libc took both settings; False on a libc without mallopt (musl, macOS).
     """

@@ -3,7 +3,7 @@
 Why: a warm 1 M-cell revision and its design checks (service.pipeline.revision_work) spend most of
 their CPU time holding the GIL (the checks' hydrology: scipy's connected components,
 ``np.add.at`` and fancy indexing in ``terrain.hydrology``; py-spy ``--gil``,
-docs/service.md "Where a worker's time goes"), so two worker threads of one process compute
+docs/service.md, "What the figures taught"), so two worker threads of one process compute
 one revision at a time, each at half speed.
 
 ``ProcessComputeEngine`` is a DesignEngine that runs ``compute`` in one of ``processes``

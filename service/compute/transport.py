@@ -1,11 +1,10 @@
 """Arguments and results between the server and a compute child, their arrays in shared memory.
 
 Why: a revision sends its original and current maps to a child (service.compute.processes)
-and gets its desired map and part layer back, 8 MB one way and 6 MB the other at 1 M cells.
-Pickled through the executor's pipe (64 KiB at a time, each chunk a wake-up of the other
-side) that cost 23 ms of CPU in the server and 22 ms in the child per call for the maps
-alone, and 8 + 21 ms for the result: about 60 ms of a 0.3 s revision, spent on the same
-two cores the computes need (docs/service.md, "Parallel workers, session 8").
+and gets its desired map and part layer back: megabytes each way at 1 M cells. Pickled
+through the executor's pipe (64 KiB at a time, each chunk a wake-up of the other side) that
+cost the server and the child CPU on the same cores the computes need (docs/service.md,
+"What the figures taught"; bench/RESULTS.md).
 
 How: an object is pickled with protocol 5, its arrays handed out of band; their bytes go
 into a memfd the sending process owns and grows (``Outbox``), and the pickle, now a few

@@ -3,8 +3,8 @@
 A full (generation 2) collection walks every object the collector tracks. A serving process
 holds some hundred and sixty thousand that live as long as it does (modules, classes,
 functions, schemas, the ORM's mappers, scipy's and numpy's submodules), so each full pass
-took 110-160 ms on this machine: bench/service.py's watchers section saw one every 3-6 s
-while 300 watchers were served, and an upload it fell into waited that long.
+is long: bench/service.py's watchers section saw them every few seconds while 300
+watchers were served, and an upload a pass fell into waited for it.
 
 `gc.freeze` (CPython >= 3.7) moves the objects alive at that moment into a permanent
 generation that no collection walks; what is allocated later is collected as before. The

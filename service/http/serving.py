@@ -112,7 +112,7 @@ def serve(app: FastAPI, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOW
 def exit_now(code: int) -> NoReturn:
     """End the process after serve(): the lifespan closed the database, the workers and the
     decode processes, so the interpreter's teardown (freeing every object: seconds of wall
-    time on a loaded machine, measured 3-8 s under a load of 19 at nice 19) is skipped."""
+    time on a loaded machine) is skipped."""
     logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()

@@ -14,8 +14,8 @@ be stopped (docs/service.md, "Limits").
   decodes are killed and get a 503; a worker that dies otherwise gives a 503 (killed) or a
   422 (crashed on the file). A lost worker is replaced at once. Small NPY and map-JSON
   uploads (their work linear in their bytes; at most ``in_process_bytes`` and 8 bytes a
-  site cell) are decoded in the calling thread: a 1 M-cell NPY takes 7 ms there and 31 ms
-  through a worker (bench/decode.py).
+  site cell) are decoded in the calling thread, where they cost less than a worker's round
+  trip (bench/decode.py).
 
 The body goes to the worker over a socket pair and the map comes back the same way: no
 temporary file, so nothing for a kill to leave behind.

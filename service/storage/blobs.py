@@ -9,8 +9,8 @@ raw little-endian array bytes, so it checks the whole path back from the databas
 
 The zlib streams are written and read with ISA-L (python-isal): the same format, so any
 zlib reads these blobs and ISA-L reads those written by the standard library before. On the
-bench's 1 M-cell heights its level 2 compresses in 7.6 ms to 0.70 MB, where zlib's level 1
-took 32 ms for 0.66 MB, and it inflates in 5 ms against 9.5 ms (session 8). A revision
+bench's heights its level 2 compresses several times faster than zlib's level 1, to about
+the same size, and inflates faster (bench/RESULTS.md). A revision
 packs its desired map and a worker unpacks the state it revises on, so both are on the
 path of every revision.
 """
@@ -74,7 +74,7 @@ def _by_position(raw: bytes, width: int) -> bytes:
 
 def _by_value(shuffled: bytes, width: int) -> bytes:
     """_by_position undone. One strided column at a time: numpy's transpose of the whole
-    (width, n) byte array copies five times slower (10 ms against 1.6 ms for 1 M float32)."""
+    (width, n) byte array copies several times slower."""
     positions = np.frombuffer(shuffled, np.uint8).reshape(width, -1)
     out = np.empty((positions.shape[1], width), np.uint8)
     for i in range(width):

@@ -1,9 +1,9 @@
 """A short way in for long-polls of revisions, past FastAPI's routing and dependencies.
 
 After each revision every long-poll of the design answers and asks again. Through the
-whole app each re-request costs about 1 ms of CPU in routing, parameter validation and
-dependencies (bench/service.py, the watchers section): 100 long-polls, 0.1 s per revision
-on the event loop. This pure-ASGI middleware answers
+whole app each re-request costs routing, parameter validation and dependencies, for every
+long-poll of the design after each revision, on the event loop (bench/service.py, the
+watchers section). This pure-ASGI middleware answers
 ``GET /v1/sites/{site}/designs/{design_id}/revisions?after=N&timeout=T`` (T > 0, ``limit``
 optional) with the route's own use case (service.watch.long_poll) when it can tell the route would
 do the same: the query is well formed and within the route's bounds, and the route's own
