@@ -16,19 +16,24 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from embank.examples import example_spec, examples_dir
 from embank.fabrication.errors import FabricationError
-from embank.fabrication.mission import Mission, MissionConfig
-from embank.fabrication.policies import make_policy
+from embank.fabrication.mission import CycleReport, Mission, MissionConfig
+from embank.fabrication.policies import Policy, make_policy
 from embank.fabrication.site import SimSite
 from embank.fabrication.soil import SoilParams
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.soils import soil_type
+
+if TYPE_CHECKING:
+    from embank.design.spec_fields import SpecDocument
 
 EXAMPLES = examples_dir()
 EXPERIMENTS = ("s-curve", "s-curve-symmetric", "corner", "repair")
@@ -37,6 +42,10 @@ SNAPSHOT_EVERY = 10
 
 class ExperimentError(FabricationError):
     """Unknown experiment name or invalid experiment option."""
+
+
+OnCycle = Callable[[Mission, CycleReport], object]  # after each cycle, for progress bars
+PolicyOption = float | int | str  # a policy parameter's value (fabrication.policies)
 
 
 @dataclass
@@ -56,7 +65,7 @@ class ExperimentResult:
     wall_time_s: float = 0.0
 
 
-def _policy_for(name: str, design_line_xy: np.ndarray, **options):
+def _policy_for(name: str, design_line_xy: np.ndarray, **options: PolicyOption) -> Policy:
     """The named policy; for ``paper`` the progression plane points from the line's end to
     its start, so the machine starts at the line's start (the northern corner, Sect. 4.1)."""
     if name == "paper" and "beta_deg" not in options:
@@ -65,7 +74,12 @@ def _policy_for(name: str, design_line_xy: np.ndarray, **options):
     return make_policy(name, **options)
 
 
-def _loop(result: ExperimentResult, on_cycle, hooks=(), max_cycles: int | None = None) -> None:
+def _loop(
+    result: ExperimentResult,
+    on_cycle: OnCycle | None,
+    hooks: Iterable[Callable[[CycleReport], None]] = (),
+    max_cycles: int | None = None,
+) -> None:
     mission = result.mission
     result.snapshots.append((0, mission.site.z_m.astype(np.float32)))
     while not mission.done and (max_cycles is None or mission.cycles < max_cycles):
@@ -78,7 +92,7 @@ def _loop(result: ExperimentResult, on_cycle, hooks=(), max_cycles: int | None =
             on_cycle(mission, report)
 
 
-def site_soil(doc: dict, *, base_dir=None) -> SoilParams:
+def site_soil(doc: SpecDocument, *, base_dir: Path | None = None) -> SoilParams:
     """The simulated site's soil: the spec's ``soil.type`` (clay by default) from the soil
     table, with the spec's swell factor, so the simulator and the design read one soil."""
     from embank.design.spec import parse_spec
@@ -104,10 +118,10 @@ def s_curve(
     policy: str = "paper",
     seed: int = 0,
     *,
-    on_cycle: Callable | None = None,
+    on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
-    **policy_options,
+    **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The paper's S-curve (examples/s-curve-paper.json) on a sloping site, soil loss on,
     one re-balance at about two thirds of the cut (Sect. 4.1, Fig. 17)."""
@@ -127,10 +141,10 @@ def s_curve_symmetric(
     policy: str = "paper",
     seed: int = 0,
     *,
-    on_cycle: Callable | None = None,
+    on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
-    **policy_options,
+    **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The earlier symmetric S-curve (examples/s-curve.json, 3.6 m radius in both halves)."""
     return _s_curve_run(
@@ -147,14 +161,14 @@ def s_curve_symmetric(
 
 def _s_curve_run(
     name: str,
-    spec: dict,
+    spec: SpecDocument,
     policy: str = "paper",
     seed: int = 0,
     *,
-    on_cycle: Callable | None = None,
+    on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
-    **policy_options,
+    **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """An S-curve embankment on the sloping site, soil loss on, one re-balance."""
     from embank.design.revision import compute_revision
@@ -177,7 +191,7 @@ def _s_curve_run(
     start_excess = excess_m3(mission)
     state = {"rebalanced": False}
 
-    def rebalance(report) -> None:
+    def rebalance(report: CycleReport) -> None:
         # "Roughly after two-thirds of the fabrication" (Sect. 4.1): two thirds of the
         # excess soil the machine saw at the start is gone from its map.
         if state["rebalanced"] or excess_m3(mission) > (1 - rebalance_share) * start_excess:
@@ -204,9 +218,9 @@ def corner(
     policy: str = "paper",
     seed: int = 0,
     *,
-    on_cycle: Callable | None = None,
+    on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
-    **policy_options,
+    **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """Two-faced corner from two mesh plans in sequence, grading loose truck-dumped soil
     (Sect. 4.2): the second plan becomes active once the first is complete."""
@@ -240,7 +254,7 @@ def corner(
     result.revisions.append((0, revision.message))
     state = {"active": 0}
 
-    def next_plan(report) -> None:
+    def next_plan(report: CycleReport) -> None:
         # The machine switches to the next plan once it has finished the active one.
         if not mission.done or state["active"] + 1 >= len(heights):
             return
@@ -361,9 +375,9 @@ def repair(
     policy: str = "paper",
     seed: int = 0,
     *,
-    on_cycle: Callable | None = None,
+    on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
-    **policy_options,
+    **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The corner built by the machine, a 3 m stretch of its northern leg torn down by
     shovel passes (crest dug down by up to 0.4 m, thrown in front of the toe), surveyed,
@@ -372,7 +386,7 @@ def repair(
     from embank.terrain.parts import Part
 
     start = time.perf_counter()
-    built = corner(policy, seed, max_cycles=max_cycles, **policy_options)
+    built = corner(policy, seed, on_cycle=None, max_cycles=max_cycles, **policy_options)
     site0, frame = built.mission.site, built.mission.site.frame
     doc = json.loads((EXAMPLES / "corner.json").read_text())
     original = built.original
@@ -461,7 +475,9 @@ RUNNERS = {
 }
 
 
-def run_experiment(name: str, policy: str = "paper", seed: int = 0, **options) -> ExperimentResult:
+def run_experiment(
+    name: str, policy: str = "paper", seed: int = 0, **options: Any
+) -> ExperimentResult:
     """Run one experiment by name (one of EXPERIMENTS)."""
     if name not in RUNNERS:
         raise ExperimentError(f"experiment must be one of {sorted(RUNNERS)}, got {name!r}")
