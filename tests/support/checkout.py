@@ -7,6 +7,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PYPROJECT = ROOT / "pyproject.toml"
+# shared/ beside the checkout (as CI lays it out), else the workplace's own
+SHARED = ROOT.parent / "shared" if (ROOT.parent / "shared").is_dir() else Path("/work/shared")
 
 
 def area_links(root: Path = ROOT) -> dict[str, Path]:

@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-# The LandXML 1.2 schema as landxml.org publishes it, outside the repository.
+from tests.support.checkout import SHARED
+
+# The LandXML 1.2 schema as landxml.org publishes it, in shared/ beside the repository.
 LANDXML_XSD = Path(
-    os.environ.get("EMBANK_LANDXML_XSD", "/work/shared/reference/landxml/LandXML-1.2.xsd")
+    os.environ.get("EMBANK_LANDXML_XSD", SHARED / "reference" / "landxml" / "LandXML-1.2.xsd")
 )
 LANDXML_NS = {"l": "http://www.landxml.org/schema/LandXML-1.2"}
 
