@@ -88,7 +88,7 @@ def pytest_generate_tests(metafunc):
 def server(request, db_backend):
     """The app with the stand-in engine, in process, shared by the session's tests."""
     url = request.getfixturevalue("sqlite_url" if db_backend == "sqlite" else "pg_url")
-    running = start_server(url)
+    running = start_server(url, decode_workers=True)  # test_property sends every format
     running.backend = db_backend
     yield running
     running.stop()

@@ -124,9 +124,13 @@ class InProcessServer:
         self._test_client.__exit__(None, None, None)
 
 
-def start_server(url: str, *, over_socket: bool = False, **overrides):
+def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = False, **overrides):
     """The app on database url with an admin token (``admin_token``), the stand-in engine and
-    a quick event poll, in process (InProcessServer) or over_socket (RunningServer)."""
+    a quick event poll, in process (InProcessServer) or over_socket (RunningServer).
+
+    Uploads decode in the request thread, as small NPY and map JSON uploads do anyway; with
+    decode_workers, the others (GeoTIFF, LAS/LAZ, PLY, points, large ones) decode in the
+    service's worker processes, as Settings has it."""
     from embank.service.auth import create_token
     from embank.service.http.app import create_app
     from embank.service.settings import Settings
@@ -143,6 +147,7 @@ def start_server(url: str, *, over_socket: bool = False, **overrides):
         "poll_interval_s": 0.05,
         "token_cache_s": 0.0,
         "max_datum_offset_m": NO_DATUM_CHECK_M,
+        **({} if decode_workers else {"decode_processes": 0}),
         **overrides,
     }
     settings = Settings(database_url=url, **options)

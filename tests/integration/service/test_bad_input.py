@@ -19,7 +19,9 @@ MAX_CELLS = 2_000
 @pytest.fixture(scope="module")
 def limited(tmp_path_factory):
     url = f"sqlite:///{tmp_path_factory.mktemp('limits') / 'limits.db'}"
-    server = start_server(url, max_upload_bytes=MAX_UPLOAD, max_cells=MAX_CELLS)
+    server = start_server(
+        url, decode_workers=True, max_upload_bytes=MAX_UPLOAD, max_cells=MAX_CELLS
+    )
     yield server
     server.stop()
 

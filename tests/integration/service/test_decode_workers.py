@@ -56,7 +56,9 @@ def laz(tmp_path_factory) -> bytes:
 @pytest.fixture()
 def quick_limit(own_db_url):
     """A server whose decodes may take 0.5 s."""
-    server = start_server(own_db_url, decode_timeout_s=0.5, workers=0, max_cells=SLOW_CELLS)
+    server = start_server(
+        own_db_url, decode_workers=True, decode_timeout_s=0.5, workers=0, max_cells=SLOW_CELLS
+    )
     yield server
     server.stop()
 
@@ -143,7 +145,11 @@ def test_a_decode_past_the_limit_is_killed_and_answered_422_while_the_service_an
 
 def test_a_worker_killed_mid_decode_gives_503_and_is_replaced(slow_tif, laz, site_name, tmp_path):
     server = start_server(
-        f"sqlite:///{tmp_path / 'kill.db'}", decode_timeout_s=60, workers=0, max_cells=SLOW_CELLS
+        f"sqlite:///{tmp_path / 'kill.db'}",
+        decode_workers=True,
+        decode_timeout_s=60,
+        workers=0,
+        max_cells=SLOW_CELLS,
     )
     try:
         with _client(server) as c:

@@ -25,7 +25,9 @@ BROWSER_ACCEPT = (
 @pytest.fixture(scope="module")
 def real(tmp_path_factory):
     server = start_server(
-        f"sqlite:///{tmp_path_factory.mktemp('designer') / 'd.db'}", design_engine=REAL
+        f"sqlite:///{tmp_path_factory.mktemp('designer') / 'd.db'}",
+        decode_workers=True,
+        design_engine=REAL,
     )
     yield server
     server.stop()

@@ -32,6 +32,7 @@ GH_FIELDS = {
 def hops(tmp_path_factory):
     server = start_server(
         f"sqlite:///{tmp_path_factory.mktemp('hops') / 'h.db'}",
+        decode_workers=True,
         design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     admin = server.client(server.admin_token)

@@ -18,6 +18,7 @@ def exports_server(tmp_path, sqlite_url):
     (cache / "abc.landxml.999.dead.part").write_bytes(b"half an export")
     running = start_server(
         sqlite_url,
+        decode_workers=True,
         design_engine="svc_standin_engine:ExportingStandinEngine",
         export_cache_dir=str(cache),
         export_max_cells={"viewer": 10, "designer": 100, "designer:stl": 10},
@@ -99,7 +100,9 @@ def test_upload_point_limits_are_per_role(exports_server, site_name, tmp_path):
 
 
 def test_gridding_stops_at_the_decode_deadline(tmp_path, site_name):
-    running = start_server(f"sqlite:///{tmp_path / 'deadline.db'}", decode_timeout_s=1e-9)
+    running = start_server(
+        f"sqlite:///{tmp_path / 'deadline.db'}", decode_workers=True, decode_timeout_s=1e-9
+    )
     points = [[x + 0.5, y + 0.5, 1.0] for x in range(5) for y in range(4)]
     data = write_las(tmp_path / "c.las", points).read_bytes()
     try:

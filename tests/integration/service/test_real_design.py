@@ -56,7 +56,9 @@ def _client(server) -> httpx.Client:
 
 def test_designer_loop_with_laz_and_the_s_curve_survives_a_restart(db_url):
     server = start_server(
-        db_url, design_engine="embank.service.pipeline.engine:DesignPackageEngine"
+        db_url,
+        decode_workers=True,
+        design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     ground = sloping_site(resolution_m=RES_M)
     f = ground.frame
