@@ -44,14 +44,18 @@ class RosStatus:
     machines: Mapping[str, MachineLinkStatus]
 
     @property
+    def links(self) -> list[LinkStatus]:
+        """Every link's status, the site link's first."""
+        site = [] if self.site is None else [self.site]
+        return site + [m.link for m in self.machines.values()]
+
+    @property
     def ok(self) -> bool:
-        links = [m.link for m in self.machines.values()]
-        return all(link.ok for link in links) and (self.site is None or self.site.ok)
+        return all(link.ok for link in self.links)
 
     @property
     def connected(self) -> bool:
-        links = [m.link for m in self.machines.values()]
-        return all(link.connected for link in links) and (self.site is None or self.site.connected)
+        return all(link.connected for link in self.links)
 
     @property
     def last_error(self) -> str | None:
@@ -155,8 +159,7 @@ class RosLinks:
 
     def statuses(self) -> list[LinkStatus]:
         """Every link's status: the site link's first, then each machine's."""
-        site = [self.site_link.status()] if self.site_link else []
-        return site + [m.link for m in self.machines.statuses().values()]
+        return self.status().links
 
     def status(self) -> RosStatus:
         return RosStatus(
