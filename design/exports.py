@@ -6,13 +6,18 @@ Meshes put one vertex at each known cell centre and two triangles per 2 x 2 bloc
 cells. OBJ, STL and PLY are Z-up; GLB is Y-up as glTF requires ((x, y, z) -> (x, z, -y)),
 which design.mesh_plan undoes on reading a .glb plan.
 
-Georeferenced sites: float32 (STL, PLY, GLB) keeps only 0.25 m at a million metres, so the
-mesh files hold vertex = site position - ``mesh_origin_m(frame)`` (the frame's lower-left
-corner, z 0) and state that origin
-(design.mesh_files: an OBJ comment, the STL header, a PLY comment, the glTF node's
-translation). The .3dm file (design.rhino_file), LandXML and COMPAS JSON hold site
-coordinates in double precision. LandXML points are written "Northing Easting Elevation"
-(y x z), metric units, with the date, time and the site's CoordinateSystem.
+Georeferenced sites: float32 (STL, GLB, PLY by default) keeps only 0.25 m at a million metres,
+so those files hold vertex = site position - the site's local origin (design.georef: the
+grid's lower-left corner rounded down to whole metres, z 0) and state it (design.mesh_files:
+the STL header, a PLY comment, the glTF node's translation; ``offset_json`` is the STL's
+sidecar). OBJ holds absolute coordinates in text to 1e-6 m by default, and PLY does in
+doubles when asked (coordinates="absolute"), so CAD programs place them without an offset.
+The .3dm file (design.rhino_file), LandXML and COMPAS JSON hold site coordinates in double
+precision. LandXML points are written "Northing Easting Elevation" (y x z), metric units, with
+the date, time and the site's CoordinateSystem.
+
+``name`` labels a file's content: "<site>-d<design>-r<revision>" from the service, so two
+revisions' surfaces and objects never share a name in a CAD program.
 """
 
 from __future__ import annotations
@@ -26,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+import embank
 from embank.design.errors import ExportError
+from embank.design.georef import crs_name, local_origin_m
 from embank.design.mesh_files import vertices_faces_blocks
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
@@ -45,6 +52,9 @@ EXPORT_FILES = {
     "tif": (".tif", "image/tiff"),
 }
 LANDXML_NS = "http://www.landxml.org/schema/LandXML-1.2"
+# where mesh vertices are measured from: None is each format's default (OBJ absolute, the
+# float32 formats local)
+COORDINATES = ("local", "absolute")
 
 
 def export_bytes(
@@ -54,31 +64,81 @@ def export_bytes(
     name: str = "desired",
     part: np.ndarray | None = None,
     design_line_xy: np.ndarray | None = None,
+    existing: ElevationMap | None = None,
     created: datetime | None = None,
+    coordinates: str | None = None,
+    origin_m: tuple[float, ...] | None = None,
+    rhino_version: int = 7,
 ) -> bytes:
     """The surface in any export format of EXPORT_FORMATS, as a file's content.
 
-    part (rows, cols) and design_line_xy (N, 2) go into the .3dm file (layers, curve);
-    created is LandXML's date and time (default: now, UTC).
+    part (rows, cols) and design_line_xy (N, 2) go into the .3dm file (layers, curve) and the
+    line into LandXML (an Alignment); existing (the ground the revision was designed on) is
+    LandXML's second surface; created dates LandXML (default: now, UTC); coordinates is
+    "local" or "absolute" for the meshes; origin_m overrides the site's local origin.
     """
     fmt = fmt.lower().lstrip(".")
     if fmt == "landxml":
-        return landxml_bytes(surface, name=name, created=created)
+        return landxml_bytes(
+            surface, name=name, created=created, existing=existing, design_line_xy=design_line_xy
+        )
     if fmt == "3dm":
-        return rhino_bytes(surface, part=part, design_line_xy=design_line_xy, name=name)
+        return rhino_bytes(
+            surface,
+            part=part,
+            design_line_xy=design_line_xy,
+            name=name,
+            origin_m=origin_m,
+            version=rhino_version,
+        )
     if fmt == "compas":
         return compas_mesh_json(surface).encode()
     if fmt == "tif":
         return geotiff_bytes(surface)
     if fmt not in MESH_FORMATS:
         raise ExportError(f"fmt must be one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
-    return mesh_bytes(surface, fmt, name=name)
+    return mesh_bytes(surface, fmt, name=name, coordinates=coordinates, origin_m=origin_m)
 
 
-def mesh_origin_m(frame: MapFrame) -> tuple[float, float, float]:
-    """The local origin of mesh files: the frame's lower-left corner at z 0, so local
-    coordinates run from 0 to the site's size and float32 keeps them to the micrometre."""
-    return (float(frame.origin_x_m), float(frame.origin_y_m), 0.0)
+def mesh_origin_m(
+    frame: MapFrame, fmt: str = "stl", *, coordinates: str | None = None, origin_m=None
+) -> tuple[float, float, float]:
+    """What a mesh file's vertices are measured from: (0, 0, 0) when it holds absolute
+    coordinates, else the site's local origin (design.georef.local_origin_m)."""
+    if _coordinates(fmt, coordinates) == "absolute":
+        return (0.0, 0.0, 0.0)
+    return local_origin_m(frame, origin_m)
+
+
+def _coordinates(fmt: str, coordinates: str | None) -> str:
+    """ "local" or "absolute": the one asked for, checked, or the format's default."""
+    fmt = fmt.lower().lstrip(".")
+    mode = coordinates or ("absolute" if fmt == "obj" else "local")
+    if mode not in COORDINATES:
+        raise ExportError(f"coordinates must be local or absolute, got {coordinates!r}")
+    if mode == "absolute" and fmt not in ("obj", "ply"):
+        raise ExportError(f"{fmt} holds float32 vertices: coordinates must be local")
+    return mode
+
+
+def offset_json(surface: ElevationMap, fmt: str = "stl", *, name: str = "desired", **how) -> str:
+    """The sidecar of a mesh file (JSON): its CRS, and the offset to add to every vertex to get
+    site coordinates. how: coordinates, origin_m as for mesh_origin_m."""
+    import json
+
+    frame = surface.frame
+    origin = mesh_origin_m(frame, fmt, **how)
+    doc = {
+        "file": f"{name}{EXPORT_FILES[fmt.lower().lstrip('.')][0]}",
+        "crs": frame.crs,
+        "crs_name": crs_name(frame.crs),
+        "units": "metre",
+        "up_axis": "y" if fmt == "glb" else "z",
+        "offset_m": list(origin),
+        "site_position": "vertex + offset_m",
+        "application": f"embank {embank.__version__}",
+    }
+    return json.dumps(doc, indent=2) + "\n"
 
 
 def cut_fill_map(original: ElevationMap, desired: ElevationMap) -> ElevationMap:
@@ -111,24 +171,30 @@ def surface_mesh(surface: ElevationMap, *, mask: np.ndarray | None = None):
 
 
 def mesh_bytes(
-    surface: ElevationMap, fmt: str, *, mask: np.ndarray | None = None, name: str = "desired"
+    surface: ElevationMap,
+    fmt: str,
+    *,
+    mask: np.ndarray | None = None,
+    name: str = "desired",
+    coordinates: str | None = None,
+    origin_m=None,
 ) -> bytes:
-    """The surface as an OBJ, STL (binary), PLY (binary) or GLB file's content, around the
-    stated local origin mesh_origin_m(frame)."""
+    """The surface as an OBJ, STL (binary), PLY (binary) or GLB file's content, its vertices
+    measured from mesh_origin_m (stated in the file)."""
     from embank.design import mesh_files
 
     fmt = fmt.lower().lstrip(".")
     if fmt not in MESH_FORMATS:
         raise ExportError(f"fmt must be one of {', '.join(MESH_FORMATS)}, got {fmt!r}")
-    origin = mesh_origin_m(surface.frame)
+    origin = mesh_origin_m(surface.frame, fmt, coordinates=coordinates, origin_m=origin_m)
     local, faces = surface_vertices_faces(surface, mask=mask, origin_m=origin)
-    crs = surface.frame.crs
+    crs, double = surface.frame.crs, _coordinates(fmt, coordinates) == "absolute"
     if fmt == "obj":
-        return mesh_files.obj_bytes(local, faces, origin, crs=crs)
+        return mesh_files.obj_bytes(local, faces, origin, crs=crs, double=double)
     if fmt == "stl":
         return mesh_files.stl_bytes(local, faces, origin)
     if fmt == "ply":
-        return mesh_files.ply_bytes(local, faces, origin, crs=crs)
+        return mesh_files.ply_bytes(local, faces, origin, crs=crs, double=double)
     return mesh_files.glb_bytes(local, faces, origin, crs=crs, name=name)
 
 
@@ -138,13 +204,17 @@ def rhino_bytes(
     part: np.ndarray | None = None,
     design_line_xy: np.ndarray | None = None,
     name: str = "desired",
+    origin_m=None,
+    version: int = 7,
 ) -> bytes:
-    """The surface as a Rhino .3dm file: part layers, the design line, site coordinates."""
-    from embank.design.rhino_file import rhino_3dm_bytes
+    """The surface as a Rhino .3dm file (archive version 7 by default): part layers, the
+    design line, site coordinates, the earth anchor at the site's local origin."""
+    from embank.design.rhino_file import RhinoFile, rhino_3dm_bytes
 
     vertices, faces, blocks = vertices_faces_blocks(surface, None, (0.0, 0.0, 0.0))
+    how = RhinoFile(name=name, origin_m=local_origin_m(surface.frame, origin_m), version=version)
     return rhino_3dm_bytes(
-        surface, vertices, faces, blocks, part=part, design_line_xy=design_line_xy, name=name
+        surface, vertices, faces, blocks, how, part=part, design_line_xy=design_line_xy
     )
 
 
@@ -183,12 +253,41 @@ def landxml_bytes(
     name: str = "desired",
     mask: np.ndarray | None = None,
     created: datetime | None = None,
+    existing: ElevationMap | None = None,
+    design_line_xy: np.ndarray | None = None,
 ) -> bytes:
-    """A LandXML 1.2 document with the surface as one TIN (points "N E Z", faces 1-based),
-    dated (created, default now UTC) and with the site's CoordinateSystem when it has a CRS."""
+    """A LandXML 1.2 document: the surface as a TIN named name (points "N E Z", faces 1-based),
+    the existing ground as a second TIN "<name>-existing", the design line as an Alignment
+    "<name>-design-line"; dated (created, default now UTC), with the site's CoordinateSystem
+    when it has a CRS and embank's version as the Application."""
     from xml.sax.saxutils import quoteattr
 
     moment = (created or datetime.now(UTC)).astimezone(UTC)
+    stamp = f"{moment:%Y-%m-%dT%H:%M:%SZ}"
+    surfaces = [_landxml_tin(surface, name, f"desired surface, {stamp}", mask)]
+    if existing is not None:
+        surfaces.append(_landxml_tin(existing, f"{name}-existing", f"existing ground, {stamp}"))
+    head = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<LandXML xmlns="{LANDXML_NS}" version="1.2" '
+        f'date="{moment:%Y-%m-%d}" time="{moment:%H:%M:%S}">\n'
+        '<Units><Metric linearUnit="meter" areaUnit="squareMeter" volumeUnit="cubicMeter" '
+        'temperatureUnit="celsius" pressureUnit="milliBars"/></Units>\n'
+        f"{landxml_coordinate_system(surface.frame.crs)}"
+        '<Application name="embank" manufacturer="embank" '
+        f"version={quoteattr(embank.__version__)}/>\n"
+    )
+    line = _landxml_alignment(design_line_xy, f"{name}-design-line", stamp)
+    body = "<Surfaces>\n" + "".join(surfaces) + "</Surfaces>\n" + line
+    return (head + body + "</LandXML>\n").encode("utf-8")
+
+
+def _landxml_tin(
+    surface: ElevationMap, name: str, desc: str, mask: np.ndarray | None = None
+) -> str:
+    """One <Surface> with its TIN Definition."""
+    from xml.sax.saxutils import quoteattr
+
     vertices, faces = surface_vertices_faces(surface, mask=mask)
     points = io.StringIO()
     ids = np.arange(1, len(vertices) + 1)
@@ -199,19 +298,33 @@ def landxml_bytes(
     )
     tris = io.StringIO()
     np.savetxt(tris, faces + 1, fmt="<F>%d %d %d</F>")
-    head = (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        f'<LandXML xmlns="{LANDXML_NS}" version="1.2" '
-        f'date="{moment:%Y-%m-%d}" time="{moment:%H:%M:%S}">\n'
-        '<Units><Metric linearUnit="meter" areaUnit="squareMeter" volumeUnit="cubicMeter" '
-        'temperatureUnit="celsius" pressureUnit="milliBars"/></Units>\n'
-        f"{landxml_coordinate_system(surface.frame.crs)}"
-        '<Application name="embank" manufacturer="embank" version="1.0"/>\n'
-        f'<Surfaces><Surface name={quoteattr(name)}><Definition surfType="TIN">\n<Pnts>\n'
+    return (
+        f'<Surface name={quoteattr(name)} desc={quoteattr(desc)}><Definition surfType="TIN">\n'
+        f"<Pnts>\n{points.getvalue()}</Pnts>\n<Faces>\n{tris.getvalue()}</Faces>\n"
+        "</Definition></Surface>\n"
     )
-    body = points.getvalue() + "</Pnts>\n<Faces>\n" + tris.getvalue()
-    tail = "</Faces>\n</Definition></Surface></Surfaces>\n</LandXML>\n"
-    return (head + body + tail).encode("utf-8")
+
+
+def _landxml_alignment(line_xy: np.ndarray | None, name: str, stamp: str) -> str:
+    """The design line as <Alignments> of one Alignment of straight Lines ("N E"), stationed
+    from 0 along its length; "" without a line of two points or more."""
+    from xml.sax.saxutils import quoteattr
+
+    if line_xy is None or len(line_xy) < 2:
+        return ""
+    xy = np.asarray(line_xy, dtype=np.float64).reshape(-1, 2)
+    lengths = np.hypot(*np.diff(xy, axis=0).T)
+    stations = np.r_[0.0, np.cumsum(lengths)]
+    lines = "".join(
+        f'<Line staStart="{station:.6f}" length="{length:.6f}">'
+        f"<Start>{a[1]:.6f} {a[0]:.6f}</Start><End>{b[1]:.6f} {b[0]:.6f}</End></Line>\n"
+        for a, b, station, length in zip(xy[:-1], xy[1:], stations[:-1], lengths, strict=True)
+    )
+    return (
+        f'<Alignments><Alignment name={quoteattr(name)} length="{stations[-1]:.6f}" '
+        f'staStart="0" desc={quoteattr(f"design line, {stamp}")}>\n'
+        f"<CoordGeom>\n{lines}</CoordGeom></Alignment></Alignments>\n"
+    )
 
 
 def landxml_coordinate_system(crs: str | None) -> str:

@@ -4,7 +4,8 @@ A site in a projected CRS has coordinates of millions of metres (EPSG:2056: x ~ 
 where float32 keeps only 0.25 m: a 0.1 m grid would collapse onto a quarter of its columns.
 So every file holds vertex = site position - origin, and says where the origin is:
 
-* OBJ: a comment line ``# origin_m <x> <y> <z>`` (and the CRS) before the vertices;
+* OBJ: a comment line ``# origin_m <x> <y> <z>`` (and the CRS) before the vertices; OBJ
+  and PLY may also hold absolute coordinates (text to 1e-6 m, PLY doubles), origin 0;
 * STL: the 80-byte header ``embank origin_m <x> <y> <z>``;
 * PLY: a header line ``comment origin_m <x> <y> <z>``;
 * GLB: the node's ``translation`` (doubles in the JSON chunk), so any glTF reader puts the
@@ -72,13 +73,18 @@ def read_origin_m(data: bytes) -> np.ndarray | None:
     return None if match is None else np.asarray([float(v) for v in match.groups()])
 
 
-def obj_bytes(local_xyz: np.ndarray, faces: np.ndarray, origin_m, *, crs: str | None) -> bytes:
-    """OBJ text: local vertices (x, y to 1e-6 m; z with the 9 digits that keep a float32)."""
+def obj_bytes(
+    local_xyz: np.ndarray, faces: np.ndarray, origin_m, *, crs: str | None, double: bool = False
+) -> bytes:
+    """OBJ text: vertices - origin, x and y to 1e-6 m; z with the 9 digits that keep a float32,
+    or to 1e-6 m too when double (absolute coordinates, origin 0)."""
     out = io.StringIO()
     out.write("# embank desired surface; vertex = site coordinates - origin [m], Z up\n")
     out.write(f"# {origin_text(origin_m)}\n# crs {crs or 'site-local'}\n")
-    xyz = np.c_[local_xyz[:, :2], local_xyz[:, 2].astype(np.float32).astype(np.float64)]
-    np.savetxt(out, xyz, fmt=["v %.6f", "%.6f", "%.9g"])
+    z = local_xyz[:, 2] if double else local_xyz[:, 2].astype(np.float32).astype(np.float64)
+    np.savetxt(
+        out, np.c_[local_xyz[:, :2], z], fmt=["v %.6f", "%.6f", "%.6f" if double else "%.9g"]
+    )
     np.savetxt(out, np.asarray(faces).reshape(-1, 3) + 1, fmt="f %d %d %d")
     return out.getvalue().encode("ascii")
 
@@ -98,19 +104,24 @@ def stl_bytes(local_xyz: np.ndarray, faces: np.ndarray, origin_m) -> bytes:
     return header.ljust(80, b" ") + struct.pack("<I", len(faces)) + rows.tobytes()
 
 
-def ply_bytes(local_xyz: np.ndarray, faces: np.ndarray, origin_m, *, crs: str | None) -> bytes:
-    """Binary little-endian PLY: float32 local vertices, triangles, the origin in a comment."""
+def ply_bytes(
+    local_xyz: np.ndarray, faces: np.ndarray, origin_m, *, crs: str | None, double: bool = False
+) -> bytes:
+    """Binary little-endian PLY: float32 (or, when double, float64) vertices - origin,
+    triangles, the origin in a comment."""
+    kind, dtype = ("double", "<f8") if double else ("float", "<f4")
     header = (
         "ply\nformat binary_little_endian 1.0\n"
         f"comment embank desired surface; vertex = site coordinates - origin [m], Z up\n"
         f"comment {origin_text(origin_m)}\ncomment crs {crs or 'site-local'}\n"
-        f"element vertex {len(local_xyz)}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element vertex {len(local_xyz)}\n"
+        f"property {kind} x\nproperty {kind} y\nproperty {kind} z\n"
         f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
     tri = np.dtype([("n", "u1"), ("i", "<i4", 3)])
     rows = np.zeros(len(faces), dtype=tri)
     rows["n"], rows["i"] = 3, faces
-    return header.encode("ascii") + local_xyz.astype("<f4").tobytes() + rows.tobytes()
+    return header.encode("ascii") + local_xyz.astype(dtype).tobytes() + rows.tobytes()
 
 
 def glb_bytes(

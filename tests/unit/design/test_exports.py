@@ -123,7 +123,7 @@ SITES = {
 # (3dm, COMPAS) and six decimals (LandXML)
 FLOAT32_LOCAL, DOUBLE, SIX_DECIMALS = "float32 local", 1e-9, 5e-7
 MESH_READERS = {
-    "obj": (lambda data, origin: export_readers.trimesh_file(data, "obj", origin), FLOAT32_LOCAL),
+    "obj": (lambda data, origin: export_readers.trimesh_file(data, "obj", 0.0), SIX_DECIMALS),
     "stl": (lambda data, origin: export_readers.trimesh_file(data, "stl", origin), FLOAT32_LOCAL),
     "ply": (lambda data, origin: export_readers.trimesh_file(data, "ply", origin), FLOAT32_LOCAL),
     "glb": (lambda data, origin: export_readers.trimesh_glb(data), FLOAT32_LOCAL),
@@ -212,7 +212,8 @@ def test_the_mesh_files_state_their_origin_as_the_frames_lower_left_corner(site)
     frame = site.frame
     for fmt in MESH_FORMATS:
         stated = read_origin_m(export_bytes(site, fmt))
-        assert stated.tolist() == [frame.origin_x_m, frame.origin_y_m, 0.0], fmt
+        origin = [0.0, 0.0, 0.0] if fmt == "obj" else [frame.origin_x_m, frame.origin_y_m, 0.0]
+        assert stated.tolist() == origin, fmt  # OBJ holds absolute coordinates
 
 
 def test_the_geotiff_reads_back_by_rasterio_with_the_maps_heights_transform_and_crs(site):

@@ -49,10 +49,10 @@ def test_mesh_files_keep_every_column_and_exact_heights(surface, tmp_path, fmt):
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     if fmt == "glb":  # glTF is Y-up; the node translation already moved it to the site
         vertices = np.c_[vertices[:, 0], -vertices[:, 2], vertices[:, 1]]
-        assert read_origin_m(data).tolist() == [FRAME.origin_x_m, FRAME.origin_y_m, 0.0]
+        assert read_origin_m(data).tolist() == list(mesh_origin_m(FRAME, fmt))
     else:
         origin = read_origin_m(data)
-        assert origin.tolist() == list(mesh_origin_m(FRAME))
+        assert origin.tolist() == list(mesh_origin_m(FRAME, fmt))
         vertices = vertices + origin
     if fmt == "stl":  # three corners per triangle, no shared vertices
         vertices = np.unique(vertices, axis=0)
@@ -75,7 +75,8 @@ def test_glb_states_the_origin_as_node_translation(surface):
     data = export_bytes(surface, "glb")
     length = struct.unpack_from("<I", data, 12)[0]
     node = json.loads(data[20 : 20 + length])["nodes"][0]
-    assert node["translation"] == [FRAME.origin_x_m, 0.0, -FRAME.origin_y_m]
+    ox, oy, _ = mesh_origin_m(FRAME, "glb")  # the grid's corner in whole metres
+    assert node["translation"] == [ox, 0.0, -oy]
     assert node["extras"]["crs"] == "EPSG:2056"
 
 
@@ -97,7 +98,7 @@ def test_rhino_file_has_part_layers_the_line_and_site_coordinates(surface, tmp_p
     assert model.Settings.ModelUnitSystem == rhino3dm.UnitSystem.Meters
     base = model.Settings.ModelBasePoint
     stated = (base.X, base.Y, base.Z)
-    assert stated == (FRAME.origin_x_m, FRAME.origin_y_m, 0.0)
+    assert stated == mesh_origin_m(FRAME, "3dm")
     layers = {layer.Index: layer for layer in model.Layers}
     assert sorted(layer.Name for layer in layers.values()) == [
         "design_line",
@@ -115,9 +116,8 @@ def test_rhino_file_has_part_layers_the_line_and_site_coordinates(surface, tmp_p
     for obj in model.Objects:
         layer = layers[obj.Attributes.LayerIndex].Name
         assert obj.Attributes.GetUserString("embank.crs") == "EPSG:2056"
-        assert (
-            obj.Attributes.GetUserString("embank.origin_m")
-            == f"{FRAME.origin_x_m!r} {FRAME.origin_y_m!r} 0.0"
+        assert obj.Attributes.GetUserString("embank.origin_m") == "{!r} {!r} {!r}".format(
+            *mesh_origin_m(FRAME, "3dm")
         )
         if isinstance(obj.Geometry, rhino3dm.Mesh):
             meshes[layer] = obj.Geometry
