@@ -7,7 +7,6 @@ the service writes nothing else there.
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
 from typing import cast
 
 from embank.schemas.maps import FramePayload
@@ -26,10 +25,6 @@ from embank.schemas.service import (
 )
 from embank.service.pipeline.engine import spec_summary
 from embank.service.storage import models, store
-
-
-def aware(moment: datetime) -> datetime:
-    return moment if moment.tzinfo is not None else moment.replace(tzinfo=UTC)
 
 
 def etag_of(design_id: int, number: int) -> str:

@@ -31,8 +31,8 @@ from embank.schemas.machines import (
     PosePublic,
 )
 from embank.service.errors import Conflict, NotFound, Unprocessable
-from embank.service.http.views import aware
 from embank.service.storage import models, store
+from embank.service.storage.event_payloads import PoseEvent
 from embank.service.storage.events import add_event, lock_site
 
 if TYPE_CHECKING:
@@ -167,7 +167,7 @@ def record_pose(
     session.add(row)
     session.flush()
     public = pose_public(row, machine)
-    add_event(session, site.id, "pose", public.model_dump(mode="json"))
+    add_event(session, site.id, PoseEvent(public))
     return public
 
 
@@ -179,7 +179,7 @@ def pose_public(row: models.MachinePose, machine: models.Machine) -> PosePublic:
         x_m=row.x_m,
         y_m=row.y_m,
         heading_rad=row.heading_rad,
-        created_at=aware(row.created_at),
+        created_at=row.created_at,
     )
 
 

@@ -10,14 +10,11 @@ Watchers learn of new rows through service.watch.hub.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import overload
-
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from embank.service.storage import models
-from embank.service.storage.event_payloads import Event, EventKind
+from embank.service.storage.event_payloads import Event
 
 EVENTS_CHANNEL = "embank_events"
 JOBS_CHANNEL = "embank_jobs"
@@ -31,33 +28,9 @@ def lock_site(session: Session, site_id: int) -> None:
         )
 
 
-@overload
-def add_event(session: Session, site_id: int, event: Event, /) -> models.Event: ...
-
-
-@overload
-def add_event(
-    session: Session, site_id: int, event: EventKind, payload: Mapping[str, object], /
-) -> models.Event: ...
-
-
-def add_event(
-    session: Session,
-    site_id: int,
-    event: Event | EventKind,
-    payload: Mapping[str, object] | None = None,
-    /,
-) -> models.Event:
-    """Insert an event in the caller's transaction (the caller holds the site lock).
-
-    The (kind, payload) form is the untyped one of callers not yet passing an Event.
-    """
-    if isinstance(event, str):
-        if payload is None:
-            raise TypeError(f"add_event of kind {event!r} needs its payload")
-        kind, document = event, dict(payload)
-    else:
-        kind, document = event.kind, event.payload()
+def add_event(session: Session, site_id: int, event: Event, /) -> models.Event:
+    """Insert an event in the caller's transaction (the caller holds the site lock)."""
+    kind, document = event.kind, event.payload()
     row = models.Event(site_id=site_id, kind=kind, payload=document)
     session.add(row)
     session.flush()

@@ -132,6 +132,7 @@ def test_long_polls_that_poll_again_after_a_revision_read_the_table_once(served,
 
 def test_one_commit_of_several_events_wakes_the_waiters_once_on_postgres(pg_url, site_name):
     """NOTIFYs of one commit arrive together: one feed refresh and one wake-up for all."""
+    from embank.service.storage.event_payloads import SpecEvent
     from embank.service.storage.events import add_event, lock_site
 
     server = start_server(pg_url)
@@ -158,7 +159,7 @@ def test_one_commit_of_several_events_wakes_the_waiters_once_on_postgres(pg_url,
             with server.app.state.ctx.db.write() as session:
                 lock_site(session, site_id)
                 for n in range(3):
-                    add_event(session, site_id, "spec", {"site": site_name, "n": n})
+                    add_event(session, site_id, SpecEvent(site_name, n, ("name",), (), False))
             listener.join(timeout=20)
             time.sleep(0.5)  # any later wake-up of the same commit would count now
         assert got == ["event: spec"] * 3

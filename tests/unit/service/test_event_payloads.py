@@ -112,9 +112,18 @@ def session_and_site():
 def test_add_event_stores_the_kind_and_payload_of_an_event(session_and_site):
     session, site = session_and_site
     add_event(session, site, SurveyEvent("quarry", 7, "drone"))
-    add_event(session, site, "spec", {"site": "quarry", "n": 1})  # the untyped form, for now
+    add_event(session, site, SpecEvent("quarry", 3, ("crest.width_m",), (), True))
     rows = events_after(session, site, 0)
     assert [(row.kind, row.payload) for row in rows] == [
         ("survey", {"site": "quarry", "survey_id": 7, "source": "drone"}),
-        ("spec", {"site": "quarry", "n": 1}),
+        (
+            "spec",
+            {
+                "site": "quarry",
+                "design_id": 3,
+                "changed": ["crest.width_m"],
+                "locked_changed": [],
+                "confirmed": True,
+            },
+        ),
     ]
