@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import shutil
 import socket
 import sys
+import tempfile
 import threading
 import time
 import warnings
@@ -48,6 +50,7 @@ class RunningServer:
         from embank.service.http.serving import server_for
 
         self.app = app
+        self.scratch: list[str] = []  # folders removed once the server has stopped
         self.sock = free_socket()
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
         config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan=lifespan)
@@ -69,6 +72,7 @@ class RunningServer:
         self.server.should_exit = True
         self.thread.join(timeout=15)
         self.sock.close()
+        _remove(self.scratch)
 
 
 class _SharedTransport(httpx.BaseTransport):
@@ -105,6 +109,7 @@ class InProcessServer:
         self._transport = _SharedTransport(self._test_client._transport)
         self._socket: RunningServer | None = None
         self._socket_lock = threading.Lock()
+        self.scratch: list[str] = []  # folders removed once the server has stopped
 
     def client(self, token: str | None = None, *, timeout_s: float = 60.0) -> httpx.Client:
         """A client of this app (with token as its bearer token). Requests have no timeout
@@ -122,6 +127,12 @@ class InProcessServer:
         if self._socket is not None:
             self._socket.stop()
         self._test_client.__exit__(None, None, None)
+        _remove(self.scratch)
+
+
+def _remove(folders: list[str]) -> None:
+    for folder in folders:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = False, **overrides):
@@ -130,7 +141,8 @@ def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = 
 
     Uploads decode in the request thread, as small NPY and map JSON uploads do anyway; with
     decode_workers, the others (GeoTIFF, LAS/LAZ, PLY, points, large ones) decode in the
-    service's worker processes, as Settings has it."""
+    service's worker processes, as Settings has it. Exports are cached in a folder of this
+    server's own: a service sweeps the partial files of its folder as it starts."""
     from embank.service.auth import create_token
     from embank.service.http.app import create_app
     from embank.service.settings import Settings
@@ -142,7 +154,9 @@ def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = 
     db.dispose()
     # The stand-in tests send whole-metre offsets of one ramp as distinct surveys: the
     # datum check (tests/integration/service/test_site_state.py) is off unless asked for.
+    exports = None if "export_cache_dir" in overrides else tempfile.mkdtemp(prefix="exports-")
     options = {
+        "export_cache_dir": exports,
         "design_engine": ENGINE,
         "poll_interval_s": 0.05,
         "token_cache_s": 0.0,
@@ -152,6 +166,7 @@ def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = 
     }
     settings = Settings(database_url=url, **options)
     server = RunningServer(create_app(settings)) if over_socket else InProcessServer(settings)
+    server.scratch += [exports] if exports else []
     server.admin_token = admin
     return server
 

@@ -142,7 +142,10 @@ def test_service_refuses_to_start_without_an_admin_token(tmp_path):
     db.dispose()
     with pytest.raises(StartupError):
         create_app(Settings(database_url=url))
-    app = create_app(Settings(database_url=url, insecure_dev=True, workers=0))
+    exports = str(tmp_path / "exports")  # its own: a service sweeps partial exports as it starts
+    app = create_app(
+        Settings(database_url=url, insecure_dev=True, workers=0, export_cache_dir=exports)
+    )
     app.state.ctx.db.dispose()
 
 
@@ -158,7 +161,10 @@ def test_insecure_dev_lets_requests_without_a_token_act_as_admin(tmp_path):
     url = f"sqlite:///{tmp_path / 'dev.db'}"
     server = InProcessServer(
         Settings(
-            database_url=url, insecure_dev=True, design_engine="svc_standin_engine:StandinEngine"
+            database_url=url,
+            insecure_dev=True,
+            design_engine="svc_standin_engine:StandinEngine",
+            export_cache_dir=str(tmp_path / "exports"),
         )
     )
     try:
@@ -213,7 +219,10 @@ def test_requests_of_one_token_that_miss_the_cache_together_read_its_row_once(tm
     _, secret = create_token(db, role="viewer", sites=["a"])
     create_token(db, role="admin", sites=["*"])
     db.dispose()
-    app = create_app(Settings(database_url=url, token_cache_s=0.0, workers=0))
+    exports = str(tmp_path / "exports")
+    app = create_app(
+        Settings(database_url=url, token_cache_s=0.0, workers=0, export_cache_dir=exports)
+    )
     ctx = app.state.ctx
     reads: list[str] = []
 

@@ -34,6 +34,15 @@ from tests.support.polling import wait_until
 EMBANK = [sys.executable, "-m", "embank"]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _export_folder(tmp_path_factory):
+    """The served processes cache exports in a folder of their own: a service removes the
+    partial export files of its folder as it starts."""
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("EMBANK_EXPORT_CACHE_DIR", str(tmp_path_factory.mktemp("exports")))
+        yield
+
+
 def _env(**extra: str) -> dict:
     env = dict(os.environ, **extra)
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), env.get("PYTHONPATH", "")])

@@ -89,7 +89,8 @@ def test_readyz_reports_an_unreachable_ros_bridge(tmp_path):
 
 def test_a_server_that_owns_its_process_freezes_its_long_lived_objects(tmp_path, admin):
     """`embank serve` freezes what is alive once it has started (service.http.collector); a
-    test's in-thread server does not, since the test process is not its own."""
+    test's in-process server does not, since the test process is not its own."""
+    import os
     import re
     import subprocess
     import sys
@@ -113,6 +114,7 @@ def test_a_server_that_owns_its_process_freezes_its_long_lived_objects(tmp_path,
             "--port",
             str(port),
         ],
+        env={**os.environ, "EMBANK_EXPORT_CACHE_DIR": str(tmp_path / "exports")},  # its own
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
