@@ -54,13 +54,9 @@ def test_the_check_covers_the_whole_package():
     assert len(every_module()) > 150
 
 
-def test_the_baseline_names_real_modules_and_only_shrinks():
-    """The modules whose errors are still owed exist; a name fixed never comes back."""
-    assert ignored_modules() <= every_module()
-    assert len(ignored_modules()) <= BASELINE_SIZE
-
-
-BASELINE_SIZE = 38
+def test_no_module_has_its_errors_ignored():
+    """The baseline of modules owing fixes has ended: none is exempt from the check."""
+    assert ignored_modules() == set()
 
 
 def test_a_type_error_in_a_copy_of_the_checkout_fails_the_check(tmp_path):
