@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from embank.schemas.maps import FramePayload, NoNulModel
 from embank.schemas.roles import Role
@@ -163,8 +163,15 @@ BY_PART_DOC = (
 
 
 class RevisionChecksPublic(BaseModel):
-    """The headline of a revision's design checks (the whole report: .../revisions/{n}/checks)."""
+    """The headline of a revision's design checks (the whole report: .../revisions/{n}/checks).
 
+    The checks follow the revision: ``pending`` until they are made (a ``checks`` event then
+    announces them), ``done`` with the counts below, or ``failed`` with the reason in
+    ``error`` (the revision stands)."""
+
+    state: Literal["pending", "done", "failed"] = Field(
+        "done", description="pending until the checks are made; failed: see error"
+    )
     drains: bool | None = Field(
         None, description="the swale drains (null: the design has no swale)"
     )
@@ -188,6 +195,14 @@ class RevisionChecksPublic(BaseModel):
     )
     built_ponds: int | None = Field(None, description="ponds on the surveyed (built) surface")
     error: str | None = Field(None, description="why the checks could not be made")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _state_of_old_rows(cls, data: Any) -> Any:
+        """A headline stored before it carried its state: made with its revision."""
+        if isinstance(data, dict) and "state" not in data and data.get("error") is not None:
+            return {**data, "state": "failed"}
+        return data
 
 
 class RevisionPublic(BaseModel):

@@ -194,6 +194,7 @@ class ProcessComputeEngine:
             raise ValueError(f"processes must be >= 1, got {processes}")
         self._path = engine_path
         self._local = load_engine(engine_path)
+        self.makes_checks = hasattr(self._local, "check_report")  # revision_checks.makes_checks
         self._idle = [_Child(engine_path) for _ in range(processes)]
         self._busy: list[_Child] = []
         self._free = threading.Condition()
@@ -207,7 +208,7 @@ class ProcessComputeEngine:
     def revision_work(
         self, spec_doc: SpecDocument, original: ElevationMap, current: ElevationMap
     ) -> RevisionWork:
-        """service.pipeline.revision_work in one call to a child: compute, progress and checks, the
+        """service.pipeline.revision_work in one call to a child: compute and progress, the
         maps sent there once and the revision's stored form sent back once."""
         return self._in_child(_spec_key(spec_doc), _work_in_child, spec_doc, original, current)
 

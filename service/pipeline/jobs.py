@@ -10,8 +10,11 @@ times without finishing ends ``failed`` with a ``job_failed`` event instead of r
 again, so a revision that kills its process cannot crash-loop the service.
 
 Which job: the oldest claimable job (pending, or running with an expired lease) whose
-design has no older unfinished job, so a design's revisions follow its surveys in order
-and two designs run at once. PostgreSQL: ``FOR NO KEY UPDATE SKIP LOCKED`` so concurrent
+design has no older unfinished job of its queue, so a design's revisions follow its surveys
+in order and two designs run at once. A design has two queues: its revisions, and the
+design checks that follow each stored revision (cause ``checks``,
+service.pipeline.revision_checks). A revision never waits for the checks of the one before,
+and the checks of a design are made in the order of its revisions. PostgreSQL: ``FOR NO KEY UPDATE SKIP LOCKED`` so concurrent
 claims of several processes pass over each other; SQLite: the claim runs under
 ``BEGIN IMMEDIATE``, the single writer, so it cannot race.
 """
@@ -27,9 +30,10 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Literal
 
-from sqlalchemy import exists, func, or_, select, update
+from sqlalchemy import and_, exists, func, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
+from embank.service.pipeline import revision_checks
 from embank.service.storage import models
 from embank.service.storage.db import Database
 from embank.service.storage.event_payloads import JobFailedEvent
@@ -48,6 +52,7 @@ class Claim:
     job_id: int
     owner: str
     attempt: int
+    cause: str = "survey"  # the job's: "survey", "design", "spec" or models.CHECKS_CAUSE
 
 
 def new_owner(name: str = "worker") -> str:
@@ -82,12 +87,17 @@ def claim_next(session: Session, owner: str, *, lease_s: float, max_attempts: in
         job.lease_until = now_utc() + timedelta(seconds=lease_s)
         job.attempts += 1
         session.flush()
-        return Claim(job.id, owner, job.attempts)
+        return Claim(job.id, owner, job.attempts, job.cause)
 
 
 def _next_claimable(session: Session) -> models.Job | None:
     now = now_utc()
     older = aliased(models.Job)
+    checks = models.CHECKS_CAUSE
+    same_queue = or_(
+        and_(older.cause == checks, models.Job.cause == checks),
+        and_(older.cause != checks, models.Job.cause != checks),
+    )
     due = or_(
         models.Job.state == "pending",
         (models.Job.state == "running") & (models.Job.lease_until < now),
@@ -100,6 +110,7 @@ def _next_claimable(session: Session) -> models.Job | None:
                 older.design_id == models.Job.design_id,
                 older.state.in_(UNFINISHED),
                 older.id < models.Job.id,
+                same_queue,
             ),
         )
         .order_by(models.Job.id)
@@ -147,8 +158,12 @@ def fail_job(
     ``failed`` with it: it gets no later revisions, and the event says so (``design_state``);
     a later survey's job failing leaves its design as it was;
     removes_design: the caller deletes the design instead (``design_state`` "removed").
+    A checks job's revision stands: its checks fail with the reason and a checks event.
     """
     finish_job(job, "failed", reason)
+    if job.cause == models.CHECKS_CAUSE:
+        revision_checks.store_checks(session, job, None, reason)
+        return
     site = session.get_one(models.Site, job.site_id)
     lock_site(session, job.site_id)
     design = session.get(models.Design, job.design_id)

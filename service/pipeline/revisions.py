@@ -8,10 +8,14 @@ Use cases (called by the routes, the job workers and the ROS link alike)::
                    (a failure after the first commit removes the design: service.pipeline.undo)
     accept_spec    a new spec for a design as a job carrying the spec, then revise, then
                    the request's other changes (a failure undoes the change: service.pipeline.undo)
-    run_next       a worker: claim the next job (lease committed), then revise
+    run_next       a worker: claim the next job (lease committed), then revise or check
     revise         a claimed job: read its inputs, compute OUTSIDE any write transaction
-                   (the lease renewed meanwhile), store the revision with its events if
-                   the job is still held and its number still the next, publish
+                   (the lease renewed meanwhile), store the revision with its events and
+                   the job of its checks if the job is still held and its number still the
+                   next, publish (the machine gets the map now)
+    check          a claimed checks job: the design checks of the stored revision, made
+                   from its row and kept with it, announced by a checks event
+                   (service.pipeline.revision_checks)
 
 A design is built on its original terrain (the site's fused state after its first survey)
 and re-balanced against the fused state after each later survey (service.pipeline.site_state).
@@ -32,12 +36,12 @@ from sqlalchemy.orm import Session
 
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, SurveyImplausible
 from embank.service.metrics import Metrics
-from embank.service.pipeline import jobs, undo
-from embank.service.pipeline.engine import ComputeStopped, DesignEngine
+from embank.service.pipeline import jobs, revision_checks, undo
+from embank.service.pipeline.engine import CheckReport, ComputeStopped, DesignEngine
 from embank.service.pipeline.revision_work import RevisionWork, revision_work
 from embank.service.pipeline.site_state import Overlap, overlap_of
 from embank.service.settings import Settings
-from embank.service.storage import models, store
+from embank.service.storage import models, queries, store
 from embank.service.storage.db import Database
 from embank.service.storage.event_payloads import SurveyFailedEvent
 from embank.service.storage.events import add_event, lock_site
@@ -64,13 +68,14 @@ class AcceptedSurvey(Generic[Answer]):
 
 
 OutcomeKind = Literal[
-    "revised", "queued", "refused", "failed", "lost", "retry", "skipped", "stopped"
+    "revised", "checked", "queued", "refused", "failed", "lost", "retry", "skipped", "stopped"
 ]
 
 
 @dataclass(frozen=True)
 class Outcome:
-    """How a claimed job ended: 'revised' (with number), 'queued' (accept_spec: left to the
+    """How a claimed job ended: 'revised' (with number), 'checked' (a checks job: its
+    revision's checks are kept, done or failed), 'queued' (accept_spec: left to the
     workers), 'refused' (with reason), 'failed', 'lost', 'retry', 'skipped', 'stopped' (the
     service stopped during the compute; given back)."""
 
@@ -340,7 +345,9 @@ class RevisionPipeline:
             # the design is unfinished: a worker would otherwise take it before this request
             older = session.execute(
                 select(models.Job.id).where(
-                    models.Job.design_id == design.id, models.Job.state.in_(jobs.UNFINISHED)
+                    models.Job.design_id == design.id,
+                    models.Job.state.in_(jobs.UNFINISHED),
+                    models.Job.cause != models.CHECKS_CAUSE,
                 )
             ).first()
             if older is None:
@@ -375,7 +382,7 @@ class RevisionPipeline:
 
     # --- the job path -----------------------------------------------------------------
     def run_next(self, owner: str) -> bool:
-        """Claim and revise one job (a worker's step); False when none is due."""
+        """Claim and revise (or check) one job (a worker's step); False when none is due."""
         with self.db.write() as session:
             claim = jobs.claim_next(
                 session,
@@ -385,7 +392,10 @@ class RevisionPipeline:
             )
         if claim is None:
             return False
-        self.revise(claim)
+        if claim.cause == models.CHECKS_CAUSE:
+            self.check(claim)
+        else:
+            self.revise(claim)
         return True
 
     def revise(self, claim: jobs.Claim) -> Outcome:
@@ -460,7 +470,13 @@ class RevisionPipeline:
             site = session.get_one(models.Site, inputs.site_id)
             survey = session.get_one(models.Survey, job.survey_id)
             revision = store.insert_revision(
-                session, site, design, work, cause=inputs.cause, survey=survey
+                session,
+                site,
+                design,
+                work,
+                cause=inputs.cause,
+                survey=survey,
+                checks_follow=revision_checks.makes_checks(self.engine),
             )
             jobs.finish_job(job, "done", None)
             lag_s = (jobs.now_utc() - job.created_at).total_seconds()
@@ -476,7 +492,7 @@ class RevisionPipeline:
     ) -> None:
         """Wake readers and hand the revision on (a failing hand-off, ROS, must not touch
         the finished job); it is already durable."""
-        steps: list[Callable[[], object]] = [self.hub.poke]
+        steps: list[Callable[[], object]] = [self.hub.poke, self.hub.poke_jobs]
         if self.metrics is not None:
             steps.append(partial(self.metrics.job_seconds.observe, seconds))
         for callback in self._subscribers:
@@ -486,6 +502,51 @@ class RevisionPipeline:
                 )
             )
         after_commit(*steps)
+
+    def check(self, claim: jobs.Claim) -> Outcome:
+        """Make and keep the design checks of a claimed checks job's revision (see the module
+        docstring); a failure of the checks is kept as their outcome, the revision stands."""
+        try:
+            with self.db.read() as session:
+                basis = self._checks_basis(session, claim)
+            if basis is None:
+                return Outcome("lost")
+            if isinstance(basis, queries.ChecksInputs):
+                with jobs.LeaseKeeper(self.db, claim, lease_s=self.settings.job_lease_s):
+                    report, error = revision_checks.attempt(
+                        self.engine, basis.spec, **basis.maps, **basis.free
+                    )
+            else:  # kept already (the checks route made them first)
+                report, error = basis, None
+            with self.db.write() as session:
+                job = jobs.held_job(session, claim)
+                if job is None:
+                    return Outcome("lost")
+                revision_checks.store_checks(session, job, report, error)
+                jobs.finish_job(job, "done", None)
+        except ComputeStopped as exc:
+            return self._stopped(claim, exc)
+        except Exception as exc:
+            log.exception("checks job %s failed unexpectedly", claim.job_id)
+            return self._unexpected(claim, exc)
+        after_commit(self.hub.poke)
+        return Outcome("checked", error)
+
+    def _checks_basis(
+        self, session: Session, claim: jobs.Claim
+    ) -> queries.ChecksInputs | CheckReport | None:
+        """What the checks job's revision is checked from, its kept report, or None when
+        the job is no longer held; a revision gone (its request undone) is an empty report."""
+        job = session.get(models.Job, claim.job_id)
+        if job is None or job.state != "running" or job.lease_owner != claim.owner:
+            return None
+        revision = revision_checks.checked_revision(session, job)
+        if revision is None:
+            return {}
+        design = session.get_one(models.Design, job.design_id)
+        site = session.get_one(models.Site, job.site_id)
+        caches = self.db.state_caches()
+        return queries.checks_basis(session, site, design, revision, caches, kept=True)
 
     def _refuse(self, claim: jobs.Claim, inputs: _Inputs, reason: str) -> Outcome:
         """The design cannot be made: the job fails (a new design is not kept)."""

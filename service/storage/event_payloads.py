@@ -14,7 +14,10 @@ from typing import TYPE_CHECKING, ClassVar, Literal
 if TYPE_CHECKING:
     from embank.schemas.machines import PosePublic
 
-EventKind = Literal["survey", "survey_failed", "revision", "progress", "job_failed", "spec", "pose"]
+EventKind = Literal[
+    "survey", "survey_failed", "revision", "progress", "checks", "job_failed", "spec", "pose"
+]
+ChecksState = Literal["pending", "done", "failed"]  # of a revision's design checks
 Payload = dict[str, object]  # a JSON object
 
 
@@ -85,6 +88,19 @@ class ProgressEvent(_Fields):
 
 
 @dataclass(frozen=True)
+class ChecksEvent(_Fields):
+    """The design checks of a stored revision are done, or failed with the reason
+    (service.pipeline.revision_checks); the revision itself was announced before them."""
+
+    kind: ClassVar[Literal["checks"]] = "checks"
+    site: str
+    design_id: int
+    number: int
+    state: ChecksState  # "done" or "failed"
+    error: str | None  # why they failed; None when done
+
+
+@dataclass(frozen=True)
 class JobFailedEvent(_Fields):
     """A revision job ended failed (service.pipeline.jobs.fail_job).
 
@@ -135,6 +151,7 @@ Event = (
     | SurveyFailedEvent
     | RevisionEvent
     | ProgressEvent
+    | ChecksEvent
     | JobFailedEvent
     | SpecEvent
     | PoseEvent

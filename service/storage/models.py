@@ -157,6 +157,9 @@ class Revision(Base):
     checks: Mapped[dict | None] = mapped_column(JSON, nullable=True, deferred=True)
 
 
+CHECKS_CAUSE = "checks"  # the cause of a job that makes the design checks of a stored revision
+
+
 class Job(Base):
     __tablename__ = "jobs"
     id: Mapped[int] = mapped_column(Id, primary_key=True)
@@ -169,6 +172,8 @@ class Job(Base):
     lease_owner: Mapped[str | None] = mapped_column(String(100), nullable=True)
     lease_until: Mapped[datetime | None] = mapped_column(nullable=True)
     spec: Mapped[dict | None] = mapped_column(JSON, nullable=True)  # a spec change to revise with
+    # the number of the revision a "checks" job checks (0008); NULL for a revision job
+    number: Mapped[int | None] = mapped_column(Integer, nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(nullable=True)

@@ -119,8 +119,12 @@ def get_survey(session: Session, site: models.Site, survey_id: int) -> models.Su
 
 
 def survey_jobs(session: Session, survey: models.Survey) -> list[models.Job]:
-    """The revision jobs the survey queued, in order."""
-    stmt = select(models.Job).where(models.Job.survey_id == survey.id).order_by(models.Job.id)
+    """The revision jobs the survey queued, in order (not the checks that follow them)."""
+    stmt = (
+        select(models.Job)
+        .where(models.Job.survey_id == survey.id, models.Job.cause != models.CHECKS_CAUSE)
+        .order_by(models.Job.id)
+    )
     return list(session.execute(stmt).scalars())
 
 
@@ -394,9 +398,11 @@ def insert_revision(
     *,
     cause: str,
     survey: models.Survey,
+    checks_follow: bool,
 ) -> models.Revision:
     """Insert a revision's work (service.pipeline.revision_work) with the design's next number (the
-    design row is locked)."""
+    design row is locked); checks_follow: with the job that makes its design checks
+    (service.pipeline.revision_checks), its summary saying they are pending."""
     result, progress = work.result, work.progress
     d_zlib, d_sha = work.desired_packed
     p_zlib, p_sha = work.part_packed
@@ -411,7 +417,7 @@ def insert_revision(
         part_zlib=p_zlib,
         part_sha256=p_sha,
         design_line=revision_checks.stored_line(result.design_line_xy),
-        volumes=json_ready(_volumes_document(work, design.id, number, session)),
+        volumes=json_ready(_volumes_document(work, checks_follow=checks_follow)),
         free_parameter=str(result.free_parameter),
         free_value=float(result.free_value),
         balanced=bool(result.balanced),
@@ -421,10 +427,19 @@ def insert_revision(
         mean_error_by_part_m=dict(progress.mean_error_by_part_m),
         moved_share=progress.moved_share,
         spec=design.spec,
-        checks=revision_checks.storable(work.check_report),
     )
     session.add(revision)
     design.last_number = number
+    if checks_follow:
+        session.add(
+            models.Job(
+                site_id=site.id,
+                design_id=design.id,
+                survey_id=survey.id,
+                cause=models.CHECKS_CAUSE,
+                number=number,
+            )
+        )
     session.flush()
     lock_site(session, site.id)
     add_event(
@@ -469,15 +484,14 @@ def json_ready(value):
     return value
 
 
-def _volumes_document(work: RevisionWork, design_id: int, number: int, session) -> dict:
-    """The stored volumes JSON: the revision's Volumes and, when computed, the headline of
-    its checks (service.pipeline.revision_checks.headline) or the counts the engine gave."""
+def _volumes_document(work: RevisionWork, *, checks_follow: bool) -> dict:
+    """The stored volumes JSON: the revision's Volumes and the headline of its checks,
+    pending when they follow (service.pipeline.revision_checks), else the counts the
+    engine gave, if any."""
     result = work.result
     doc = result.volumes.as_dict()
-    previous = revision_checks.previous_drains(session, design_id, number)
-    checks = revision_checks.headline(work.check_report, work.check_error, previous)
-    if checks is None and result.checks is not None:
-        checks = dict(result.checks)
-    if checks is not None:
-        doc["checks"] = checks
+    if checks_follow:
+        doc["checks"] = dict(revision_checks.PENDING)
+    elif result.checks is not None:
+        doc["checks"] = dict(result.checks)
     return doc

@@ -5,6 +5,7 @@ report comes as JSON and as a PNG; the revision summary carries the counts."""
 from __future__ import annotations
 
 import io
+import time
 
 import httpx
 import numpy as np
@@ -61,10 +62,20 @@ def plane_design(c: httpx.Client) -> int:
     return r.json()["id"]
 
 
+def checked_summary(c: httpx.Client, base: str, number: int, *, timeout_s: float = 60.0) -> dict:
+    """The summary of revision `number` once its checks, which follow it, are no longer pending."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        summary = c.get(f"{base}/{number}").json()
+        if summary["checks"]["state"] != "pending" or time.monotonic() > deadline:
+            return summary
+        time.sleep(0.02)
+
+
 def test_checks_of_a_draining_swale_as_json_and_png(server):
     with server.client(server.admin_token) as c:
         base = f"/v1/sites/plane/designs/{plane_design(c)}/revisions"
-        summary = c.get(f"{base}/1").json()
+        summary = checked_summary(c, base, 1)
         assert summary["volumes"]["checks"]["drains"] is True
         assert summary["volumes"]["checks"]["flat_stretches"] == 0
         report = c.get(f"{base}/1/checks").json()
@@ -97,7 +108,8 @@ def test_checks_of_a_draining_swale_as_json_and_png(server):
         )
         assert r.status_code == 201 and len(r.json()["jobs"]) == 1
         revs = c.get(base, params={"after": 1, "timeout": 30}).json()
-        assert [v["number"] for v in revs] == [2] and revs[0]["volumes"]["checks"]["drains"]
+        assert [v["number"] for v in revs] == [2]
+        assert checked_summary(c, base, 2)["volumes"]["checks"]["drains"]
         second = c.get(f"{base}/2/checks").json()
         assert second["previous_drains"] is True and second["stops_draining"] is False
         assert second["built"]["surface"] == "built" and second["built"]["flat_stretches"] == []

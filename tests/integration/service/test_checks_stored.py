@@ -13,7 +13,7 @@ import httpx
 import pytest
 import sqlalchemy as sa
 from svc_helpers import start_server
-from test_checks_route import SPEC, _npy, plane_design, plane_m
+from test_checks_route import SPEC, _npy, checked_summary, plane_design, plane_m
 
 
 @pytest.fixture(params=["sqlite", "postgres", "sqlite-2-workers"])
@@ -57,9 +57,10 @@ def _forget_reports(url: str) -> None:
 
 
 def _wait(c: httpx.Client, base: str, number: int) -> dict:
+    """Revision `number` once its checks (which follow it) are made."""
     revs = c.get(base, params={"after": number - 1, "timeout": 60}).json()
     assert [v["number"] for v in revs] == [number], revs
-    return revs[0]
+    return checked_summary(c, base, number)
 
 
 def test_stored_report_is_the_report_made_from_the_row_bit_for_bit(server):
@@ -67,6 +68,7 @@ def test_stored_report_is_the_report_made_from_the_row_bit_for_bit(server):
         design_id = plane_design(c)
         design = f"/v1/sites/plane/designs/{design_id}"
         base = f"{design}/revisions"
+        checked_summary(c, base, 1)
         # revision 2 from a later survey (a built surface), revision 3 from a spec whose
         # line stops 5 m short of the map edge: its closed swale no longer drains
         r = c.post(

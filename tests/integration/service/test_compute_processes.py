@@ -45,7 +45,7 @@ def test_a_compute_in_a_child_equals_the_compute_here_bit_for_bit(engine):
 
 
 def test_a_revisions_work_in_a_child_is_the_work_here_bit_for_bit():
-    """The real engine: compute, packed stored form, progress and check report in one call."""
+    """The real engine: compute, packed stored form and progress in one call."""
     frame = MapFrame(origin_x_m=0.0, origin_y_m=0.0, resolution_m=RES_M, rows=ROWS, cols=COLS)
     original = ElevationMap(frame, plane_m().astype(np.float32))
     current = ElevationMap(frame, plane_m(offset_m=-0.01).astype(np.float32))
@@ -58,8 +58,6 @@ def test_a_revisions_work_in_a_child_is_the_work_here_bit_for_bit():
     assert there.desired_packed == here.desired_packed  # blob and sha256 of the float32 map
     assert there.part_packed == here.part_packed
     assert there.progress == here.progress
-    assert here.check_report is not None and here.check_error is None
-    assert there.check_report == here.check_report
     assert there.result.free_value == here.result.free_value
 
 
