@@ -308,7 +308,9 @@ def test_patching_the_spec_makes_a_spec_revision_and_guards_locked_parts(client)
     changes = client.get(f"{base}/revisions/4/spec/diff", params={"against": 2}).json()["changes"]
     assert [c["path"] for c in changes] == ["swale.depth_m"]
     with client.stream(
-        "GET", "/v1/sites/patching/events", params={"after": 0, "max_events": 12}
+        "GET",
+        "/v1/sites/patching/events",
+        params={"after": 0, "max_events": 16},  # 12 and each revision's checks event
     ) as stream:
         text = "".join(stream.iter_text())
     spec_events = [
