@@ -121,12 +121,11 @@ def _coordinates(fmt: str, coordinates: str | None) -> str:
     return mode
 
 
-def offset_json(surface: ElevationMap, fmt: str = "stl", *, name: str = "desired", **how) -> str:
-    """The sidecar of a mesh file (JSON): its CRS, and the offset to add to every vertex to get
-    site coordinates. how: coordinates, origin_m as for mesh_origin_m."""
+def offset_json(frame: MapFrame, fmt: str = "stl", *, name: str = "desired", **how) -> str:
+    """The sidecar of a mesh file of a site of this frame (JSON): its CRS, and the offset to add
+    to every vertex to get site coordinates. how: coordinates, origin_m as for mesh_origin_m."""
     import json
 
-    frame = surface.frame
     origin = mesh_origin_m(frame, fmt, **how)
     doc = {
         "file": f"{name}{EXPORT_FILES[fmt.lower().lstrip('.')][0]}",

@@ -10,6 +10,8 @@ from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
+from embank.design.exports import mesh_origin_m, offset_json
+from embank.design.georef import offset_text
 from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
 from embank.service.auth import Principal
 from embank.service.errors import NotAcceptable, NotFound, PayloadTooLarge
@@ -38,6 +40,7 @@ from embank.service.storage.queries import ChecksInputs, RevisionMaps
 from embank.service.watch import long_poll
 from embank.service.watch.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
 from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.frame import MapFrame
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisions"])
 
@@ -180,6 +183,9 @@ def _cached_desired(
         basis = queries.export_basis(site_row, revision)
     cells = basis.frame.cell_count
     check_export(ctx.settings, who.role, fmt, cells)
+    if fmt == "stl":  # float32 local vertices: the name says what to add back
+        stem = _mesh_stem(site, design_id, number, fmt, basis.frame)
+        headers = {**headers, "Content-Disposition": content_disposition(stem, fmt)}
     created_at = basis.created_at  # LandXML is dated with the revision
     key = ctx.exports.key(
         basis.desired_sha256,
@@ -217,6 +223,32 @@ def _cached_desired(
         media_type=MEDIA[fmt],
         headers={**headers, "Content-Length": str(size)},
     )
+
+
+@router.get("/revisions/{number}/desired/offset")
+def get_desired_offset(
+    site: SiteName,
+    design_id: DesignId,
+    number: RevisionNumber,
+    format: Literal["stl", "ply", "glb", "obj"] = "stl",
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> Response:
+    """The sidecar of a mesh download (JSON): its CRS and the offset_m to add to every vertex
+    to get site coordinates (design.exports.offset_json)."""
+    who.require("read", site)
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        store.get_revision(session, store.get_design(session, site_row, design_id), number)
+        frame = store.site_frame(site_row)
+    name = _mesh_stem(site, design_id, number, format, frame)
+    return Response(offset_json(frame, format, name=name), media_type="application/json")
+
+
+def _mesh_stem(site: str, design_id: int, number: int, fmt: str, frame: MapFrame) -> str:
+    """The download's name without extension; an STL's also names its offset."""
+    stem = f"{site}-d{design_id}-r{number}-desired"
+    return f"{stem}-{offset_text(mesh_origin_m(frame, fmt))}" if fmt == "stl" else stem
 
 
 @router.get(

@@ -145,7 +145,7 @@ def test_the_ply_holds_local_float32_or_absolute_double_coordinates(coordinates)
 
 def test_the_stl_states_its_offset_in_a_sidecar_and_in_its_header():
     data = export_bytes(DESIRED, "stl", name=NAME)
-    sidecar = json.loads(offset_json(DESIRED, "stl", name=NAME))
+    sidecar = json.loads(offset_json(FRAME, "stl", name=NAME))
     assert sidecar["offset_m"] == [2_683_100.0, 1_247_200.0, 0.0]
     assert (sidecar["crs"], sidecar["crs_name"]) == ("EPSG:2056", "CH1903+ / LV95")
     assert sidecar["file"] == f"{NAME}.stl"
