@@ -108,7 +108,8 @@ def test_hover_shows_x_y_and_the_cells_values_from_the_api(open_service, browser
         text = readout.text
         x = float(text.split("x ")[1].split(" m")[0])
         y = float(text.split("y ")[1].split(" m")[0])
-        assert col == int(x // 0.2) and row == int(y // 0.2), text  # the cell holds x, y
+        # the cell holds x, y (as far as the readout's centimetres tell)
+        assert abs(x - (col + 0.5) * 0.2) <= 0.105 and abs(y - (row + 0.5) * 0.2) <= 0.105, text
         assert f"current {worked[row, col]:.3f} m" in text
         assert f"desired {desired[row, col]:.3f} m" in text
         assert f"cut/fill {desired[row, col] - worked[row, col]:+.3f} m" in text

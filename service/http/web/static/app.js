@@ -204,9 +204,19 @@ function addRevision(r, fresh) {
 function fixed(value, digits) { return typeof value === "number" ? value.toFixed(digits) : ""; }
 function mm(m) { return typeof m === "number" ? `${(1000 * m).toFixed(1)} mm` : ""; }
 
+// the site's coordinate system, which the axes and the hover readout are written in
+function showCrs(frame) {
+  const el = $("map-crs");
+  el.dataset.crs = frame && frame.crs ? frame.crs : "";
+  el.textContent = !frame ? "" : frame.crs
+    ? `Coordinates: ${frame.crs}, east (E) and north (N) in metres.`
+    : "Coordinates: site-local x and y in metres (the site has no CRS).";
+}
+
 async function loadCurrent() {
   const site = state.sites.find((s) => s.name === state.site);
   state.shared.frame = site ? site.frame : null;
+  showCrs(state.shared.frame);
   if (!site || !site.latest_survey_id) { state.current = null; state.changed = null; drawAll(); return; }
   $("current-survey").textContent = `#${site.latest_survey_id}`;
   state.current = Maps.decode(await api(`${sitePath()}/surveys/${site.latest_survey_id}/map?format=json`));
@@ -552,15 +562,15 @@ function onHover(at) {
   state.cursor = cell ? at : null;
   for (const id of MAP_IDS) state.views[id].overlays.cursor = state.cursor;
   redraw();
-  if (!cell) { el.textContent = "hover a map for x, y and the cell's values"; delete el.dataset.row; delete el.dataset.col; return; }
+  if (!cell) { el.textContent = "hover a map for its position and the cell's values"; delete el.dataset.row; delete el.dataset.col; delete el.dataset.x; delete el.dataset.y; return; }
   const i = cell.row * f.cols + cell.col, val = (m) => (m ? m.z[i] : NaN);
   const num = (v, unit, sign) => (Number.isNaN(v) ? "unknown" : `${sign && v >= 0 ? "+" : ""}${v.toFixed(3)} ${unit}`);
   const desired = shownDesired();
   const cut = Math.fround(val(desired) - val(state.current));
   const part = shownParts() ? Charts.PART_NAMES[val(shownParts())] || "" : "";
-  el.dataset.row = cell.row; el.dataset.col = cell.col;
+  el.dataset.row = cell.row; el.dataset.col = cell.col; el.dataset.x = at[0]; el.dataset.y = at[1];
   el.textContent = [
-    `x ${at[0].toFixed(2)} m, y ${at[1].toFixed(2)} m (row ${cell.row}, col ${cell.col})`,
+    `${Maps.positionText(f, at[0], at[1])} (row ${cell.row}, col ${cell.col})`,
     `current ${num(val(state.current), "m")}`, `desired ${num(val(desired), "m")}${state.preview ? " (preview)" : ""}`,
     `cut/fill ${num(cut, "m", true)}`, `error ${num(val(state.error), "m", true)}`,
     part ? `part ${part}` : "",

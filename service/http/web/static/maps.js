@@ -121,6 +121,23 @@ const Maps = (() => {
     return 5;
   }
   function label(v, step) { return v.toFixed(digits(step)); }
+  // "2 683 000": whole metres in groups of three
+  function grouped(v) { return String(Math.round(v)).replace(/\B(?=(\d{3})+(?!\d))/g, " "); }
+  // an axis's ticks as drawn: the labels are value - offset, offset a round 1000 m below the
+  // smallest tick once values reach 100 000 m (a CRS's 6- and 7-digit coordinates)
+  function axisLabels(name, t) {
+    const big = t.values.some((v) => Math.abs(v) >= 1e5);
+    const offset = big ? Math.floor(Math.min(...t.values) / 1000) * 1000 : 0;
+    const title = offset ? `${name} \u2212 ${grouped(offset)} [m]` : `${name} [m]`;
+    return { offset, title, ticks: t.values.map((value) => ({ value, text: label(value - offset, t.step) })) };
+  }
+  // the axes' names: E and N in a CRS, x and y on a site-local frame
+  function axisNames(frame) { return frame && frame.crs ? ["E", "N"] : ["x", "y"]; }
+  // a site position as the page writes it: "E 2683118.30 m, N 1247215.10 m" in a CRS
+  function positionText(frame, x, y) {
+    const [e, n] = axisNames(frame);
+    return `${e} ${x.toFixed(2)} m, ${n} ${y.toFixed(2)} m`;
+  }
 
   // --- legend: a ramp with ticks and units ----------------------------------------------
   function legend(el, s) {
@@ -264,7 +281,7 @@ const Maps = (() => {
 
   // --- the view shared by every map: what part of the site is shown ----------------------
   // view = {cx, cy, mPerPx}: the world point at the plot's centre and metres per CSS pixel
-  const MARGIN = { left: 52, right: 10, top: 8, bottom: 34 };
+  const MARGIN = { left: 66, right: 10, top: 8, bottom: 34 };
   const MACHINE_SIZE_M = { length: 4.0, width: 2.5 }; // a HEAP-like chassis (Menzi Muck M545)
 
   function cellAt(frame, x, y) {
@@ -414,29 +431,44 @@ const Maps = (() => {
       ctx.fillText(m.name, sx + l / 2 + 6, sy - w / 2 - 4);
     }
 
+    // ticks in site coordinates; labels of 7-digit CRS coordinates less a stated offset
+    // ("N \u2212 1 247 000 [m]"), so no digit is clipped; the y title left of the widest label.
+    // What is drawn goes to canvas.dataset.axes (JSON), for tests and screen readers.
     drawAxes(ctx, p) {
       ctx.fillStyle = "#1d2329"; ctx.strokeStyle = "#66707a"; ctx.lineWidth = 1;
       ctx.font = `${FONT_PX}px system-ui, sans-serif`;
       ctx.strokeRect(p.x0 + 0.5, p.y0 + 0.5, p.x1 - p.x0, p.y1 - p.y0);
+      const names = axisNames(this.shared.frame), drawn = {};
       const [xa] = this.world(p.x0, 0), [xb] = this.world(p.x1, 0);
-      const tx = ticks(xa, xb, Math.max(2, Math.floor((p.x1 - p.x0) / 80)));
+      const x = axisLabels(names[0], ticks(xa, xb, Math.max(2, Math.floor((p.x1 - p.x0) / 80))));
       ctx.textAlign = "center"; ctx.textBaseline = "top";
-      for (const v of tx.values) {
-        const [sx] = this.screen(v, 0);
+      drawn.x = { title: x.title, offset_m: x.offset, ticks: [] };
+      for (const t of x.ticks) {
+        const [sx] = this.screen(t.value, 0), half = ctx.measureText(t.text).width / 2;
         ctx.beginPath(); ctx.moveTo(sx, p.y1); ctx.lineTo(sx, p.y1 + 4); ctx.stroke();
-        ctx.fillText(label(v, tx.step), sx, p.y1 + 5);
+        ctx.fillText(t.text, sx, p.y1 + 5);
+        drawn.x.ticks.push({ ...t, at_px: sx, left_px: sx - half, right_px: sx + half });
       }
-      ctx.textAlign = "right"; ctx.fillText("x [m]", p.x1, p.y1 + 19);
+      ctx.textAlign = "right"; ctx.fillText(x.title, p.x1, p.y1 + 19);
+      drawn.x.title_box_px = [p.x1 - ctx.measureText(x.title).width, p.x1];
       const [, ya] = this.world(0, p.y1), [, yb] = this.world(0, p.y0);
-      const ty = ticks(ya, yb, Math.max(2, Math.floor((p.y1 - p.y0) / 60)));
+      const y = axisLabels(names[1], ticks(ya, yb, Math.max(2, Math.floor((p.y1 - p.y0) / 60))));
       ctx.textBaseline = "middle";
-      for (const v of ty.values) {
-        const [, sy] = this.screen(0, v);
+      drawn.y = { title: y.title, offset_m: y.offset, ticks: [] };
+      let leftmost = p.x0 - 6;
+      for (const t of y.ticks) {
+        const [, sy] = this.screen(0, t.value), width = ctx.measureText(t.text).width;
         ctx.beginPath(); ctx.moveTo(p.x0 - 4, sy); ctx.lineTo(p.x0, sy); ctx.stroke();
-        ctx.fillText(label(v, ty.step), p.x0 - 6, sy);
+        ctx.fillText(t.text, p.x0 - 6, sy);
+        leftmost = Math.min(leftmost, p.x0 - 6 - width);
+        drawn.y.ticks.push({ ...t, at_px: sy, left_px: p.x0 - 6 - width, right_px: p.x0 - 6 });
       }
-      ctx.save(); ctx.translate(12, (p.y0 + p.y1) / 2); ctx.rotate(-Math.PI / 2);
-      ctx.textAlign = "center"; ctx.fillText("y [m]", 0, 0); ctx.restore();
+      // the rotated title's height is one line: its centre a line's half left of the labels
+      const tx = Math.max(FONT_PX / 2 + 1, leftmost - 4 - FONT_PX / 2);
+      ctx.save(); ctx.translate(tx, (p.y0 + p.y1) / 2); ctx.rotate(-Math.PI / 2);
+      ctx.textAlign = "center"; ctx.fillText(y.title, 0, 0); ctx.restore();
+      drawn.y.title_box_px = [tx - FONT_PX / 2, tx + FONT_PX / 2];
+      this.canvas.dataset.axes = JSON.stringify(drawn);
     }
 
     drawScaleBar(ctx, p) {
@@ -469,6 +501,6 @@ const Maps = (() => {
   return {
     decode, sameGrid, sameValues, difference, range, roundedOut, absMax, heightScale, cutFillScale, errorScale,
     legend, hillshade, hillshadeChanged, picture, pictureChanged, partEdges, cellAt, MapView, fitView,
-    ticks, label, niceStep, FONT_PX,
+    ticks, label, niceStep, FONT_PX, axisLabels, axisNames, positionText, grouped,
   };
 })();
