@@ -3,7 +3,9 @@
 The swale is the functional part of the design, "functional regarding water runoff"
 (paper Sect. 4.1), so every revision is checked for:
 
-* **drainage**: the water on the desired surface (terrain.hydrology), the swale bottom's
+* **drainage**: the water on the desired surface (terrain.hydrology) over the footprint and
+  the catchment that drains into it (terrain.hydrology.catchment_flow; the report's
+  ``covered`` says where), the swale bottom's
   longitudinal profile every STATION_STEP_M, the stretches below drainage.min_grade_percent
   (flat or running backwards), where the swale discharges, and the ponds in the footprint;
   the same on the built (current) surface;
@@ -22,7 +24,7 @@ right; its bankfull depth is ``swale.depth_m``, the depth below the terrain at t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -31,7 +33,14 @@ from embank.design.hydraulics import manning_flow_m3_s, normal_depth_m, rational
 from embank.design.result import RevisionResult
 from embank.design.spec import EmbankmentSpec, MeshPlanSpec, face_slopes_deg
 from embank.terrain.elevation_map import ElevationMap
-from embank.terrain.hydrology import SurfaceFlow, filled_surface, ponds, surface_flow
+from embank.terrain.frame import MapFrame
+from embank.terrain.hydrology import (
+    SurfaceFlow,
+    Window,
+    catchment_flow,
+    filled_surface,
+    ponds,
+)
 from embank.terrain.parts import Part
 from embank.terrain.soils import infinite_slope_factor, soil_type
 
@@ -59,12 +68,40 @@ class SwaleProfile:
 
 @dataclass(frozen=True, eq=False)
 class DesignChecks:
-    """report: the JSON-ready checks; flow, profile and pond_labels for the picture."""
+    """report: the JSON-ready checks; flow, profile and pond_labels for the picture.
+
+    local_flow and local_pond_labels cover `window` of the map (the footprint and its
+    catchment); ``flow`` and ``pond_labels`` are them on the whole map of `frame`.
+    """
 
     report: dict
-    flow: SurfaceFlow
+    local_flow: SurfaceFlow
     profile: SwaleProfile | None
-    pond_labels: np.ndarray
+    local_pond_labels: np.ndarray
+    window: Window
+    frame: MapFrame
+
+    @property
+    def flow(self) -> SurfaceFlow:
+        """The flow on the whole map: none outside the window (no water, no accumulation)."""
+        local = self.local_flow
+        full = np.arange(self.frame.rows * self.frame.cols).reshape(self.frame.shape)
+        to_map = full[self.window].ravel()
+        receiver = np.full(full.size, -1, dtype=np.int64)
+        receiver[to_map] = np.where(local.receiver >= 0, to_map[local.receiver], -1)
+        filled = np.full(self.frame.shape, np.nan)
+        filled[self.window] = local.filled_m
+        depth = np.zeros(self.frame.shape)
+        depth[self.window] = local.depth_m
+        acc = np.zeros(self.frame.shape)
+        acc[self.window] = local.accumulation_cells
+        return SurfaceFlow(self.frame, filled, depth, receiver, acc, to_map[local.outlets])
+
+    @property
+    def pond_labels(self) -> np.ndarray:
+        labels = np.zeros(self.frame.shape, dtype=self.local_pond_labels.dtype)
+        labels[self.window] = self.local_pond_labels
+        return labels
 
 
 # --- the swale profile --------------------------------------------------------------------
@@ -138,35 +175,77 @@ def design_checks(
     """All checks of one revision; current (the built surface) adds its swale profile and ponds.
 
     cache: the engine's RevisionCache, whose station band of the line the revision made.
+    The water is routed over the footprint and the catchment that drains into it only
+    (``covered``): the map beyond changes nothing in the report.
     """
     drainage = spec.drainage
-    flow = surface_flow(revision.desired)
-    footprint = revision.part != Part.OUTSIDE
+    site_frame = revision.desired.frame
+    window, flow = catchment_flow(
+        revision.desired, revision.part != Part.OUTSIDE, follow=revision.part == Part.SWALE
+    )
+    local = replace(
+        revision,
+        desired=ElevationMap(flow.frame, revision.desired.z_m[window]),
+        part=revision.part[window],
+    )
     found, labels = ponds(
         flow,
         min_depth_m=drainage.pond_min_depth_m,
         min_volume_m3=drainage.pond_min_volume_m3,
-        mask=footprint,
+        mask=local.part != Part.OUTSIDE,
     )
     report: dict[str, Any] = {
         "surface": "desired",
         "settings": dict(vars(drainage)),
+        "covered": _covered_report(flow.frame),
         "site": _site_report(flow),
-        "ponds": [_pond_report(p, revision) for p in found],
+        "ponds": [_pond_report(p, local) for p in found],
     }
     profile = None
     if isinstance(spec, EmbankmentSpec):
-        profile = swale_profile(revision.desired, spec)
-        report["swale"] = _swale_report(spec, revision, flow, profile, report["ponds"], cache)
+        profile = swale_profile(local.desired, spec)
+        band = _band_in_window(spec, site_frame, window, cache)
+        report["swale"] = _swale_report(spec, local, flow, profile, report["ponds"], band)
         report["stability"] = stability_report(spec, revision)
     else:
         report["swale"] = None
         report["stability"] = None
     if current is not None:
-        report["built"] = _built_report(spec, revision, current)
+        if not current.frame.same_grid(site_frame):
+            current = current.resampled_to(site_frame)
+        built = ElevationMap(flow.frame, current.z_m[window])
+        report["built"] = _built_report(spec, local, built)
     report["counts"] = _counts(report)
     report["messages"] = _messages(report)
-    return DesignChecks(report, flow, profile, labels)
+    return DesignChecks(report, flow, profile, labels, window, site_frame)
+
+
+def _covered_report(frame: MapFrame) -> dict:
+    """The block of the map the water was routed on: its bounds, cells and area."""
+    return {
+        "min_x_m": round(frame.origin_x_m, 3),
+        "min_y_m": round(frame.origin_y_m, 3),
+        "max_x_m": round(frame.origin_x_m + frame.cols * frame.resolution_m, 3),
+        "max_y_m": round(frame.origin_y_m + frame.rows * frame.resolution_m, 3),
+        "cells": frame.rows * frame.cols,
+        "area_m2": round(frame.rows * frame.cols * frame.cell_area_m2, 3),
+    }
+
+
+def _band_in_window(
+    spec: EmbankmentSpec, site_frame: MapFrame, window: Window, cache: RevisionCache | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(flat indices in the window, stations [m]) of the cells of the line's station band
+    (the site's, which the revision made and the cache holds) inside the window."""
+    from embank.design.revision import spec_band
+
+    band = spec_band(spec, site_frame, cache=cache)
+    rows, cols = window
+    row, col = np.divmod(band.flat, site_frame.cols)
+    inside = (row >= rows.start) & (row < rows.stop) & (col >= cols.start) & (col < cols.stop)
+    width = cols.stop - cols.start
+    flat = (row[inside] - rows.start) * width + (col[inside] - cols.start)
+    return flat, np.asarray(band.s_m)[inside]
 
 
 def _site_report(flow: SurfaceFlow) -> dict:
@@ -208,12 +287,12 @@ def _pond_report(pond, revision: RevisionResult) -> dict:
 
 
 def _swale_report(
-    spec, revision, flow, profile: SwaleProfile, pond_reports, cache: RevisionCache | None
+    spec, revision, flow, profile: SwaleProfile, pond_reports, band: tuple[np.ndarray, np.ndarray]
 ) -> dict:
     drainage = spec.drainage
     s = profile.stations_m
     mid = 0.5 * (s[1:] + s[:-1])
-    catchment = _swale_catchment_m2(spec, revision, flow, profile, cache)
+    catchment = _swale_catchment_m2(revision, flow, profile, band)
     q = rational_peak_flow_m3_s(
         drainage.runoff_coefficient, drainage.rain_intensity_mm_h, catchment
     )
@@ -302,26 +381,25 @@ def _discharge(spec, revision, flow: SurfaceFlow) -> dict | None:
 
 
 def _swale_catchment_m2(
-    spec, revision, flow: SurfaceFlow, profile: SwaleProfile, cache: RevisionCache | None
+    revision, flow: SurfaceFlow, profile: SwaleProfile, band: tuple[np.ndarray, np.ndarray]
 ) -> np.ndarray:
     """(n - 1,) area [m2] draining into the swale up to each stretch, in its direction of flow.
 
     Per swale cell: itself and the catchments of its donors outside the swale (the water
     it takes in sideways); summed per stretch of the station and accumulated downstream.
+    band: (flat indices, stations) of the line's band on the revision's map.
     """
-    from embank.design.revision import spec_band
-
-    band = spec_band(spec, revision.desired.frame, cache=cache)
+    band_flat, band_s_m = band
     part = revision.part.ravel()
     in_swale = np.zeros(part.size, dtype=bool)
-    in_swale[band.flat[part[band.flat] == Part.SWALE]] = True
+    in_swale[band_flat[part[band_flat] == Part.SWALE]] = True
     receiver = flow.receiver
     donors = np.flatnonzero((receiver >= 0) & ~in_swale)
     donors = donors[in_swale[receiver[donors]]]
     inflow = in_swale.astype(np.float64)
     np.add.at(inflow, receiver[donors], flow.accumulation_cells.ravel()[donors])
     station_of = np.full(part.size, np.nan)
-    station_of[band.flat] = band.s_m
+    station_of[band_flat] = band_s_m
     cells = np.flatnonzero(in_swale)
     stretch = np.clip(
         np.searchsorted(profile.stations_m, station_of[cells], side="right") - 1,

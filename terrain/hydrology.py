@@ -247,6 +247,88 @@ def ponds(
     return found, kept[labels]
 
 
+def upstream_of(receiver: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(N,) bool: the cells whose water passes through a target cell on its way off the map.
+
+    receiver : (N,) int64 as SurfaceFlow.receiver (-1 where the path ends).
+    target : (N,) bool, the cells to drain into (they are upstream of themselves).
+    Pointer jumping: after round k a cell knows the first 2**k cells of its path.
+    """
+    hit = np.asarray(target, dtype=bool).copy()
+    ahead = np.asarray(receiver, dtype=np.int64).copy()
+    live = np.flatnonzero(ahead >= 0)
+    while live.size:
+        nxt = ahead[live]
+        hit[live] |= hit[nxt]
+        ahead[live] = ahead[nxt]
+        live = live[ahead[live] >= 0]
+    return hit
+
+
+Window = tuple[slice, slice]  # rows, cols of a block of a map's cells
+
+
+def path_ends(receiver: np.ndarray) -> np.ndarray:
+    """(N,) int64: the cell where each cell's path ends (itself where receiver is -1)."""
+    cells = np.arange(receiver.size, dtype=np.int64)
+    end = np.where(receiver >= 0, receiver, cells)
+    while True:
+        further = end[end]
+        if np.array_equal(further, end):
+            return end
+        end = further
+
+
+def catchment_flow(
+    surface: ElevationMap,
+    target: np.ndarray,
+    *,
+    follow: np.ndarray | None = None,
+    margin_cells: int = 8,
+) -> tuple[Window, SurfaceFlow]:
+    """The flow on the block of the map around target and the catchment that drains into it.
+
+    target : (rows, cols) bool, the cells whose water matters (a design's footprint).
+    follow : optional (rows, cols) bool, cells whose water is followed off the map too.
+    The block starts as target's bounding box grown by margin_cells; it grows on a side
+    (the margin there doubled) while cells draining into target touch that side, or the
+    water of `follow` leaves the block there, short of the map's own edge. The routing
+    inside equals the whole map's where water comes to target downhill; a depression
+    beyond the block that would fill and spill into it is not seen. Returns (the block's
+    rows and cols, its SurfaceFlow); the whole map when target is empty.
+    """
+    if margin_cells < 1:
+        raise HydrologyError(f"margin_cells must be >= 1, got {margin_cells}")
+    target = np.asarray(target, dtype=bool)
+    rows, cols = surface.frame.shape
+    for name, mask in (("target", target), ("follow", follow)):
+        if mask is not None and np.shape(mask) != (rows, cols):
+            raise HydrologyError(f"{name} has shape {np.shape(mask)}, the map {(rows, cols)}")
+    if not target.any():
+        return (slice(0, rows), slice(0, cols)), surface_flow(surface)
+    in_rows, in_cols = np.flatnonzero(target.any(axis=1)), np.flatnonzero(target.any(axis=0))
+    box = (in_rows[0], in_rows[-1] + 1, in_cols[0], in_cols[-1] + 1)
+    grow = [margin_cells] * 4  # below row0, above row1, before col0, after col1
+    while True:
+        r0, r1 = max(0, box[0] - grow[0]), min(rows, box[1] + grow[1])
+        c0, c1 = max(0, box[2] - grow[2]), min(cols, box[3] + grow[3])
+        frame = surface.frame.sub_frame(r0, c0, r1 - r0, c1 - c0)
+        flow = surface_flow(ElevationMap(frame, surface.z_m[r0:r1, c0:c1]))
+        near = upstream_of(flow.receiver, target[r0:r1, c0:c1].ravel()).reshape(frame.shape)
+        if follow is not None:
+            ends = path_ends(flow.receiver)[np.asarray(follow, dtype=bool)[r0:r1, c0:c1].ravel()]
+            near.ravel()[ends] = True
+        touching = (
+            r0 > 0 and near[0].any(),
+            r1 < rows and near[-1].any(),
+            c0 > 0 and near[:, 0].any(),
+            c1 < cols and near[:, -1].any(),
+        )
+        if not any(touching):
+            return (slice(r0, r1), slice(c0, c1)), flow
+        grow = [g * 2 if t else g for g, t in zip(grow, touching, strict=True)]
+
+
 # --- steps --------------------------------------------------------------------------------
 def _fill(surface: ElevationMap) -> _Fill:
     rows, cols = surface.frame.shape

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from svc_helpers import start_server
 
+from tests.support.swale_specs import swale_spec
+
 RES_M, ROWS, COLS = 0.2, 50, 100  # 20 m x 10 m
 
 
@@ -27,19 +29,8 @@ def plane_m(offset_m: float = 0.0) -> np.ndarray:
     return np.tile(100.0 - 0.02 * x + offset_m, (ROWS, 1))
 
 
-SPEC = {
-    "kind": "embankment",
-    # heading east down the plane; the swale (on the left, north) ends at the east map edge
-    "design_line": {"points": [[3.0, 4.0], [19.95, 4.0]]},
-    "swale": {"depth_m": 0.3, "bottom_width_m": 1.0, "side_slope_deg": 20.0},
-    "front_face": {"slope_deg": 30.0},
-    "crest": {"height_m": 0.4, "width_m": 0.5},
-    "back_face": {"slope_deg": 20.0},
-    "soil": {"type": "loam", "max_slope_deg": 40.0},
-    "balance": {"free_parameter": "crest.height_m", "bounds": [0.05, 2.0]},
-    "extent": {"max_offset_m": 4.0},
-    "drainage": {"runoff_coefficient": 0.5, "rain_intensity_mm_h": 72.0},
-}
+# heading east down the plane; the swale (on the left, north) ends at the east map edge
+SPEC = swale_spec([[3.0, 4.0], [19.95, 4.0]])
 
 
 @pytest.fixture(scope="module")
