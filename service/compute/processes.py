@@ -288,8 +288,12 @@ class ProcessComputeEngine:
         design_line_xy: np.ndarray,
         *,
         created_at: datetime | None = None,
+        name: str = "desired",
+        existing: ElevationMap | None = None,
     ) -> bytes:
-        return self._local.export(kind, desired, part, design_line_xy, created_at=created_at)
+        return self._local.export(
+            kind, desired, part, design_line_xy, created_at=created_at, name=name, existing=existing
+        )
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
         return self._local.picture(kind, **maps)

@@ -104,9 +104,12 @@ class DesignEngine(Protocol):
         design_line_xy: np.ndarray,
         *,
         created_at: datetime | None = None,
+        name: str = "desired",
+        existing: ElevationMap | None = None,
     ) -> bytes:
         """Bytes of a mesh (obj, stl, glb, ply, 3dm), COMPAS JSON (compas) or LandXML
-        (landxml, dated created_at) of the desired surface."""
+        (landxml, dated created_at, with the existing ground) of the desired surface; name
+        ("<site>-d<design>-r<n>") names its surfaces and objects."""
         ...
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
@@ -220,11 +223,19 @@ class DesignPackageEngine:
         design_line_xy: np.ndarray,
         *,
         created_at: datetime | None = None,
+        name: str = "desired",
+        existing: ElevationMap | None = None,
     ) -> bytes:
         from embank.design import exports
 
         return exports.export_bytes(
-            desired, kind, part=part, design_line_xy=design_line_xy, created=created_at
+            desired,
+            kind,
+            name=name,
+            part=part,
+            design_line_xy=design_line_xy,
+            existing=existing,
+            created=created_at,
         )
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:

@@ -187,7 +187,9 @@ def _cached_desired(
         stem = _mesh_stem(site, design_id, number, fmt, basis.frame)
         headers = {**headers, "Content-Disposition": content_disposition(stem, fmt)}
     created_at = basis.created_at  # LandXML is dated with the revision
+    name = f"{site}-d{design_id}-r{number}"  # names the file's surfaces and objects
     key = ctx.exports.key(
+        name,
         basis.desired_sha256,
         basis.part_sha256,
         repr(basis.design_line),
@@ -209,6 +211,8 @@ def _cached_desired(
             maps["part"],
             maps["design_line_xy"],
             created_at=created_at,
+            name=name,
+            existing=maps["current"],  # the ground the revision was designed on
         )
 
     try:

@@ -166,3 +166,46 @@ def test_the_obj_and_stl_downloads_place_the_design_on_lv95_within_a_millimetre(
     site = np.unique(np.asarray(mesh.vertices, dtype=np.float64), axis=0) + sidecar["offset_m"]
     row, col = _cells_within_a_mm(site, frame)
     np.testing.assert_allclose(site[:, 2], desired[row, col], atol=MM)
+
+
+def test_the_landxml_and_3dm_downloads_name_the_revision_and_carry_the_ground(
+    open_service, lv95_site
+):
+    import rhino3dm
+
+    from tests.support import export_readers
+
+    name, design_id, frame, survey = lv95_site
+    base = f"{open_service}/v1/sites/{name}/designs/{design_id}/revisions/1/desired"
+    desired = np.load(io.BytesIO(httpx.get(base, params={"format": "npy"}, timeout=60).content))
+    data = httpx.get(base, params={"format": "landxml"}, timeout=60).content
+    doc = export_readers.landxml_valid(data)
+    ns = export_readers.LANDXML_NS
+    label = f"{name}-d{design_id}-r1"
+    surfaces = doc.findall("l:Surfaces/l:Surface", ns)
+    assert [s.get("name") for s in surfaces] == [label, f"{label}-existing"]
+    for surface, heights in zip(surfaces, (desired, survey), strict=True):
+        points = surface.findall("l:Definition/l:Pnts/l:P", ns)
+        xyz = np.array([[float(v) for v in p.text.split()] for p in points])[:, [1, 0, 2]]
+        row, col = _cells_within_a_mm(xyz, frame)
+        np.testing.assert_allclose(xyz[:, 2], heights[row, col], atol=MM)
+    (alignment,) = doc.findall("l:Alignments/l:Alignment", ns)
+    assert alignment.get("name") == f"{label}-design-line"
+    model = rhino3dm.File3dm.FromByteArray(
+        httpx.get(base, params={"format": "3dm"}, timeout=60).content
+    )
+    assert model.ArchiveVersion == 70
+    anchor = model.Settings.EarthAnchorPoint
+    base_point = anchor.ModelBasePoint
+    from pyproj import Transformer
+
+    at_origin = [*ORIGIN_M, 0.0]
+    assert at_origin == [base_point.X, base_point.Y, base_point.Z]
+    assert anchor.Name == "CH1903+ / LV95"
+    to_wgs84 = Transformer.from_crs("EPSG:2056", "EPSG:4326", always_xy=True)
+    longitude, latitude = to_wgs84.transform(*ORIGIN_M)
+    assert (anchor.EarthBasepointLatitude, anchor.EarthBasepointLongitude) == (latitude, longitude)
+    assert {o.Attributes.Name for o in model.Objects} >= {
+        f"{label}-outside",
+        f"{label}-design_line",
+    }

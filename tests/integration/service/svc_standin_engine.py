@@ -89,7 +89,7 @@ class StandinEngine:
             imbalance_m3=5.0 if impossible else imbalance,
         )
 
-    def export(self, kind, desired, part, design_line_xy, *, created_at=None) -> bytes:
+    def export(self, kind, desired, part, design_line_xy, **how) -> bytes:
         raise NotImplementedError(f"the stand-in engine exports no {kind}")
 
     def picture(self, kind, **maps) -> bytes:
@@ -138,10 +138,10 @@ class ExportingStandinEngine(StandinEngine):
 
     made = 0
 
-    def export(self, kind, desired, part, design_line_xy, *, created_at=None) -> bytes:
+    def export(self, kind, desired, part, design_line_xy, *, created_at=None, **how) -> bytes:
         from embank.design import exports
 
         type(self).made += 1
         return exports.export_bytes(
-            desired, kind, part=part, design_line_xy=design_line_xy, created=created_at
+            desired, kind, part=part, design_line_xy=design_line_xy, created=created_at, **how
         )
