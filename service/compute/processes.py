@@ -290,9 +290,17 @@ class ProcessComputeEngine:
         created_at: datetime | None = None,
         name: str = "desired",
         existing: ElevationMap | None = None,
+        coordinates: str | None = None,
     ) -> bytes:
         return self._local.export(
-            kind, desired, part, design_line_xy, created_at=created_at, name=name, existing=existing
+            kind,
+            desired,
+            part,
+            design_line_xy,
+            created_at=created_at,
+            name=name,
+            existing=existing,
+            coordinates=coordinates,
         )
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:

@@ -106,10 +106,12 @@ class DesignEngine(Protocol):
         created_at: datetime | None = None,
         name: str = "desired",
         existing: ElevationMap | None = None,
+        coordinates: str | None = None,
     ) -> bytes:
         """Bytes of a mesh (obj, stl, glb, ply, 3dm), COMPAS JSON (compas) or LandXML
         (landxml, dated created_at, with the existing ground) of the desired surface; name
-        ("<site>-d<design>-r<n>") names its surfaces and objects."""
+        ("<site>-d<design>-r<n>") names its surfaces and objects; coordinates: "local" or
+        "absolute" mesh vertices (design.exports.mesh_origin_m)."""
         ...
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
@@ -225,6 +227,7 @@ class DesignPackageEngine:
         created_at: datetime | None = None,
         name: str = "desired",
         existing: ElevationMap | None = None,
+        coordinates: str | None = None,
     ) -> bytes:
         from embank.design import exports
 
@@ -236,6 +239,7 @@ class DesignPackageEngine:
             design_line_xy=design_line_xy,
             existing=existing,
             created=created_at,
+            coordinates=coordinates,
         )
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:

@@ -14,7 +14,7 @@ from embank.design.exports import mesh_origin_m, offset_json
 from embank.design.georef import offset_text
 from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
 from embank.service.auth import Principal
-from embank.service.errors import NotAcceptable, NotFound, PayloadTooLarge
+from embank.service.errors import BadRequest, NotAcceptable, NotFound, PayloadTooLarge
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.export_cache import chunks
 from embank.service.http.limits import check_export
@@ -139,6 +139,11 @@ def get_desired(
         "json", "tif", "tiff", "npy", "landxml", "obj", "stl", "glb", "ply", "3dm", "compas", "png"
     ]
     | None = None,
+    coordinates: Literal["local", "absolute"] | None = Query(
+        None,
+        description="obj and ply: absolute site coordinates (obj's default) or local ones "
+        "around the site's local origin (the other meshes' only kind)",
+    ),
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
 ) -> Response:
@@ -147,7 +152,12 @@ def get_desired(
     the cut/fill picture is under /pictures/cutfill)."""
     who.require("read", site)
     fmt = negotiate(format, request.headers.get("accept"), DESIRED_FORMATS)
-    etag = f'"d{design_id}-r{number}-{fmt}"'  # a revision never changes: its files neither
+    if coordinates is not None and fmt not in ("obj", "ply", "stl", "glb"):
+        raise BadRequest(f"coordinates applies to the obj, ply, stl and glb formats, not {fmt}")
+    if coordinates == "absolute" and fmt in ("stl", "glb"):
+        raise BadRequest(f"coordinates=absolute: {fmt} holds float32 vertices, only local ones")
+    how = "" if coordinates is None else f"-{coordinates}"
+    etag = f'"d{design_id}-r{number}-{fmt}{how}"'  # a revision never changes: its files neither
     headers = {
         "ETag": etag,
         "Cache-Control": "private, max-age=86400",
@@ -162,7 +172,7 @@ def get_desired(
     if fmt == "png":
         data = _picture(ctx, "heights", _revision_maps(ctx, site, design_id, number))
         return Response(data, media_type=MEDIA[fmt], headers=headers)
-    return _cached_desired(ctx, who, site, design_id, number, fmt, headers)
+    return _cached_desired(ctx, who, site, design_id, number, fmt, headers, coordinates)
 
 
 def _cached_desired(
@@ -173,6 +183,7 @@ def _cached_desired(
     number: int,
     fmt: str,
     headers: dict[str, str],
+    coordinates: str | None = None,
 ) -> Response:
     """The export, bounded per role (service.http.limits) and made once (service.http.export_cache)."""
     with ctx.db.read() as session:
@@ -190,6 +201,7 @@ def _cached_desired(
     name = f"{site}-d{design_id}-r{number}"  # names the file's surfaces and objects
     key = ctx.exports.key(
         name,
+        repr(coordinates),
         basis.desired_sha256,
         basis.part_sha256,
         repr(basis.design_line),
@@ -213,6 +225,7 @@ def _cached_desired(
             created_at=created_at,
             name=name,
             existing=maps["current"],  # the ground the revision was designed on
+            coordinates=coordinates,
         )
 
     try:

@@ -209,3 +209,20 @@ def test_the_landxml_and_3dm_downloads_name_the_revision_and_carry_the_ground(
         f"{label}-outside",
         f"{label}-design_line",
     }
+
+
+def test_the_ply_download_holds_absolute_doubles_when_asked_and_stl_refuses(
+    open_service, lv95_site
+):
+    import trimesh
+
+    name, design_id, frame, _ = lv95_site
+    base = f"{open_service}/v1/sites/{name}/designs/{design_id}/revisions/1/desired"
+    ply = httpx.get(base, params={"format": "ply", "coordinates": "absolute"}, timeout=60)
+    assert b"property double x" in ply.content[:1024]
+    mesh = trimesh.load(io.BytesIO(ply.content), file_type="ply", process=False)
+    _cells_within_a_mm(np.asarray(mesh.vertices), frame)
+    refused = httpx.get(base, params={"format": "stl", "coordinates": "absolute"}, timeout=60)
+    assert refused.status_code == 400
+    assert refused.headers["content-type"].startswith("application/problem+json")
+    assert "stl holds float32 vertices" in refused.json()["detail"]
