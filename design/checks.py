@@ -38,6 +38,7 @@ from embank.terrain.hydrology import (
     SurfaceFlow,
     Window,
     catchment_flow,
+    descent_end,
     filled_surface,
     ponds,
 )
@@ -180,9 +181,7 @@ def design_checks(
     """
     drainage = spec.drainage
     site_frame = revision.desired.frame
-    window, flow = catchment_flow(
-        revision.desired, revision.part != Part.OUTSIDE, follow=revision.part == Part.SWALE
-    )
+    window, flow = catchment_flow(revision.desired, revision.part != Part.OUTSIDE)
     local = replace(
         revision,
         desired=ElevationMap(flow.frame, revision.desired.z_m[window]),
@@ -206,6 +205,9 @@ def design_checks(
         profile = swale_profile(local.desired, spec)
         band = _band_in_window(spec, site_frame, window, cache)
         report["swale"] = _swale_report(spec, local, flow, profile, report["ponds"], band)
+        if report["swale"]["discharge"] is not None:
+            outlet = _outlet_on_site(revision.desired, window, report["swale"]["discharge"])
+            report["swale"]["discharge"]["outlet"] = outlet
         report["stability"] = stability_report(spec, revision)
     else:
         report["swale"] = None
@@ -222,13 +224,14 @@ def design_checks(
 
 def _covered_report(frame: MapFrame) -> dict:
     """The block of the map the water was routed on: its bounds, cells and area."""
+    x0, y0, res = float(frame.origin_x_m), float(frame.origin_y_m), float(frame.resolution_m)
     return {
-        "min_x_m": round(frame.origin_x_m, 3),
-        "min_y_m": round(frame.origin_y_m, 3),
-        "max_x_m": round(frame.origin_x_m + frame.cols * frame.resolution_m, 3),
-        "max_y_m": round(frame.origin_y_m + frame.rows * frame.resolution_m, 3),
-        "cells": frame.rows * frame.cols,
-        "area_m2": round(frame.rows * frame.cols * frame.cell_area_m2, 3),
+        "min_x_m": round(x0, 3),
+        "min_y_m": round(y0, 3),
+        "max_x_m": round(x0 + frame.cols * res, 3),
+        "max_y_m": round(y0 + frame.rows * res, 3),
+        "cells": int(frame.rows * frame.cols),
+        "area_m2": round(float(frame.rows * frame.cols * frame.cell_area_m2), 3),
     }
 
 
@@ -376,8 +379,28 @@ def _discharge(spec, revision, flow: SurfaceFlow) -> dict | None:
     while flow.receiver[cell] >= 0:
         cell = int(flow.receiver[cell])
     ox, oy = frame.position_of(*np.unravel_index(cell, frame.shape))
-    at["outlet"] = {"x_m": round(float(ox), 3), "y_m": round(float(oy), 3)}
+    at["outlet"] = {"x_m": round(float(ox), 3), "y_m": round(float(oy), 3)}  # of the block
     return at
+
+
+def _outlet_on_site(site: ElevationMap, window: Window, discharge: dict) -> dict:
+    """Where the swale's water leaves the site: where it leaves the block the flow covered,
+    and from there down the site's steepest descent (terrain.hydrology.descent_end)."""
+    frame = site.frame
+    x, y = discharge["outlet"]["x_m"], discharge["outlet"]["y_m"]
+    row, col = (int(v) for v in frame.index_of(x, y))
+    rows, cols = window
+    inner = (
+        (row > rows.start or rows.start == 0)
+        and (row < rows.stop - 1 or rows.stop == frame.rows)
+        and (col > cols.start or cols.start == 0)
+        and (col < cols.stop - 1 or cols.stop == frame.cols)
+    )
+    if inner:  # the block's outlet is the site's (its edge, or a hole in the map)
+        return discharge["outlet"]
+    end = descent_end(site, row * frame.cols + col)
+    ox, oy = frame.position_of(*np.unravel_index(end, frame.shape))
+    return {"x_m": round(float(ox), 3), "y_m": round(float(oy), 3)}
 
 
 def _swale_catchment_m2(

@@ -268,31 +268,32 @@ def upstream_of(receiver: np.ndarray, target: np.ndarray) -> np.ndarray:
 Window = tuple[slice, slice]  # rows, cols of a block of a map's cells
 
 
-def path_ends(receiver: np.ndarray) -> np.ndarray:
-    """(N,) int64: the cell where each cell's path ends (itself where receiver is -1)."""
-    cells = np.arange(receiver.size, dtype=np.int64)
-    end = np.where(receiver >= 0, receiver, cells)
+def descent_end(surface: ElevationMap, cell: int) -> int:
+    """The flat index where water from `cell` stops going down by steepest descent (D8): off
+    the map at a sink on its border, or in a pit (whose filling the descent does not see).
+    """
+    rows, cols = surface.frame.shape
+    z = surface.z_m
     while True:
-        further = end[end]
-        if np.array_equal(further, end):
-            return end
-        end = further
+        r, c = divmod(cell, cols)
+        r0, c0 = max(r - 1, 0), max(c - 1, 0)
+        block = z[r0 : r + 2, c0 : c + 2]
+        down = int(d8_receivers(block)[(r - r0) * block.shape[1] + (c - c0)])
+        if down < 0:
+            return cell
+        dr, dc = divmod(down, block.shape[1])
+        cell = (r0 + dr) * cols + c0 + dc
 
 
 def catchment_flow(
-    surface: ElevationMap,
-    target: np.ndarray,
-    *,
-    follow: np.ndarray | None = None,
-    margin_cells: int = 8,
+    surface: ElevationMap, target: np.ndarray, *, margin_cells: int = 8
 ) -> tuple[Window, SurfaceFlow]:
     """The flow on the block of the map around target and the catchment that drains into it.
 
     target : (rows, cols) bool, the cells whose water matters (a design's footprint).
-    follow : optional (rows, cols) bool, cells whose water is followed off the map too.
     The block starts as target's bounding box grown by margin_cells; it grows on a side
-    (the margin there doubled) while cells draining into target touch that side, or the
-    water of `follow` leaves the block there, short of the map's own edge. The routing
+    (the margin there four times larger) while cells draining into target touch that side,
+    short of the map's own edge, since water from beyond may then come in. The routing
     inside equals the whole map's where water comes to target downhill; a depression
     beyond the block that would fill and spill into it is not seen. Returns (the block's
     rows and cols, its SurfaceFlow); the whole map when target is empty.
@@ -301,13 +302,13 @@ def catchment_flow(
         raise HydrologyError(f"margin_cells must be >= 1, got {margin_cells}")
     target = np.asarray(target, dtype=bool)
     rows, cols = surface.frame.shape
-    for name, mask in (("target", target), ("follow", follow)):
-        if mask is not None and np.shape(mask) != (rows, cols):
-            raise HydrologyError(f"{name} has shape {np.shape(mask)}, the map {(rows, cols)}")
+    if target.shape != (rows, cols):
+        raise HydrologyError(f"target has shape {target.shape}, the map {(rows, cols)}")
+    whole = (slice(0, rows), slice(0, cols))
     if not target.any():
-        return (slice(0, rows), slice(0, cols)), surface_flow(surface)
+        return whole, surface_flow(surface)
     in_rows, in_cols = np.flatnonzero(target.any(axis=1)), np.flatnonzero(target.any(axis=0))
-    box = (in_rows[0], in_rows[-1] + 1, in_cols[0], in_cols[-1] + 1)
+    box = (int(in_rows[0]), int(in_rows[-1]) + 1, int(in_cols[0]), int(in_cols[-1]) + 1)
     grow = [margin_cells] * 4  # below row0, above row1, before col0, after col1
     while True:
         r0, r1 = max(0, box[0] - grow[0]), min(rows, box[1] + grow[1])
@@ -315,9 +316,6 @@ def catchment_flow(
         frame = surface.frame.sub_frame(r0, c0, r1 - r0, c1 - c0)
         flow = surface_flow(ElevationMap(frame, surface.z_m[r0:r1, c0:c1]))
         near = upstream_of(flow.receiver, target[r0:r1, c0:c1].ravel()).reshape(frame.shape)
-        if follow is not None:
-            ends = path_ends(flow.receiver)[np.asarray(follow, dtype=bool)[r0:r1, c0:c1].ravel()]
-            near.ravel()[ends] = True
         touching = (
             r0 > 0 and near[0].any(),
             r1 < rows and near[-1].any(),
@@ -326,7 +324,7 @@ def catchment_flow(
         )
         if not any(touching):
             return (slice(r0, r1), slice(c0, c1)), flow
-        grow = [g * 2 if t else g for g, t in zip(grow, touching, strict=True)]
+        grow = [g * 4 if t else g for g, t in zip(grow, touching, strict=True)]
 
 
 # --- steps --------------------------------------------------------------------------------

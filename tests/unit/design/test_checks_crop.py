@@ -19,7 +19,7 @@ from embank.terrain.hydrology import catchment_flow, surface_flow
 from embank.terrain.parts import Part
 from tests.support.swale_specs import swale_spec
 
-RES_M, ROWS, COLS = 0.2, 60, 100  # the cropped site: 20 m x 12 m
+RES_M, ROWS, COLS = 0.2, 60, 120  # the cropped site: 24 m x 12 m
 RIDGE_X_M = 17.0  # the ground falls 2 % west of it and 2 % east of it
 
 # heading west, down the slope: the swale (on the left, south) drains to the west edge
@@ -73,16 +73,20 @@ def test_the_report_on_a_site_16_times_larger_is_the_report_on_the_cropped_site(
     assert whole.keys() == cropped.keys()
     for field in cropped:
         assert whole[field] == cropped[field], field
-    # the report says what it covered: a block of the cropped site, its west edge included
-    covered = cropped["covered"]
-    assert covered["min_x_m"] == 0.0 and covered["max_x_m"] <= COLS * RES_M
-    assert covered["max_y_m"] <= ROWS * RES_M
-    assert covered["area_m2"] == pytest.approx(covered["cells"] * RES_M**2)
-    assert covered["cells"] < ROWS * COLS
-    # the checks see a swale that drains west and off the map's west edge
+    # the report says what it covered: the footprint, the ground up to the ridge that drains
+    # into it (grown in steps past the ridge at 17 m), a fraction of the cropped site
+    assert cropped["covered"] == {
+        "min_x_m": 0.2,
+        "min_y_m": 1.6,
+        "max_x_m": 21.4,
+        "max_y_m": 9.4,
+        "cells": 4134,
+        "area_m2": pytest.approx(4134 * RES_M**2),
+    }
+    # the swale's water leaves the block at x 0.3 m and the site one cell further west
     swale = cropped["swale"]
     assert swale["direction"] == "towards the end of the line"
-    assert swale["discharge"]["outlet"]["x_m"] == pytest.approx(0.5 * RES_M)
+    assert swale["discharge"]["outlet"] == {"x_m": 0.5 * RES_M, "y_m": 3.7}
     # the big site holds water of its own, which the whole map's flow would report
     standing = np.nansum(surface_flow(on_big.desired).depth_m) * RES_M**2
     assert standing > 1.0 and cropped["site"]["standing_water_m3"] < standing - 1.0
