@@ -99,7 +99,13 @@ def test_with_compute_children_one_thread_more_takes_the_next_job(
     all_running_since, longest_s = None, 0.0
     try:
         with _client(server) as c:
-            _designs(c, sites, {"pad": PAD, "sleep_s": 1.5})
+            for site in sites:  # no survey yet: the survey's job computes revision 1
+                make_site(c, site)
+                r = c.post(
+                    f"/v1/sites/{site}/designs",
+                    json={"name": "d", "spec": {"pad": PAD, "sleep_s": 1.5}},
+                )
+                assert r.status_code == 201 and r.json()["latest_revision"] == 0, r.text
             surveys = [upload(c, s, ramp_map(offset_m=0.5)).json()["id"] for s in sites]
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:
