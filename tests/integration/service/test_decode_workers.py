@@ -29,6 +29,8 @@ from embank.service.errors import PayloadTooLarge
 from embank.service.http.serving import GRACEFUL_SHUTDOWN_S
 from embank.service.ingest.decodes import KILL_MARGIN_S
 
+# one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
+pytestmark = pytest.mark.xdist_group("decode_workers")
 SLOW_SIDE = 8000  # cells a side of the slow GeoTIFF: 64 M
 SLOW_CELLS = SLOW_SIDE**2  # the servers' max_cells, so that the header check lets it through
 SITE_FRAME = {

@@ -13,6 +13,8 @@ from svc_helpers import start_server
 
 from embank.terrain.parts import Part
 
+# one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
+pytestmark = pytest.mark.xdist_group("designer_api")
 REAL = "embank.service.pipeline.engine:DesignPackageEngine"
 SITE_TIF = files("embank.examples").joinpath("site.tif").read_bytes()
 SPEC = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())

@@ -16,6 +16,8 @@ from svc_helpers import start_server
 
 from embank.service.http.openapi import OPENAPI_PATH
 
+# one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
+pytestmark = pytest.mark.xdist_group("generated_client")
 SITE_TIF = files("embank.examples").joinpath("site.tif").read_bytes()
 SPEC = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
 

@@ -17,6 +17,8 @@ from embank.design.synthetic import s_curve_spec_doc, sloping_site
 from embank.fabrication.driving_path import offset_line
 from embank.schemas.maps import MapPayload
 
+# one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
+pytestmark = pytest.mark.xdist_group("machine_track")
 RES_M = 0.2
 
 

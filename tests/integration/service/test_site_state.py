@@ -17,6 +17,8 @@ from embank.design.synthetic import sloping_site
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 
+# one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
+pytestmark = pytest.mark.xdist_group("site_state")
 EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "s-curve.json"
 RES_M = 0.2
 
