@@ -19,10 +19,10 @@ wait_until = functools.partial(polling.wait_until, poll_s=0.02)
 
 @pytest.fixture(scope="session")
 def small_design():
-    """A 4 m straight embankment on a gently sloping 0.1 m site (about 50 dig cycles)."""
+    """A 3 m straight embankment on a gently sloping 0.1 m site (about 50 dig cycles)."""
     from embank.fabrication import scenarios
 
-    line = scenarios.line_from_curvature((2.0, 3.0), 0.0, [(4.0, 0.0)], step_m=0.25)
+    line = scenarios.line_from_curvature((2.0, 3.0), 0.0, [(3.0, 0.0)], step_m=0.25)
     frame = scenarios.frame_around(line, margin_m=5.0, resolution_m=0.1)
     original = scenarios.sloping_site(frame, slope_x=0.01, slope_y=0.0, z0_m=400.0)
     design = scenarios.build_design(original, line, scenarios.Section())  # unbalanced is fine
