@@ -16,6 +16,7 @@ from svc_helpers import PAD, make_site, map_json, ramp_map, start_server, upload
 from embank.design.synthetic import sloping_site
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
+from tests.support.polling import wait_until
 
 # one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
 pytestmark = pytest.mark.xdist_group("site_state")
@@ -73,13 +74,17 @@ def _s_curve_site(c: httpx.Client, name: str) -> tuple[ElevationMap, int]:
 
 
 def _revision(c: httpx.Client, site: str, design_id: int, number: int) -> tuple[dict, bytes]:
-    """(summary without its own ids, desired map NPY bytes) of a revision, once it exists."""
+    """(summary without its own ids, desired map NPY bytes) of a revision, once it and its
+    checks (a job after it: service.pipeline.revision_checks) exist."""
     r = c.get(
         f"/v1/sites/{site}/designs/{design_id}/revisions",
         params={"after": number - 1, "timeout": 30},
     )
     assert r.status_code == 200 and r.json() and r.json()[0]["number"] == number, r.text
-    summary = r.json()[0]
+    url = f"/v1/sites/{site}/designs/{design_id}/revisions/{number}"
+    checked = lambda: c.get(url).json()["checks"]["state"] != "pending"  # noqa: E731
+    assert wait_until(checked, deadline_s=60)
+    summary = c.get(url).json()
     desired = c.get(
         f"/v1/sites/{site}/designs/{design_id}/revisions/{number}/desired",
         params={"format": "npy"},
