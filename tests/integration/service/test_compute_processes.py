@@ -25,8 +25,17 @@ from tests.support.polling import wait_until
 REAL_ENGINE = "embank.service.pipeline.engine:DesignPackageEngine"
 
 
+@pytest.fixture(scope="module")
+def engine():
+    """Two compute children, shared by the tests that neither kill nor stop them."""
+    engine = ProcessComputeEngine(ENGINE, processes=2)
+    yield engine
+    engine.close()
+
+
 @pytest.fixture
-def engine(monkeypatch):
+def killable_engine(monkeypatch):
+    """Two compute children of a test alone, which the stand-in's killer height kills."""
     monkeypatch.setenv(standin.KILL_ENV, "1")  # the children (spawned now) may be killed
     engine = ProcessComputeEngine(ENGINE, processes=2)
     yield engine
@@ -148,13 +157,13 @@ def test_a_domain_error_of_the_child_arrives_as_itself(engine):
         engine.compute({"pad": far}, ramp_map(), ramp_map(offset_m=0.1))
 
 
-def test_a_child_that_dies_is_replaced(engine):
+def test_a_child_that_dies_is_replaced(killable_engine):
     poison = ramp_map().z_m.copy()
     poison[0, 0] = standin.KILLER_HEIGHT_M
     for _ in range(3):  # more deaths than children: each one was replaced
         with pytest.raises(ComputeCrashed, match="died"):
-            engine.compute({"pad": PAD}, ramp_map(), ramp_map().with_z(poison))
-    result = engine.compute({"pad": PAD}, ramp_map(), ramp_map(offset_m=0.5))
+            killable_engine.compute({"pad": PAD}, ramp_map(), ramp_map().with_z(poison))
+    result = killable_engine.compute({"pad": PAD}, ramp_map(), ramp_map(offset_m=0.5))
     assert result.balanced
 
 
