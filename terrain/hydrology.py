@@ -266,6 +266,7 @@ def upstream_of(receiver: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 Window = tuple[slice, slice]  # rows, cols of a block of a map's cells
+COARSE_BLOCK = 8  # cells per side of the blocks of catchment_flow's first guess
 
 
 def descent_end(surface: ElevationMap, cell: int) -> int:
@@ -291,11 +292,13 @@ def catchment_flow(
     """The flow on the block of the map around target and the catchment that drains into it.
 
     target : (rows, cols) bool, the cells whose water matters (a design's footprint).
-    The block starts as target's bounding box grown by margin_cells; it grows on a side
-    (the margin there four times larger) while cells draining into target touch that side,
-    short of the map's own edge, since water from beyond may then come in. The routing
-    inside equals the whole map's where water comes to target downhill; a depression
-    beyond the block that would fill and spill into it is not seen. Returns (the block's
+    The block starts as the bounding box of target and of a first guess of its catchment
+    (the water routed on blocks of COARSE_BLOCK x COARSE_BLOCK cells), grown by
+    margin_cells; it grows on a side (the margin there four times larger) while cells
+    draining into target touch that side, short of the map's own edge, since water from
+    beyond may then come in. The routing inside equals the whole map's where water comes
+    to target downhill; a depression that the block's edge cuts drains out through that
+    edge, so one that would fill and spill back towards target is not seen. Returns (the block's
     rows and cols, its SurfaceFlow); the whole map when target is empty.
     """
     if margin_cells < 1:
@@ -307,8 +310,14 @@ def catchment_flow(
     whole = (slice(0, rows), slice(0, cols))
     if not target.any():
         return whole, surface_flow(surface)
-    in_rows, in_cols = np.flatnonzero(target.any(axis=1)), np.flatnonzero(target.any(axis=0))
-    box = (int(in_rows[0]), int(in_rows[-1]) + 1, int(in_cols[0]), int(in_cols[-1]) + 1)
+    box = _bounds(target)
+    first = _bounds(_coarse_upstream(surface, target))
+    box = (
+        min(box[0], first[0]),
+        max(box[1], first[1]),
+        min(box[2], first[2]),
+        max(box[3], first[3]),
+    )
     grow = [margin_cells] * 4  # below row0, above row1, before col0, after col1
     while True:
         r0, r1 = max(0, box[0] - grow[0]), min(rows, box[1] + grow[1])
@@ -325,6 +334,36 @@ def catchment_flow(
         if not any(touching):
             return (slice(r0, r1), slice(c0, c1)), flow
         grow = [g * 4 if t else g for g, t in zip(grow, touching, strict=True)]
+
+
+def _bounds(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """(row0, row1, col0, col1) of the bounding box of a mask's True cells (not empty)."""
+    in_rows, in_cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    return int(in_rows[0]), int(in_rows[-1]) + 1, int(in_cols[0]), int(in_cols[-1]) + 1
+
+
+def _coarse_upstream(
+    surface: ElevationMap, target: np.ndarray, block: int = COARSE_BLOCK
+) -> np.ndarray:
+    """(rows, cols) bool: the cells of the blocks (block x block cells, their lowest height)
+    whose water, routed on the map of blocks (depressions filled), passes a block of target:
+    a first guess of target's catchment, so that catchment_flow mostly routes its block once.
+    """
+    z_m = surface.z_m
+    rows, cols = z_m.shape
+    n_r, n_c = -(-rows // block), -(-cols // block)
+    heights = np.full((n_r * block, n_c * block), np.nan, dtype=z_m.dtype)
+    heights[:rows, :cols] = z_m
+    cells = heights.reshape(n_r, block, n_c, block)
+    lowest = np.fmin.reduce(np.fmin.reduce(cells, axis=3), axis=1)
+    hit = np.zeros((n_r * block, n_c * block), dtype=bool)
+    hit[:rows, :cols] = target
+    in_target = hit.reshape(n_r, block, n_c, block).any(axis=(1, 3))
+    f = surface.frame
+    coarse = MapFrame(f.origin_x_m, f.origin_y_m, f.resolution_m * block, n_r, n_c, f.crs)
+    routed = surface_flow(ElevationMap(coarse, lowest)).receiver
+    up = upstream_of(routed, in_target.ravel()).reshape(n_r, n_c)
+    return np.repeat(np.repeat(up, block, axis=0), block, axis=1)[:rows, :cols]
 
 
 # --- steps --------------------------------------------------------------------------------

@@ -73,17 +73,18 @@ def test_the_report_on_a_site_16_times_larger_is_the_report_on_the_cropped_site(
     assert whole.keys() == cropped.keys()
     for field in cropped:
         assert whole[field] == cropped[field], field
-    # the report says what it covered: the footprint, the ground up to the ridge that drains
-    # into it (grown in steps past the ridge at 17 m), a fraction of the cropped site
+    # the report says what it covered: the footprint and the ground up to the ridge (17 m)
+    # that drains into it, guessed on blocks of 8 x 8 cells and checked, the blocks' 1.6 m
+    # steps showing; a fraction of the cropped site
     assert cropped["covered"] == {
-        "min_x_m": 0.2,
-        "min_y_m": 1.6,
-        "max_x_m": 21.4,
-        "max_y_m": 9.4,
-        "cells": 4134,
-        "area_m2": pytest.approx(4134 * RES_M**2),
+        "min_x_m": 0.0,
+        "min_y_m": 0.0,
+        "max_x_m": 19.2,
+        "max_y_m": 9.6,
+        "cells": 4608,
+        "area_m2": pytest.approx(4608 * RES_M**2),
     }
-    # the swale's water leaves the block at x 0.3 m and the site one cell further west
+    # the swale's water leaves the site at its west edge
     swale = cropped["swale"]
     assert swale["direction"] == "towards the end of the line"
     assert swale["discharge"]["outlet"] == {"x_m": 0.5 * RES_M, "y_m": 3.7}
@@ -100,11 +101,12 @@ def test_the_catchment_block_grows_up_the_slope_to_the_ridge():
     target[20:30, 10:20] = True  # x 2-4 m, y 4-6 m
     (rows, cols), flow = catchment_flow(site, target, margin_cells=4)
     last_west = int(RIDGE_X_M / RES_M) - 1  # col 84 (x 16.9 m) drains west, col 85 east
-    assert cols.start == 6 and rows == slice(16, 34)  # the margin: nothing drains in from there
-    assert last_west + 1 < cols.stop <= COLS
-    assert flow.frame.shape == (rows.stop - rows.start, cols.stop - cols.start)
+    # the blocks of 8 x 8 cells of the target (rows 16-32, cols 8-24) and of the ground up
+    # to the ridge (cols 80-88), and the margin of 4 cells: nothing drains in from beyond
+    assert (rows, cols) == (slice(12, 36), slice(4, 92))
+    assert flow.frame.shape == (24, 88)
     # every cell from the target's east column (19) to the ridge drains through that column
-    inflow = flow.accumulation_cells[20 - 16 : 30 - 16, 19 - 6]
+    inflow = flow.accumulation_cells[20 - 12 : 30 - 12, 19 - 4]
     assert np.all(inflow == last_west - 19 + 1)
 
 
