@@ -63,10 +63,10 @@ class Service:
 
 
 def small_spec() -> dict:
-    """The example S-curve spec on a straight 4 m line in the middle of the small site."""
+    """The example S-curve spec on a straight 3 m line in the middle of the small site."""
     spec = copy.deepcopy(json.loads(EXAMPLE.read_text()))
     spec["name"] = "small"
-    spec["design_line"]["points"] = [[5.0 + 0.5 * k, 7.0] for k in range(9)]
+    spec["design_line"]["points"] = [[5.0 + 0.5 * k, 7.0] for k in range(7)]
     spec["extent"]["max_offset_m"] = 4.0
     return spec
 

@@ -78,7 +78,7 @@ def test_two_machines_on_two_designs_each_get_only_their_own_revisions_in_order(
         design_a = make_site(c, SITE)
         spec_b = small_spec()
         spec_b["name"] = "b"
-        spec_b["design_line"]["points"] = [[5.0 + 0.5 * k, 6.0] for k in range(9)]
+        spec_b["design_line"]["points"] = [[x, 6.0] for x, _ in spec_b["design_line"]["points"]]
         r = c.post(f"/v1/sites/{SITE}/designs", json={"name": "b", "spec": spec_b})
         assert r.status_code == 201, r.text
         design_b = r.json()["id"]
