@@ -98,19 +98,37 @@ def tif_sparse(tmp: Path, side: int) -> bytes:
 
 
 def tif_slow(tmp: Path, side: int) -> bytes:
-    """A tiled side x side float32 GeoTIFF of zeros in LZMA-compressed tiles: a few tens of KB
-    on disk that take GDAL seconds to inflate (8000 x 8000: 1.8-2.2 s on this machine, where
-    the sparse one of the same size took 0.46 s once the heap was warm)."""
+    """A tiled side x side float32 GeoTIFF of ones in LZMA-compressed tiles, a few KB on disk
+    that take GDAL seconds to inflate (8000 x 8000: 1.4-2.3 s on this machine, where a sparse
+    one of the same size took 0.46 s once the heap was warm). One tile is written; the
+    TileOffsets and TileByteCounts tags then point every tile at its bytes."""
     from rasterio.windows import Window
 
     path = tmp / f"lzma{side}.tif"
-    tile = np.zeros((TIF_TILE, TIF_TILE), np.float32)
-    with _tiled_tif(path, side, compress="lzma") as ds:
-        for row in range(0, side, TIF_TILE):
-            for col in range(0, side, TIF_TILE):
-                window = Window(col, row, min(TIF_TILE, side - col), min(TIF_TILE, side - row))
-                ds.write(tile[: window.height, : window.width], 1, window=window)
-    return path.read_bytes()
+    with _tiled_tif(path, side, compress="lzma", sparse_ok=True) as ds:
+        tile = np.ones((TIF_TILE, TIF_TILE), np.float32)
+        ds.write(tile, 1, window=Window(0, 0, TIF_TILE, TIF_TILE))
+    return _every_tile_the_first(path.read_bytes())
+
+
+TIFF_TILE_TAGS = (324, 325)  # TileOffsets, TileByteCounts
+TIFF_TYPES = {3: "H", 4: "I"}  # SHORT, LONG
+
+
+def _every_tile_the_first(tif: bytes) -> bytes:
+    """A little-endian classic TIFF whose tiles all read the first tile's bytes."""
+    data = bytearray(tif)
+    assert data[:4] == b"II*\x00", "a little-endian classic TIFF"
+    (ifd,) = struct.unpack_from("<I", data, 4)
+    (entries,) = struct.unpack_from("<H", data, ifd)
+    for i in range(entries):
+        tag, kind, count, at = struct.unpack_from("<HHII", data, ifd + 2 + 12 * i)
+        if tag in TIFF_TILE_TAGS:
+            item = "<" + TIFF_TYPES[kind]
+            first = struct.unpack_from(item, data, at)[0]
+            for k in range(count):
+                struct.pack_into(item, data, at + k * struct.calcsize(item), first)
+    return bytes(data)
 
 
 def tif_bands(tmp: Path, *, count: int = 1, dtype: str = "float32") -> bytes:

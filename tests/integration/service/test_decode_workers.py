@@ -3,11 +3,11 @@ DECODE_TIMEOUT_S is killed and answered 422, a worker killed mid-decode gives a 
 replaced, SIGTERM during a decode exits 0 within the grace period, and no decode leaves a
 file behind, not even when the service is SIGKILLed.
 
-The slow upload is a GeoTIFF of 8000 x 8000 = 64 M cells of zeros in LZMA-compressed tiles,
-73 KB (the servers here allow that many cells): GDAL inflates it in C for 1.8-2.2 s on an
-idle core, with no deadline check a thread could make, so only a process can be stopped
-during it. (A sparse file of the review's kind and size took 0.46 s once a worker's heap was
-warm, on a day this VM ran fast: inside the 0.5 s limit plus the kill margin.)
+The slow upload is a GeoTIFF of 8000 x 8000 = 64 M cells of ones in LZMA-compressed tiles,
+3 KB (the servers here allow that many cells; every tile reads the same bytes): GDAL inflates
+it in C for 1.4-2.3 s, with no deadline check a thread could make, so only a process can be
+stopped during it. (A sparse file of the review's kind and size took 0.46 s once a worker's
+heap was warm, on a day this VM ran fast: inside the 0.5 s limit plus the kill margin.)
 """
 
 from __future__ import annotations
@@ -56,10 +56,14 @@ def laz(tmp_path_factory) -> bytes:
 
 
 @pytest.fixture()
-def quick_limit(own_db_url):
-    """A server whose decodes may take 0.5 s."""
+def quick_limit(tmp_path):
+    """A server whose decodes may take 0.5 s (on SQLite: a decode touches no database)."""
     server = start_server(
-        own_db_url, decode_workers=True, decode_timeout_s=0.5, workers=0, max_cells=SLOW_CELLS
+        f"sqlite:///{tmp_path / 'quick.db'}",
+        decode_workers=True,
+        decode_timeout_s=0.5,
+        workers=0,
+        max_cells=SLOW_CELLS,
     )
     yield server
     server.stop()
