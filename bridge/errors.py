@@ -7,6 +7,7 @@
      |    +-- TileError                  a tile or tile manifest that does not fit its map
      +-- PathError (ValueError)          a nav_msgs/Path or design line that cannot be converted
      +-- PoseError (ValueError)          a geometry_msgs/PoseStamped or pose that cannot be converted
+     +-- FrameError (ValueError)         a message in another frame than the machine's, a bad frame
      +-- RelayRequestError (ValueError)  one client message the local relay cannot serve
      +-- JsonSpanError (ValueError)      a relay frame that is not one JSON object
 
@@ -35,6 +36,10 @@ class PathError(BridgeError, ValueError):
 
 class PoseError(BridgeError, ValueError):
     """A machine pose or a geometry_msgs/PoseStamped message is invalid."""
+
+
+class FrameError(BridgeError, ValueError):
+    """A message is in another frame than its link's, or a frame cannot be made."""
 
 
 class RelayRequestError(BridgeError, ValueError):

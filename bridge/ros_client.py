@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from embank.bridge.gridmap import GRIDMAP_TYPE
+from embank.bridge.gridmap import DEFAULT_FRAME_ID, GRIDMAP_TYPE
 from embank.bridge.tiles import (
     DEFAULT_MAX_MESSAGE_BYTES,
     ReceivedMap,
@@ -354,6 +354,7 @@ class RosClient:
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         decimals: int | None = None,
         latch: bool = True,
+        frame_id: str = DEFAULT_FRAME_ID,
     ) -> bool:
         """Publish a map (whole or as tiles, bridge/tiles.py); False when not connected."""
         if not self.connected:
@@ -367,6 +368,7 @@ class RosClient:
             max_message_bytes=max_message_bytes,
             decimals=decimals,
             topic=topic,
+            frame_id=frame_id,
         )
         # The manifest goes first (a whole map then finds its revision), the tiles after it
         # (a new subscriber to a tile topic gets the latched tile).

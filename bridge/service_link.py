@@ -16,6 +16,11 @@ Inside the HTTP service (created by ``create_app`` when ``settings.rosbridge_url
   newest again after every reconnect (a restarted rosbridge has lost its latched messages).
   Revisions are keyed by (design, number): a newer number of one design never hides
   another design's revision.
+* maps, paths and poses go out in the link's RosFrame (bridge/frames.py: local coordinates
+  under ``frame_id`` by default) and the transform from the CRS frame to it goes out latched
+  on ``/tf_static`` with every revision and after every connect; a map or pose that comes
+  back in another frame is refused (``wrong_frame``, ``last_error``, ``ok`` false until one in
+  the right frame arrives), the others are moved back into site coordinates;
 * a revision counts as published only when rosbridge accepted it: no refusal of an op on
   our topics (bridge/ros_client.py reads them) within ``SETTLE_S`` of sending; a refusal
   makes ``status().ok`` false with rosbridge's own words in ``last_error`` until a
@@ -34,6 +39,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from embank.bridge.errors import FrameError
+from embank.bridge.frames import (
+    TF_STATIC_TOPIC,
+    TF_TYPE,
+    RosFrame,
+    StaticTransforms,
+    tf_message,
+)
+from embank.bridge.gridmap import DEFAULT_FRAME_ID
 from embank.bridge.path import PATH_TYPE, path_msg
 from embank.bridge.pose import POSE_TYPE, pose_from_msg
 from embank.bridge.ros_client import Refusal, RosClient
@@ -84,6 +98,8 @@ class LinkStatus:
     latest_revision: int | None  # the newest revision queued or sent
     published_revision: int | None
     reconnects: int
+    wrong_frame: int = 0  # maps and poses refused for coming in another frame than frame_id
+    frame_id: str = DEFAULT_FRAME_ID  # the frame of what the link sends and takes
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON form /readyz shows."""
@@ -121,6 +137,9 @@ class ServiceRosLink:
         layers: Iterable[str] = LAYERS,
         initial_delay_s: float = 0.5,
         max_delay_s: float = 5.0,
+        frame: RosFrame | None = None,
+        crs: str | None = None,
+        transforms: StaticTransforms | None = None,
     ) -> None:
         if not callable(submit_survey):
             raise ValueError("submit_survey must be callable")
@@ -140,6 +159,10 @@ class ServiceRosLink:
         self.max_message_bytes = max_message_bytes
         self.decimals = decimals
         self.layers = check_layers(layers)
+        self.frame = RosFrame() if frame is None else frame
+        self.crs = crs  # the site's: maps that come back are placed in it
+        self.transforms = StaticTransforms() if transforms is None else transforms
+        self.transforms.add(self.frame)
         self.client = RosClient(
             url, ros_version=ros_version, initial_delay_s=initial_delay_s, max_delay_s=max_delay_s
         )
@@ -159,6 +182,8 @@ class ServiceRosLink:
         self.published_design: int | None = None
         self.received = 0
         self.poses = 0
+        self.wrong_frame = 0
+        self._frame_refusal: str | None = None  # why the last map or pose in was refused
         self.refused = 0
         self.superseded = 0
         self.last_error: str | None = None
@@ -197,16 +222,19 @@ class ServiceRosLink:
             if refusal
             else None
         )
+        frame_refusal = self._frame_refusal
         return LinkStatus(
-            ok=client.connected and refusal is None,
+            ok=client.connected and refusal is None and frame_refusal is None,
             connected=client.connected,
             url=client.url,
-            last_error=error or self.last_error or client.last_error,
+            last_error=error or frame_refusal or self.last_error or client.last_error,
             refused=self.refused,
             superseded=self.superseded,
             published=self.published,
             received=self.received,
             poses=self.poses,
+            wrong_frame=self.wrong_frame,
+            frame_id=self.frame.frame_id,
             site=self.site,
             latest_revision=latest,
             published_revision=self.published_revision,
@@ -254,8 +282,17 @@ class ServiceRosLink:
             self._refusal = refusal
             self.refused += 1
 
+    def publish_transforms(self) -> bool:
+        """The service's CRS -> machine frame transforms, latched on /tf_static."""
+        version = self.client.ros_version
+        msg = tf_message(
+            self.transforms.frames(), ros_version=version, stamp_ns=self.client.next_stamp_ns()
+        )
+        return self.client.publish(TF_STATIC_TOPIC, TF_TYPE[version], msg, latch=True)
+
     def _on_connect(self) -> None:
         self._connected_at = time.monotonic()
+        self.publish_transforms()
         timer = threading.Timer(REPUBLISH_DELAY_S, self._wake.set)
         timer.daemon = True
         timer.start()
@@ -331,19 +368,25 @@ class ServiceRosLink:
             from embank.terrain.metrics import normal_error_m
 
             layers["error"] = rev.desired.with_z(normal_error_m(rev.current, rev.desired))
+        self.publish_transforms()
         stamp_ns = self.client.next_stamp_ns()
         ok = self.client.publish_map(
             self.desired_topic,
-            layers,
+            {name: self.frame.map_out(m) for name, m in layers.items()},
             revision=rev.revision,
             stamp_ns=stamp_ns,
             max_message_bytes=self.max_message_bytes,
             decimals=self.decimals,
+            frame_id=self.frame.frame_id,
         )
         if ok and len(rev.design_line_xy):
             z_m = rev.desired.sample_bilinear(rev.design_line_xy[:, 0], rev.design_line_xy[:, 1])
             msg = path_msg(
-                rev.design_line_xy, ros_version=self.client.ros_version, stamp_ns=stamp_ns, z_m=z_m
+                self.frame.xy_out(rev.design_line_xy),
+                ros_version=self.client.ros_version,
+                frame_id=self.frame.frame_id,
+                stamp_ns=stamp_ns,
+                z_m=z_m - self.frame.offset_m[2],
             )
             ok = self.client.publish(
                 self.path_topic, PATH_TYPE[self.client.ros_version], msg, latch=True
@@ -353,11 +396,23 @@ class ServiceRosLink:
         return ok
 
     # --- excavator maps in --------------------------------------------------------------
+    def _refuse_frame(self, exc: Exception) -> None:
+        with self._lock:
+            self.wrong_frame += 1
+            self._frame_refusal = f"refused: {exc}"
+        LOGGER.warning("%s: %s", self.site, exc)
+
     def _on_excavator_map(self, received: ReceivedMap) -> None:
         layers = received.maps.layers
         name = "elevation" if "elevation" in layers else next(iter(layers))
         try:
-            self.submit_survey(received.maps.map(name))
+            self.frame.check_frame_id(received.maps.frame_id, f"a map on {self.excavator_topic}")
+        except FrameError as exc:
+            self._refuse_frame(exc)
+            return
+        self._frame_refusal = None
+        try:
+            self.submit_survey(self.frame.map_in(received.maps.map(name), crs=self.crs))
             self.received += 1
         except Exception as exc:  # the service refused it; report, keep the link up
             self.last_error = f"storing an excavator map: {exc}"
@@ -367,13 +422,20 @@ class ServiceRosLink:
     def _on_pose(self, msg: dict[str, Any]) -> None:
         if self.submit_pose is None:
             return
+        frame_id = str((msg.get("header") or {}).get("frame_id", ""))
         try:
-            pose = pose_from_msg(msg)
+            self.frame.check_frame_id(frame_id, f"a pose on {self.pose_topic}")
+        except FrameError as exc:
+            self._refuse_frame(exc)
+            return
+        self._frame_refusal = None
+        try:
+            pose = pose_from_msg(msg, frame_id=self.frame.frame_id)
         except ValueError as exc:  # bridge.errors.PoseError
             self.last_error = f"a pose on {self.pose_topic}: {exc}"
             return
         try:
-            self.submit_pose(pose)
+            self.submit_pose(self.frame.pose_in(pose))
             self.poses += 1
         except Exception as exc:  # the service refused it; report, keep the link up
             self.last_error = f"storing a pose from {self.pose_topic}: {exc}"

@@ -37,6 +37,7 @@ import numpy as np
 
 from embank.bridge.errors import TileError
 from embank.bridge.gridmap import (
+    DEFAULT_FRAME_ID,
     ORIGIN_DECIMALS,
     GridMapLayers,
     gridmap_from_msg,
@@ -89,6 +90,7 @@ class _Encoding(TypedDict):
     ros_version: int
     stamp_ns: int
     decimals: int | None
+    frame_id: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,6 +214,7 @@ def map_messages(
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
     decimals: int | None = None,
     topic: str = "/" + "x" * 200,
+    frame_id: str = DEFAULT_FRAME_ID,
 ) -> MapMessages:
     """The manifest and the GridMap message(s) of one map under the tiling scheme.
 
@@ -220,7 +223,9 @@ def map_messages(
     if not layers:
         raise TileError("layers must hold at least one map")
     frame = next(iter(layers.values())).frame
-    options = _Encoding(ros_version=ros_version, stamp_ns=stamp_ns, decimals=decimals)
+    options = _Encoding(
+        ros_version=ros_version, stamp_ns=stamp_ns, decimals=decimals, frame_id=frame_id
+    )
     gridmap_msg(layers, **options, data_placeholder=True)  # validates layers and options
     budget = max_message_bytes - envelope_bytes(topic)
     rows_text = [_row_texts(m.z_m, decimals=decimals) for m in layers.values()]

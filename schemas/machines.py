@@ -12,6 +12,8 @@ from embank.schemas.service import MAX_ID
 MACHINE_NAME_PATTERN = r"^[a-z][a-z0-9_]{0,63}$"
 # a ROS graph name: "/" then components of letters, digits and "_", starting with a letter
 ROS_NAMESPACE_PATTERN = r"^(/[A-Za-z][A-Za-z0-9_]*)+$"
+# a tf frame id (bridge/frames.py checks the same)
+FRAME_ID_PATTERN = r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$"
 
 
 class MachineCreate(BaseModel):
@@ -25,6 +27,17 @@ class MachineCreate(BaseModel):
     )
     ros_version: Literal[1, 2] = Field(default=1, description="message layout of its ROS graph")
     design_id: int = Field(ge=1, le=MAX_ID, description="the design this machine builds")
+    frame_id: str = Field(
+        default="map",
+        max_length=200,
+        pattern=FRAME_ID_PATTERN,
+        description="tf frame of the maps, path and pose it gets and sends",
+    )
+    coordinates: Literal["local", "crs"] = Field(
+        default="local",
+        description="local: site coordinates less the site's local origin (the transform "
+        "from the CRS frame is on /tf_static); crs: the site's CRS coordinates",
+    )
 
 
 class MachinePublic(MachineCreate):

@@ -12,7 +12,9 @@ and, once it has a mission, where it stands as geometry_msgs/PoseStamped on
 of the service (``POST /machines``) has these topics under its namespace (``--namespace``,
 bridge/topics.py).
 A map and the line published for it share a header stamp; the worker adopts a map once its
-line is there (or after ``path_wait_s`` with the newest line it has).
+line is there (or after ``path_wait_s`` with the newest line it has). Its maps and poses go
+out in the frame of the design it builds (the header's frame_id: the service's frame for this
+machine, bridge/frames.py), positions as they came.
 
 HTTP mode (``--service URL``) is in worker/http.py.
 """
@@ -30,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from embank.bridge.gridmap import DEFAULT_FRAME_ID
 from embank.bridge.path import PATH_TYPE, line_from_path_msg
 from embank.bridge.pose import POSE_TYPE, pose_msg
 from embank.bridge.ros_client import STRING_TYPE, RosClient
@@ -101,6 +104,7 @@ class RosWorker:
         self._paths: dict[int, np.ndarray] = {}
         self._latest_path: np.ndarray | None = None
         self.held: ReceivedMap | None = None
+        self.frame_id = DEFAULT_FRAME_ID  # the frame of the newest design received
         self.cycles = 0
         self.published = 0
         self.poses_sent = 0
@@ -116,6 +120,7 @@ class RosWorker:
         with self._lock:
             self._pending = (received, time.monotonic())
             self.held = received
+            self.frame_id = received.maps.frame_id
         if self.on_design is not None:
             self.on_design(received)
 
@@ -165,6 +170,7 @@ class RosWorker:
                 self.excavator_topic,
                 {"elevation": observed},
                 max_message_bytes=self.max_message_bytes,
+                frame_id=self.frame_id,
             )
         msg = progress_msg(self.machine.progress(), cycles_run=self.cycles)
         ok = (
@@ -182,7 +188,9 @@ class RosWorker:
         if self.pose_topic is None or pose is None or pose == self._pose_sent:
             return True
         version = self.client.ros_version
-        msg = pose_msg(pose, ros_version=version, stamp_ns=self.client.next_stamp_ns())
+        msg = pose_msg(
+            pose, ros_version=version, frame_id=self.frame_id, stamp_ns=self.client.next_stamp_ns()
+        )
         if not self.client.publish(self.pose_topic, POSE_TYPE[version], msg):
             return False
         self._pose_sent = pose

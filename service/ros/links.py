@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
+from sqlalchemy import select
+
 from embank.service.errors import SurveyImplausible
 from embank.service.ingest.maps_in import place_on_site
 from embank.service.ros.machines import MachineLinkStatus, RosContext, publish_result
@@ -24,6 +26,7 @@ from embank.service.storage import models, store
 if TYPE_CHECKING:
     from prometheus_client.metrics_core import Metric
 
+    from embank.bridge.frames import Coordinates, RosFrame, StaticTransforms
     from embank.bridge.service_link import LinkStatus, ServiceRosLink
     from embank.design.result import RevisionResult
     from embank.fabrication.machine import Pose2
@@ -93,7 +96,15 @@ def check_ros_settings(settings: Settings) -> str | None:
 
 
 def _link(
-    ctx: RosContext, *, site: str, ros_version: int, machine_id: int | None = None, **topics: Any
+    ctx: RosContext,
+    *,
+    site: str,
+    ros_version: int,
+    machine_id: int | None = None,
+    frame: RosFrame | None = None,
+    crs: str | None = None,
+    transforms: StaticTransforms | None = None,
+    **topics: Any,
 ) -> ServiceRosLink:
     from embank.bridge.service_link import ServiceRosLink
 
@@ -110,8 +121,31 @@ def _link(
         max_message_bytes=settings.ros_max_message_bytes,
         layers=ros_layers(settings),
         decimals=settings.ros_decimals,
+        frame=frame,
+        crs=crs,
+        transforms=transforms,
         **topics,
     ).start()
+
+
+def site_ros_frame(
+    ctx: RosContext, site_name: str, machine: models.Machine | None = None
+) -> tuple[RosFrame | None, str | None]:
+    """(the frame of the machine on the site, or of the site link; the site's CRS); (None,
+    None) for a site not created yet (its link then speaks site coordinates in ``map``)."""
+    from embank.bridge.frames import ros_frame
+
+    with ctx.db.read() as session:
+        row = session.execute(
+            select(models.Site).where(models.Site.name == site_name)
+        ).scalar_one_or_none()
+        if row is None:
+            return None, None
+        frame = store.site_frame(row)
+    if machine is None:
+        return ros_frame(frame), frame.crs
+    coordinates: Coordinates = "crs" if machine.coordinates == "crs" else "local"
+    return ros_frame(frame, frame_id=machine.frame_id, coordinates=coordinates), frame.crs
 
 
 class RosLinks:
@@ -119,24 +153,37 @@ class RosLinks:
     per machine (service/ros/machines.py); /readyz reads ``status()``."""
 
     def __init__(self, ctx: RosContext) -> None:
+        from embank.bridge.frames import StaticTransforms
         from embank.service.ros.machines import MachineLinks, topics_of
 
         settings = ctx.settings
+        # what this service publishes on /tf_static, shared by its links
+        self.transforms = StaticTransforms()
         self.site_link: ServiceRosLink | None = None
         self._site_publish: RevisionPublisher | None = None
         if settings.rosbridge_site:
+            frame, crs = site_ros_frame(ctx, settings.rosbridge_site)
             self.site_link = _link(
-                ctx, site=settings.rosbridge_site, ros_version=settings.ros_version
+                ctx,
+                site=settings.rosbridge_site,
+                ros_version=settings.ros_version,
+                frame=frame,
+                crs=crs,
+                transforms=self.transforms,
             )
             self._site_publish = revision_publisher(self.site_link, settings.rosbridge_site)
 
         def machine_link(machine: models.Machine, site_name: str) -> ServiceRosLink:
             topics = topics_of(machine.ros_namespace)
+            frame, crs = site_ros_frame(ctx, site_name, machine)
             return _link(
                 ctx,
                 site=site_name,
                 ros_version=machine.ros_version,
                 machine_id=machine.id,
+                frame=frame,
+                crs=crs,
+                transforms=self.transforms,
                 desired_topic=topics["desired"],
                 path_topic=topics["path"],
                 excavator_topic=topics["excavator"],

@@ -83,6 +83,8 @@ def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:
         ros_namespace=machine.ros_namespace,
         ros_version=ROS_VERSIONS[machine.ros_version],
         design_id=machine.design_id,
+        frame_id=machine.frame_id,
+        coordinates="crs" if machine.coordinates == "crs" else "local",
         topics=topics_of(machine.ros_namespace),
     )
 
@@ -106,6 +108,8 @@ def add_machine(session: Session, site: models.Site, body: MachineCreate) -> mod
         ros_namespace=body.ros_namespace,
         ros_version=body.ros_version,
         design_id=design.id,
+        frame_id=body.frame_id,
+        coordinates=body.coordinates,
     )
     session.add(machine)
     try:

@@ -213,6 +213,9 @@ class Machine(Base):
     ros_namespace: Mapped[str] = mapped_column(String(200))
     ros_version: Mapped[int] = mapped_column(Integer)
     design_id: Mapped[int] = mapped_column(ForeignKey("designs.id"))
+    # the tf frame of its maps, path and pose, and whether they are local or in the CRS
+    frame_id: Mapped[str] = mapped_column(String(200), default="map", server_default="map")
+    coordinates: Mapped[str] = mapped_column(String(8), default="local", server_default="local")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

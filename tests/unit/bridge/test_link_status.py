@@ -43,6 +43,8 @@ def test_a_link_status_reads_as_its_fields_by_name():
         "latest_revision": 5,
         "published_revision": 4,
         "reconnects": 1,
+        "wrong_frame": 0,
+        "frame_id": "map",
     }
 
 
