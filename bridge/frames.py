@@ -92,7 +92,8 @@ class RosFrame:
         """FrameError naming both frames when a message came in another frame."""
         if frame_id != self.frame_id:
             raise FrameError(
-                f"{what} is in frame {frame_id!r}, this machine's frame is {self.frame_id!r}"
+                f"{what}: header.frame_id must be {self.frame_id!r} (the maps' frame), "
+                f"got {frame_id!r}"
             )
 
     def frame_in(self, frame: MapFrame, *, crs: str | None) -> MapFrame:

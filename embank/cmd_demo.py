@@ -13,6 +13,11 @@ machine's pose the site page draws, until the machine is done with the newest re
 the end it prints the metrics table and the machine's track, writes the pictures and stops
 every process it started (also on Ctrl-C).
 
+``--site lv95`` runs the same loop on a georeferenced site: the grid, the survey and the design
+line moved to CH1903+ / LV95 (EPSG:2056, origin E 2 683 100, N 1 247 200); the machine gets its
+maps in local coordinates with the transform from ``epsg_2056`` on /tf_static (bridge/frames.py)
+and the service stores everything in LV95 metres.
+
 The child processes are started and stopped by ``embank.processes``.
 """
 
@@ -46,7 +51,6 @@ if TYPE_CHECKING:
     from embank.clients.design_client import DesignClient
     from embank.worker.sim import WorkerProgress
 
-SITE = "s-curve"
 MACHINE = "heap1"  # the machine of the demo, on ROS namespace /heap1
 SITE_SIZE_M = (36.0, 30.0)  # x, y: the S-curve case of design/synthetic.py
 EXAMPLE_SPEC = example_path("s-curve.json")
@@ -54,6 +58,27 @@ POINTS_PER_CELL = 15  # mean survey density: well above the gridder's 4 points p
 # one excavator map every 5 s: each becomes a survey and a re-balance ("design feedback per
 # dig cycle or rarer", Sect. 2.3); faster only makes the machine re-plan instead of dig
 PUBLISH_HZ = 0.2
+
+
+@dataclass(frozen=True)
+class DemoSite:
+    """Where the demo's site lies: the lower-left corner of its grid in its CRS [m]."""
+
+    name: str
+    origin_m: tuple[float, float]
+    crs: str | None
+    description: str
+
+
+SITES = {
+    "s-curve": DemoSite("s-curve", (0.0, 0.0), None, "the paper's S-curve embankment, simulated"),
+    "lv95": DemoSite(
+        "lv95",
+        (2683100.0, 1247200.0),
+        "EPSG:2056",
+        "the paper's S-curve embankment, simulated in CH1903+ / LV95",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -67,6 +92,7 @@ class DemoOptions:
     timeout_s: float
     publish_hz: float
     keep: bool = False
+    site: DemoSite = SITES["s-curve"]
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -88,6 +114,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     demo.add_argument("--seed", type=int, default=0, help="seed of the survey and the simulator")
     demo.add_argument(
         "--timeout", type=float, default=270.0, help="give up the loop after this many s"
+    )
+    demo.add_argument(
+        "--site",
+        choices=sorted(SITES),
+        default="s-curve",
+        help="s-curve: local coordinates from 0 m; lv95: the same site in EPSG:2056",
     )
     demo.add_argument(
         "--keep",
@@ -112,7 +144,14 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
     if not args.timeout > 0:
         raise UsageError(f"--timeout must be > 0 s, got {args.timeout}")
     return DemoOptions(
-        Path(args.out), resolution_m, points, args.seed, args.timeout, PUBLISH_HZ, keep=args.keep
+        Path(args.out),
+        resolution_m,
+        points,
+        args.seed,
+        args.timeout,
+        PUBLISH_HZ,
+        keep=args.keep,
+        site=SITES[getattr(args, "site", None) or "s-curve"],
     )
 
 
@@ -157,30 +196,33 @@ def _run(
     from embank.clients.design_client import DesignClient
 
     started = time.monotonic()
+    site = options.site.name
     url, rosbridge = _start_relay_and_service(options, logs, children)
     client = DesignClient(url)
     cleanups.append(client.close)
     survey_paths = _survey(client, options)
-    design = client.create_design(SITE, EXAMPLE_SPEC, name="s-curve")
-    first = demo_report.latest_revision(client, SITE, design.id)
+    design = client.create_design(site, demo_spec(options.site), name="s-curve")
+    first = demo_report.latest_revision(client, site, design.id)
     _say(
         f"design   {design.id}: revision 1 balanced, {first.free_parameter} = {first.free_value:.3f}"
     )
-    machine = client.create_machine(SITE, MACHINE, design_id=design.id, ros_namespace=f"/{MACHINE}")
+    machine = client.create_machine(site, MACHINE, design_id=design.id, ros_namespace=f"/{MACHINE}")
     _say(f"machine  {machine.name} builds design {design.id} on {machine.ros_namespace}/...")
     watcher = _watch_progress(rosbridge, machine.topics["progress"], cleanups)
     _wait_published(client)
     _start_worker(options, rosbridge, machine.ros_namespace, logs, children)
-    built = _follow(client, design.id, watcher, children, deadline=started + options.timeout_s)
-    _say(_track_line(client.poses(SITE, MACHINE)))
-    pictures = demo_report.pictures(client, SITE, design.id, first.number, options.out)
+    built = _follow(
+        client, site, design.id, watcher, children, deadline=started + options.timeout_s
+    )
+    _say(_track_line(client.poses(site, MACHINE)))
+    pictures = demo_report.pictures(client, site, design.id, first.number, options.out)
     demo_report.print_metrics(
-        client, SITE, design.id, first, watcher.latest, time.monotonic() - started
+        client, site, design.id, first, watcher.latest, time.monotonic() - started
     )
     for path in (*survey_paths, *pictures):
         print(f"picture  {path}" if path.suffix == ".png" else f"file     {path}")
     if options.keep:
-        _say(f"the service stays up: {url}/?site={SITE}  (Ctrl-C to stop)")
+        _say(f"the service stays up: {url}/?site={site}  (Ctrl-C to stop)")
         with contextlib.suppress(KeyboardInterrupt):
             while all(child.proc.poll() is None for child in children):
                 time.sleep(0.5)
@@ -200,7 +242,8 @@ def _start_relay_and_service(
     ros = ("--rosbridge", rosbridge)
     service, url = start_service(db_url, log_dir=logs, extra=ros)
     children.append(service)
-    _say(f"service  {url}  (pid {service.proc.pid}; the web page: {url}/?site={SITE})")
+    page = f"{url}/?site={options.site.name}"
+    _say(f"service  {url}  (pid {service.proc.pid}; the web page: {page})")
     return url, rosbridge
 
 
@@ -229,6 +272,8 @@ def _track_line(poses) -> str:
 
 def _survey(client: DesignClient, options: DemoOptions) -> tuple[Path, ...]:
     """Write the synthetic drone survey as LAZ, create the site, upload it; the files written."""
+    import numpy as np
+
     from embank.terrain.frame import MapFrame
     from embank.terrain.io import write_map
     from embank.terrain.io.las import write_las
@@ -238,18 +283,30 @@ def _survey(client: DesignClient, options: DemoOptions) -> tuple[Path, ...]:
     survey = synthetic_survey(
         n_points=options.points, size_x_m=size_x, size_y_m=size_y, seed=options.seed
     )
-    laz = write_las(options.out / "survey.laz", survey.points_xyz)
+    site = options.site
+    ox, oy = site.origin_m
+    laz = write_las(options.out / "survey.laz", survey.points_xyz + np.array([ox, oy, 0.0]))
     res = options.resolution_m
-    frame = MapFrame(0.0, 0.0, res, round(size_y / res), round(size_x / res))
-    client.create_site(SITE, frame, description="the paper's S-curve embankment, simulated")
-    uploaded = client.upload_survey(SITE, laz, source="drone")
-    gridded = client.survey_map(SITE, uploaded.id)
+    frame = MapFrame(ox, oy, res, round(size_y / res), round(size_x / res), site.crs)
+    client.create_site(site.name, frame, description=site.description)
+    uploaded = client.upload_survey(site.name, laz, source="drone")
+    gridded = client.survey_map(site.name, uploaded.id)
     tif = write_map(gridded, options.out / "survey.tif")
     png = demo_report.write_survey_png(gridded, options.out / "survey.png")
     _say(
         f"survey   {options.points:,} points -> {frame.rows} x {frame.cols} cells at {res} m ({gridded.valid_share:.1%} known)"
     )
     return laz, tif, png
+
+
+def demo_spec(site: DemoSite) -> dict[str, Any]:
+    """The S-curve example with its design line moved onto the site."""
+    import json
+
+    spec = json.loads(EXAMPLE_SPEC.read_text())
+    ox, oy = site.origin_m
+    spec["design_line"]["points"] = [[x + ox, y + oy] for x, y in spec["design_line"]["points"]]
+    return spec
 
 
 class ProgressWatch:
@@ -302,6 +359,7 @@ def _ros_status(client: DesignClient) -> dict[str, Any]:
 
 def _follow(
     client: DesignClient,
+    site: str,
     design_id: int,
     watch: ProgressWatch,
     children: list[Child],
@@ -318,7 +376,7 @@ def _follow(
         while True:
             for child in children:
                 check_alive(child)
-            progress = client.progress(SITE, design_id)
+            progress = client.progress(site, design_id)
             worker = watch.latest
             cycles = 0 if worker is None or worker.mission is None else worker.mission.cycles
             bar.n = round(100 * progress.moved_share, 1)

@@ -4,6 +4,11 @@
 file the script prints, and runs rospy nodes (``tests/support/rospy_nodes``) with Debian's
 ``/usr/bin/python3`` under that environment, never the project's venv. The script path is
 ``$EMBANK_ROS1_SCRIPT`` or ``/work/shared/ros/rosbridge-ros1``.
+
+rosbridge loads a message type only from a package rospack finds; the script gives a manifest
+to the packages it names, and ``$ROS_ROOT`` (rospkg searches it before ``/usr/share``, the
+script leaves it as it is) holds one for each package of EXTRA_PACKAGES (Debian installs
+tf2_msgs without one).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from pathlib import Path
 SCRIPT = Path(os.environ.get("EMBANK_ROS1_SCRIPT", "/work/shared/ros/rosbridge-ros1"))
 NODES = Path(__file__).resolve().parent / "rospy_nodes"
 SYSTEM_PYTHON = "/usr/bin/python3"
+EXTRA_PACKAGES = ("tf2_msgs",)
 
 
 def free_port() -> int:
@@ -55,6 +61,7 @@ class RealRos1:
             capture_output=True,
             text=True,
             timeout=900,
+            env={**os.environ, "ROS_ROOT": str(self._manifests())},
         )
         if done.returncode != 0:
             raise RuntimeError(
@@ -62,6 +69,19 @@ class RealRos1:
             )
         self.env = read_env_file(Path(done.stdout.strip().splitlines()[-1]))
         return self
+
+    def _manifests(self) -> Path:
+        """A folder with a package.xml for each of EXTRA_PACKAGES."""
+        root = self.directory / "extra_pkgs"
+        for name in EXTRA_PACKAGES:
+            (root / name).mkdir(parents=True, exist_ok=True)
+            (root / name / "package.xml").write_text(
+                f'<?xml version="1.0"?><package format="2"><name>{name}</name>'
+                f"<version>0.0.0</version><description>{name}</description>"
+                '<maintainer email="tests@example.com">tests</maintainer>'
+                "<license>BSD</license></package>\n"
+            )
+        return root
 
     def stop(self) -> None:
         subprocess.run(

@@ -2,7 +2,8 @@
 
     publish_map.py TOPIC SPEC_JSON
 
-SPEC_JSON: {"resolution", "origin_x", "origin_y", "rows", "cols", "layers": {name: z}} with
+SPEC_JSON: {"resolution", "origin_x", "origin_y", "rows", "cols", "layers": {name: z}}
+(and "frame_id", default "map") with
 z as rows of heights, row 0 at min y (our convention); the node lays it out as grid_map
 does (index (0, 0) at max x, max y, column-major). Prints "published" once a subscriber is
 connected, then keeps the latched message up until SIGTERM.
@@ -24,7 +25,7 @@ def main():
     rospy.init_node("embank_test_excavator", anonymous=True)
     msg = GridMap()
     msg.info.header.stamp = rospy.Time.now()
-    msg.info.header.frame_id = "map"
+    msg.info.header.frame_id = spec.get("frame_id", "map")
     msg.info.resolution = res
     msg.info.length_x = cols * res
     msg.info.length_y = rows * res
