@@ -256,7 +256,8 @@ def process_alive(pid: int) -> bool:
 
 
 def child_pids(pid: int) -> list[int]:
-    """The processes whose parent is pid (a service's decode workers, compute processes), from /proc."""
+    """The processes whose parent is pid (a service's decode workers, compute processes),
+    from /proc."""
     found = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:

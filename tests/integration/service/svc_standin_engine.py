@@ -6,11 +6,11 @@ terrain outside it as surveyed; ``{"impossible": true}`` never balances.
 
 For the crash and worker tests: in a process whose environment sets KILL_ENV (the crash
 tests' `embank serve`), a current map holding a height of KILLER_HEIGHT_M or more SIGKILLs
-the process computing it (a revision that always kills its worker),
-``"sleep_s": t`` in the spec makes each compute take t seconds longer, and
-``"started_file": path`` has each compute create that file as it begins (a test waits for it). For the worker tests
-(in-process servers), on a later survey (original is not current): ``"meet": true`` waits
-until a second compute meets this one at MEETING (or fails), ``"hold": true`` until HOLD is set.
+the process computing it (a revision that always kills its worker), ``"sleep_s": t`` in the
+spec makes each compute take t seconds longer, and ``"started_file": path`` has each compute
+create that file as it begins (a test waits for it). For the worker tests (in-process
+servers), on a later survey (original is not current): ``"meet": true`` waits until a second
+compute meets this one at MEETING (or fails), ``"hold": true`` until HOLD is set.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """A 5xx from any writing route leaves the database as it was (issue 16 item 6).
 
-The app in process (no job workers, so only the request writes) on SQLite and PostgreSQL. For each writing route a fault is injected at every write step of
-the request in turn: the k-th ORM flush that writes rows raises (k = 1 .. the flushes a
-clean request makes), and separately the answer's view raises. Every answer that is a 500
+The app in process (no job workers, so only the request writes) on SQLite and PostgreSQL.
+For each writing route a fault is injected at every write step of the request in turn: the
+k-th ORM flush that writes rows raises (k = 1 .. the flushes a clean request makes), and
+separately the answer's view raises. Every answer that is a 500
 (problem+json, the injected bug) must leave every table row for row as it was; a fault the
 job path absorbs (a revision's store inside a job: the job is handed back to the workers)
 answers 2xx and must leave its job pending. After the faults the clean request succeeds.

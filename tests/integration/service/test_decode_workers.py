@@ -28,6 +28,7 @@ from svc_helpers import child_pids, free_socket, make_site, process_alive, start
 from embank.service.errors import PayloadTooLarge
 from embank.service.http.serving import GRACEFUL_SHUTDOWN_S
 from embank.service.ingest.decodes import KILL_MARGIN_S
+from tests.support.polling import wait_until
 
 # one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
 pytestmark = pytest.mark.xdist_group("decode_workers")
@@ -288,10 +289,8 @@ def test_sigkill_of_the_service_during_a_decode_leaves_no_worker_and_no_file(
     served.proc.kill()  # the service alone: its workers are orphaned, not signalled
     served.proc.wait(10)
     thread.join(timeout=10)
-    deadline = time.monotonic() + 10  # the watchdog looks once a second
-    while time.monotonic() < deadline and any(process_alive(pid) for pid in workers):
-        time.sleep(0.1)
-    assert not [pid for pid in workers if process_alive(pid)]
+    alive = lambda: [pid for pid in workers if process_alive(pid)]  # noqa: E731
+    assert wait_until(lambda: not alive(), deadline_s=10), alive()  # a watchdog looks each 1 s
     assert list(served.tmpdir.iterdir()) == []
 
 

@@ -46,6 +46,7 @@ from hostile_files import (
 from svc_helpers import child_pids, free_socket, wait_served
 
 from embank.design.synthetic import sloping_site
+from tests.support.polling import wait_until
 
 # Measured 2026-12-16 in 100 MB steps: 800 MB passes on both databases, at 700 MB the
 # normal flows' LandXML export (108,000 cells) runs out of memory.
@@ -234,16 +235,12 @@ def _normal_flows(c: httpx.Client, ground, tmp: Path, design_id: int | None) -> 
     )
     assert r.status_code == 201, r.text
     survey_id = r.json()["id"]
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        latest = c.get(f"/v1/sites/{SITE}/designs/{design_id}/revisions/latest").json()
-        if latest["number"] > before:
-            break
-        time.sleep(0.2)
-    else:
+    design = f"/v1/sites/{SITE}/designs/{design_id}"
+    latest = lambda: c.get(f"{design}/revisions/latest").json()  # noqa: E731
+    if not wait_until(lambda: latest()["number"] > before, deadline_s=60):
         jobs = c.get(f"/v1/sites/{SITE}/surveys/{survey_id}/jobs").json()
         raise AssertionError(f"the LAZ survey made no revision: jobs {jobs}")
-    number = latest["number"]
+    number = latest()["number"]
     _wait_for_jobs(c, survey_id)  # the RSS is read with no revision half-way
     for fmt in ("tif", "landxml", "landxml"):  # the second LandXML comes from the cache
         r = c.get(f"/v1/sites/{SITE}/designs/{design_id}/revisions/{number}/desired?format={fmt}")
@@ -253,13 +250,9 @@ def _normal_flows(c: httpx.Client, ground, tmp: Path, design_id: int | None) -> 
 
 
 def _wait_for_jobs(c: httpx.Client, survey_id: int) -> None:
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        jobs = c.get(f"/v1/sites/{SITE}/surveys/{survey_id}/jobs").json()
-        if all(job["state"] in ("done", "failed") for job in jobs):
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"the jobs of survey {survey_id} did not end: {jobs}")
+    jobs = lambda: c.get(f"/v1/sites/{SITE}/surveys/{survey_id}/jobs").json()  # noqa: E731
+    ended = lambda: all(job["state"] in ("done", "failed") for job in jobs())  # noqa: E731
+    assert wait_until(ended, deadline_s=60), f"the jobs of survey {survey_id} did not end: {jobs()}"
 
 
 def _upload(fmt: str, data: bytes, **params):
