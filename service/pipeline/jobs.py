@@ -43,6 +43,7 @@ log = logging.getLogger("embank.service.pipeline.jobs")
 JobState = Literal["pending", "running", "done", "failed"]
 EndState = Literal["done", "failed"]  # the states a job ends in
 UNFINISHED: tuple[JobState, ...] = ("pending", "running")
+Queue = Literal["revisions", "checks"]  # the jobs a worker claims (None: either)
 
 
 @dataclass(frozen=True)
@@ -64,14 +65,16 @@ def now_utc() -> datetime:
     return datetime.now(UTC)
 
 
-def claim_next(session: Session, owner: str, *, lease_s: float, max_attempts: int) -> Claim | None:
+def claim_next(
+    session: Session, owner: str, *, lease_s: float, max_attempts: int, queue: Queue | None = None
+) -> Claim | None:
     """Claim the next job for owner in the caller's (write) transaction; None when none is due.
 
-    Jobs found claimed max_attempts times already (their workers died) end failed with a
-    job_failed event on the way.
+    queue: only revision jobs, or only checks jobs. Jobs found claimed max_attempts times
+    already (their workers died) end failed with a job_failed event on the way.
     """
     while True:
-        job = _next_claimable(session)
+        job = _next_claimable(session, queue)
         if job is None:
             return None
         if job.attempts >= max_attempts:
@@ -90,7 +93,7 @@ def claim_next(session: Session, owner: str, *, lease_s: float, max_attempts: in
         return Claim(job.id, owner, job.attempts, job.cause)
 
 
-def _next_claimable(session: Session) -> models.Job | None:
+def _next_claimable(session: Session, queue: Queue | None) -> models.Job | None:
     now = now_utc()
     older = aliased(models.Job)
     checks = models.CHECKS_CAUSE
@@ -116,6 +119,9 @@ def _next_claimable(session: Session) -> models.Job | None:
         .order_by(models.Job.id)
         .limit(1)
     )
+    if queue is not None:
+        is_checks = models.Job.cause == checks
+        oldest = oldest.where(is_checks if queue == "checks" else ~is_checks)
     if session.get_bind().dialect.name == "postgresql":
         oldest = oldest.with_for_update(skip_locked=True, key_share=True, of=models.Job)
     job_id = session.execute(oldest).scalar_one_or_none()

@@ -381,14 +381,16 @@ class RevisionPipeline:
             raise DesignRejected(f"spec: {exc}") from None
 
     # --- the job path -----------------------------------------------------------------
-    def run_next(self, owner: str) -> bool:
-        """Claim and revise (or check) one job (a worker's step); False when none is due."""
+    def run_next(self, owner: str, *, queue: jobs.Queue | None = None) -> bool:
+        """Claim and revise (or check) one job (a worker's step); False when none is due.
+        queue: only revision jobs, or only checks jobs (service.pipeline.workers)."""
         with self.db.write() as session:
             claim = jobs.claim_next(
                 session,
                 owner,
                 lease_s=self.settings.job_lease_s,
                 max_attempts=self.settings.max_job_attempts,
+                queue=queue,
             )
         if claim is None:
             return False

@@ -1,5 +1,7 @@
 """The job workers of one process: threads (settings.job_threads), each claiming and revising
-jobs in turn.
+jobs in turn, and one thread making the design checks that follow the revisions
+(service.pipeline.revision_checks), so that a revision never waits for the checks of the
+one before.
 
 Each thread has its own lease owner name; the computes of distinct designs run at once
 (design.revision is pure, the engine's cache is safe for threads). They sleep on the hub's
@@ -12,7 +14,7 @@ import logging
 import threading
 
 from embank.service.compute.memory import release_free_memory
-from embank.service.pipeline.jobs import new_owner
+from embank.service.pipeline.jobs import Queue, new_owner
 from embank.service.pipeline.revisions import RevisionPipeline
 from embank.service.watch.hub import EventHub
 
@@ -30,10 +32,16 @@ class JobWorkers:
         self._threads: list[threading.Thread] = []
 
     def start(self, count: int = 1) -> None:
-        for i in range(count):
-            owner = new_owner(f"w{i}")
+        """count threads revising, and with them one making the checks."""
+        loops: list[tuple[str, Queue]] = [(f"w{i}", "revisions") for i in range(count)]
+        if count:
+            loops.append(("checks", "checks"))
+        for name, queue in loops:
             thread = threading.Thread(
-                target=self._loop, args=(owner,), name=f"embank-worker-{i}", daemon=True
+                target=self._loop,
+                args=(new_owner(name), queue),
+                name=f"embank-worker-{name}",
+                daemon=True,
             )
             thread.start()
             self._threads.append(thread)
@@ -53,11 +61,11 @@ class JobWorkers:
         """Claim and revise at most one job; False when none is due."""
         return self._pipeline.run_next(owner or new_owner("once"))
 
-    def _loop(self, owner: str) -> None:
+    def _loop(self, owner: str, queue: Queue) -> None:
         busy = False
         while not self._stop.is_set():
             try:
-                did = self._pipeline.run_next(owner)
+                did = self._pipeline.run_next(owner, queue=queue)
             except Exception:
                 log.exception("job worker iteration failed")
                 did = False

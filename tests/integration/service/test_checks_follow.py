@@ -120,6 +120,16 @@ def test_the_subscriber_holds_the_map_while_the_checks_wait_then_they_follow(own
             # the machine's map is there before the checks: the stored desired heights
             desired = c.get(f"{base}/1/desired", params={"format": "npy"})
             assert desired.status_code == 200
+            # a later survey is revised and handed on while revision 1's checks still wait
+            r = c.post(
+                "/v1/sites/plane/surveys", content=_npy(plane_m(-0.01)), params={"format": "npy"}
+            )
+            assert r.status_code == 201
+            assert wait_until(lambda: [h[1] for h in served.handed] == [1, 2], deadline_s=30)
+            assert [c.get(f"{base}/{n}").json()["checks"]["state"] for n in (1, 2)] == [
+                "pending",
+                "pending",
+            ]
         finally:
             engine.gate.set()
         done = checked_summary(c, base, 1)
@@ -128,34 +138,19 @@ def test_the_subscriber_holds_the_map_while_the_checks_wait_then_they_follow(own
         assert done["checks"]["stops_draining"] is False
         report = c.get(f"{base}/1/checks").json()
         assert {k: done["checks"][k] for k in report["counts"]} == report["counts"]
-        (stored,) = _rows(own_db_url, "SELECT checks FROM revisions")
+        (stored, _) = _rows(own_db_url, "SELECT checks FROM revisions ORDER BY number")
         assert {k: report[k] for k in _payload(stored[0])} == _payload(stored[0])
-        events = _rows(own_db_url, "SELECT kind, payload FROM events ORDER BY id")
-        kinds = [k for k, _ in events]
-        assert kinds.index("revision") < kinds.index("checks") and kinds.count("checks") == 1
-        checks_event = _payload(events[kinds.index("checks")][1])
-        assert checks_event == {
-            "site": "plane",
-            "design_id": design_id,
-            "number": 1,
-            "state": "done",
-            "error": None,
-        }
-        # a later survey: revision 2 is handed on; its checks compare with revision 1's
-        engine.gate.clear()
-        engine.began.clear()
-        try:
-            r = c.post(
-                "/v1/sites/plane/surveys", content=_npy(plane_m(-0.01)), params={"format": "npy"}
-            )
-            assert r.status_code == 201
-            assert engine.began.wait(30)
-            assert [h[1] for h in served.handed] == [1, 2]
-            assert c.get(f"{base}/2").json()["checks"]["state"] == "pending"
-        finally:
-            engine.gate.set()
+        # revision 2's checks follow revision 1's and compare with them
         second = checked_summary(c, base, 2)["checks"]
         assert second["state"] == "done" and second["previous_drains"] is True
+        events = _rows(own_db_url, "SELECT kind, payload FROM events ORDER BY id")
+        kinds = [k for k, _ in events]
+        assert kinds.index("revision") < kinds.index("checks") and kinds.count("checks") == 2
+        checks_events = [_payload(p) for k, p in events if k == "checks"]
+        assert checks_events == [
+            {"site": "plane", "design_id": design_id, "number": n, "state": "done", "error": None}
+            for n in (1, 2)
+        ]
         # the survey's jobs are its revisions' only (the checks that follow are not listed)
         jobs = c.get(f"/v1/sites/plane/surveys/{r.json()['id']}/jobs").json()
         assert [(j["cause"], j["state"]) for j in jobs] == [("survey", "done")]
