@@ -34,26 +34,17 @@ def free_socket() -> socket.socket:
     return sock
 
 
-def _client(base_url: str, token: str | None, timeout_s: float, **options) -> httpx.Client:
-    headers = {"Authorization": f"Bearer {token}"} if token else {}
-    return httpx.Client(base_url=base_url, headers=headers, timeout=timeout_s, **options)
+class _Socket:
+    """uvicorn serving an app whose lifespan runs elsewhere, in a thread on a loopback socket."""
 
-
-class RunningServer:
-    """An app of create_app(settings) served by uvicorn in a thread on a loopback socket.
-
-    lifespan "off" serves an app whose lifespan runs elsewhere (InProcessServer.url)."""
-
-    def __init__(self, app, *, lifespan: str = "on"):
+    def __init__(self, app):
         import uvicorn
 
         from embank.service.http.serving import server_for
 
-        self.app = app
-        self.scratch: list[str] = []  # folders removed once the server has stopped
         self.sock = free_socket()
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
-        config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan=lifespan)
+        config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
         self.server = server_for(app, config)  # stop() ends open SSE streams, as serve does
         self.thread = threading.Thread(
             target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
@@ -64,15 +55,10 @@ class RunningServer:
         if not self.server.started:
             raise RuntimeError("uvicorn did not start")
 
-    def client(self, token: str | None = None, *, timeout_s: float = 60.0) -> httpx.Client:
-        """A client of this server (with token as its bearer token)."""
-        return _client(self.url, token, timeout_s)
-
     def stop(self) -> None:
         self.server.should_exit = True
         self.thread.join(timeout=15)
         self.sock.close()
-        _remove(self.scratch)
 
 
 class _SharedTransport(httpx.BaseTransport):
@@ -107,44 +93,40 @@ class InProcessServer:
         self._test_client = TestClient(self.app, raise_server_exceptions=False)
         self._test_client.__enter__()
         self._transport = _SharedTransport(self._test_client._transport)
-        self._socket: RunningServer | None = None
+        self._socket: _Socket | None = None
         self._socket_lock = threading.Lock()
         self.scratch: list[str] = []  # folders removed once the server has stopped
 
-    def client(self, token: str | None = None, *, timeout_s: float = 60.0) -> httpx.Client:
-        """A client of this app (with token as its bearer token). Requests have no timeout
-        in process: timeout_s only keeps the signature of RunningServer.client."""
-        return _client(self.BASE_URL, token, timeout_s, transport=self._transport)
+    def client(self, token: str | None = None) -> httpx.Client:
+        """A client of this app, with token as its bearer token (requests in process have no
+        timeout: pytest-timeout ends a test that hangs)."""
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.Client(base_url=self.BASE_URL, headers=headers, transport=self._transport)
 
     @property
     def url(self) -> str:
         with self._socket_lock:
             if self._socket is None:
-                self._socket = RunningServer(self.app, lifespan="off")
+                self._socket = _Socket(self.app)
             return self._socket.url
 
     def stop(self) -> None:
         if self._socket is not None:
             self._socket.stop()
         self._test_client.__exit__(None, None, None)
-        _remove(self.scratch)
+        for folder in self.scratch:
+            shutil.rmtree(folder, ignore_errors=True)
 
 
-def _remove(folders: list[str]) -> None:
-    for folder in folders:
-        shutil.rmtree(folder, ignore_errors=True)
-
-
-def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = False, **overrides):
-    """The app on database url with an admin token (``admin_token``), the stand-in engine and
-    a quick event poll, in process (InProcessServer) or over_socket (RunningServer).
+def start_server(url: str, *, decode_workers: bool = False, **overrides) -> InProcessServer:
+    """The app on database url in process, with an admin token (``admin_token``), the
+    stand-in engine and a quick event poll.
 
     Uploads decode in the request thread, as small NPY and map JSON uploads do anyway; with
     decode_workers, the others (GeoTIFF, LAS/LAZ, PLY, points, large ones) decode in the
     service's worker processes, as Settings has it. Exports are cached in a folder of this
-    server's own: a service sweeps the partial files of its folder as it starts."""
+    server's own: a service removes the partial files of its folder as it starts."""
     from embank.service.auth import create_token
-    from embank.service.http.app import create_app
     from embank.service.settings import Settings
     from embank.service.storage.db import Database
 
@@ -152,9 +134,9 @@ def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = 
     db.migrate()
     _, admin = create_token(db, role="admin", sites=["*"], label="tests")
     db.dispose()
+    exports = None if "export_cache_dir" in overrides else tempfile.mkdtemp(prefix="exports-")
     # The stand-in tests send whole-metre offsets of one ramp as distinct surveys: the
     # datum check (tests/integration/service/test_site_state.py) is off unless asked for.
-    exports = None if "export_cache_dir" in overrides else tempfile.mkdtemp(prefix="exports-")
     options = {
         "export_cache_dir": exports,
         "design_engine": ENGINE,
@@ -164,8 +146,7 @@ def start_server(url: str, *, over_socket: bool = False, decode_workers: bool = 
         **({} if decode_workers else {"decode_processes": 0}),
         **overrides,
     }
-    settings = Settings(database_url=url, **options)
-    server = RunningServer(create_app(settings)) if over_socket else InProcessServer(settings)
+    server = InProcessServer(Settings(database_url=url, **options))
     server.scratch += [exports] if exports else []
     server.admin_token = admin
     return server
