@@ -114,7 +114,12 @@ def test_a_server_that_owns_its_process_freezes_its_long_lived_objects(tmp_path,
             "--port",
             str(port),
         ],
-        env={**os.environ, "EMBANK_EXPORT_CACHE_DIR": str(tmp_path / "exports")},  # its own
+        # an export folder of its own; no decode workers (processes of their own, unfrozen)
+        env={
+            **os.environ,
+            "EMBANK_EXPORT_CACHE_DIR": str(tmp_path / "exports"),
+            "EMBANK_DECODE_PROCESSES": "0",
+        },
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
