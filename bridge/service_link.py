@@ -412,7 +412,9 @@ class ServiceRosLink:
             return
         self._frame_refusal = None
         try:
-            self.submit_survey(self.frame.map_in(received.maps.map(name), crs=self.crs))
+            elevation = received.maps.map(name)
+            crs = self.crs or elevation.frame.crs  # a link without a site CRS keeps the map's
+            self.submit_survey(self.frame.map_in(elevation, crs=crs))
             self.received += 1
         except Exception as exc:  # the service refused it; report, keep the link up
             self.last_error = f"storing an excavator map: {exc}"
