@@ -103,6 +103,7 @@ def create_app(settings: Settings | None = None, *, engine: DesignEngine | None 
         metrics=metrics,
         pipeline=pipeline,
         latest=LatestCache(hub),
+        latest_etag=LatestCache(hub),
         exports=_export_cache(settings),
         decoder=_decoder(settings),
     )

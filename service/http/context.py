@@ -34,7 +34,8 @@ class Context:
     verifier: TokenVerifier
     metrics: Metrics
     pipeline: RevisionPipeline
-    latest: LatestCache
+    latest: LatestCache[int]  # each design's last revision number
+    latest_etag: LatestCache[tuple[int, str]]  # its number and ETag (revisions/latest)
     exports: ExportCache
     decoder: SurveyDecoder = field(default_factory=InProcessDecoder)  # survey uploads
     ros_link: RosLinks | None = None  # set when the app starts with a rosbridge URL

@@ -27,8 +27,10 @@ from embank.service.pipeline.engine import spec_summary
 from embank.service.storage import models, store
 
 
-def etag_of(design_id: int, number: int) -> str:
-    return f'"d{design_id}-r{number}"'
+def etag_of(design_id: int, number: int, checks_state: str | None) -> str:
+    """A revision's ETag: it changes when its checks follow (pending -> done or failed)."""
+    tail = f"-checks-{checks_state}" if checks_state else ""
+    return f'"d{design_id}-r{number}{tail}"'
 
 
 def site_public(
@@ -104,6 +106,7 @@ def _checks_headline(stored: dict | None) -> RevisionChecksPublic | None:
 
 
 def revision_public(revision: models.Revision) -> RevisionPublic:
+    checks = _checks_headline((revision.volumes or {}).get("checks"))
     return RevisionPublic(
         design_id=revision.design_id,
         number=revision.number,
@@ -119,8 +122,8 @@ def revision_public(revision: models.Revision) -> RevisionPublic:
         mean_error_by_part_m=revision.mean_error_by_part_m or {},
         p95_abs_error_m=revision.p95_abs_error_m,
         moved_share=revision.moved_share,
-        checks=_checks_headline((revision.volumes or {}).get("checks")),
-        etag=etag_of(revision.design_id, revision.number),
+        checks=checks,
+        etag=etag_of(revision.design_id, revision.number, checks.state if checks else None),
     )
 
 

@@ -138,6 +138,21 @@ def last_number(session: Session, site_name: str, design_id: int) -> int:
     return int(row.last_number)
 
 
+def latest_mark(session: Session, site_name: str, design_id: int) -> tuple[int, str | None]:
+    """The design's newest revision number (0: none yet) and the state of its checks
+    ("pending", "done", "failed"; None when it has none); NotFound as last_number."""
+    number = last_number(session, site_name, design_id)
+    if number == 0:
+        return 0, None
+    volumes = session.execute(
+        select(models.Revision.volumes).where(
+            models.Revision.design_id == design_id, models.Revision.number == number
+        )
+    ).scalar_one()
+    checks = (volumes or {}).get("checks")
+    return number, checks.get("state") if isinstance(checks, dict) else None
+
+
 def latest_revision(session: Session, design: models.Design) -> models.Revision:
     """The design's newest revision; NotFound before its first."""
     if design.last_number == 0:

@@ -1,4 +1,5 @@
-"""The newest revision number of each design, cached per process between events.
+"""The newest revision of each design (its number, or its number and ETag), cached per
+process between events.
 
 Every revision is committed together with its events, and every process learns of new
 events (LISTEN/NOTIFY, or the SQLite poll) and pokes its EventHub; a poke bumps the hub's
@@ -10,31 +11,34 @@ latency. It makes the 304 answer of ``revisions/latest`` a dictionary lookup.
 from __future__ import annotations
 
 import threading
+from typing import Generic, TypeVar
 
 from embank.service.watch.hub import EventHub
+
+V = TypeVar("V")
 
 MAX_ENTRIES = 10_000
 
 
-class LatestCache:
+class LatestCache(Generic[V]):
     def __init__(self, hub: EventHub):
         self._hub = hub
         self._lock = threading.Lock()
-        self._entries: dict[tuple[str, int], tuple[int, int]] = {}  # key -> (version, last_number)
+        self._entries: dict[tuple[str, int], tuple[int, V]] = {}  # key -> (version, value)
 
-    def get(self, site: str, design_id: int) -> int | None:
-        """The cached last revision number, or None when unknown or voided by an event."""
+    def get(self, site: str, design_id: int) -> V | None:
+        """The cached value, or None when unknown or voided by an event."""
         with self._lock:
             hit = self._entries.get((site, design_id))
         if hit is None or hit[0] != self._hub.version:
             return None
         return hit[1]
 
-    def put(self, site: str, design_id: int, last_number: int, *, read_at_version: int) -> None:
-        """Store a number read from the database when no event came in since the read began."""
+    def put(self, site: str, design_id: int, value: V, *, read_at_version: int) -> None:
+        """Store a value read from the database when no event came in since the read began."""
         with self._lock:
             if read_at_version != self._hub.version:
                 return
             if len(self._entries) >= MAX_ENTRIES:
                 self._entries.clear()
-            self._entries[(site, design_id)] = (read_at_version, last_number)
+            self._entries[(site, design_id)] = (read_at_version, value)

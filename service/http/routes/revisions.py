@@ -84,25 +84,29 @@ async def latest_revision(
 ):
     """The newest revision; 304 when If-None-Match holds its ETag."""
     who.require("read", site)
-    number = ctx.latest.get(site, design_id)
-    if number is None:
+    known = ctx.latest_etag.get(site, design_id)
+    if known is None:
         version = ctx.hub.version
-        number = await run_in_threadpool(_last_number, ctx, site, design_id)
-        ctx.latest.put(site, design_id, number, read_at_version=version)
+        known = await run_in_threadpool(_latest_mark, ctx, site, design_id)
+        ctx.latest_etag.put(site, design_id, known, read_at_version=version)
+    number, etag = known
     if number == 0:
         raise NotFound(f"design {design_id} has no revision yet")
-    etag = etag_of(design_id, number)
     if if_none_match and (
         if_none_match.strip() == "*" or etag in [t.strip() for t in if_none_match.split(",")]
     ):
         return Response(status_code=304, headers={"ETag": etag})
     public = await run_in_threadpool(_revision_summary, ctx, site, design_id, number)
-    return Response(public.model_dump_json(), media_type="application/json", headers={"ETag": etag})
+    return Response(
+        public.model_dump_json(), media_type="application/json", headers={"ETag": public.etag}
+    )
 
 
-def _last_number(ctx: Context, site: str, design_id: int) -> int:
+def _latest_mark(ctx: Context, site: str, design_id: int) -> tuple[int, str]:
+    """The design's last revision number and that revision's ETag ((0, "") before one)."""
     with ctx.db.read() as session:
-        return queries.last_number(session, site, design_id)
+        number, checks_state = queries.latest_mark(session, site, design_id)
+    return number, etag_of(design_id, number, checks_state) if number else ""
 
 
 def _revision_summary(ctx: Context, site: str, design_id: int, number: int) -> RevisionPublic:

@@ -114,6 +114,12 @@ def test_the_subscriber_holds_the_map_while_the_checks_wait_then_they_follow(own
             summary = c.get(f"{base}/1").json()
             assert summary["checks"]["state"] == "pending" and summary["checks"]["drains"] is None
             assert summary["volumes"]["checks"] == {"state": "pending"}
+            latest = c.get(f"{base}/latest")
+            pending_etag = latest.headers["etag"]
+            assert pending_etag == f'"d{design_id}-r1-checks-pending"' == latest.json()["etag"]
+            assert (
+                c.get(f"{base}/latest", headers={"If-None-Match": pending_etag}).status_code == 304
+            )
             kinds = [k for (k,) in _rows(own_db_url, "SELECT kind FROM events ORDER BY id")]
             assert "revision" in kinds and "checks" not in kinds
             assert _rows(own_db_url, "SELECT checks FROM revisions") == [(None,)]
@@ -134,6 +140,13 @@ def test_the_subscriber_holds_the_map_while_the_checks_wait_then_they_follow(own
             engine.gate.set()
         done = checked_summary(c, base, 1)
         assert done["checks"]["state"] == "done" and done["checks"]["drains"] is True
+        # a poller holding revision 2's pending ETag sees its checks land: the ETag moves on
+        checked_summary(c, base, 2)
+        polled = c.get(
+            f"{base}/latest", headers={"If-None-Match": f'"d{design_id}-r2-checks-pending"'}
+        )
+        assert polled.status_code == 200 and polled.json()["checks"]["state"] == "done"
+        assert polled.headers["etag"] == f'"d{design_id}-r2-checks-done"'
         assert done["checks"]["previous_drains"] is None
         assert done["checks"]["stops_draining"] is False
         report = c.get(f"{base}/1/checks").json()
