@@ -147,7 +147,14 @@ def read_back(base_url: str, done: Walk) -> None:
         base = f"/v1/sites/{done.site}/designs/{done.design_id}"
         assert _ok(http.get(base))["latest_revision"] == 1
         again = _ok(http.get(f"{base}/revisions/1"))
-        for key in ("free_value", "imbalance_m3", "volumes", "balanced"):
+        for key in ("free_value", "imbalance_m3", "balanced"):
             assert again[key] == done.revision[key], key
+        # the design checks run as a job after the revision and write their headline into
+        # its volumes: "pending" when the walk read them may be "done" now
+        assert _without_checks(again["volumes"]) == _without_checks(done.revision["volumes"])
         desired = http.get(f"{base}/revisions/1/desired", params={"format": "tif"})
         assert desired.status_code == 200 and desired.content[:4] in (b"II*\x00", b"MM\x00*")
+
+
+def _without_checks(volumes: dict) -> dict:
+    return {k: v for k, v in volumes.items() if k != "checks"}

@@ -7,11 +7,11 @@ from __future__ import annotations
 import os
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.support import installs
 from tests.support.services import secured_service  # noqa: F401 (fixture)
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -23,15 +23,10 @@ SERVER_STACK = {
 
 @pytest.fixture(scope="module")
 def light_python(tmp_path_factory) -> Path:
-    venv = tmp_path_factory.mktemp("light") / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
-    python = venv / "bin" / "python"
-    run = subprocess.run(
-        [str(python), "-m", "pip", "install", "-q", str(ROOT / "packaging" / "client")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    root = tmp_path_factory.mktemp("light")
+    source = installs.copy_project(root / "src")
+    python = installs.fresh_venv(root / "venv")
+    run = installs.pip_install(python, source / "packaging" / "client", cwd=root)
     assert run.returncode == 0, run.stderr[-3000:]
     return python
 
@@ -44,13 +39,7 @@ def _readme_python_snippet() -> str:
 
 @pytest.mark.slow
 def test_the_client_extra_brings_no_server_stack(light_python):
-    listed = subprocess.run(
-        [str(light_python), "-m", "pip", "list", "--format=freeze"],
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
-    names = {line.split("==")[0].lower().replace("_", "-") for line in listed.split()}
+    names = installs.distributions(light_python)
     assert {"numpy", "httpx", "pydantic", "compas", "embank-client"} <= names
     assert names & SERVER_STACK == set()
     probe = (

@@ -1,18 +1,16 @@
 """A plain `pip install .` (not editable) into a fresh venv, run from a folder outside the repo.
 
-The project's files are copied to a temporary folder first (the files git tracks or would
-track), so the build neither writes build/ or *.egg-info into the work tree nor sees files
-git ignores. The venv is made once for this module (about 1.5 min with pip's cache); every
-command then runs in a fresh folder with the repository on neither PYTHONPATH nor the cwd.
+The project's files are copied to a temporary folder first (tests/support/installs.py), so
+the build neither writes into the work tree nor sees files git ignores. The venv is made once
+for this module; every command then runs in a fresh folder with the repository on neither
+PYTHONPATH nor the cwd.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -21,7 +19,7 @@ import pytest
 
 from embank.processes import Child, free_port, stop, wait_http_ready
 from embank.terrain.io import read_map
-from tests.support import site_walk
+from tests.support import installs, site_walk
 from tests.support.names import unique
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
@@ -76,45 +74,14 @@ class Installed:
         return done
 
 
-def _copy_project(dest: Path) -> None:
-    """The files git tracks or would track (untracked but not ignored), else all but caches."""
-    try:
-        listed = subprocess.run(
-            ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-            cwd=REPO,
-            capture_output=True,
-            check=True,
-            timeout=60,
-        ).stdout.split(b"\0")
-    except (OSError, subprocess.CalledProcessError):
-        ignore = shutil.ignore_patterns(".git", ".venv", "__pycache__", "build", "*.egg-info")
-        shutil.copytree(REPO, dest, ignore=ignore)
-        return
-    for name in filter(None, (raw.decode() for raw in listed)):
-        source = REPO / name
-        if source.is_symlink():  # embank/terrain -> ../terrain: the link, not what it names
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            (dest / name).symlink_to(os.readlink(source))
-        elif source.is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(source, dest / name)
-
-
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> Installed:
     root = tmp_path_factory.mktemp("installed")
-    source = root / "src"
-    _copy_project(source)
+    source = installs.copy_project(root / "src")
     venv = root / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
+    python = installs.fresh_venv(venv)
     started = time.monotonic()
-    pip = subprocess.run(
-        [str(venv / "bin" / "python"), "-m", "pip", "install", "-q", str(source)],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    pip = installs.pip_install(python, source, cwd=root)
     assert pip.returncode == 0, pip.stdout + pip.stderr
     work = root / "work"
     work.mkdir()
