@@ -15,6 +15,7 @@ import queue
 import re
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from websockets.sync.client import connect as ws_connect
@@ -199,9 +200,12 @@ def _merge_bursts(replies: dict) -> dict:
 
 @pytest.fixture(scope="module")
 def exchanges(real_ros1):
-    with RelayThread() as relay:
-        relay_replies = run_script(relay.url)
-    return run_script(real_ros1.url), relay_replies
+    """(real server's replies, relay's replies): the script runs on both at once, each on
+    its own sockets (its waits are the time the real server needs between steps)."""
+    with RelayThread() as relay, ThreadPoolExecutor(max_workers=2) as pool:
+        real = pool.submit(run_script, real_ros1.url)
+        relay_replies = pool.submit(run_script, relay.url)
+        return real.result(), relay_replies.result()
 
 
 def test_the_script_means_what_it_says_on_the_real_server(exchanges):
