@@ -19,6 +19,7 @@ SERVER_STACK = {
     "fastapi", "starlette", "uvicorn", "sqlalchemy", "alembic", "psycopg", "rasterio",
     "laspy", "trimesh", "matplotlib", "pyproj", "shapely", "roslibpy", "rhino3dm",
 }  # fmt: skip
+pytestmark = pytest.mark.xdist_group("light-client")  # one worker makes the venv (--dist loadgroup)
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,13 @@ from tests.support import site_walk
 from tests.support.names import unique
 from tests.support.postgres import fresh_database, postgres_available
 
-pytestmark = [pytest.mark.slow, pytest.mark.container, pytest.mark.timeout(1200)]
+# one worker builds the image and runs every container (pytest-xdist, --dist loadgroup)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.container,
+    pytest.mark.timeout(1200),
+    pytest.mark.xdist_group("container"),
+]
 
 REPO = Path(__file__).resolve().parents[3]
 DOCKERFILE = (REPO / "Dockerfile").read_text()

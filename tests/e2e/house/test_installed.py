@@ -22,7 +22,8 @@ from embank.terrain.io import read_map
 from tests.support import installs, site_walk
 from tests.support.names import unique
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+# one worker makes the venv and runs every command in it (pytest-xdist, --dist loadgroup)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.xdist_group("installed")]
 
 REPO = Path(__file__).resolve().parents[3]
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -32,7 +32,7 @@ from tests.e2e.web.page_helpers import (
     wait_until,
 )
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("site-page")]  # one worked_site
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

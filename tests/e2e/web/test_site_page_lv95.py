@@ -21,7 +21,7 @@ from embank.terrain.frame import MapFrame
 from tests.e2e.web.page_helpers import hover, open_page, wait_for_revision
 from tests.e2e.web.test_site_page import leave_page  # noqa: F401 (autouse: leaves the page)
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("site-page-lv95")]  # one lv95_site
 
 ORIGIN_M = (2_683_100.0, 1_247_200.0)
 OFFSET_TITLE = re.compile(r"^(E|N) \u2212 (\d{1,3}(?: \d{3})*) \[m\]$")

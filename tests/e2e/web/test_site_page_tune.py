@@ -24,7 +24,7 @@ from tests.e2e.web.page_helpers import (
     wait_until,
 )
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("site-page-tune")]  # one demo_site
 
 SLIDER = '#tune-sliders input[data-path="{}"]'
 # move a slider as a pointer drag does: set the value, fire "input"

@@ -22,6 +22,8 @@ from websockets.sync.client import connect as ws_connect
 
 from embank.bridge.relay import RelayThread
 
+pytestmark = pytest.mark.xdist_group("conformance")  # one worker runs the script (--dist loadgroup)
+
 
 def _op(op: str, **fields) -> str:
     return json.dumps({"op": op, **fields})
