@@ -56,7 +56,8 @@ def _env(**extra: str) -> dict:
     return env
 
 
-def _serve(db_url: str, **extra_env: str) -> tuple[subprocess.Popen, str]:
+def _spawn(db_url: str, **extra_env: str) -> tuple[subprocess.Popen, str]:
+    """embank serve without waiting for it (it may be killed by its own worker at once)."""
     sock = free_socket()
     port = sock.getsockname()[1]
     sock.close()
@@ -66,8 +67,13 @@ def _serve(db_url: str, **extra_env: str) -> tuple[subprocess.Popen, str]:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    url = f"http://127.0.0.1:{port}"
-    wait_served(proc, url, timeout_s=30.0)
+    return proc, f"http://127.0.0.1:{port}"
+
+
+def _serve(db_url: str, **extra_env: str) -> tuple[subprocess.Popen, str]:
+    """embank serve, once it answers."""
+    proc, url = _spawn(db_url, **extra_env)
+    wait_served(proc, url)
     return proc, url
 
 
@@ -175,20 +181,6 @@ def test_sigkill_during_uploads_loses_no_acknowledged_survey_or_revision(
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=20)
-
-
-def _spawn(db_url: str) -> tuple[subprocess.Popen, str]:
-    """embank serve without waiting for it: it may be killed by its own worker at once."""
-    sock = free_socket()
-    port = sock.getsockname()[1]
-    sock.close()
-    proc = subprocess.Popen(
-        [*EMBANK, "serve", "--db", db_url, "--port", str(port)],
-        env=_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    return proc, f"http://127.0.0.1:{port}"
 
 
 def _job_when_settled(proc: subprocess.Popen, url: str, headers: dict, path: str) -> dict | None:
@@ -358,8 +350,10 @@ def test_token_create_refuses_a_bad_database_url(tmp_path):
 def test_two_serve_processes_on_one_postgres_share_jobs_and_events(request, site_name):
     db_url = request.getfixturevalue("pg_url")
     headers = {"Authorization": f"Bearer {_token_in_process(db_url)}"}
-    (proc_a, url_a), (proc_b, url_b) = _serve(db_url), _serve(db_url)
+    (proc_a, url_a), (proc_b, url_b) = _spawn(db_url), _spawn(db_url)  # they start together
     try:
+        for proc, url in ((proc_a, url_a), (proc_b, url_b)):
+            wait_served(proc, url)
         with (
             httpx.Client(base_url=url_a, headers=headers, timeout=30) as a,
             httpx.Client(base_url=url_b, headers=headers, timeout=30) as b,
