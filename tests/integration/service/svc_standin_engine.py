@@ -10,7 +10,8 @@ the process computing it (a revision that always kills its worker), ``"sleep_s":
 spec makes each compute take t seconds longer, and ``"started_file": path`` has each compute
 create that file as it begins (a test waits for it). For the worker tests (in-process
 servers), on a later survey (original is not current): ``"meet": true`` waits until a second
-compute meets this one at MEETING (or fails), ``"hold": true`` until HOLD is set.
+compute meets this one at MEETING (or fails after WAIT_S, or ``"meet_s"``), ``"hold": true``
+until HOLD is set.
 """
 
 from __future__ import annotations
@@ -100,11 +101,12 @@ def _wait_for_others(spec_doc: dict) -> None:
     if spec_doc.get("meet_dir"):
         _meet_across_processes(Path(spec_doc["meet_dir"]))
     if spec_doc.get("meet"):
+        wait_s = float(spec_doc.get("meet_s", WAIT_S))
         try:
-            MEETING.wait(timeout=WAIT_S)
+            MEETING.wait(timeout=wait_s)
         except threading.BrokenBarrierError:
             MEETING.reset()
-            raise DesignError(f"no second compute met this one within {WAIT_S:g} s") from None
+            raise DesignError(f"no second compute met this one within {wait_s:g} s") from None
     if spec_doc.get("hold") and not HOLD.wait(timeout=30.0):
         raise DesignError("HOLD was not released within 30 s")
 

@@ -54,7 +54,9 @@ def test_two_workers_compute_two_designs_at_once_and_one_cannot(url, workers, si
     sites = [f"{site_name}-a", f"{site_name}-b"]
     try:
         with _client(server) as c:
-            _designs(c, sites, {"pad": PAD, "meet": True})
+            # the computes of one worker never meet: a short wait shows that as well as a long
+            meet_s = standin.WAIT_S if workers == 2 else 1.0
+            _designs(c, sites, {"pad": PAD, "meet": True, "meet_s": meet_s})
             surveys = [upload(c, s, ramp_map(offset_m=0.5)).json()["id"] for s in sites]
             jobs = [_settled(c, s, n) for s, n in zip(sites, surveys, strict=True)]
     finally:
