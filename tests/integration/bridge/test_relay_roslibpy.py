@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
+import uuid
 
 import pytest
 import roslibpy
@@ -41,6 +43,18 @@ def relay_topics(ros) -> list[str]:
     return roslibpy.Ros.get_topics(ros)
 
 
+def _settled(publisher, listener) -> None:
+    """Wait until the relay has handled every op both clients sent so far and has sent the
+    listener everything those ops make it send: the listener subscribes to a fresh topic and
+    the publisher publishes there until the listener hears it (the relay handles each
+    client's ops in order and sends each client its frames in order)."""
+    name = f"/settled_{uuid.uuid4().hex[:8]}"
+    heard = threading.Event()
+    roslibpy.Topic(listener, name, "std_msgs/Empty").subscribe(lambda _: heard.set())
+    marker = roslibpy.Topic(publisher, name, "std_msgs/Empty")
+    assert wait_until(lambda: marker.publish({}) or heard.is_set())
+
+
 def test_latched_message_is_replayed_to_a_late_subscriber_only_when_latched(relay, connect):
     a, b = connect(relay.port), connect(relay.port)
     roslibpy.Topic(a, "/latched", "std_msgs/String", latch=True).publish({"data": "kept"})
@@ -51,19 +65,21 @@ def test_latched_message_is_replayed_to_a_late_subscriber_only_when_latched(rela
     roslibpy.Topic(b, "/latched", "std_msgs/String").subscribe(on_latched)
     roslibpy.Topic(b, "/plain", "std_msgs/String").subscribe(on_plain)
     assert wait_until(lambda: latched == [{"data": "kept"}])
-    time.sleep(0.2)
+    _settled(a, b)
     assert plain == []
 
 
 def test_latched_message_goes_when_its_publisher_leaves(relay, connect):
     a, b = connect(relay.port), connect(relay.port)
     roslibpy.Topic(a, "/leaving", "std_msgs/String", latch=True).publish({"data": "x"})
-    assert wait_until(lambda: "/leaving" in relay_topics(b))
+    # a's service goes in the same step as a's publishers when a leaves: a probe of that step
+    roslibpy.Service(a, "/leaving_probe", "std_srvs/Trigger").advertise(lambda req, resp: True)
+    assert wait_until(lambda: "/leaving_probe" in b.get_services())
     a.close()
-    time.sleep(0.2)
+    assert wait_until(lambda: "/leaving_probe" not in b.get_services())
     got, callback = _collector()
     roslibpy.Topic(b, "/leaving", "std_msgs/String").subscribe(callback)
-    time.sleep(0.3)
+    _settled(b, b)
     assert got == []
 
 
@@ -104,9 +120,9 @@ def test_unsubscribed_client_receives_nothing_more(relay, connect):
     pub.publish({"data": 1})
     assert wait_until(lambda: got == [{"data": 1}])
     sub.unsubscribe()
-    time.sleep(0.2)
+    _settled(a, b)
     pub.publish({"data": 2})
-    time.sleep(0.3)
+    _settled(a, b)
     assert got == [{"data": 1}]
 
 
@@ -300,9 +316,16 @@ def test_without_set_level_errors_go_to_rosout_agg_only_as_rosbridge_logs_them(r
         watcher.send(
             json.dumps({"op": "subscribe", "topic": "/rosout_agg", "type": "rosgraph_msgs/Log"})
         )
-        time.sleep(0.2)
-        quiet.send(json.dumps({"op": "fly", "id": "f1"}))
-        log = json.loads(watcher.recv(timeout=5))
+        logs = []
+
+        def heard() -> bool:  # the relay logs only once the watcher's subscribe is in
+            quiet.send(json.dumps({"op": "fly", "id": "f1"}))
+            with contextlib.suppress(TimeoutError):
+                logs.append(json.loads(watcher.recv(timeout=0.05)))
+            return bool(logs)
+
+        assert wait_until(heard)
+        log = logs[0]
         with pytest.raises(TimeoutError):
             quiet.recv(timeout=0.5)
     assert log["topic"] == "/rosout_agg" and log["msg"]["level"] == 8
