@@ -8,12 +8,13 @@ read it all back.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
 import numpy as np
+
+from tests.support.polling import wait_until
 
 SITE_SIZE_M = (36.0, 30.0)  # x, y: the frame of the S-curve example (examples/s-curve.json)
 RESOLUTION_M = 0.25  # 144 x 120 cells: coarse enough to keep the tests fast
@@ -113,12 +114,9 @@ def walk(base_url: str, *, site: str, survey: Path, spec: dict) -> Walk:
 
 def latest_revision(http: httpx.Client, site: str, design_id: int, *, timeout_s: float = 60):
     """The design's newest revision, waiting for the first one."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        response = http.get(f"/v1/sites/{site}/designs/{design_id}/revisions/latest")
-        if response.status_code != 404 or time.monotonic() > deadline:
-            return _ok(response)
-        time.sleep(0.2)
+    url = f"/v1/sites/{site}/designs/{design_id}/revisions/latest"
+    wait_until(lambda: http.get(url).status_code != 404, deadline_s=timeout_s, poll_s=0.2)
+    return _ok(http.get(url))
 
 
 def check_revision(revision: dict, spec: dict) -> None:

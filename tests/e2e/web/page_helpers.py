@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import time
 import uuid
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import numpy as np
 
 from embank.clients.design_client import DesignClient
 from embank.design.synthetic import s_curve_spec_doc, sloping_site
+from tests.support import polling
 
 WAIT_S = 60
 SCREENSHOTS = Path(os.environ.get("EMBANK_SCREENSHOTS", Path(__file__).parent / "screenshots"))
@@ -101,17 +101,20 @@ def allow_downloads(browser, folder: Path) -> None:
 
 def downloaded(folder: Path, name: str) -> bytes:
     """The bytes of a finished download (Chromium writes *.crdownload until it is done)."""
-    deadline = time.monotonic() + WAIT_S
     path = folder / name
-    while time.monotonic() < deadline:
-        if path.exists() and not (folder / f"{name}.crdownload").exists():
-            data = path.read_bytes()
-            if data:
-                return data
-        time.sleep(0.1)
-    raise AssertionError(
-        f"{name} was not downloaded; the folder holds {sorted(os.listdir(folder))}"
-    )
+
+    def finished() -> bool:
+        return (
+            path.exists()
+            and not (folder / f"{name}.crdownload").exists()
+            and bool(path.read_bytes())
+        )
+
+    if not polling.wait_until(finished, deadline_s=WAIT_S, poll_s=0.1):
+        raise AssertionError(
+            f"{name} was not downloaded; the folder holds {sorted(os.listdir(folder))}"
+        )
+    return path.read_bytes()
 
 
 def hover(browser, element, dx: int, dy: int) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import io
 import json
-import time
 import uuid
 
 import httpx
@@ -31,6 +30,7 @@ from tests.e2e.web.page_helpers import (
     wait_for_revision,
     wait_until,
 )
+from tests.support import polling
 
 pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("site-page")]  # one worked_site
 
@@ -54,10 +54,9 @@ def worked_site(open_service):
         worked = z.copy()
         worked[60:80, 40:120] -= 0.3
         client.upload_survey(name, worked, source="excavator")
-        for _ in range(600):
-            if client.design(name, design_id).latest_revision == 2:
-                break
-            time.sleep(0.1)
+        assert polling.wait_until(
+            lambda: client.design(name, design_id).latest_revision == 2, deadline_s=60
+        ), "the excavator survey made no revision 2"
     return name, design_id, worked
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import io
 import json
 import re
-import time
 import uuid
 
 import httpx
@@ -20,6 +19,7 @@ from embank.design.synthetic import s_curve_line, s_curve_spec_doc, sloping_site
 from embank.terrain.frame import MapFrame
 from tests.e2e.web.page_helpers import hover, open_page, wait_for_revision
 from tests.e2e.web.test_site_page import leave_page  # noqa: F401 (autouse: leaves the page)
+from tests.support import polling
 
 pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("site-page-lv95")]  # one lv95_site
 
@@ -41,11 +41,9 @@ def lv95_site(open_service):
         client.upload_survey(name, z, source="drone")
         spec = s_curve_spec_doc(s_curve_line() + np.asarray(ORIGIN_M))
         design = client.create_design(name, spec, name="s-curve")
-        for _ in range(1200):
-            if client.design(name, design.id).latest_revision == 1:
-                break
-            time.sleep(0.1)
-        else:
+        if not polling.wait_until(
+            lambda: client.design(name, design.id).latest_revision == 1, deadline_s=120
+        ):
             pytest.fail("the design on the LV95 site made no revision 1")
     return name, design.id, frame, z
 

@@ -8,7 +8,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 import roslibpy
@@ -39,14 +38,15 @@ def _embank(*args: str, **kwargs) -> subprocess.Popen:
 
 def _relay(port: int) -> subprocess.Popen:
     proc = _embank("relay", "--port", str(port))
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
+
+    def listening() -> bool:
         with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return proc
-        time.sleep(0.05)
-    proc.kill()
-    raise RuntimeError("embank relay did not start")
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    if not wait_until(listening, deadline_s=20):
+        proc.kill()
+        raise RuntimeError("embank relay did not start")
+    return proc
 
 
 @pytest.mark.parametrize(
