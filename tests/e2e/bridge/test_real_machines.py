@@ -105,21 +105,27 @@ def test_two_machines_on_two_designs_each_get_only_their_own_revisions_in_order(
             ),
             deadline_s=60,
         )
-        for name, design, other in (("heap1", design_a, design_b), ("heap2", design_b, design_a)):
+        machines = (("heap1", design_a, design_b), ("heap2", design_b, design_a))
+        expected = {
+            name: _collapsed([_desired(c, design, n) for n in (1, 2, 3, 4)])
+            for name, design, _ in machines
+        }
+        for name, _, _ in machines:
             topic = f"/{name}/design/desired_elevation_map"
-            out = tmp_path / f"{name}.jsonl"
-            expected = _collapsed([_desired(c, design, n) for n in (1, 2, 3, 4)])
             assert wait_until(
-                lambda out=out, topic=topic, n=len(expected): (
+                lambda out=tmp_path / f"{name}.jsonl", topic=topic, n=len(expected[name]): (
                     len(_maps_in_order(_records(out, topic))) >= n
                 ),
                 deadline_s=30,
             )
-            time.sleep(1.0)  # nothing more may come
+        time.sleep(1.0)  # nothing more may come, to either machine
+        for name, _, other in machines:
+            topic = f"/{name}/design/desired_elevation_map"
+            out = tmp_path / f"{name}.jsonl"
             got = _maps_in_order(_records(out, topic))
             others = [_desired(c, other, n) for n in (1, 2, 3, 4)]
-            assert len(got) == len(expected)
-            for k, (z, want) in enumerate(zip(got, expected, strict=True)):
+            assert len(got) == len(expected[name])
+            for k, (z, want) in enumerate(zip(got, expected[name], strict=True)):
                 assert np.array_equal(z, want, equal_nan=True), (name, k)
                 assert not any(np.array_equal(z, o, equal_nan=True) for o in others), (name, k)
             paths = _records(out, f"/{name}/design/path")
