@@ -235,7 +235,9 @@ def built_within_the_papers_error_and_balanced(out: Path, printed: str, log_dir:
 @pytest.mark.slow
 def test_ctrl_c_stops_every_process_the_demo_started(tmp_path):
     out = tmp_path / "demo-out"
-    proc = demo(out)
+    # as from a terminal: a suite started in the background (`make test &`) ignores SIGINT,
+    # and a child started so would ignore Ctrl-C too
+    proc = demo(out, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = []
     for line in proc.stdout:  # interrupt once the relay and the service run
         lines.append(line)
