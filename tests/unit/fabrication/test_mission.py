@@ -9,7 +9,7 @@ from embank.fabrication.site import SimSite
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.parts import Part
 
-LINE = np.array([[2.0, 9.0], [2.0, 3.0]])  # south-bound: swale east (left), ridge west
+LINE = np.array([[2.0, 7.0], [2.0, 3.0]])  # south-bound: swale east (left), ridge west
 
 
 @pytest.fixture(scope="module")
