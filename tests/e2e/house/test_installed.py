@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -89,6 +91,31 @@ def installed(tmp_path_factory) -> Installed:
     return Installed(venv, work, time.monotonic() - started)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def demo_small(installed) -> Iterator[tuple[Path, subprocess.Popen]]:
+    """`embank demo --small`, started as soon as the venv is made: the demo waits on its own
+    relay, service and worker much of the time, so the module's other commands run beside
+    it; its test, the module's last, reads what it printed."""
+    here = installed.folder("demo")
+    with open(here / "printed.txt", "wb") as out, open(here / "errors.txt", "wb") as err:
+        demo = subprocess.Popen(
+            [str(installed.bin / "embank"), "demo", "--small"],
+            cwd=here,
+            env=installed.env,
+            stdout=out,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+        )
+    yield here, demo
+    if demo.poll() is None:  # its test failed or did not run: Ctrl-C stops what it started
+        demo.send_signal(signal.SIGINT)
+        try:
+            demo.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            demo.kill()
+            demo.wait(timeout=30)
+
+
 def test_the_install_adds_one_top_level_import_package_embank(installed):
     site = installed.site_packages
     (dist,) = site.glob("embank-*.dist-info")
@@ -114,24 +141,6 @@ def test_the_install_adds_one_top_level_import_package_embank(installed):
     assert found["areas"] == []
     assert {"s-curve.json", "corner.json", "corner-plan-1.obj"} <= set(found["examples"])
     print(f"pip install . into a fresh venv: {installed.install_s:.0f} s")
-
-
-def test_demo_small_builds_the_embankment(installed):
-    here = installed.folder("demo")
-    done = installed.embank("demo", "--small", cwd=here, timeout=400)
-    printed = done.stdout
-    assert "stopped relay, service, worker" in printed
-    label = "mean |error| overall [m]"  # its first column: the final revision
-    overall = next(
-        float(line[len(label) :].split()[0])
-        for line in printed.splitlines()
-        if line.startswith(label)
-    )
-    assert 0.0 < overall < 0.1, printed
-    out = here / "demo-out"  # the default --out, beside the cwd
-    for name in ("survey.png", "final-error.png", "built.png"):
-        assert (out / name).read_bytes()[:8] == PNG
-    assert (out / "survey.laz").stat().st_size > 10_000
 
 
 def test_simulate_corner_finishes_both_plans(installed):
@@ -250,3 +259,21 @@ def test_info_token_and_openapi(installed, gridded):
     document = json.loads((here / "openapi.json").read_text())
     assert "/v1/sites/{site}/designs" in document["paths"]
     assert json.loads((here / "map.schema.json").read_text())["title"] == "MapPayload"
+
+
+def test_demo_small_builds_the_embankment(demo_small):
+    here, demo = demo_small
+    assert demo.wait(timeout=400) == 0, (here / "errors.txt").read_text()[-3000:]
+    printed = (here / "printed.txt").read_text()
+    assert "stopped relay, service, worker" in printed
+    label = "mean |error| overall [m]"  # its first column: the final revision
+    overall = next(
+        float(line[len(label) :].split()[0])
+        for line in printed.splitlines()
+        if line.startswith(label)
+    )
+    assert 0.0 < overall < 0.1, printed
+    out = here / "demo-out"  # the default --out, beside the cwd
+    for name in ("survey.png", "final-error.png", "built.png"):
+        assert (out / name).read_bytes()[:8] == PNG
+    assert (out / "survey.laz").stat().st_size > 10_000
