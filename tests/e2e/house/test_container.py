@@ -27,6 +27,7 @@ import pytest
 from embank.examples import example_spec
 from embank.processes import Child, free_port, wait_http_ready
 from tests.support import site_walk
+from tests.support.ahead import Ahead, start_ahead
 from tests.support.names import unique
 from tests.support.postgres import fresh_database, postgres_available
 
@@ -142,6 +143,41 @@ def serving(image: str, log_dir: Path, *run_args: str) -> Iterator[Container]:
             proc.wait(timeout=30)
 
 
+@pytest.fixture(scope="module")
+def corner_out(tmp_path_factory) -> Path:
+    """The host folder the corner experiment's container writes to (at /out)."""
+    return volume(tmp_path_factory.mktemp("corner"), "out")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def ahead(image, corner_out, tmp_path_factory) -> Iterator[dict[str, Ahead]]:
+    """The demo and the corner experiment, each in its container, started as soon as the image
+    is built (tests/support/ahead.py); their tests, the module's last, read what they printed
+    and wrote."""
+    logs = tmp_path_factory.mktemp("ahead")
+    runs = {  # (podman run options, the image's command)
+        "demo": ([], ["demo", "--small", "--out", "/tmp/demo-out"]),
+        "corner": (
+            ["-v", f"{corner_out}:/out"],
+            ["simulate", "corner", "-o", "/out/corner", "--no-progress"],
+        ),
+    }
+    names = {key: unique(f"embank-{key}") for key in runs}
+    podman_run = ["bash", str(TOOLS / "podman-here"), "run", "--rm"]
+    started = {
+        key: start_ahead(
+            [*podman_run, "--name", names[key], *options, image, *command],
+            log_dir=logs,
+            name=key,
+        )
+        for key, (options, command) in runs.items()
+    }
+    yield started
+    for key, run in started.items():
+        run.stop()  # podman hands the Ctrl-C to the container
+        podman("rm", "-f", "-t", "5", names[key], check=False, timeout=60)
+
+
 def volume(tmp_path: Path, name: str) -> Path:
     """A host folder the image's user may write to (its uid differs from ours)."""
     path = tmp_path / name
@@ -194,35 +230,6 @@ def test_serve_on_this_machines_postgres(image, tmp_path):
             site_walk.read_back(again.url, walked)
 
 
-def test_demo_small(image):
-    done = podman("run", "--rm", image, "demo", "--small", "--out", "/tmp/demo-out", timeout=600)
-    printed = done.stdout
-    assert "stopped relay, service, worker" in printed
-    label = "mean |error| overall [m]"  # its first column: the final revision
-    overall = next(
-        float(line[len(label) :].split()[0])
-        for line in printed.splitlines()
-        if line.startswith(label)
-    )
-    assert 0.0 < overall < 0.1, printed
-    assert "picture  /tmp/demo-out/built.png" in printed
-
-
-def test_simulate_corner(image, tmp_path):
-    out = volume(tmp_path, "out")
-    done = podman(
-        "run", "--rm", "-v", f"{out}:/out", image,
-        "simulate", "corner", "-o", "/out/corner", "--no-progress",
-        timeout=600,
-    )  # fmt: skip
-    assert "corner (paper, seed 0): mean error" in done.stdout
-    report = json.loads((out / "corner" / "report.json").read_text())
-    assert report["experiment"] == "corner" and report["cycles"] > 50
-    assert 0.0 < report["mean_error_m"] < 0.05, report["mean_error_m"]
-    assert [r["message"][:9] for r in report["revisions"]] == ["plan 1 of", "plan 2 of"]
-    assert (out / "corner" / "snapshots.png").read_bytes()[:8] == PNG
-
-
 def test_openapi_says_where_to_write_when_the_package_is_read_only(image):
     """The package's schemas/ belongs to root in the image: a message, not a traceback."""
     default = podman("run", "--rm", image, "openapi", check=False, timeout=120)
@@ -234,3 +241,26 @@ def test_openapi_says_where_to_write_when_the_package_is_read_only(image):
     assert chosen.returncode == 2 and "cannot write to /tmp/api" in chosen.stderr
     done = podman("run", "--rm", image, "openapi", "--output", "/data/openapi.json", timeout=120)
     assert done.stdout.split() == ["/data/openapi.json", "/data/map.schema.json"]
+
+
+def test_demo_small(ahead):
+    printed = ahead["demo"].finished()
+    assert "stopped relay, service, worker" in printed
+    label = "mean |error| overall [m]"  # its first column: the final revision
+    overall = next(
+        float(line[len(label) :].split()[0])
+        for line in printed.splitlines()
+        if line.startswith(label)
+    )
+    assert 0.0 < overall < 0.1, printed
+    assert "picture  /tmp/demo-out/built.png" in printed
+
+
+def test_simulate_corner(ahead, corner_out):
+    printed = ahead["corner"].finished()
+    assert "corner (paper, seed 0): mean error" in printed
+    report = json.loads((corner_out / "corner" / "report.json").read_text())
+    assert report["experiment"] == "corner" and report["cycles"] > 50
+    assert 0.0 < report["mean_error_m"] < 0.05, report["mean_error_m"]
+    assert [r["message"][:9] for r in report["revisions"]] == ["plan 1 of", "plan 2 of"]
+    assert (corner_out / "corner" / "snapshots.png").read_bytes()[:8] == PNG

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
 from collections.abc import Iterator
@@ -22,6 +21,7 @@ import pytest
 from embank.processes import Child, free_port, stop, wait_http_ready
 from embank.terrain.io import read_map
 from tests.support import installs, site_walk
+from tests.support.ahead import Ahead, start_ahead
 from tests.support.names import unique
 
 # one worker makes the venv and runs every command in it (pytest-xdist, --dist loadgroup)
@@ -92,28 +92,23 @@ def installed(tmp_path_factory) -> Installed:
 
 
 @pytest.fixture(scope="module", autouse=True)
-def demo_small(installed) -> Iterator[tuple[Path, subprocess.Popen]]:
-    """`embank demo --small`, started as soon as the venv is made: the demo waits on its own
-    relay, service and worker much of the time, so the module's other commands run beside
-    it; its test, the module's last, reads what it printed."""
-    here = installed.folder("demo")
-    with open(here / "printed.txt", "wb") as out, open(here / "errors.txt", "wb") as err:
-        demo = subprocess.Popen(
-            [str(installed.bin / "embank"), "demo", "--small"],
-            cwd=here,
-            env=installed.env,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-        )
-    yield here, demo
-    if demo.poll() is None:  # its test failed or did not run: Ctrl-C stops what it started
-        demo.send_signal(signal.SIGINT)
-        try:
-            demo.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            demo.kill()
-            demo.wait(timeout=30)
+def ahead(installed) -> Iterator[dict[str, tuple[Path, Ahead]]]:
+    """`embank demo --small` and `embank simulate corner`, each in its folder, started as
+    soon as the venv is made (tests/support/ahead.py): {name: (folder, started)}. Their
+    tests, the module's last, read what they printed and wrote."""
+    commands = {
+        "demo": ["demo", "--small"],
+        "corner": ["simulate", "corner", "-o", "corner", "--no-progress"],
+    }
+    started = {}
+    for name, args in commands.items():
+        here = installed.folder(name)
+        argv = [str(installed.bin / "embank"), *args]
+        run = start_ahead(argv, log_dir=here, name=name, cwd=here, env=installed.env)
+        started[name] = (here, run)
+    yield started
+    for _, run in started.values():
+        run.stop()  # Ctrl-C: the demo stops the processes it started
 
 
 def test_the_install_adds_one_top_level_import_package_embank(installed):
@@ -141,19 +136,6 @@ def test_the_install_adds_one_top_level_import_package_embank(installed):
     assert found["areas"] == []
     assert {"s-curve.json", "corner.json", "corner-plan-1.obj"} <= set(found["examples"])
     print(f"pip install . into a fresh venv: {installed.install_s:.0f} s")
-
-
-def test_simulate_corner_finishes_both_plans(installed):
-    here = installed.folder("corner")
-    done = installed.embank("simulate", "corner", "-o", "corner", "--no-progress", cwd=here)
-    assert "corner (paper, seed 0): mean error" in done.stdout
-    report = json.loads((here / "corner" / "report.json").read_text())
-    assert report["experiment"] == "corner" and report["cycles"] > 50
-    assert 0.0 < report["mean_error_m"] < 0.05, report["mean_error_m"]
-    assert [r["message"][:9] for r in report["revisions"]] == ["plan 1 of", "plan 2 of"]
-    assert report["cut_m3"] > 5.0
-    for name in ("error_map.png", "error_histogram.png", "snapshots.png"):
-        assert (here / "corner" / name).read_bytes()[:8] == PNG
 
 
 @pytest.fixture(scope="module")
@@ -261,10 +243,9 @@ def test_info_token_and_openapi(installed, gridded):
     assert json.loads((here / "map.schema.json").read_text())["title"] == "MapPayload"
 
 
-def test_demo_small_builds_the_embankment(demo_small):
-    here, demo = demo_small
-    assert demo.wait(timeout=400) == 0, (here / "errors.txt").read_text()[-3000:]
-    printed = (here / "printed.txt").read_text()
+def test_demo_small_builds_the_embankment(ahead):
+    here, demo = ahead["demo"]
+    printed = demo.finished(timeout_s=400)
     assert "stopped relay, service, worker" in printed
     label = "mean |error| overall [m]"  # its first column: the final revision
     overall = next(
@@ -277,3 +258,15 @@ def test_demo_small_builds_the_embankment(demo_small):
     for name in ("survey.png", "final-error.png", "built.png"):
         assert (out / name).read_bytes()[:8] == PNG
     assert (out / "survey.laz").stat().st_size > 10_000
+
+
+def test_simulate_corner_finishes_both_plans(ahead):
+    here, corner = ahead["corner"]
+    assert "corner (paper, seed 0): mean error" in corner.finished()
+    report = json.loads((here / "corner" / "report.json").read_text())
+    assert report["experiment"] == "corner" and report["cycles"] > 50
+    assert 0.0 < report["mean_error_m"] < 0.05, report["mean_error_m"]
+    assert [r["message"][:9] for r in report["revisions"]] == ["plan 1 of", "plan 2 of"]
+    assert report["cut_m3"] > 5.0
+    for name in ("error_map.png", "error_histogram.png", "snapshots.png"):
+        assert (here / "corner" / name).read_bytes()[:8] == PNG
