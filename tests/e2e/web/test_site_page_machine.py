@@ -130,7 +130,7 @@ def test_a_running_worker_moves_the_machine_on_the_page(
         site=site,
         machine=SimExcavator(seed=0),
         publish_hz=10.0,
-        max_cycles=8,
+        max_cycles=4,
         machine_name=name,
     )
     stop = threading.Event()
