@@ -1,10 +1,15 @@
 """Shared test configuration; each area keeps its fixtures in its own conftest.py.
 
-The one exception is ``real_ros1``: the real ROS 1 graph is started once per test run, for
-every folder that needs it (tests/integration/bridge, tests/e2e/bridge).
+The exceptions are what costs seconds to start and is shared by several folders, started
+once per test run (once per pytest-xdist worker): the real ROS 1 graph ``real_ros1``
+(tests/integration/bridge, tests/e2e/bridge) and the design services ``open_service`` and
+``secured_service`` (tests/unit/clients, tests/e2e/web, tests/e2e/client). Tests on a shared
+service make sites of their own names (tests/support/names.py).
 """
 
 import pytest
+
+from tests.support.services import open_service, secured_service  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,6 @@ from pathlib import Path
 import pytest
 
 from tests.support import installs
-from tests.support.services import secured_service  # noqa: F401 (fixture)
 
 ROOT = Path(__file__).resolve().parents[3]
 SERVER_STACK = {
@@ -57,7 +56,7 @@ def test_the_client_extra_brings_no_server_stack(light_python):
 @pytest.mark.slow
 def test_the_readme_snippet_and_the_compas_example_run_there(
     light_python,
-    secured_service,  # noqa: F811 (the imported fixture)
+    secured_service,
     tmp_path,
 ):
     url, token = secured_service

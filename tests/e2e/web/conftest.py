@@ -1,4 +1,5 @@
-"""Headless Chromium (Debian chromium + chromium-driver, installed when missing) and services."""
+"""Headless Chromium (Debian chromium + chromium-driver, installed when missing); the services
+are tests/conftest.py's."""
 
 from __future__ import annotations
 
@@ -7,8 +8,6 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-from tests.support.services import open_service, secured_service  # noqa: F401 (fixtures)
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")

@@ -1,4 +1,5 @@
-"""A real design service (``embank serve`` under uvicorn, SQLite) for the client tests."""
+"""The client tests' fixtures on the design service of tests/conftest.py (``embank serve``
+under uvicorn, SQLite)."""
 
 from __future__ import annotations
 
@@ -7,12 +8,11 @@ import pytest
 from embank.clients.design_client import DesignClient
 from embank.design.synthetic import s_curve_spec_doc, sloping_site
 from tests.support.names import unique
-from tests.support.services import open_service, secured_service  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="session")
-def service_url(open_service):  # noqa: F811 (the imported fixture)
-    """Base URL of one --insecure-dev service shared by the client tests."""
+def service_url(open_service):
+    """Base URL of the --insecure-dev service the client tests share."""
     return open_service
 
 

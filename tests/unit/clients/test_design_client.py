@@ -151,10 +151,11 @@ def test_tokens_scope_what_a_client_may_do(secured_service):
             anonymous.sites()
         assert no_token.value.status == 401
     with DesignClient(url, admin_token) as admin:
-        admin.create_site("scoped", MapFrame(0.0, 0.0, 1.0, 2, 2))
-        viewer_token = admin.create_token("viewer", ["scoped"])
+        scoped = unique("scoped")
+        admin.create_site(scoped, MapFrame(0.0, 0.0, 1.0, 2, 2))
+        viewer_token = admin.create_token("viewer", [scoped])
     with DesignClient(url, viewer_token) as viewer:
-        assert [s.name for s in viewer.sites()] == ["scoped"]
+        assert [s.name for s in viewer.sites()] == [scoped]
         with pytest.raises(ApiError) as forbidden:
             viewer.create_site("other", MapFrame(0.0, 0.0, 1.0, 2, 2))
         assert forbidden.value.status == 403
