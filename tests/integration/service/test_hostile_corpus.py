@@ -10,15 +10,9 @@ of what it was before the corpus. Per case the peak RSS (VmHWM, reset through
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import resource
 import signal
 import socket
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -43,156 +37,25 @@ from hostile_files import (
     tif_bands,
     tif_sparse,
 )
-from svc_helpers import child_pids, free_socket, wait_served
+from hostile_server import (
+    BODY_TIMEOUT_S,
+    HOSTILE_AS_BYTES,
+    HealthPoller,
+    client_of,
+    raw_request,
+    serve_hostile,
+)
 
 from embank.design.synthetic import sloping_site
 from tests.support.polling import wait_until
 
-# Measured 2026-12-16 in 100 MB steps: 800 MB passes on both databases, at 700 MB the
-# normal flows' LandXML export (108,000 cells) runs out of memory.
-HOSTILE_AS_BYTES = int(os.environ.get("EMBANK_HOSTILE_AS_BYTES", 800_000_000))
 EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "s-curve.json"
 SITE = "hostile"
-MAX_POINTS = 1_000_000
-BODY_TIMEOUT_S = 2.0
-
-
-def _env(tmp: Path) -> dict:
-    env = dict(os.environ)
-    env.update(
-        {
-            "EMBANK_MAX_POINTS": str(MAX_POINTS),
-            "EMBANK_MAX_UPLOAD_BYTES": str(64 * 1024 * 1024),
-            "EMBANK_BODY_READ_TIMEOUT_S": str(BODY_TIMEOUT_S),
-            "EMBANK_DECODE_TIMEOUT_S": "20",
-            "EMBANK_EXPORT_MAX_CELLS": json.dumps({"viewer": 50_000, "designer": 1_000_000}),
-            "EMBANK_EXPORT_CACHE_DIR": str(tmp / "exports"),
-            "EMBANK_POLL_INTERVAL_S": "0.05",
-            "EMBANK_TOKEN_CACHE_S": "0",
-            "EMBANK_LOG_LEVEL": "WARNING",
-            "MALLOC_ARENA_MAX": "2",  # glibc reserves 64 MB of address space per arena
-        }
-    )
-    return env
-
-
-def _limit_memory() -> None:
-    resource.setrlimit(resource.RLIMIT_AS, (HOSTILE_AS_BYTES, HOSTILE_AS_BYTES))
-
-
-class Served:
-    def __init__(self, db_url: str, tmp: Path):
-        sock = free_socket()
-        self.port = sock.getsockname()[1]
-        sock.close()
-        self.log = open(tmp / "serve.log", "wb")  # noqa: SIM115
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "embank", "serve", "--db", db_url, "--port", str(self.port)],
-            env=_env(tmp),
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-            preexec_fn=_limit_memory,
-        )
-        self.log_path = tmp / "serve.log"
-        self.url = f"http://127.0.0.1:{self.port}"
-        wait_served(self.proc, self.url, log_path=self.log_path)
-
-    def errors(self) -> list[str]:
-        """The last lines of the service log naming an error (shown when an assertion fails)."""
-        text = self.log_path.read_text(errors="replace").replace("\\n", "\n")
-        return [line for line in text.splitlines() if "Error" in line][-5:]
-
-    def rss_mib(self) -> float:
-        return _status_kib(self.proc.pid, "VmRSS") / 1024
-
-    def reset_peak(self) -> None:
-        for pid in (self.proc.pid, *self.workers()):
-            with contextlib.suppress(OSError):  # a worker killed meanwhile
-                Path(f"/proc/{pid}/clear_refs").write_text("5")
-
-    def workers(self) -> list[int]:
-        """The service's child processes: its decode workers (service.ingest.decodes)."""
-        return child_pids(self.proc.pid)
-
-    def worker_peak_mib(self) -> float:
-        peaks = []
-        for pid in self.workers():
-            with contextlib.suppress(OSError):
-                peaks.append(_status_kib(pid, "VmHWM") / 1024)
-        return max(peaks, default=0.0)
-
-    def peak_mib(self) -> float:
-        return _status_kib(self.proc.pid, "VmHWM") / 1024
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-        self.log.close()
-
-
-def _status_kib(pid: int, field: str) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1])
-    raise AssertionError(f"no {field} in /proc/{pid}/status")
-
-
-def _admin_token(db_url: str) -> str:
-    from embank.service.auth import create_token
-    from embank.service.storage.db import Database
-
-    db = Database(db_url)
-    db.migrate()
-    _, secret = create_token(db, role="admin", sites=["*"])
-    db.dispose()
-    return secret
-
-
-class HealthPoller(threading.Thread):
-    """GET /healthz every 0.2 s; keeps the slowest answer and any failure."""
-
-    def __init__(self, url: str):
-        super().__init__(daemon=True)
-        self.url, self.stop_event = url, threading.Event()
-        self.slowest_s, self.failures, self.answers = 0.0, [], 0
-
-    def run(self) -> None:
-        with httpx.Client(base_url=self.url, timeout=10) as c:
-            while not self.stop_event.wait(0.2):
-                start = time.monotonic()
-                try:
-                    ok = c.get("/healthz").status_code == 200
-                except httpx.HTTPError as exc:
-                    ok = False
-                    self.failures.append(repr(exc))
-                self.slowest_s = max(self.slowest_s, time.monotonic() - start)
-                self.answers += ok
-                if not ok and not self.failures:
-                    self.failures.append("non-200")
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
 def served(request, tmp_path):
-    db_url = (
-        f"sqlite:///{tmp_path / 'hostile.db'}"
-        if request.param == "sqlite"
-        else request.getfixturevalue("own_pg_url")  # no other test's server claims its jobs
-    )
-    token = _admin_token(db_url)
-    running = Served(db_url, tmp_path)
-    running.token = token
-    running.backend = request.param
-    yield running
-    running.stop()
-
-
-def _client(served, token=None) -> httpx.Client:
-    return httpx.Client(
-        base_url=served.url,
-        headers={"Authorization": f"Bearer {token or served.token}"},
-        timeout=60,
-    )
+    yield from serve_hostile(request, tmp_path)
 
 
 def _ground():
@@ -325,25 +188,10 @@ def _cases(tmp: Path, ground, spec: dict) -> list[tuple]:
          "design_line has 20,000 vertices, over the limit of 10,000", 5),
         ("design line of 1 M vertices (25 MB)", _json_post(designs, long_line_spec(spec, 1_000_000)),
          413, "exceeds the limit of 4,194,304 bytes for a JSON document (max_json_bytes)", 5),
-        ("declared body of 1 GB", lambda c: _raw(c, f"POST /v1/sites/{SITE}/surveys?format=npy "
+        ("declared body of 1 GB", lambda c: raw_request(c, f"POST /v1/sites/{SITE}/surveys?format=npy "
                                                  "HTTP/1.1\r\nContent-Length: 1000000000\r\n"),
          413, "exceeds the limit of 67,108,864 bytes", 5),
     ]  # fmt: skip
-
-
-def _raw(c: httpx.Client, head: str) -> httpx.Response:
-    """Send a request head (no body) on a socket of its own; the parsed reply."""
-    url = httpx.URL(str(c.base_url))
-    auth = c.headers["Authorization"]
-    with socket.create_connection((url.host, url.port), timeout=10) as s:
-        s.sendall(f"{head}Host: x\r\nAuthorization: {auth}\r\n\r\n".encode())
-        data = b""
-        while chunk := s.recv(65536):
-            data += chunk
-    head_bytes, _, body = data.partition(b"\r\n\r\n")
-    lines = head_bytes.decode("latin-1").split("\r\n")
-    headers = [tuple(h.split(": ", 1)) for h in lines[1:]]
-    return httpx.Response(int(lines[0].split()[1]), headers=headers, content=body)
 
 
 def _run_case(served, c, name, send, status, phrase, limit_s, figures) -> None:
@@ -396,7 +244,7 @@ def test_hostile_corpus_gets_4xx_in_bounded_time_and_memory(served, tmp_path):
     ground = _ground()
     spec = json.loads(EXAMPLE.read_text())
     figures: list[tuple] = []
-    with _client(served) as c:
+    with client_of(served) as c:
         design_id = _normal_flows(c, ground, tmp_path, None)
         _normal_flows(c, ground, tmp_path, design_id)  # warm: imports, caches, arenas
         rss_before = served.rss_mib()
@@ -425,7 +273,7 @@ def test_hostile_corpus_gets_4xx_in_bounded_time_and_memory(served, tmp_path):
         viewer = c.post("/v1/tokens", json={"role": "viewer", "sites": [SITE]}).json()["token"]
         scoped = c.post("/v1/tokens", json={"role": "admin", "sites": [SITE]}).json()["token"]
         number = c.get(f"/v1/sites/{SITE}/designs/{design_id}/revisions/latest").json()["number"]
-        with _client(served, viewer) as v:
+        with client_of(served, viewer) as v:
             _run_case(
                 served, v, "viewer LandXML of 108,000 cells",
                 lambda v: v.get(f"/v1/sites/{SITE}/designs/{design_id}/revisions/{number}/desired",
@@ -433,7 +281,7 @@ def test_hostile_corpus_gets_4xx_in_bounded_time_and_memory(served, tmp_path):
                 413, "over the limit of 50,000 cells for role 'viewer' (export_max_cells)", 5,
                 figures,
             )  # fmt: skip
-        with _client(served, scoped) as a:
+        with client_of(served, scoped) as a:
             _run_case(
                 served, a, "scoped admin mints a '*' admin",
                 lambda a: a.post("/v1/tokens", json={"role": "admin", "sites": ["*"]}),
