@@ -8,7 +8,8 @@ The swale is the functional part of the design, "functional regarding water runo
   ``covered`` says where), the swale bottom's
   longitudinal profile every STATION_STEP_M, the stretches below drainage.min_grade_percent
   (flat or running backwards), where the swale discharges, and the ponds in the footprint;
-  the same on the built (current) surface;
+  on the built (current) surface its profile and the ponds touching the footprint, from the
+  survey's whole map filled once (the RevisionCache keeps it for every design of the site);
 * **capacity**: per stretch, the catchment draining into the swale up to it, the design
   storm's peak flow by the rational method Q = C i A, and the bankfull capacity of the
   swale's trapezoidal section by Manning's equation Q = A R^(2/3) S^(1/2) / n (SI units);
@@ -42,6 +43,7 @@ from embank.terrain.hydrology import (
     filled_surface,
     ponds,
 )
+from embank.terrain.hydrology_ponds import WaterMap, ponds_in, water_map
 from embank.terrain.parts import Part
 from embank.terrain.soils import infinite_slope_factor, soil_type
 
@@ -215,8 +217,7 @@ def design_checks(
     if current is not None:
         if not current.frame.same_grid(site_frame):
             current = current.resampled_to(site_frame)
-        built = ElevationMap(flow.frame, current.z_m[window])
-        report["built"] = _built_report(spec, local, built)
+        report["built"] = _built_report(spec, revision, current, built_water(current, cache))
     report["counts"] = _counts(report)
     report["messages"] = _messages(report)
     return DesignChecks(report, flow, profile, labels, window, site_frame)
@@ -473,12 +474,21 @@ def stability_report(spec: EmbankmentSpec, revision: RevisionResult) -> dict:
     }
 
 
-def _built_report(spec, revision: RevisionResult, current: ElevationMap) -> dict:
-    if not current.frame.same_grid(revision.desired.frame):
-        current = current.resampled_to(revision.desired.frame)
+def built_water(built: ElevationMap, cache: RevisionCache | None = None) -> WaterMap:
+    """The ponds of a built surface, its whole map filled (the water need not be routed);
+    from the cache when one is given: once per survey for every design of its site."""
+
+    def make() -> WaterMap:
+        return water_map(filled_surface(built))
+
+    return make() if cache is None else cache.built_water(built, make)
+
+
+def _built_report(spec, revision: RevisionResult, current: ElevationMap, water: WaterMap) -> dict:
+    """The built surface's ponds touching the footprint and its swale profile."""
     drainage = spec.drainage
-    found, _ = ponds(
-        filled_surface(current),  # ponds only: the water need not be routed
+    found = ponds_in(
+        water,
         min_depth_m=drainage.pond_min_depth_m,
         min_volume_m3=drainage.pond_min_volume_m3,
         mask=revision.part != Part.OUTSIDE,

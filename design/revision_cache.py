@@ -12,7 +12,10 @@ engine) creates one RevisionCache and passes it in. It keeps, each for the last 
 * swale sides (design.revision.SwaleSide: the swale side's heights, parts and volumes),
   keyed by the band terrain's key, the swale fields and the original map: a moved
   embankment-side or free parameter reuses them; their soil budgets on the current map
-  share the band soils' LRU, keyed by the swale side's key, the swell factor and both maps.
+  share the band soils' LRU, keyed by the swale side's key, the swell factor and both maps;
+* the ponds of built surfaces (terrain.hydrology_ponds.WaterMap of a survey's filled map),
+  keyed by the map alone, for the last BUILT_SURVEYS surveys: the design checks of every
+  design of a site read the ponds of its survey from one filling.
 
 An entry made on maps is confirmed bit for bit against the maps it was built on, so a hit
 never depends on a hash alone. Safe for threads: two threads that miss at once
@@ -32,9 +35,12 @@ import numpy as np
 from embank.design.errors import DesignError
 from embank.terrain.elevation_map import ElevationMap
 
+BUILT_SURVEYS = 2  # surveys whose ponds a cache keeps (a label per wet cell, and the map)
+
 
 class RevisionCache:
-    """Small LRUs of station bands, band terrains, band soils, section models and swale sides."""
+    """Small LRUs of station bands, band terrains, band soils, section models, swale sides
+    and the ponds of built surfaces."""
 
     def __init__(self, capacity: int = 4):
         if capacity < 1:
@@ -46,6 +52,7 @@ class RevisionCache:
         self._models: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._soils: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._swales: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
+        self._built: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
 
     def band(self, key: Hashable, make: Callable[[], Any]) -> Any:
         """The station band under key, made (and remembered) on a miss."""
@@ -74,6 +81,11 @@ class RevisionCache:
         """The swale side of (key, original), made on a miss or when the heights differ."""
         return self._on_maps(self._swales, key, (original,), make)
 
+    def built_water(self, built: ElevationMap, make: Callable[[], Any]) -> Any:
+        """The ponds of a built surface (design.checks), made on a miss or when the heights
+        differ; the last BUILT_SURVEYS are kept."""
+        return self._on_maps(self._built, "built water", (built,), make, BUILT_SURVEYS)
+
     def clear(self) -> None:
         with self._lock:
             for entries in (
@@ -82,6 +94,7 @@ class RevisionCache:
                 self._models,
                 self._soils,
                 self._swales,
+                self._built,
             ):
                 entries.clear()
 
@@ -91,6 +104,7 @@ class RevisionCache:
         key: Hashable,
         maps: tuple[ElevationMap, ...],
         make: Callable[[], Any],
+        capacity: int | None = None,
     ) -> Any:
         """The entry of (key, maps): the key holds a sample of each map's heights, and a hit
         is confirmed against the kept maps (cheaper than hashing every height)."""
@@ -98,28 +112,37 @@ class RevisionCache:
         samples = b"".join(b[:: max(1, b.size // 4096)].tobytes() for b in bits)
         frames = tuple(m.frame for m in maps)
         full_key = (key, frames, hashlib.blake2b(samples, digest_size=16).hexdigest())
-        kept, value = self._memo(entries, full_key, lambda: (maps, make()))
+        kept, value = self._memo(entries, full_key, lambda: (maps, make()), capacity)
         if any(
             k is not m and not np.array_equal(k.z_m.ravel().view(np.uint32), b)
             for k, m, b in zip(kept, maps, bits, strict=True)
         ):
             value = make()
-            self._store(entries, full_key, (maps, value))
+            self._store(entries, full_key, (maps, value), capacity)
         return value
 
-    def _memo(self, entries: OrderedDict, key: Hashable, make: Callable[[], Any]) -> Any:
+    def _memo(
+        self,
+        entries: OrderedDict,
+        key: Hashable,
+        make: Callable[[], Any],
+        capacity: int | None = None,
+    ) -> Any:
         with self._lock:
             value = entries.get(key)
             if value is not None:
                 entries.move_to_end(key)
                 return value
         value = make()  # outside the lock: a long build must not stall other designs
-        self._store(entries, key, value)
+        self._store(entries, key, value, capacity)
         return value
 
-    def _store(self, entries: OrderedDict, key: Hashable, value: Any) -> None:
+    def _store(
+        self, entries: OrderedDict, key: Hashable, value: Any, capacity: int | None = None
+    ) -> None:
+        limit = self._capacity if capacity is None else min(capacity, self._capacity)
         with self._lock:
             entries[key] = value
             entries.move_to_end(key)
-            while len(entries) > self._capacity:
+            while len(entries) > limit:
                 entries.popitem(last=False)

@@ -46,6 +46,7 @@ from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.errors import HydrologyError
 from embank.terrain.frame import MapFrame
+from embank.terrain.hydrology_ponds import Pond, ponds_in, water_map
 
 # D8 neighbours (drow, dcol) and 1 / distance in cells
 _D8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
@@ -101,18 +102,6 @@ class _Fill:
     to_outside: np.ndarray
     filled_m: np.ndarray
     depth_m: np.ndarray
-
-
-@dataclass(frozen=True)
-class Pond:
-    """A connected patch (8-neighbours) of standing water."""
-
-    label: int
-    cells: int
-    area_m2: float
-    volume_m3: float
-    max_depth_m: float
-    deepest_xy_m: tuple[float, float]
 
 
 def surface_flow(surface: ElevationMap) -> SurfaceFlow:
@@ -204,47 +193,11 @@ def ponds(
 
     mask : optional (rows, cols) bool; only ponds touching it are kept.
     labels : (rows, cols) int32, the pond's label per cell, 0 elsewhere (dropped ponds too).
-    Deepest first.
+    Deepest first (terrain.hydrology_ponds, which labels a surface once for many masks).
     """
-    if min_depth_m < 0:
-        raise HydrologyError(f"min_depth_m must be >= 0, got {min_depth_m}")
-    if min_volume_m3 < 0:
-        raise HydrologyError(f"min_volume_m3 must be >= 0, got {min_volume_m3}")
-    depth = np.nan_to_num(flow.depth_m)
-    labels, n = ndimage.label(depth > 0, structure=np.ones((3, 3), dtype=bool))
-    if n == 0:
-        return [], labels.astype(np.int32)
-    # per pond from its wet cells only (ndimage.maximum_position sorts every cell of the map)
-    wet = np.flatnonzero(labels.ravel())
-    label, wet_depth = labels.ravel()[wet], depth.ravel()[wet]
-    area = flow.frame.cell_area_m2
-    cells = np.bincount(label, minlength=n + 1)
-    volume = np.bincount(label, weights=wet_depth, minlength=n + 1) * area
-    order = np.lexsort((wet_depth, label))  # by pond, deepest last
-    last = order[np.r_[label[order][1:] != label[order][:-1], True]]
-    max_depth, deepest = wet_depth[last], wet[last]  # one per pond, labels 1..n in order
-    keep = (max_depth >= min_depth_m) & (volume[1:] >= min_volume_m3)
-    if mask is not None:
-        touched = np.zeros(n + 1, dtype=bool)
-        touched[label[np.asarray(mask, dtype=bool).ravel()[wet]]] = True
-        keep &= touched[1:]
-    found = []
-    for i in np.flatnonzero(keep):
-        x, y = flow.frame.position_of(*np.unravel_index(deepest[i], labels.shape))
-        found.append(
-            Pond(
-                int(i + 1),
-                int(cells[i + 1]),
-                float(cells[i + 1] * area),
-                float(volume[i + 1]),
-                float(max_depth[i]),
-                (float(x), float(y)),
-            )
-        )
-    kept = np.zeros(n + 1, dtype=np.int32)
-    kept[[p.label for p in found]] = [p.label for p in found]
-    found.sort(key=lambda p: -p.max_depth_m)
-    return found, kept[labels]
+    water = water_map(flow)
+    found = ponds_in(water, min_depth_m=min_depth_m, min_volume_m3=min_volume_m3, mask=mask)
+    return found, water.labels(np.array([p.label for p in found], dtype=np.int64))
 
 
 def upstream_of(receiver: np.ndarray, target: np.ndarray) -> np.ndarray:
