@@ -277,6 +277,17 @@ class ServiceRosLink:
                 self.superseded += 1
         self._wake.set()
 
+    def set_frame(self, frame: RosFrame, crs: str | None) -> None:
+        """Move the link to the site's frame as it is now (the site was created, or its local
+        origin changed): /tf_static and the newest revision go out again, in it."""
+        self.frame, self.crs = frame, crs
+        self.transforms.add(frame)
+        with self._lock:
+            self._sent_on = None  # the newest revision is re-sent (and /tf_static with it)
+        if self.client.connected:
+            self.publish_transforms()
+        self._wake.set()
+
     def _on_refusal(self, refusal: Refusal) -> None:
         with self._lock:
             self._refusal = refusal

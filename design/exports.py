@@ -40,6 +40,7 @@ from embank.terrain.frame import MapFrame
 
 MESH_FORMATS = ("obj", "stl", "ply", "glb")
 EXPORT_FORMATS = (*MESH_FORMATS, "3dm", "landxml", "compas", "tif")
+ORIGIN_FORMATS = (*MESH_FORMATS, "3dm")  # files that measure from (or anchor at) the local origin
 # file name suffix and media type of each export, for downloads
 EXPORT_FILES = {
     "obj": (".obj", "model/obj"),

@@ -3,7 +3,8 @@ longitude of a site point (pyproj, imported lazily).
 
 The local origin is the point every local coordinate is measured from: mesh files that hold
 float32 store site position - origin, and the .3dm's EarthAnchorPoint ties the origin to its
-latitude and longitude. By default it is the lower-left corner of the site's grid rounded
+latitude and longitude. It is a setting of the site (``local_origin``, checked here by
+``checked_local_origin``); by default it is the lower-left corner of the site's grid rounded
 down to whole metres (z 0), so local coordinates are small, non-negative and the offset is a
 round number a person can type into a CAD program.
 """
@@ -26,10 +27,51 @@ def local_origin_m(
     the grid's lower-left corner rounded down to whole metres at z 0."""
     if origin_m is None:
         return (float(math.floor(frame.origin_x_m)), float(math.floor(frame.origin_y_m)), 0.0)
+    return _xyz(origin_m)
+
+
+def _xyz(origin_m: Sequence[float]) -> tuple[float, float, float]:
+    """(x, y, z) of 2 or 3 finite numbers (z 0 when left out); ExportError otherwise."""
     values = [float(v) for v in origin_m]
     if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
         raise ExportError(f"origin_m must be 2 or 3 finite numbers, got {list(origin_m)!r}")
     return (values[0], values[1], values[2] if len(values) == 3 else 0.0)
+
+
+MAX_COORDINATE_M = 1e7  # |x|, |y|, |z| of a local origin: no national grid reaches further
+AREA_MARGIN_DEG = 0.1  # the area of use's bounds are rounded to hundredths of a degree
+
+
+def checked_local_origin(origin_m: Sequence[float], crs: str | None) -> tuple[float, float, float]:
+    """A local origin to store: 2 or 3 finite numbers within MAX_COORDINATE_M, in the CRS's
+    area of use (pyproj's bounds) when the CRS has one; ValueError naming the limit."""
+    origin = _xyz(origin_m)
+    if not all(abs(v) <= MAX_COORDINATE_M for v in origin):
+        raise ValueError(f"local_origin {list(origin)} lies beyond ±{MAX_COORDINATE_M:.0e} m")
+    bounds = _area_of_use(crs) if crs else None
+    if bounds is not None:
+        west, south, east, north = bounds
+        latitude, longitude = latitude_longitude_deg(crs or "", origin[0], origin[1])
+        inside_lon = (
+            west - AREA_MARGIN_DEG <= longitude <= east + AREA_MARGIN_DEG
+            if west <= east  # else the area crosses the antimeridian
+            else longitude >= west - AREA_MARGIN_DEG or longitude <= east + AREA_MARGIN_DEG
+        )
+        if not (inside_lon and south - AREA_MARGIN_DEG <= latitude <= north + AREA_MARGIN_DEG):
+            raise ValueError(
+                f"local_origin (E {origin[0]!r}, N {origin[1]!r}) lies at latitude "
+                f"{latitude:.4f}, longitude {longitude:.4f}: outside the area of use of {crs} "
+                f"(longitude {west}..{east}, latitude {south}..{north})"
+            )
+    return origin
+
+
+def _area_of_use(crs: str) -> tuple[float, float, float, float] | None:
+    """(west, south, east, north) [deg] where pyproj says the CRS applies, None if unknown."""
+    from pyproj import CRS
+
+    area = CRS.from_user_input(crs).area_of_use
+    return None if area is None else (area.west, area.south, area.east, area.north)
 
 
 def crs_name(crs: str | None) -> str:

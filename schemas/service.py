@@ -70,10 +70,40 @@ class TokenListed(BaseModel):
     created_at: datetime
 
 
+MAX_COORDINATE_M = 1e7  # design.georef.MAX_COORDINATE_M: a local origin's reach
+Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M, allow_inf_nan=False)]
+
+
+class LocalOrigin(_In):
+    """The point of the site's CRS that local coordinates are measured from [m]: ROS frames
+    (/tf_static) and local mesh files (STL, GLB, PLY, .3dm's model base point) use it."""
+
+    x_m: Coordinate
+    y_m: Coordinate
+    z_m: Coordinate = 0.0
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.x_m, self.y_m, self.z_m)
+
+    @classmethod
+    def of(cls, origin_m: tuple[float, float, float]) -> LocalOrigin:
+        return cls(x_m=origin_m[0], y_m=origin_m[1], z_m=origin_m[2])
+
+
+LOCAL_ORIGIN_DEFAULT = "null: the frame's lower-left corner rounded down to whole metres, z 0"
+
+
 class SiteCreate(_In):
     name: str = Field(pattern=SITE_NAME_PATTERN)
     frame: FramePayload
     description: str = Field(default="", max_length=2000)
+    local_origin: LocalOrigin | None = Field(default=None, description=LOCAL_ORIGIN_DEFAULT)
+
+
+class SitePatch(_In):
+    """What a PATCH of a site may change: its local origin (null: back to the default)."""
+
+    local_origin: LocalOrigin | None = Field(description=LOCAL_ORIGIN_DEFAULT)
 
 
 class SitePublic(BaseModel):
@@ -81,6 +111,8 @@ class SitePublic(BaseModel):
     name: str
     frame: FramePayload
     description: str
+    local_origin: LocalOrigin
+    local_origin_default: bool = Field(description="true while the site uses the default origin")
     created_at: datetime
     survey_count: int
     latest_survey_id: int | None

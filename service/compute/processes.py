@@ -291,6 +291,7 @@ class ProcessComputeEngine:
         name: str = "desired",
         existing: ElevationMap | None = None,
         coordinates: str | None = None,
+        origin_m: tuple[float, float, float] | None = None,
     ) -> bytes:
         return self._local.export(
             kind,
@@ -301,6 +302,7 @@ class ProcessComputeEngine:
             name=name,
             existing=existing,
             coordinates=coordinates,
+            origin_m=origin_m,
         )
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:

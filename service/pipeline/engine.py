@@ -107,11 +107,13 @@ class DesignEngine(Protocol):
         name: str = "desired",
         existing: ElevationMap | None = None,
         coordinates: str | None = None,
+        origin_m: tuple[float, float, float] | None = None,
     ) -> bytes:
         """Bytes of a mesh (obj, stl, glb, ply, 3dm), COMPAS JSON (compas) or LandXML
         (landxml, dated created_at, with the existing ground) of the desired surface; name
         ("<site>-d<design>-r<n>") names its surfaces and objects; coordinates: "local" or
-        "absolute" mesh vertices (design.exports.mesh_origin_m)."""
+        "absolute" mesh vertices (design.exports.mesh_origin_m); origin_m: the site's local
+        origin (default: design.georef's)."""
         ...
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:
@@ -228,6 +230,7 @@ class DesignPackageEngine:
         name: str = "desired",
         existing: ElevationMap | None = None,
         coordinates: str | None = None,
+        origin_m: tuple[float, float, float] | None = None,
     ) -> bytes:
         from embank.design import exports
 
@@ -240,6 +243,7 @@ class DesignPackageEngine:
             existing=existing,
             created=created_at,
             coordinates=coordinates,
+            origin_m=origin_m,
         )
 
     def picture(self, kind: PictureKind, **maps: Unpack[PictureMaps]) -> bytes:

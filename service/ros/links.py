@@ -141,11 +141,13 @@ def site_ros_frame(
         ).scalar_one_or_none()
         if row is None:
             return None, None
-        frame = store.site_frame(row)
+        frame, origin = store.site_frame(row), store.site_local_origin_m(row)
     if machine is None:
-        return ros_frame(frame), frame.crs
+        return ros_frame(frame, origin_m=origin), frame.crs
     coordinates: Coordinates = "crs" if machine.coordinates == "crs" else "local"
-    return ros_frame(frame, frame_id=machine.frame_id, coordinates=coordinates), frame.crs
+    return ros_frame(
+        frame, frame_id=machine.frame_id, coordinates=coordinates, origin_m=origin
+    ), frame.crs
 
 
 class RosLinks:
@@ -157,12 +159,15 @@ class RosLinks:
         from embank.service.ros.machines import MachineLinks, topics_of
 
         settings = ctx.settings
+        self.ctx = ctx
         # what this service publishes on /tf_static, shared by its links
         self.transforms = StaticTransforms()
         self.site_link: ServiceRosLink | None = None
         self._site_publish: RevisionPublisher | None = None
+        self._site_unknown = False  # --ros-site names no site yet: its frame comes later
         if settings.rosbridge_site:
             frame, crs = site_ros_frame(ctx, settings.rosbridge_site)
+            self._site_unknown = frame is None
             self.site_link = _link(
                 ctx,
                 site=settings.rosbridge_site,
@@ -200,9 +205,30 @@ class RosLinks:
         current: ElevationMap,
         design: int | None = None,
     ) -> None:
+        if self._site_unknown and site == self.ctx.settings.rosbridge_site:
+            self.refresh_site(site)  # created where refresh_site was not told (another process)
         if self._site_publish is not None:
             self._site_publish(site, number, result, current, design)
         self.machines.on_revision(site, number, result, current, design)
+
+    def refresh_site(self, site: str) -> None:
+        """Give the site's links its frames as stored now (the site was created, or its local
+        origin changed): each re-publishes /tf_static and its newest revision in them."""
+        link = self.site_link
+        if link is not None and link.site == site:
+            frame, crs = site_ros_frame(self.ctx, site)
+            if frame is not None:
+                self._site_unknown = False
+                link.set_frame(frame, crs)
+        for machine_id, (_, _, machine_link) in list(self.machines.links.items()):
+            if machine_link.site != site:
+                continue
+            with self.ctx.db.read() as session:
+                machine = session.get(models.Machine, machine_id)
+            if machine is not None:
+                frame, crs = site_ros_frame(self.ctx, site, machine)
+                if frame is not None:
+                    machine_link.set_frame(frame, crs)
 
     def statuses(self) -> list[LinkStatus]:
         """Every link's status: the site link's first, then each machine's."""

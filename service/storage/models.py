@@ -93,6 +93,11 @@ class Site(Base):
     crs: Mapped[str | None] = mapped_column(Text, nullable=True)
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # the local origin (design.georef), all three or none: None is the default, the grid's
+    # lower-left corner in whole metres (store.site_local_origin_m); before migration 0010 none
+    local_origin_x_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    local_origin_y_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    local_origin_z_m: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class Survey(Base):

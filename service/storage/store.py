@@ -58,7 +58,29 @@ def site_frame(site: models.Site) -> MapFrame:
     )
 
 
-def add_site(session: Session, name: str, frame: MapFrame, *, description: str) -> models.Site:
+def site_local_origin_m(site: models.Site) -> tuple[float, float, float]:
+    """The site's local origin (x, y, z) [m]: the one set, else design.georef's default."""
+    from embank.design.georef import local_origin_m
+
+    x, y, z = site.local_origin_x_m, site.local_origin_y_m, site.local_origin_z_m
+    stored = None if x is None or y is None or z is None else (x, y, z)
+    return local_origin_m(site_frame(site), stored)
+
+
+def set_site_local_origin(site: models.Site, origin_m: tuple[float, float, float] | None) -> None:
+    """Set the site's local origin (x, y, z) [m]; None returns it to the default."""
+    x, y, z = (None, None, None) if origin_m is None else origin_m
+    site.local_origin_x_m, site.local_origin_y_m, site.local_origin_z_m = x, y, z
+
+
+def add_site(
+    session: Session,
+    name: str,
+    frame: MapFrame,
+    *,
+    description: str,
+    local_origin_m: tuple[float, float, float] | None = None,
+) -> models.Site:
     """A new site on frame (its id assigned); Conflict when the name is taken."""
     site = models.Site(
         name=name,
@@ -70,6 +92,7 @@ def add_site(session: Session, name: str, frame: MapFrame, *, description: str) 
         crs=frame.crs,
         description=description,
     )
+    set_site_local_origin(site, local_origin_m)
     session.add(site)
     try:
         session.flush()

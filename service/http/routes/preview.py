@@ -23,7 +23,7 @@ from embank.service.http.maps_out import (
     every_step,
 )
 from embank.service.http.routes.params import DesignId, SiteName
-from embank.service.storage import queries
+from embank.service.storage import queries, store
 from embank.terrain.elevation_map import ElevationMap
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["designs"])
@@ -99,7 +99,9 @@ def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: 
         )
     else:
         try:
-            data = ctx.engine.export(fmt, desired, part, result.design_line_xy)
+            with ctx.db.read() as session:  # mesh files measure from the site's local origin
+                origin = store.site_local_origin_m(store.get_site(session, site))
+            data = ctx.engine.export(fmt, desired, part, result.design_line_xy, origin_m=origin)
         except (ImportError, NotImplementedError) as exc:
             raise NotAcceptable(f"this representation is not available here: {exc}") from None
     header = json.dumps(

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from embank.design.exports import mesh_origin_m, offset_json
+from embank.design.exports import ORIGIN_FORMATS, mesh_origin_m, offset_json
 from embank.design.georef import offset_text
 from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
 from embank.service.auth import Principal
@@ -161,10 +161,13 @@ def get_desired(
     if coordinates == "absolute" and fmt in ("stl", "glb"):
         raise BadRequest(f"coordinates=absolute: {fmt} holds float32 vertices, only local ones")
     how = "" if coordinates is None else f"-{coordinates}"
+    origin = _local_origin_m(ctx, site) if fmt in ORIGIN_FORMATS else None
+    if origin is not None:  # a setting of the site: the ETag names it, caches ask each time
+        how += f"-{offset_text(origin)}"
     etag = f'"d{design_id}-r{number}-{fmt}{how}"'  # a revision never changes: its files neither
     headers = {
         "ETag": etag,
-        "Cache-Control": "private, max-age=86400",
+        "Cache-Control": "private, max-age=86400" if origin is None else "private, no-cache",
         "Content-Disposition": content_disposition(f"{site}-d{design_id}-r{number}-desired", fmt),
     }
     if request.headers.get("if-none-match", "").strip() in (etag, "*"):
@@ -176,7 +179,12 @@ def get_desired(
     if fmt == "png":
         data = _picture(ctx, "heights", _revision_maps(ctx, site, design_id, number))
         return Response(data, media_type=MEDIA[fmt], headers=headers)
-    return _cached_desired(ctx, who, site, design_id, number, fmt, headers, coordinates)
+    return _cached_desired(ctx, who, site, design_id, number, fmt, headers, coordinates, origin)
+
+
+def _local_origin_m(ctx: Context, site: str) -> tuple[float, float, float]:
+    with ctx.db.read() as session:
+        return store.site_local_origin_m(store.get_site(session, site))
 
 
 def _cached_desired(
@@ -188,6 +196,7 @@ def _cached_desired(
     fmt: str,
     headers: dict[str, str],
     coordinates: str | None = None,
+    origin: tuple[float, float, float] | None = None,
 ) -> Response:
     """The export, bounded per role (service.http.limits) and made once (service.http.export_cache)."""
     with ctx.db.read() as session:
@@ -199,13 +208,14 @@ def _cached_desired(
     cells = basis.frame.cell_count
     check_export(ctx.settings, who.role, fmt, cells)
     if fmt == "stl":  # float32 local vertices: the name says what to add back
-        stem = _mesh_stem(site, design_id, number, fmt, basis.frame)
+        stem = _mesh_stem(site, design_id, number, fmt, basis.frame, origin)
         headers = {**headers, "Content-Disposition": content_disposition(stem, fmt)}
     created_at = basis.created_at  # LandXML is dated with the revision
     name = f"{site}-d{design_id}-r{number}"  # names the file's surfaces and objects
     key = ctx.exports.key(
         name,
         repr(coordinates),
+        repr(origin),
         basis.desired_sha256,
         basis.part_sha256,
         repr(basis.design_line),
@@ -230,6 +240,7 @@ def _cached_desired(
             name=name,
             existing=maps["current"],  # the ground the revision was designed on
             coordinates=coordinates,
+            origin_m=origin,
         )
 
     try:
@@ -261,15 +272,28 @@ def get_desired_offset(
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         store.get_revision(session, store.get_design(session, site_row, design_id), number)
-        frame = store.site_frame(site_row)
-    name = _mesh_stem(site, design_id, number, format, frame)
-    return Response(offset_json(frame, format, name=name), media_type="application/json")
+        frame, origin = store.site_frame(site_row), store.site_local_origin_m(site_row)
+    name = _mesh_stem(site, design_id, number, format, frame, origin)
+    return Response(
+        offset_json(frame, format, name=name, origin_m=origin),
+        media_type="application/json",
+        headers={"Cache-Control": "private, no-cache"},
+    )
 
 
-def _mesh_stem(site: str, design_id: int, number: int, fmt: str, frame: MapFrame) -> str:
+def _mesh_stem(
+    site: str,
+    design_id: int,
+    number: int,
+    fmt: str,
+    frame: MapFrame,
+    origin: tuple[float, float, float] | None,
+) -> str:
     """The download's name without extension; an STL's also names its offset."""
     stem = f"{site}-d{design_id}-r{number}-desired"
-    return f"{stem}-{offset_text(mesh_origin_m(frame, fmt))}" if fmt == "stl" else stem
+    if fmt != "stl":
+        return stem
+    return f"{stem}-{offset_text(mesh_origin_m(frame, fmt, origin_m=origin))}"
 
 
 @router.get(

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Response
 
+from embank.design.georef import checked_local_origin
 from embank.schemas.service import (
     MAX_ID,
+    LocalOrigin,
     SiteCreate,
+    SitePatch,
     SitePublic,
     TokenCreate,
     TokenListed,
@@ -19,6 +22,7 @@ from embank.service.errors import NotFound, Unprocessable
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
 from embank.service.http.views import site_public
+from embank.service.pipeline.revisions import after_commit
 from embank.service.storage import queries, store
 from embank.terrain.frame import FrameError
 
@@ -109,9 +113,50 @@ def post_site(
         )
     if frame.crs is not None:
         _check_crs(frame.crs)
+    origin = None if body.local_origin is None else _checked_origin(body.local_origin, frame.crs)
     with ctx.db.write() as session:
-        row = store.add_site(session, body.name, frame, description=body.description)
-        return site_public(row, survey_count=0, latest_survey_id=None)  # before the commit
+        row = store.add_site(
+            session, body.name, frame, description=body.description, local_origin_m=origin
+        )
+        public = site_public(row, survey_count=0, latest_survey_id=None)  # before the commit
+    after_commit(lambda: _refresh_ros(ctx, body.name))
+    return public
+
+
+@router.patch("/sites/{site}", response_model=SitePublic)
+def patch_site(
+    site: SiteName,
+    body: SitePatch,
+    ctx: Context = Depends(get_context),
+    who: Principal = Depends(get_principal),
+) -> SitePublic:
+    """Set the site's local origin (admin, designer; null: back to the default): its ROS
+    links move their frames to it and publish /tf_static again, local mesh files follow."""
+    who.require("create_site", site)
+    with ctx.db.write() as session:
+        row = store.get_site(session, site)
+        origin = body.local_origin
+        store.set_site_local_origin(
+            row, None if origin is None else _checked_origin(origin, row.crs)
+        )
+        session.flush()
+        count, latest = queries.survey_stats(session, row)
+        public = site_public(row, survey_count=count, latest_survey_id=latest)
+    after_commit(lambda: _refresh_ros(ctx, site))
+    return public
+
+
+def _checked_origin(origin: LocalOrigin, crs: str | None) -> tuple[float, float, float]:
+    try:
+        return checked_local_origin(origin.as_tuple(), crs)
+    except ValueError as exc:
+        raise Unprocessable(str(exc)) from None
+
+
+def _refresh_ros(ctx: Context, site: str) -> None:
+    """The ROS links of the site take its frames as stored now (service.ros.links)."""
+    if ctx.ros_link is not None:
+        ctx.ros_link.refresh_site(site)
 
 
 @router.get("/sites/{site}", response_model=SitePublic)

@@ -1,0 +1,139 @@
+"""The site's stored local origin on the ROS side and in the mesh files: a service started with
+``--ros-site`` before the site exists takes the site's frames once it is created, and a new
+origin re-publishes /tf_static and the newest revision in it (against the local relay)."""
+
+from __future__ import annotations
+
+import functools
+import struct
+
+import numpy as np
+import pytest
+from svc_helpers import map_json, start_server, wait_revision
+from test_site_origin import LV95, ORIGIN, PAD, lv95_ground
+
+from embank.bridge.frames import TF_TYPE, transforms_of
+from embank.design.mesh_files import read_origin_m
+from tests.support.polling import wait_until
+
+_wait = functools.partial(wait_until, deadline_s=20.0)
+SITE = "origin-ros"
+MOVED = {"x_m": 2683000.0, "y_m": 1247000.0, "z_m": 0.0}
+
+
+@pytest.fixture(scope="module")
+def running(tmp_path_factory):
+    """(service, excavator client, desired maps got, /tf_static messages got): the service
+    runs the ROS link of SITE, which does not exist yet."""
+    from embank.bridge.relay import RelayThread
+    from embank.bridge.ros_client import RosClient
+
+    relay = RelayThread().start()
+    db = tmp_path_factory.mktemp("origin") / "o.db"
+    server = start_server(
+        f"sqlite:///{db}",
+        rosbridge_url=relay.url,
+        rosbridge_site=SITE,
+        design_engine="svc_standin_engine:ExportingStandinEngine",
+    )
+    excavator = RosClient(relay.url).start()
+    assert excavator.wait_connected()
+    maps: list = []
+    tfs: list = []
+    excavator.subscribe_map("/design/desired_elevation_map", maps.append, expect_manifest=True)
+    excavator.subscribe("/tf_static", TF_TYPE[1], tfs.append)
+    yield server, maps, tfs
+    excavator.stop()
+    server.stop()
+    relay.stop()
+
+
+def _translation(tfs: list) -> tuple[str, tuple[float, float, float]] | None:
+    return transforms_of(tfs[-1]).get("map") if tfs else None
+
+
+def _local_origin_of_map(received) -> tuple[float, float]:
+    f = received.maps.map("desired_elevation").frame
+    return f.origin_x_m, f.origin_y_m
+
+
+def test_the_ros_site_link_takes_the_frames_of_a_site_created_after_it_started(running):
+    server, maps, tfs = running
+    with server.client(server.admin_token) as c:
+        assert (
+            c.post(
+                "/v1/sites", json={"name": SITE, "frame": LV95, "local_origin": ORIGIN}
+            ).status_code
+            == 201
+        )
+        up = c.post(
+            f"/v1/sites/{SITE}/surveys",
+            content=map_json(lv95_ground()),
+            headers={"Content-Type": "application/json"},
+        )
+        assert up.status_code == 201, up.text
+        design = c.post(f"/v1/sites/{SITE}/designs", json={"name": "d", "spec": {"pad": PAD}})
+        wait_revision(c, SITE, design.json()["id"], 1)
+    assert _wait(lambda: any(m.revision == 1 for m in maps))
+    assert _translation(tfs) == ("epsg_2056", (2683050.125, 1247150.25, 400.5))
+    sent = next(m for m in maps if m.revision == 1)
+    x0, y0 = _local_origin_of_map(sent)
+    np.testing.assert_allclose(
+        [x0, y0], [2683100.4 - 2683050.125, 1247200.6 - 1247150.25], rtol=0, atol=1e-9
+    )
+    heights = sent.maps.map("desired_elevation").z_m
+    assert heights[:, 0].tolist() == [49.5] * 4  # outside the pad: 450 m less the origin's z
+
+
+def test_a_new_local_origin_republishes_the_transform_and_the_revision(running):
+    server, maps, tfs = running
+    seen = len(maps)
+    with server.client(server.admin_token) as c:
+        r = c.patch(f"/v1/sites/{SITE}", json={"local_origin": MOVED})
+        assert r.status_code == 200, r.text
+    assert _wait(lambda: _translation(tfs) == ("epsg_2056", (2683000.0, 1247000.0, 0.0)))
+    assert _wait(lambda: len(maps) > seen)
+    x0, y0 = _local_origin_of_map(maps[-1])
+    np.testing.assert_allclose([x0, y0], [100.4, 200.6], rtol=0, atol=1e-9)
+    assert maps[-1].maps.map("desired_elevation").z_m[:, 0].tolist() == [450.0] * 4
+
+
+def _stl_vertices(data: bytes) -> np.ndarray:
+    """(3 * triangles, 3) float32 vertices of a binary STL."""
+    (count,) = struct.unpack_from("<I", data, 80)
+    rows = np.frombuffer(
+        data,
+        dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
+        count=count,
+        offset=84,
+    )
+    return rows["v"].reshape(-1, 3)
+
+
+def test_the_stl_measures_from_the_sites_origin_and_names_it(running):
+    server, _, _ = running
+    origin = {"x_m": 2683100.0, "y_m": 1247200.0, "z_m": 450.0}
+    with server.client(server.admin_token) as c:
+        design_id = c.get(f"/v1/sites/{SITE}/designs").json()[0]["id"]
+        url = f"/v1/sites/{SITE}/designs/{design_id}/revisions/1/desired"
+        before = c.get(url, params={"format": "stl"})
+        assert before.status_code == 200, before.text
+        assert c.patch(f"/v1/sites/{SITE}", json={"local_origin": origin}).status_code == 200
+        after = c.get(url, params={"format": "stl"})
+        assert after.status_code == 200, after.text
+        stale = c.get(
+            url, params={"format": "stl"}, headers={"If-None-Match": before.headers["etag"]}
+        )
+    assert after.headers["etag"] != before.headers["etag"] and stale.status_code == 200
+    assert after.headers["cache-control"] == "private, no-cache"
+    assert "-desired-E2683100-N1247200-Z450.stl" in after.headers["content-disposition"]
+    assert read_origin_m(after.content).tolist() == [2683100.0, 1247200.0, 450.0]
+    vertices = _stl_vertices(after.content).astype(np.float64)
+    # the cell centres less the origin (0.9 .. 4.9 east, 1.1 .. 4.1 north) as float32
+    assert sorted(set(vertices[:, 0].tolist())) == [
+        float(np.float32((2683100.4 - 2683100.0) + i + 0.5)) for i in range(5)
+    ]
+    assert sorted(set(vertices[:, 1].tolist())) == [
+        float(np.float32((1247200.6 - 1247200.0) + j + 0.5)) for j in range(4)
+    ]
+    assert vertices[:, 2].min() == 0.0  # column 0 at 450 m, the origin's height
