@@ -156,7 +156,9 @@ class TokenVerifier:
         self._cache: dict[str, tuple[float, Principal | None]] = {}
         self._lock = threading.Lock()
 
-    def principal(self, authorization: str | None) -> Principal:
+    def principal(self, authorization: str | None, *, max_age_s: float | None = None) -> Principal:
+        """The principal of the header; max_age_s: trust a cached lookup only this young (an
+        open stream re-checks its token with it, service.watch.access)."""
         if not authorization:
             if self._insecure_dev:
                 return DEV_PRINCIPAL
@@ -164,12 +166,14 @@ class TokenVerifier:
         scheme, _, secret = authorization.partition(" ")
         if scheme.lower() != "bearer" or not secret.strip():
             raise Unauthorized("the Authorization header must be 'Bearer <token>'")
-        found = self._lookup(hash_token(secret.strip()))
+        found = self._lookup(hash_token(secret.strip()), max_age_s)
         if found is None:
             raise Unauthorized("the token is unknown or revoked")
         return found
 
-    def cached(self, authorization: str | None) -> Principal | None:
+    def cached(
+        self, authorization: str | None, *, max_age_s: float | None = None
+    ) -> Principal | None:
         """The principal when it is answered without the database (cache hit or dev mode), else None."""
         if not authorization:
             return DEV_PRINCIPAL if self._insecure_dev else None
@@ -178,15 +182,18 @@ class TokenVerifier:
             return None
         with self._lock:
             hit = self._cache.get(hash_token(secret.strip()))
-        if hit is not None and hit[1] is not None and time.monotonic() - hit[0] < self._cache_s:
-            return hit[1]
-        return None
+        if hit is None or time.monotonic() - hit[0] >= self._age(max_age_s):
+            return None
+        return hit[1]  # None for a token found unknown or revoked: principal() raises
 
-    def _lookup(self, digest: str) -> Principal | None:
+    def _age(self, max_age_s: float | None) -> float:
+        return self._cache_s if max_age_s is None else max_age_s
+
+    def _lookup(self, digest: str, max_age_s: float | None = None) -> Principal | None:
         now = time.monotonic()
         with self._lock:
             hit = self._cache.get(digest)
-        if hit is not None and now - hit[0] < self._cache_s:
+        if hit is not None and now - hit[0] < self._age(max_age_s):
             return hit[1]
         with self._db.read() as session:
             row = session.execute(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -71,14 +72,18 @@ async def get_principal(
     return await principal_of(request.app.state.ctx, request.headers.get("authorization"))
 
 
-async def principal_of(ctx: Context, authorization: str | None) -> Principal:
+async def principal_of(
+    ctx: Context, authorization: str | None, *, max_age_s: float | None = None
+) -> Principal:
     """The caller of a request with this Authorization header; Unauthorized when it names none.
 
     A cache hit answers on the event loop. A miss reads the database in a thread, once for
     every request of the same header meanwhile: each time a token's cache entry expires
     (token_cache_s), the hundred long-polls that a revision has just answered ask again at
-    once, and each read the token's row before."""
-    cached = ctx.verifier.cached(authorization)
+    once, and each read the token's row before. max_age_s: a cached lookup older than this
+    is read again (an open stream's re-check, service.watch.access)."""
+    cached = ctx.verifier.cached(authorization, max_age_s=max_age_s)
     if cached is not None:
         return cached
-    return await ctx.reads.run(("principal", authorization), ctx.verifier.principal, authorization)
+    verify = functools.partial(ctx.verifier.principal, max_age_s=max_age_s)
+    return await ctx.reads.run(("principal", authorization, max_age_s), verify, authorization)

@@ -4,7 +4,9 @@
 waiting costs no database read (the hub wakes it, the feed tells whether the events hold a
 revision of the design), and when a revision comes, the hundred long-polls of that design
 read the table once between them (service.watch.single_flight) and get the same JSON bytes,
-encoded once: not one read, model validation and serialisation per client.
+encoded once: not one read, model validation and serialisation per client. A long-poll
+given its StreamAccess ends with its error (401) once its token is revoked while it waits
+(service.watch.access).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from embank.schemas.service import RevisionPublic
 from embank.service.http.context import Context
 from embank.service.http.views import revision_public
 from embank.service.storage import models, store
+from embank.service.watch.access import StreamAccess
 from embank.service.watch.feed import FeedEvent
 
 MAX_LONG_POLL_S = 60.0
@@ -27,10 +30,18 @@ _ANSWER = TypeAdapter(list[RevisionPublic])
 
 
 async def revisions_json(
-    ctx: Context, site: str, design_id: int, *, after: int, limit: int, timeout_s: float
+    ctx: Context,
+    site: str,
+    design_id: int,
+    *,
+    after: int,
+    limit: int,
+    timeout_s: float,
+    access: StreamAccess | None = None,
 ) -> bytes:
     """The JSON list of the design's revisions numbered above after (at most limit); with
-    timeout_s > 0 waits up to that long for one. NotFound for no such site or design."""
+    timeout_s > 0 waits up to that long for one. NotFound for no such site or design; what
+    access.check raises once the token may no longer read the site."""
     deadline = time.monotonic() + timeout_s
     site_id, seen = await ctx.hub.watch_site(site) if timeout_s > 0 else (0, 0)
     while True:
@@ -40,7 +51,11 @@ async def revisions_json(
             remaining = deadline - time.monotonic()
             if remaining <= 0 or ctx.hub.closing:
                 return NONE_NEWER  # at shutdown like a timeout: the client polls again elsewhere
+            if access is not None:
+                remaining = min(remaining, access.due_in_s())
             await ctx.hub.wait(remaining, since_version=version)
+            if access is not None:
+                await access.check()
             version = ctx.hub.version
             news = ctx.hub.feed.after(site_id, seen)
             if news is None or _has_revision(news, design_id, after):

@@ -26,6 +26,7 @@ from embank.schemas.service import MAX_ID, MAX_NUMBER, SITE_NAME_PATTERN
 from embank.service.errors import ServiceError
 from embank.service.http.context import principal_of
 from embank.service.watch import long_poll
+from embank.service.watch.access import StreamAccess
 
 _SITE_NAME = SITE_NAME_PATTERN.removeprefix("^").removesuffix("$")  # the route's SiteName
 _PATH = re.compile(rf"/v1/sites/({_SITE_NAME})/designs/([1-9][0-9]{{0,18}})/revisions")
@@ -113,8 +114,9 @@ class LongPollPath:
 async def _answer(ctx, headers: Headers, query: LongPollQuery) -> bytes | None:
     """The route's answer, or None when the token or the use case raised (the app then
     answers the request, errors included)."""
+    authorization = headers.get("authorization")
     try:
-        who = await principal_of(ctx, headers.get("authorization"))  # the route's dependency
+        who = await principal_of(ctx, authorization)  # the route's dependency
         who.require("read", query.site)  # the route's own check
         return await long_poll.revisions_json(
             ctx,
@@ -123,6 +125,7 @@ async def _answer(ctx, headers: Headers, query: LongPollQuery) -> bytes | None:
             after=query.after,
             limit=query.limit,
             timeout_s=query.timeout_s,
+            access=StreamAccess(ctx, authorization, query.site),
         )
     except ServiceError:
         return None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 from fastapi import APIRouter, Depends, Header, Query, Request
@@ -9,9 +10,11 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from embank.service.auth import Principal
+from embank.service.errors import PROBLEM_BASE, ServiceError
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
 from embank.service.storage.queries import event_rows
+from embank.service.watch.access import StreamAccess
 from embank.service.watch.feed import FeedEvent, feed_event
 
 router = APIRouter(prefix="/v1/sites/{site}", tags=["events"])
@@ -49,17 +52,26 @@ async def stream_events(
         start = int(last_event_id.strip())
     if start is None:
         start = latest
+    access = StreamAccess(ctx, request.headers.get("authorization"), site)
     return StreamingResponse(
-        _stream(ctx, request, site_id, start, max_events),
+        _stream(ctx, request, access, site_id, start, max_events),
         media_type="text/event-stream",
         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
     )
 
 
-async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_events: int | None):
+async def _stream(
+    ctx: Context,
+    request: Request,
+    access: StreamAccess,
+    site_id: int,
+    after: int,
+    max_events: int | None,
+):
     """The events from the process's feed (service.watch.feed), their frames encoded there
     once and sent as one chunk per wake-up; from the table only while the stream is further
-    behind than the feed reaches (a resume).
+    behind than the feed reaches (a resume). A token revoked meanwhile ends the stream with
+    an ``unauthorized`` event (service.watch.access).
 
     A client that leaves cancels the stream (Starlette listens for the disconnect beside it,
     ASGI spec < 2.4); the check at each heartbeat is the backstop for a server that does not.
@@ -68,6 +80,11 @@ async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_
     last_beat = time.monotonic()
     yield b"retry: 2000\n\n"
     while True:
+        try:
+            await access.check()
+        except ServiceError as exc:
+            yield access_ended_frame(exc)
+            return
         version = ctx.hub.version
         rows = ctx.hub.feed.after(site_id, after)
         if rows is None:
@@ -88,7 +105,21 @@ async def _stream(ctx: Context, request: Request, site_id: int, after: int, max_
             last_beat = time.monotonic()
             yield b": keep-alive\n\n"
         if not rows:
-            await ctx.hub.wait(HEARTBEAT_S - (time.monotonic() - last_beat), since_version=version)
+            beat_in_s = HEARTBEAT_S - (time.monotonic() - last_beat)
+            await ctx.hub.wait(min(beat_in_s, access.due_in_s()), since_version=version)
+
+
+def access_ended_frame(exc: ServiceError) -> bytes:
+    """The last frame of a stream whose token may no longer read: ``unauthorized`` (or
+    ``forbidden``) with the problem as its data, and no id (a resume starts after the last
+    event sent)."""
+    problem = {
+        "type": PROBLEM_BASE + exc.slug,
+        "title": exc.title,
+        "status": exc.status,
+        "detail": exc.detail,
+    }
+    return f"event: {exc.slug}\ndata: {json.dumps(problem)}\n\n".encode()
 
 
 def _read(ctx: Context, site_id: int, after: int) -> list[FeedEvent]:
