@@ -9,7 +9,9 @@ the decode workers are killed then too, so an upload being decoded answers 503 a
 ``timeout_graceful_shutdown`` stays as the backstop for any other slow request.
 
 A server that owns its process (``serve``) also freezes the objects alive once it has started
-(service.http.collector), so the collector's full passes do not walk them while it serves.
+(service.http.collector), so the collector's full passes do not walk them while it serves,
+and guards its connections (service.http.connections: head deadline and size, connection
+cap, requests per keep-alive connection; uvicorn's keep-alive timeout from the settings).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import resource
 import signal
 import socket
 import sys
@@ -29,6 +32,8 @@ import uvicorn
 from fastapi import FastAPI
 
 from embank.service.http.collector import freeze_long_lived_objects
+from embank.service.http.connections import OVERFLOW_SHARE, ConnectionLimits, guarded_protocol
+from embank.service.settings import Settings
 
 log = logging.getLogger("embank.service.http.serving")
 
@@ -39,6 +44,9 @@ GRACEFUL_SHUTDOWN_S = 5  # whole seconds, as uvicorn takes them
 # the code needs (JSON nesting is capped at 64 levels, schemas.maps.MAX_JSON_DEPTH).
 THREAD_STACK_BYTES = 4 * 1024 * 1024
 STARTUP_FAILURE = 3  # uvicorn's exit code when the server never started
+# File descriptors kept for what is not a client connection: the database pool (up to 30),
+# the decode workers' sockets, export files, the event listener, logs.
+FD_RESERVE = 256
 
 
 class StreamClosingServer(uvicorn.Server):
@@ -92,6 +100,7 @@ def serve(app: FastAPI, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOW
     The handler stays after the run: a second SIGTERM (``embank.processes.stop`` sends one
     1.5 s after the first) during the teardown must not turn a clean stop into rc -15.
     """
+    settings = app.state.ctx.settings
     config = uvicorn.Config(
         app,
         host=host,
@@ -100,6 +109,8 @@ def serve(app: FastAPI, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOW
         access_log=False,
         lifespan="on",
         timeout_graceful_shutdown=grace_s,
+        http=guarded_protocol(connection_limits(settings)),
+        timeout_keep_alive=settings.keep_alive_timeout_s,  # a float works: it goes to call_later
     )
     server = server_for(app, config, freeze_when_started=True)
     threading.stack_size(THREAD_STACK_BYTES)
@@ -107,6 +118,29 @@ def serve(app: FastAPI, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOW
     with contextlib.suppress(KeyboardInterrupt):
         server.run()
     return 0 if server.started else STARTUP_FAILURE
+
+
+def connection_limits(settings: Settings) -> ConnectionLimits:
+    """The settings' connection limits, max_connections lowered so that the connections it
+    allows (and the refused ones answered past it) fit in RLIMIT_NOFILE beside FD_RESERVE."""
+    cap = settings.max_connections
+    soft, _hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft != resource.RLIM_INFINITY:
+        room = soft - FD_RESERVE  # for cap + overflow_of(cap), at most cap * (1 + share) + 1
+        cap = max(1, min(cap, int((room - 1) / (1 + OVERFLOW_SHARE))))
+        if cap < settings.max_connections:
+            log.warning(
+                "max_connections %d lowered to %d: RLIMIT_NOFILE is %d",
+                settings.max_connections,
+                cap,
+                soft,
+            )
+    return ConnectionLimits(
+        header_timeout_s=settings.header_timeout_s,
+        max_head_bytes=settings.max_request_head_bytes,
+        max_connections=cap,
+        max_requests=settings.keep_alive_max_requests,
+    )
 
 
 def exit_now(code: int) -> NoReturn:
