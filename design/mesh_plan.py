@@ -20,7 +20,8 @@ from embank.terrain.frame import MapFrame
 from embank.terrain.parts import Part
 from embank.terrain.volumes import cut_fill_from_arrays
 
-MAX_PAIRS_PER_CHUNK = 4_000_000
+# Cell-triangle pairs tested at once: about 280 B of numpy arrays each (~70 MB a chunk).
+MAX_PAIRS_PER_CHUNK = 250_000
 
 
 def rasterize_mesh(frame: MapFrame, vertices_m: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -35,8 +36,34 @@ def rasterize_mesh(frame: MapFrame, vertices_m: np.ndarray, faces: np.ndarray) -
     Returns
     -------
     (rows, cols) float64 array.
+
+    The work is raster_pairs(...) pairs, tested MAX_PAIRS_PER_CHUNK at a time (a face's
+    pairs may span chunks), so the memory stays bounded whatever the triangles' sizes.
     """
     tri = vertices_m[faces]  # (F, 3, 3)
+    c0, r0, nc, nr = _cell_boxes(frame, tri)
+    counts = nc * nr
+    ends = np.cumsum(counts)
+    out = np.full(frame.cell_count, -np.inf)
+    total = int(ends[-1]) if len(ends) else 0
+    for start in range(0, total, MAX_PAIRS_PER_CHUNK):
+        pair = np.arange(start, min(start + MAX_PAIRS_PER_CHUNK, total))
+        t = np.searchsorted(ends, pair, side="right")  # the face of each pair
+        local = pair - (ends[t] - counts[t])
+        _rasterize_chunk(frame, tri, t, c0[t] + local % nc[t], r0[t] + local // nc[t], out)
+    out[np.isneginf(out)] = np.nan
+    return out.reshape(frame.shape)
+
+
+def raster_pairs(frame: MapFrame, vertices_m: np.ndarray, faces: np.ndarray) -> int:
+    """The cell-triangle pairs rasterize_mesh tests: each face's bounding box in cells, summed
+    (its time is about linear in them; a preview is bounded by this count before it starts)."""
+    c0, r0, nc, nr = _cell_boxes(frame, vertices_m[faces])
+    return int((nc * nr).sum())
+
+
+def _cell_boxes(frame: MapFrame, tri: np.ndarray):
+    """(first col, first row, cols, rows) of the cell centres in each triangle's bounding box."""
     res = frame.resolution_m
     cx = (tri[:, :, 0] - frame.origin_x_m) / res - 0.5  # fractional col of each vertex
     cy = (tri[:, :, 1] - frame.origin_y_m) / res - 0.5
@@ -44,30 +71,11 @@ def rasterize_mesh(frame: MapFrame, vertices_m: np.ndarray, faces: np.ndarray) -
     c1 = np.clip(np.floor(cx.max(axis=1) + 1e-9), -1, frame.cols - 1).astype(np.int64)
     r0 = np.clip(np.ceil(cy.min(axis=1) - 1e-9), 0, frame.rows).astype(np.int64)
     r1 = np.clip(np.floor(cy.max(axis=1) + 1e-9), -1, frame.rows - 1).astype(np.int64)
-    nc = np.maximum(c1 - c0 + 1, 0)
-    nr = np.maximum(r1 - r0 + 1, 0)
-    counts = nc * nr
-    out = np.full(frame.cell_count, -np.inf)
-    order = np.flatnonzero(counts)
-    start = 0
-    while start < order.size:
-        stop = start + 1
-        total = counts[order[start]]
-        while stop < order.size and total + counts[order[stop]] <= MAX_PAIRS_PER_CHUNK:
-            total += counts[order[stop]]
-            stop += 1
-        _rasterize_chunk(frame, tri, order[start:stop], c0, r0, nc, counts, out)
-        start = stop
-    out[np.isneginf(out)] = np.nan
-    return out.reshape(frame.shape)
+    return c0, r0, np.maximum(c1 - c0 + 1, 0), np.maximum(r1 - r0 + 1, 0)
 
 
-def _rasterize_chunk(frame, tri, ids, c0, r0, nc, counts, out) -> None:
-    n = counts[ids]
-    t = np.repeat(ids, n)
-    local = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-    col = c0[t] + local % nc[t]
-    row = r0[t] + local // nc[t]
+def _rasterize_chunk(frame, tri, t, col, row, out) -> None:
+    """Raise out at each (row, col) that lies in its triangle t to the triangle's height."""
     res = frame.resolution_m
     px = frame.origin_x_m + (col + 0.5) * res
     py = frame.origin_y_m + (row + 0.5) * res

@@ -16,6 +16,7 @@
     |   +-- MapRejected       a survey map that cannot be used (limits, NaN, frame, CRS)
     |   |   +-- SurveyImplausible  a datum-like offset from the site's state, or too little overlap
     |   +-- DesignRejected    a design spec that does not parse or cannot balance
+    +-- TooManyRequests (429)  a token's previews and exports at once (export_per_token)
     +-- NotReady (503)
     StartupError              the service refuses to start (not an HTTP error)
 
@@ -98,6 +99,10 @@ class SurveyImplausible(MapRejected):
 
 class DesignRejected(Unprocessable):
     slug, title = "design-rejected", "Design rejected"
+
+
+class TooManyRequests(ServiceError):
+    status, slug, title = 429, "too-many-requests", "Too many requests at once"
 
 
 class NotReady(ServiceError):

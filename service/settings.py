@@ -13,6 +13,12 @@ DEFAULT_EXPORT_MAX_CELLS = {
     "designer": 1_000_000,
     "admin": 1_000_000,
 }
+DEFAULT_EXPORT_MAX_BYTES = {"viewer": 64 * 1024**2, "excavator": 1024**3, "designer": 1024**3}
+DEFAULT_EXPORT_MEMORY_BYTES = {
+    "viewer": 128 * 1024**2,
+    "excavator": 2 * 1024**3,
+    "designer": 2 * 1024**3,
+}
 
 
 class Settings(BaseSettings):
@@ -79,6 +85,34 @@ class Settings(BaseSettings):
         default=None, description="folder of cached exports (default: <temp>/embank-exports)"
     )
     export_cache_bytes: int = Field(default=2 * 1024**3, ge=0)
+    export_max_bytes: dict[str, int] = Field(
+        default_factory=lambda: dict(DEFAULT_EXPORT_MAX_BYTES),
+        description='output bytes of a preview or export per role, or per "role:format" (413)',
+    )
+    export_memory_bytes: dict[str, int] = Field(
+        default_factory=lambda: dict(DEFAULT_EXPORT_MEMORY_BYTES),
+        description="estimated memory of one preview or export per role (413 above)",
+    )
+    export_memory_total_bytes: int = Field(
+        default=2 * 1024**3,
+        ge=1,
+        description="estimated memory of the previews and exports running at once (503 with "
+        "Retry-After above)",
+    )
+    export_per_token: int = Field(
+        default=2, ge=1, description="previews and exports of one token at once (429 above)"
+    )
+    export_at_once: int = Field(
+        default=4, ge=1, description="previews and exports at once in all (503 above)"
+    )
+    export_timeout_s: float = Field(
+        default=30.0, gt=0, description="deadline of one preview or export (503 past it)"
+    )
+    preview_max_plan_pairs: int = Field(
+        default=20_000_000,
+        ge=1,
+        description="cell-triangle pairs a mesh-plan preview rasterizes (413 above)",
+    )
     body_read_timeout_s: float = Field(
         default=20.0, gt=0, description="longest wait for the next bytes of a request body (408)"
     )
@@ -138,21 +172,3 @@ def job_threads(settings: Settings) -> int:
     if settings.workers == 0:
         return 0
     return settings.workers + (1 if compute_processes(settings) > 0 else 0)
-    header_timeout_s: float = Field(
-        default=10.0, gt=0, description="a request's head must arrive within this (408, closed)"
-    )
-    max_request_head_bytes: int = Field(
-        default=64 * 1024, ge=1024, description="request line and headers of a request (431)"
-    )
-    max_connections: int = Field(
-        default=1000,
-        ge=1,
-        description="open connections (SSE streams and long-polls count); past it 503 "
-        "(embank serve lowers it to what RLIMIT_NOFILE leaves room for)",
-    )
-    keep_alive_timeout_s: float = Field(
-        default=5.0, gt=0, description="an idle kept-alive connection is closed after this"
-    )
-    keep_alive_max_requests: int = Field(
-        default=1000, ge=1, description="requests on one connection; its last response closes it"
-    )

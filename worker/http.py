@@ -182,7 +182,7 @@ class HttpWorker(SiteFollower):
         self.uploaded += 1
 
     def _upload_observed(self) -> None:
-        """Upload the machine's map (it has one once soil moved)."""
+        """Upload the machine's map (it has one once it has a design)."""
         observed = self.machine.observed_map()
         if observed is not None:
             self.upload(observed)
@@ -217,9 +217,11 @@ class HttpWorker(SiteFollower):
             if self._newest > held:
                 held = self._newest
                 self.adopt(design, held, frame)
-            stepped, moved = dig_once(self.machine, cycles=self.cycles, max_cycles=self.max_cycles)
+            stepped, changed = dig_once(
+                self.machine, cycles=self.cycles, max_cycles=self.max_cycles
+            )
             self.cycles += int(stepped)
-            dirty = dirty or moved
+            dirty = dirty or changed
             # Upload only a changed map: an idle machine must not make the service churn.
             if dirty and (time.monotonic() >= next_upload or not self.machine.active):
                 self._upload_observed()

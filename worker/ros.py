@@ -200,18 +200,21 @@ class RosWorker:
     def run(self, stop: threading.Event) -> int:
         """Loop: adopt new designs, step dig cycles, publish at the configured rate.
 
-        The map goes out only when soil moved since the last one (each map becomes a survey
-        and a re-balance in the service: an idle machine must not make it churn); progress
-        goes out at every period, the pose at up to pose_hz when the machine moved.
+        The map goes out only when it changed since the last one (soil moved, or a scan saw
+        more: worker.sim.dig_once), the last cycle's too (each map becomes a survey and a
+        re-balance in the service: an idle machine must not make it churn); progress goes
+        out at every period, the pose at up to pose_hz when the machine moved.
         """
         next_publish, next_pose, dirty = 0.0, 0.0, False
         while not stop.is_set():
             design = self._take_design()
             if design is not None:
                 self._adopt(*design)
-            stepped, moved = dig_once(self.machine, cycles=self.cycles, max_cycles=self.max_cycles)
+            stepped, changed = dig_once(
+                self.machine, cycles=self.cycles, max_cycles=self.max_cycles
+            )
             self.cycles += int(stepped)
-            dirty = dirty or moved
+            dirty = dirty or changed
             if time.monotonic() >= next_pose and self.publish_pose():
                 next_pose = time.monotonic() + self.pose_period_s
             due = time.monotonic() >= next_publish

@@ -97,12 +97,22 @@ def soil_changed(report: CycleReport | None) -> bool:
     return report is not None and (report.dug_bank_m3 > 0 or report.placed_m3 > 0)
 
 
+def map_changed(before: ElevationMap | None, after: ElevationMap | None) -> bool:
+    """True when the machine's map is not what it was (a scan that moved no soil still sees
+    the ground anew: its map is news for the service)."""
+    if after is None:
+        return False
+    return before is None or not before.equals(after)
+
+
 def dig_once(machine: SimExcavator, *, cycles: int, max_cycles: int) -> tuple[bool, bool]:
     """One dig cycle of an active machine that has not run max_cycles (0: no limit) yet:
-    (whether it stepped, whether soil moved)."""
+    (whether it stepped, whether its map changed: soil moved or a scan saw more)."""
     if not machine.active or (max_cycles and cycles >= max_cycles):
         return False, False
-    return True, soil_changed(machine.step())
+    before = machine.observed_map()
+    moved = soil_changed(machine.step())
+    return True, moved or map_changed(before, machine.observed_map())
 
 
 class SimExcavator:

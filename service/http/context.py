@@ -10,6 +10,7 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from embank.service.auth import Principal, TokenVerifier
+from embank.service.http.export_budget import ExportBudget
 from embank.service.http.export_cache import ExportCache
 from embank.service.ingest.decodes import InProcessDecoder, SurveyDecoder
 from embank.service.ingest.upload import Uploads
@@ -41,6 +42,8 @@ class Context:
     decoder: SurveyDecoder = field(default_factory=InProcessDecoder)  # survey uploads
     ros_link: RosLinks | None = None  # set when the app starts with a rosbridge URL
     reads: SingleFlight = field(default_factory=SingleFlight)  # shared long-poll reads
+    # the previews and exports running now (service.http.export_budget)
+    budget: ExportBudget = field(default_factory=ExportBudget)
 
     @property
     def uploads(self) -> Uploads:

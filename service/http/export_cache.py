@@ -11,11 +11,13 @@ files a killed process left.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import secrets
 import threading
 from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import BinaryIO
 
@@ -43,12 +45,19 @@ class ExportCache:
             removed += 1
         return removed
 
-    def open(self, key: str, fmt: str, make: Callable[[], bytes]) -> tuple[BinaryIO, int]:
-        """(an open binary file of the export, its size); make() runs when it is not cached."""
+    def open(
+        self,
+        key: str,
+        fmt: str,
+        make: Callable[[], bytes],
+        admit: Callable[[], AbstractContextManager] = contextlib.nullcontext,
+    ) -> tuple[BinaryIO, int]:
+        """(an open binary file of the export, its size); make() runs when it is not cached,
+        inside admit() (service.http.export_budget: before it waits for the one make)."""
         path = self.directory / f"{key}.{fmt}"
         handle = _open_or_none(path)
         if handle is None:
-            with self._make_lock:
+            with admit(), self._make_lock:
                 handle = _open_or_none(path)
                 if handle is None:
                     self._write(path, make())

@@ -6,8 +6,6 @@
   ``body_read_timeout_s`` ends the request with 408 and the connection is closed.
   Survey uploads also count the bytes as they stream in (routes/surveys.py), which covers
   bodies sent without a Content-Length.
-* ``check_export(settings, role, fmt, cells)``: 413 for a mesh/LandXML export over the
-  role's cell limit.
 * ``upload_limits(settings, role)``: the terrain readers' limits (cells, points, header
   bytes) for a role; ``Deadline``: decoding and gridding stop at ``decode_timeout_s`` or when
   the server begins to shut down.
@@ -167,19 +165,3 @@ class Deadline:
                 f"{what} took longer than the limit of {self.timeout_s:g} s (decode_timeout_s)"
             )
 
-
-MESH_FORMATS = ("landxml", "obj", "stl", "glb")
-
-
-def check_export(settings: Settings, role: str, fmt: str, cells: int) -> None:
-    """413 naming the limit when a mesh/LandXML export of cells is over the role's limit
-    (export_max_cells: "role:format" wins over "role"); map formats are bounded by max_cells."""
-    if fmt not in MESH_FORMATS:
-        return
-    table = settings.export_max_cells
-    limit = table.get(f"{role}:{fmt}", table.get(role))
-    if limit is not None and cells > limit:
-        raise PayloadTooLarge(
-            f"a {fmt} export of {cells:,} cells is over the limit of {limit:,} cells for role "
-            f"{role!r} (export_max_cells); the map itself is offered as format=tif or npy"
-        )

@@ -21,7 +21,8 @@ from fastapi.concurrency import run_in_threadpool
 from embank.schemas.hops import HopsComponent, HopsInputError, HopsParam, item, outputs, read_inputs
 from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
 from embank.service.http.context import Context, get_context
-from embank.service.http.routes.preview import preview_result
+from embank.service.http.export_budget import check_cost, export_cost
+from embank.service.http.routes.preview import previewed
 from embank.service.http.views import revision_public, survey_public
 from embank.service.ingest.upload import SurveyUpload, handle_upload
 from embank.service.storage import queries, store
@@ -230,20 +231,16 @@ def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
         spec = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
     overrides: dict[str, Any] = {"design_line": [list(p[:2]) for p in inputs["points"]]}
     overrides |= {SECTION[k]: inputs[k] for k in SECTION if inputs.get(k) is not None}
-    result, *_ = preview_result(
-        ctx,
-        site,
-        design_id=design_id,
-        spec=spec,
-        overrides=overrides,
-        survey_id=inputs["survey"] or None,
-    )
-    meshes = _meshes(result.desired, result.part, inputs["step"] or 1)
+    step = inputs["step"] or 1
+    how = {"design_id": design_id, "spec": spec, "overrides": overrides}
+    with previewed(ctx, who, site, "hops", step, survey_id=inputs["survey"] or None, **how) as done:
+        result = done.result
+        meshes = _meshes(result.desired, result.part, step)
     names = [n for n in ("swale", "front_face", "crest", "back_face") if n in meshes]
     return {
-        "mesh": _geometry("Mesh", meshes.get("desired")),
+        "mesh": meshes.get("desired"),
         **_volumes(result.volumes.cut_m3, result.volumes.fill_m3, result.free_value),
-        "parts": [_geometry("Mesh", meshes[n]) for n in names],
+        "parts": [meshes[n] for n in names],
         "part_names": [item("Text", n) for n in names],
     }
 
@@ -284,11 +281,15 @@ def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
         part = store.part_array(revision, frame)
         line = store.design_line_xy(revision)
         public = revision_public(revision)
-    meshes = _meshes(desired, part, inputs["step"] or 1)
+    step = inputs["step"] or 1
+    cost = export_cost("hops", frame, step=step)
+    check_cost(ctx.settings, who.role, cost)
+    with ctx.budget.admit(ctx.settings, who.token_id, cost):
+        meshes = _meshes(desired, part, step)
     volumes = public.volumes
     return {
         "number": item("Integer", public.number),
-        "mesh": _geometry("Mesh", meshes.get("desired")),
+        "mesh": meshes.get("desired"),
         "line": _geometry("Curve", _polyline(desired, line)),
         **_volumes(volumes.get("cut_m3", 0.0), volumes.get("fill_m3", 0.0), public.free_value),
         "balanced": item("Boolean", bool(public.balanced)),
@@ -303,10 +304,13 @@ def _volumes(cut_m3: float, fill_m3: float, free_value: float) -> dict:
     }
 
 
-def _meshes(desired, part, step: int) -> dict:
+def _meshes(desired, part, step: int) -> dict[str, dict | None]:
+    """The tree items of the rhino3dm meshes of every step-th cell (design.rhino_file), made
+    inside the caller's budget (service.http.export_budget: counted as format "hops")."""
     from embank.design.rhino_file import rhino_meshes
 
-    return rhino_meshes(desired, part, step=step)
+    meshes = rhino_meshes(desired, part, step=step)
+    return {name: _geometry("Mesh", mesh) for name, mesh in meshes.items()}
 
 
 def _polyline(desired, line_xy: np.ndarray):

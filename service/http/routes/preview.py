@@ -3,8 +3,10 @@ computed and answered, stored nowhere (sliders, Grasshopper)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
-from typing import Literal
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 from fastapi import APIRouter, Depends, Query, Response
 from fastapi.concurrency import run_in_threadpool
@@ -14,6 +16,7 @@ from embank.schemas.service import PreviewCreate, PreviewPublic
 from embank.service.auth import Principal
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable
 from embank.service.http.context import Context, get_context, get_principal
+from embank.service.http.export_budget import Deadline, check_cost, export_cost, plan_pairs
 from embank.service.http.maps_out import (
     DESIRED_FORMATS,
     MEDIA,
@@ -25,6 +28,9 @@ from embank.service.http.maps_out import (
 from embank.service.http.routes.params import DesignId, SiteName
 from embank.service.storage import queries, store
 from embank.terrain.elevation_map import ElevationMap
+
+if TYPE_CHECKING:
+    from embank.design.result import RevisionResult
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["designs"])
 PreviewFormat = Literal[
@@ -58,13 +64,20 @@ async def preview_design(
     layer; none for summary, else the file with the summary in the X-Embank-Preview header);
     ``step`` > 1 sends every step-th cell of it. Nothing is stored."""
     who.require("read", site)
-    return await run_in_threadpool(_preview, ctx, site, design_id, body, format, step)
+    return await run_in_threadpool(_preview, ctx, who, site, design_id, body, format, step)
 
 
-def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: str, step: int):
-    result, original, current, survey_id = preview_result(
-        ctx, site, design_id=design_id, spec=body.spec, overrides=body.overrides
-    )
+def _preview(
+    ctx: Context, who: Principal, site: str, design_id: int, body: PreviewCreate, fmt, step: int
+):
+    how = {"design_id": design_id, "spec": body.spec, "overrides": body.overrides}
+    with previewed(ctx, who, site, fmt, step, **how) as computed:
+        return _answer(ctx, site, design_id, fmt, step, computed)
+
+
+def _answer(ctx: Context, site: str, design_id: int, fmt: str, step: int, computed: Previewed):
+    """The preview's answer in fmt, made inside its budget."""
+    result, original, current, survey_id, deadline = computed
     desired, part = every_step(result.desired, result.part, step)
     summary = PreviewPublic(
         design_id=design_id,
@@ -86,6 +99,7 @@ def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: 
                 text += ',"parts":' + encode_parts(part, desired.frame, "json").decode()
             text += "}"
         return Response(text, media_type="application/json")
+    deadline.check(f"the {fmt} preview")
     if fmt in ("tif", "npy"):
         data = encode_map(desired, fmt)
     elif fmt == "png":
@@ -110,23 +124,56 @@ def _preview(ctx: Context, site: str, design_id: int, body: PreviewCreate, fmt: 
     return Response(data, media_type=MEDIA[fmt], headers={"X-Embank-Preview": header})
 
 
-def preview_result(
+class Previewed(NamedTuple):
+    result: RevisionResult
+    original: ElevationMap
+    current: ElevationMap
+    survey_id: int
+    deadline: Deadline  # of the whole preview (export_timeout_s)
+
+
+@contextlib.contextmanager
+def previewed(
     ctx: Context,
+    who: Principal,
     site: str,
+    fmt: str,
+    step: int = 1,
     *,
     design_id: int | None = None,
     spec: dict | None = None,
     overrides: dict | None = None,
     survey_id: int | None = None,
-):
-    """(result, original, current, survey id) of a design computed and not stored.
+) -> Iterator[Previewed]:
+    """A design computed and not stored, counted and run within the budget
+    (service.http.export_budget) of fmt on every step-th cell; the caller makes its output
+    inside.
 
     The spec is the given one, else the design's; overrides (dotted paths) apply on top. The
     current state is the site's fused state after survey survey_id (default the site's
     latest); the original is the state after the design's first survey (without a design:
     the current state itself).
     """
+    deadline = Deadline(ctx.settings.export_timeout_s)
     spec, original, current, survey_id = _inputs(ctx, site, design_id, spec, survey_id)
+    spec = _parsed(ctx, spec, overrides)
+    try:
+        pairs, plans = plan_pairs(spec, original.frame)
+    except DOMAIN_ERRORS as exc:
+        raise DesignRejected(f"spec: {exc}") from None
+    cost = export_cost(fmt, original.frame, step=step, compute=True, plan_pairs=pairs, plans=plans)
+    check_cost(ctx.settings, who.role, cost)
+    with ctx.budget.admit(ctx.settings, who.token_id, cost):
+        try:
+            result = ctx.engine.compute(spec, original, current)
+        except DOMAIN_ERRORS as exc:
+            raise DesignRejected(f"the design cannot be made: {exc}") from None
+        deadline.check("the preview's design")
+        yield Previewed(result, original, current, survey_id, deadline)
+
+
+def _parsed(ctx: Context, spec: dict, overrides: dict | None) -> dict:
+    """The spec with the overrides, checked by the engine's parse (DesignRejected if not)."""
     if overrides:
         from embank.design.overrides import spec_with_overrides
 
@@ -138,11 +185,7 @@ def preview_result(
         ctx.engine.parse(spec)
     except DOMAIN_ERRORS as exc:
         raise DesignRejected(f"spec: {exc}") from None
-    try:
-        result = ctx.engine.compute(spec, original, current)
-    except DOMAIN_ERRORS as exc:
-        raise DesignRejected(f"the design cannot be made: {exc}") from None
-    return result, original, current, survey_id
+    return spec
 
 
 def _inputs(

@@ -3,6 +3,7 @@ design line, pictures, progress."""
 
 from __future__ import annotations
 
+import functools
 import json
 from typing import Literal
 
@@ -14,10 +15,10 @@ from embank.design.exports import ORIGIN_FORMATS, mesh_origin_m, offset_json
 from embank.design.georef import offset_text
 from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
 from embank.service.auth import Principal
-from embank.service.errors import BadRequest, NotAcceptable, NotFound, PayloadTooLarge
+from embank.service.errors import BadRequest, NotAcceptable, NotFound
 from embank.service.http.context import Context, get_context, get_principal
+from embank.service.http.export_budget import Deadline, check_cost, export_cost
 from embank.service.http.export_cache import chunks
-from embank.service.http.limits import check_export
 from embank.service.http.maps_out import (
     DESIRED_FORMATS,
     MAP_FORMATS,
@@ -180,7 +181,11 @@ def get_desired(
             )
         return Response(status_code=304, headers=headers)
     if fmt == "png":
-        data = _picture(ctx, "heights", _revision_maps(ctx, site, design_id, number))
+        maps = _revision_maps(ctx, site, design_id, number)
+        cost = export_cost(fmt, maps["desired"].frame)
+        check_cost(ctx.settings, who.role, cost)
+        with ctx.budget.admit(ctx.settings, who.token_id, cost):
+            data = _picture(ctx, "heights", maps)
         return Response(data, media_type=MEDIA[fmt], headers=headers)
     return _cached_desired(ctx, who, site, design_id, number, fmt, headers, coordinates, origin)
 
@@ -201,15 +206,17 @@ def _cached_desired(
     coordinates: str | None = None,
     origin: tuple[float, float, float] | None = None,
 ) -> Response:
-    """The export, bounded per role (service.http.limits) and made once (service.http.export_cache)."""
+    """The export, counted and bounded per role (service.http.export_budget) and made once
+    (service.http.export_cache)."""
+    deadline = Deadline(ctx.settings.export_timeout_s)
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         revision = store.get_revision(
             session, store.get_design(session, site_row, design_id), number
         )
         basis = queries.export_basis(site_row, revision)
-    cells = basis.frame.cell_count
-    check_export(ctx.settings, who.role, fmt, cells)
+    cost = export_cost(fmt, basis.frame)
+    check_cost(ctx.settings, who.role, cost)
     if fmt == "stl":  # float32 local vertices: the name says what to add back
         stem = _mesh_stem(site, design_id, number, fmt, basis.frame, origin)
         headers = {**headers, "Content-Disposition": content_disposition(stem, fmt)}
@@ -230,6 +237,7 @@ def _cached_desired(
     )
 
     def make() -> bytes:
+        deadline.check(f"the {fmt} export")  # it may have waited for another export
         maps = _revision_maps(ctx, site, design_id, number)
         if fmt in MAP_FORMATS:
             return encode_map(maps["desired"], fmt)
@@ -246,13 +254,8 @@ def _cached_desired(
             origin_m=origin,
         )
 
-    try:
-        handle, size = ctx.exports.open(key, fmt, make)
-    except MemoryError:
-        raise PayloadTooLarge(
-            f"the {fmt} export of {cells:,} cells needs more memory than "
-            "the service has free; lower export_max_cells or ask for format=tif"
-        ) from None
+    admit = functools.partial(ctx.budget.admit, ctx.settings, who.token_id, cost)
+    handle, size = ctx.exports.open(key, fmt, make, admit)
     return StreamingResponse(
         chunks(handle),
         media_type=MEDIA[fmt],

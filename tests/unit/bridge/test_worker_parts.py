@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 from types import SimpleNamespace
 
 import numpy as np
@@ -12,11 +13,12 @@ from embank.bridge.tiles import TileAssembler, map_messages
 from embank.fabrication.mission import MissionProgress
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
-from embank.worker.ros import design_of, progress_msg
+from embank.worker.ros import RosWorker, design_of, progress_msg
 from embank.worker.sim import (
     SimExcavator,
     WorkerError,
     WorkerProgress,
+    dig_once,
     filled_ground,
     soil_changed,
 )
@@ -112,3 +114,70 @@ def test_only_cycles_that_move_soil_count_as_changes():
     assert soil_changed(SimpleNamespace(dug_bank_m3=0.2, placed_m3=0.0))
     assert not soil_changed(SimpleNamespace(dug_bank_m3=0.0, placed_m3=0.0))
     assert not soil_changed(None)
+
+
+class _ScanningMachine:
+    """A machine whose cycles are given: each moves soil (True) or only scans (False), and
+    every one of them learns the height of one more cell of its map."""
+
+    def __init__(self, cycles: list[bool]):
+        self.cycles, self.done = list(cycles), 0
+        self.z = np.full(FRAME.shape, np.nan)
+
+    @property
+    def active(self) -> bool:
+        return self.done < len(self.cycles)
+
+    def step(self):
+        moved = self.cycles[self.done]
+        self.z.flat[self.done] = 1.0 + self.done
+        self.done += 1
+        return SimpleNamespace(dug_bank_m3=0.5 if moved else 0.0, placed_m3=0.0)
+
+    def observed_map(self) -> ElevationMap:
+        return ElevationMap(FRAME, self.z)
+
+    def progress(self) -> WorkerProgress:
+        return WorkerProgress(1, active=self.active, done=not self.active)
+
+    def pose(self):
+        return None
+
+
+class _Client:
+    """The RosClient calls a worker makes, recorded: the maps it published, by topic."""
+
+    ros_version = 1
+
+    def __init__(self):
+        self.maps: list[tuple[str, ElevationMap]] = []
+
+    def publish_map(self, topic, layers, **how) -> bool:
+        self.maps.append((topic, layers["elevation"]))
+        return True
+
+    def publish(self, topic, type_, msg, **how) -> bool:
+        return True
+
+
+def test_a_scan_changes_the_map_though_no_soil_moved():
+    machine = _ScanningMachine([False])
+    assert dig_once(machine, cycles=0, max_cycles=0) == (True, True)  # a cell more is known
+    assert dig_once(machine, cycles=1, max_cycles=0) == (False, False)  # done: no cycle
+    still = _ScanningMachine([False])
+    still.step = lambda: SimpleNamespace(dug_bank_m3=0.0, placed_m3=0.0)  # sees nothing new
+    assert dig_once(still, cycles=0, max_cycles=1) == (True, False)
+
+
+@pytest.mark.parametrize("max_cycles", [2, 0])  # the cycle limit, or the mission's end
+def test_the_ros_worker_sends_the_map_of_a_final_scan_only_cycle(max_cycles):
+    client, machine = _Client(), _ScanningMachine([True, False])
+    worker = RosWorker(client, machine, publish_hz=1e-3, max_cycles=max_cycles)
+    stop = threading.Event()
+    if max_cycles == 0:  # no limit: the worker runs until the machine is done, then idles
+        threading.Timer(0.5, stop.set).start()
+    assert worker.run(stop) == 0
+    sent = [m for topic, m in client.maps if topic == "/excavator/elevation_map"]
+    assert len(sent) == 2  # after the first cycle (due at once) and after the last
+    assert sent[-1].equals(machine.observed_map())
+    assert np.count_nonzero(~np.isnan(sent[-1].z_m)) == 2

@@ -1,11 +1,11 @@
-"""service.http.limits: per-role upload and export limits, and the decode deadline."""
+"""service.http.limits: per-role upload limits, and the decode deadline."""
 
 import time
 
 import pytest
 
-from embank.service.errors import MapRejected, NotReady, PayloadTooLarge
-from embank.service.http.limits import Deadline, check_export, upload_limits
+from embank.service.errors import MapRejected, NotReady
+from embank.service.http.limits import Deadline, upload_limits
 from embank.service.settings import Settings
 
 
@@ -22,28 +22,6 @@ def test_upload_limits_take_the_role_override_else_the_global_limit():
     designer = upload_limits(settings, "designer")
     assert (designer.max_cells, designer.max_points) == (1000, 500)
     assert upload_limits(settings, "viewer").max_points == 5
-
-
-def test_export_limit_role_format_wins_over_role_and_maps_are_not_bounded_here():
-    settings = Settings(export_max_cells={"viewer": 100, "viewer:glb": 1000})
-    check_export(settings, "viewer", "glb", 1000)
-    check_export(settings, "viewer", "tif", 10**9)
-    check_export(settings, "admin", "obj", 10**9)  # no limit for a role not listed
-    with pytest.raises(PayloadTooLarge) as caught:
-        check_export(settings, "viewer", "landxml", 101)
-    assert caught.value.detail == (
-        "a landxml export of 101 cells is over the limit of 100 cells for role 'viewer' "
-        "(export_max_cells); the map itself is offered as format=tif or npy"
-    )
-
-
-def test_default_export_limits_bound_every_role():
-    assert Settings().export_max_cells == {
-        "viewer": 250_000,
-        "excavator": 1_000_000,
-        "designer": 1_000_000,
-        "admin": 1_000_000,
-    }
 
 
 def test_deadline_names_its_limit_and_stops_for_a_shutdown():
