@@ -39,8 +39,8 @@ from embank.service.pipeline.progress import error_map_m, progress_of
 from embank.service.storage import queries, store
 from embank.service.storage.queries import ChecksInputs, RevisionMaps
 from embank.service.watch import long_poll
-from embank.service.watch.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
 from embank.service.watch.access import StreamAccess
+from embank.service.watch.long_poll import MAX_LIMIT, MAX_LONG_POLL_S
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
 
@@ -51,8 +51,8 @@ router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisio
 async def list_revisions(
     site: SiteName,
     design_id: DesignId,
-    after: int = Query(
     request: Request,
+    after: int = Query(
         default=0, ge=0, le=MAX_NUMBER, description="only revisions with a number above this"
     ),
     timeout: float = Query(
@@ -65,8 +65,8 @@ async def list_revisions(
     """Revisions after number N; with timeout > 0 waits until one exists (long-poll)."""
     # answered by service.watch.long_poll; most re-requests by service.watch.long_poll_path before the router
     who.require("read", site)
-    body = await long_poll.revisions_json(
     access = StreamAccess(ctx, request.headers.get("authorization"), site)  # ends at a revoke
+    body = await long_poll.revisions_json(
         ctx, site, design_id, after=after, limit=limit, timeout_s=timeout, access=access
     )
     if timeout > 0:
