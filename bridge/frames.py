@@ -185,6 +185,24 @@ def transforms_of(msg: Mapping[str, Any]) -> dict[str, tuple[str, tuple[float, f
     return out
 
 
+Transforms = Mapping[str, tuple[str, tuple[float, float, float]]]  # what transforms_of gives
+
+
+def placed_in_frame(
+    elevation: ElevationMap, frame_id: str, transforms: Transforms
+) -> ElevationMap | None:
+    """A map in its CRS (a GeoTIFF's 7-digit coordinates) moved into frame_id by the
+    transform from the CRS frame (``transforms_of`` a /tf_static message): site - offset;
+    None while that transform is unknown. A map without a CRS is taken as in frame_id."""
+    crs = elevation.frame.crs
+    if crs is None or crs_frame_id(crs) == frame_id:
+        return elevation
+    known = transforms.get(frame_id)
+    if known is None or known[0] != crs_frame_id(crs):
+        return None
+    return RosFrame(frame_id, known[1], known[0]).map_out(elevation)
+
+
 class StaticTransforms:
     """The transforms one service publishes on /tf_static, shared by its links.
 

@@ -57,7 +57,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     worker.add_argument("--seed", type=int, default=0, help="seed of the simulator")
     worker.add_argument(
-        "--ground", metavar="PATH", help="initial ground of the simulated site (a map file)"
+        "--ground",
+        metavar="PATH",
+        help="initial ground of the simulated site (a map file; one in the site's CRS, a "
+        "GeoTIFF in LV95, is moved into the machine's frame by the transform on /tf_static)",
     )
     worker.add_argument(
         "--policy",

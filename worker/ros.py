@@ -14,7 +14,9 @@ bridge/topics.py).
 A map and the line published for it share a header stamp; the worker adopts a map once its
 line is there (or after ``path_wait_s`` with the newest line it has). Its maps and poses go
 out in the frame of the design it builds (the header's frame_id: the service's frame for this
-machine, bridge/frames.py), positions as they came.
+machine, bridge/frames.py), positions as they came. A ``--ground`` file in the CRS (a GeoTIFF
+in LV95, say) is moved into that frame by the service's transform on ``/tf_static`` before
+the first mission; until that transform is there the worker waits, and ``last_error`` says so.
 
 HTTP mode (``--service URL``) is in worker/http.py.
 """
@@ -32,6 +34,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from embank.bridge.errors import FrameError
+from embank.bridge.frames import (
+    TF_STATIC_TOPIC,
+    TF_TYPE,
+    crs_frame_id,
+    placed_in_frame,
+    transforms_of,
+)
 from embank.bridge.gridmap import DEFAULT_FRAME_ID
 from embank.bridge.path import PATH_TYPE, line_from_path_msg
 from embank.bridge.pose import POSE_TYPE, pose_msg
@@ -105,6 +115,7 @@ class RosWorker:
         self._latest_path: np.ndarray | None = None
         self.held: ReceivedMap | None = None
         self.frame_id = DEFAULT_FRAME_ID  # the frame of the newest design received
+        self.transforms: dict[str, tuple[str, tuple[float, float, float]]] = {}  # /tf_static
         self.cycles = 0
         self.published = 0
         self.poses_sent = 0
@@ -114,7 +125,18 @@ class RosWorker:
     def start(self) -> RosWorker:
         self.client.subscribe_map(self.desired_topic, self._on_design, expect_manifest=True)
         self.client.subscribe(self.path_topic, PATH_TYPE[self.client.ros_version], self._on_path)
+        self.client.subscribe(TF_STATIC_TOPIC, TF_TYPE[self.client.ros_version], self._on_tf)
         return self
+
+    def _on_tf(self, msg: dict[str, Any]) -> None:
+        """Keep the service's transforms: a --ground file in the CRS is placed by them."""
+        try:
+            known = transforms_of(msg)
+        except (FrameError, KeyError, TypeError) as exc:
+            self.last_error = f"bad /tf_static message: {exc}"
+            return
+        with self._lock:
+            self.transforms.update(known)
 
     def _on_design(self, received: ReceivedMap) -> None:
         with self._lock:
@@ -153,6 +175,11 @@ class RosWorker:
 
     def _adopt(self, received: ReceivedMap, line: np.ndarray) -> None:
         desired, part, ground = design_of(received)
+        if not self._place_ground(received):
+            with self._lock:  # tried again once the transform is there
+                self._pending = self._pending or (received, time.monotonic())
+                self._paths[received.maps.stamp_ns] = line
+            return
         try:
             self.machine.set_design(
                 desired, part, line, revision=received.revision, ground_hint=ground
@@ -160,6 +187,29 @@ class RosWorker:
         except ValueError as exc:
             self.last_error = f"revision {received.revision}: {exc}"
             LOGGER.error("cannot build revision %s: %s", received.revision, exc)
+
+    def _place_ground(self, received: ReceivedMap) -> bool:
+        """Move the --ground map, when it is in the CRS, into the design's frame before the
+        first mission (False, with last_error saying why, while /tf_static lacks the
+        transform from the CRS frame to that frame)."""
+        ground = self.machine.ground
+        if self.machine.mission is not None or ground is None:
+            return True
+        frame_id = received.maps.frame_id
+        with self._lock:
+            placed = placed_in_frame(ground, frame_id, self.transforms)
+        if placed is None:
+            error = (
+                f"the ground (--ground) is in {ground.frame.crs} and the design in frame "
+                f"{frame_id!r}: waiting for the transform from {crs_frame_id(ground.frame.crs)!r} "
+                f"to {frame_id!r} on {TF_STATIC_TOPIC} to place it"
+            )
+            if error != self.last_error:
+                LOGGER.error("%s", error)
+            self.last_error = error
+            return False
+        self.machine.ground = placed
+        return True
 
     def publish_state(self, *, map_too: bool = True) -> bool:
         """Publish the progress message, and the current map when map_too."""

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.frame import MapFrame
 
 if TYPE_CHECKING:  # fabrication.mission (scipy.ndimage) is imported once a design comes
     from embank.fabrication.machine import Pose2
@@ -115,6 +116,25 @@ def dig_once(machine: SimExcavator, *, cycles: int, max_cycles: int) -> tuple[bo
     return True, moved or map_changed(before, machine.observed_map())
 
 
+def _check_overlap(ground: MapFrame, desired: MapFrame) -> None:
+    """WorkerError naming both extents when the ground's grid misses the design's."""
+
+    def extent(f: MapFrame) -> str:
+        return f"x {f.origin_x_m:.2f}..{f.max_x_m:.2f} m, y {f.origin_y_m:.2f}..{f.max_y_m:.2f} m"
+
+    if (
+        ground.origin_x_m < desired.max_x_m
+        and desired.origin_x_m < ground.max_x_m
+        and ground.origin_y_m < desired.max_y_m
+        and desired.origin_y_m < ground.max_y_m
+    ):
+        return
+    raise WorkerError(
+        f"the ground ({extent(ground)}, crs {ground.crs}) misses the design's grid "
+        f"({extent(desired)}): is one in CRS and the other in local coordinates?"
+    )
+
+
 class SimExcavator:
     """One simulated machine: adopt designs, step dig cycles, report what it sees."""
 
@@ -156,6 +176,7 @@ class SimExcavator:
                     "no ground for the simulated site: pass --ground or send an elevation layer"
                 )
             if not ground.frame.same_grid(desired.frame, tol_m=1e-6):
+                _check_overlap(ground.frame, desired.frame)
                 ground = ground.resampled_to(desired.frame)
             site = SimSite(filled_ground(ElevationMap(desired.frame, ground.z_m), desired))
             self.mission = Mission(
