@@ -13,7 +13,7 @@ const state = {
   path: null, tracks: {},
 };
 const $ = (id) => document.getElementById(id);
-const EVENT_KINDS = ["revision", "progress", "survey", "job_failed", "pose"];
+const EVENT_KINDS = ["revision", "progress", "checks", "survey", "job_failed", "pose"];
 const TRACK_POSES = 2000; // poses per machine kept on the map
 const MAP_IDS = ["current", "desired", "cutfill", "error"];
 // the desired surface in every format GET .../revisions/{n}/desired offers (docs/service.md)
@@ -172,6 +172,13 @@ async function refreshDesign() {
 async function loadChecks(number) {
   const list = $("checks-messages");
   const path = `${designPath()}/revisions/${number}/checks`;
+  const revision = state.revisions.find((r) => r.number === number);
+  if (revision && revision.checks && revision.checks.state === "pending") {
+    // the map went out first; the "checks" event brings the report (docs/service.md)
+    list.replaceChildren();
+    $("checks-label").textContent = `revision ${number}: checks pending`;
+    return;
+  }
   try {
     const c = await api(path);
     const drains = c.counts.drains === null ? "no swale" : c.counts.drains ? "swale drains" : "swale does NOT drain";
@@ -182,6 +189,13 @@ async function loadChecks(number) {
     if (img.src) URL.revokeObjectURL(img.src);
     img.src = URL.createObjectURL(picture);
   } catch (e) { list.replaceChildren(); $("checks-label").textContent = `not available: ${e.message}`; }
+}
+
+// a revision's checks ended: its stored state changes, and the shown report if it is the latest
+async function onChecks(data) {
+  const revision = state.revisions.find((r) => r.number === data.number);
+  if (revision) revision.checks = { ...(revision.checks || {}), state: data.state };
+  if (latest() && latest().number === data.number) await loadChecks(data.number);
 }
 
 function addRevision(r, fresh) {
@@ -917,6 +931,7 @@ async function onEvent(kind, data, id) {
       else if (data.design_id === state.design) { await loadSites(); await loadCurrent(); await refreshDesign(); }
     }
     if (kind === "progress" && data.design_id === state.design) await loadProgress();
+    if (kind === "checks" && data.design_id === state.design) await onChecks(data);
     if (kind === "pose") onPose(data);
     if (kind === "job_failed") say(`a revision job failed: ${data.error || JSON.stringify(data)}`);
   } catch (e) { say(e.message); }
