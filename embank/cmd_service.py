@@ -123,6 +123,11 @@ def run_serve(args: argparse.Namespace) -> int:
         ros_layers=args.ros_layers,
         ros_decimals=args.ros_decimals,
     )
+    if settings.insecure_dev and not _loopback(args.host):
+        raise UsageError(
+            f"--insecure-dev lets every request act as admin without a token, so it binds a "
+            f"loopback address only (127.0.0.1, ::1, localhost), not --host {args.host}"
+        )
     try:
         app = create_app(settings)
     except StartupError as exc:
@@ -131,6 +136,23 @@ def run_serve(args: argparse.Namespace) -> int:
         raise _database_error(settings.database_url, exc) from None
     # SIGTERM ends open SSE streams and long-polls at once, then exits 0 (service.http.serving).
     exit_now(serve(app, host=args.host, port=args.port))
+
+
+def _loopback(host: str) -> bool:
+    """Whether every address host names is a loopback one (a name is resolved)."""
+    import ipaddress
+    import socket
+
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        pass
+    try:
+        found = socket.getaddrinfo(host, None, proto=socket.IPPROTO_TCP)
+    except (OSError, UnicodeError):
+        return False
+    addresses = {info[4][0] for info in found}
+    return bool(addresses) and all(ipaddress.ip_address(a).is_loopback for a in addresses)
 
 
 def run_token_create(args: argparse.Namespace) -> int:

@@ -18,6 +18,8 @@
     |   +-- DesignRejected    a design spec that does not parse or cannot balance
     +-- TooManyRequests (429)  a token's previews and exports at once (export_per_token)
     +-- NotReady (503)
+    |   +-- DatabaseUnavailable  the database is out of reach (connection lost, locked): Retry-After
+    |   +-- SiteBacklogged       a site with site_max_pending_jobs jobs waiting: Retry-After
     StartupError              the service refuses to start (not an HTTP error)
 
 DOMAIN_ERRORS: the roots of the error trees of the packages below the service; the service
@@ -107,6 +109,14 @@ class TooManyRequests(ServiceError):
 
 class NotReady(ServiceError):
     status, slug, title = 503, "not-ready", "Service not ready"
+
+
+class DatabaseUnavailable(NotReady):
+    slug, title = "database-unavailable", "Database unavailable"
+
+
+class SiteBacklogged(NotReady):
+    slug, title = "site-backlogged", "Too many jobs pending on the site"
 
 
 class StartupError(RuntimeError):

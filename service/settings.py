@@ -158,6 +158,12 @@ class Settings(BaseSettings):
     )
         default=30.0, gt=0, description="a claimed job's lease, renewed every third of it"
     )
+    site_max_pending_jobs: int = Field(
+        default=100,
+        ge=1,
+        description="unfinished jobs of one site past which its uploads get 503 with "
+        "Retry-After (before /readyz's limit of 1000 for all sites)",
+    )
     max_job_attempts: int = Field(
         default=3, ge=1, description="claims of a job that never finished before it fails"
     )

@@ -20,7 +20,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.service.auth import TokenVerifier, has_admin_token
 from embank.service.compute.processes import ProcessComputeEngine
-from embank.service.errors import PROBLEM_BASE, ServiceError, StartupError
+from embank.service.errors import PROBLEM_BASE, DatabaseUnavailable, ServiceError, StartupError
+from embank.service.http.auth_first import TokenBeforeBodyMiddleware
 from embank.service.http.context import Context
 from embank.service.http.limits import BodySizeLimitMiddleware
 from embank.service.ingest.decodes import InProcessDecoder, ProcessDecoder, SurveyDecoder
@@ -33,6 +34,7 @@ from embank.service.settings import Settings, compute_processes, job_threads
 from embank.service.storage.blobs import BlobCorrupted
 from embank.service.storage.db import Database
 from embank.service.watch.hub import EventHub
+from embank.service.storage.outage import database_unavailable
 from embank.service.watch.latest_cache import LatestCache
 from embank.service.watch.long_poll_path import LongPollPath
 
@@ -43,6 +45,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("embank.service")
 PROBLEM_MEDIA = "application/problem+json"
 # operationId of each route (a verb and its object), for generated clients; a route not
+DATABASE_RETRY_AFTER_S = 2  # whole seconds: a reconnect, or a lock's holder finishing
 # listed keeps its function's name
 OPERATION_IDS = {
     "healthz": "get_health",
@@ -317,12 +320,24 @@ class UnexpectedErrorMiddleware:
         except Exception as exc:
             if started:  # part of a response went out: only closing the connection is left
                 raise
-            log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+            if not database_unavailable(exc):
+                log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
             await _internal_error(exc)(scope, receive, send)
 
 
 def _internal_error(exc: Exception) -> JSONResponse:
     return problem(
+    """The 500 problem of a bug; a 503 with Retry-After when the database is out of reach."""
+    if database_unavailable(exc):
+        log.warning("database unavailable: %s", str(exc).splitlines()[0])
+        return problem(
+            DatabaseUnavailable.status,
+            DatabaseUnavailable.slug,
+            DatabaseUnavailable.title,
+            f"the database did not answer ({type(exc).__name__}); retry in "
+            f"{DATABASE_RETRY_AFTER_S} s",
+            headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)},
+        )
         500,
         "internal",
         "Internal error",

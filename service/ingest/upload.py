@@ -18,9 +18,10 @@ from typing import Generic, TypeVar
 
 from sqlalchemy.exc import IntegrityError
 
-from embank.service.errors import Unprocessable
+from embank.service.errors import SiteBacklogged, Unprocessable
 from embank.service.http.limits import upload_limits
 from embank.service.ingest.decodes import SurveyDecoder
+from embank.service.pipeline.jobs import site_unfinished_jobs
 from embank.service.pipeline.revisions import RevisionPipeline
 from embank.service.settings import Settings
 from embank.service.storage import models, store
@@ -31,6 +32,7 @@ T = TypeVar("T")
 # commit of a new survey, so a failure making it stores nothing.
 Present = Callable[[models.Survey, models.Site, list[int]], T]
 
+BACKLOG_RETRY_AFTER_S = 5  # whole seconds, as Retry-After takes them
 TAKEN_AT_RANGE = (datetime(1970, 1, 1, tzinfo=UTC), datetime(2200, 1, 1, tzinfo=UTC))
 
 
@@ -70,7 +72,8 @@ def handle_upload(uploads: Uploads, upload: SurveyUpload, present: Present[T]) -
     """Decode, replay or accept the upload; present() makes the answer either way.
 
     Raises what decoding (MapRejected, PayloadTooLarge, NotReady) and the pipeline
-    (SurveyImplausible) raise, and Unprocessable for a key used with another upload.
+    (SurveyImplausible) raise, SiteBacklogged before any work for a site with too many
+    jobs waiting, and Unprocessable for a key used with another upload.
     """
     idempotency = None
     if upload.idempotency_key is not None:
@@ -82,6 +85,7 @@ def handle_upload(uploads: Uploads, upload: SurveyUpload, present: Present[T]) -
             replay = _replay(session, site, idempotency, present)
             if replay is not None:
                 return Uploaded(replay, True)
+        check_backlog(session, site, uploads.settings.site_max_pending_jobs)
     decoded = uploads.decoder.decode(
         upload.body,
         upload.format,
@@ -112,6 +116,19 @@ def handle_upload(uploads: Uploads, upload: SurveyUpload, present: Present[T]) -
         if replay is None:
             raise Unprocessable(f"Idempotency-Key {idempotency[0]!r} could not be stored")
         return Uploaded(replay, True)
+
+
+def check_backlog(session, site: models.Site, max_pending: int) -> None:
+    """SiteBacklogged (503, Retry-After) while the site has more than max_pending unfinished
+    jobs: an upload then would only lengthen the queue (a replay above is still answered)."""
+    pending = site_unfinished_jobs(session, site.id)
+    if pending > max_pending:
+        raise SiteBacklogged(
+            f"site {site.name!r} has {pending} jobs waiting, more than the limit of "
+            f"{max_pending} (site_max_pending_jobs); send the survey again in "
+            f"{BACKLOG_RETRY_AFTER_S} s",
+            headers={"Retry-After": str(BACKLOG_RETRY_AFTER_S)},
+        )
 
 
 def request_sha256(upload: SurveyUpload) -> str:

@@ -225,6 +225,17 @@ class LeaseKeeper:
                 log.warning("lease renewal of job %s failed: %s", self._claim.job_id, exc)
 
 
+def site_unfinished_jobs(session: Session, site_id: int) -> int:
+    """The jobs of one site not finished yet (pending or running): its upload backlog."""
+    return int(
+        session.execute(
+            select(func.count(models.Job.id)).where(
+                models.Job.site_id == site_id, models.Job.state.in_(UNFINISHED)
+            )
+        ).scalar_one()
+    )
+
+
 def pending_backlog(session: Session) -> tuple[int, float]:
     """(number of unfinished jobs, age in seconds of the oldest one)."""
     count, oldest = session.execute(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 from fastapi import APIRouter, Depends
 from fastapi.responses import JSONResponse, Response
 
@@ -9,8 +11,10 @@ from embank.schemas.service import Health
 from embank.service.http.context import Context, get_context
 from embank.service.pipeline.jobs import pending_backlog
 
+log = logging.getLogger("embank.service.http.routes.ops")
 router = APIRouter(tags=["operations"])
 BACKLOG_LIMIT = 1000
+DATABASE_DOWN = "the database did not answer (its error is in the service log)"
 
 
 @router.get("/healthz", response_model=Health)
@@ -38,7 +42,9 @@ def readyz(ctx: Context = Depends(get_context)):
         }
         ready = pending < BACKLOG_LIMIT
     except Exception as exc:  # readiness reports the failure instead of raising it
-        checks["database"] = {"ok": False, "error": str(exc).splitlines()[0]}
+        # anyone may ask: the reason is generic, the database's own words go to the log
+        log.warning("readiness: the database failed: %s", str(exc).splitlines()[0])
+        checks["database"] = {"ok": False, "error": DATABASE_DOWN}
         ready = False
     checks["events"] = {"ok": ctx.hub.listening}
     if ctx.ros_link is not None:
