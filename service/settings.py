@@ -116,6 +116,24 @@ class Settings(BaseSettings):
     body_read_timeout_s: float = Field(
         default=20.0, gt=0, description="longest wait for the next bytes of a request body (408)"
     )
+    header_timeout_s: float = Field(
+        default=10.0, gt=0, description="a request's head must arrive within this (408, closed)"
+    )
+    max_request_head_bytes: int = Field(
+        default=64 * 1024, ge=1024, description="request line and headers of a request (431)"
+    )
+    max_connections: int = Field(
+        default=1000,
+        ge=1,
+        description="open connections (SSE streams and long-polls count); past it 503 "
+        "(embank serve lowers it to what RLIMIT_NOFILE leaves room for)",
+    )
+    keep_alive_timeout_s: float = Field(
+        default=5.0, gt=0, description="an idle kept-alive connection is closed after this"
+    )
+    keep_alive_max_requests: int = Field(
+        default=1000, ge=1, description="requests on one connection; its last response closes it"
+    )
     workers: int = Field(
         default=1,
         ge=0,
@@ -138,24 +156,6 @@ class Settings(BaseSettings):
         description="import path module:attr of the design engine (a class or factory)",
     )
     job_lease_s: float = Field(
-    header_timeout_s: float = Field(
-        default=10.0, gt=0, description="a request's head must arrive within this (408, closed)"
-    )
-    max_request_head_bytes: int = Field(
-        default=64 * 1024, ge=1024, description="request line and headers of a request (431)"
-    )
-    max_connections: int = Field(
-        default=1000,
-        ge=1,
-        description="open connections (SSE streams and long-polls count); past it 503 "
-        "(embank serve lowers it to what RLIMIT_NOFILE leaves room for)",
-    )
-    keep_alive_timeout_s: float = Field(
-        default=5.0, gt=0, description="an idle kept-alive connection is closed after this"
-    )
-    keep_alive_max_requests: int = Field(
-        default=1000, ge=1, description="requests on one connection; its last response closes it"
-    )
         default=30.0, gt=0, description="a claimed job's lease, renewed every third of it"
     )
     site_max_pending_jobs: int = Field(

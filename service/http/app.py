@@ -33,8 +33,8 @@ from embank.service.pipeline.workers import JobWorkers
 from embank.service.settings import Settings, compute_processes, job_threads
 from embank.service.storage.blobs import BlobCorrupted
 from embank.service.storage.db import Database
-from embank.service.watch.hub import EventHub
 from embank.service.storage.outage import database_unavailable
+from embank.service.watch.hub import EventHub
 from embank.service.watch.latest_cache import LatestCache
 from embank.service.watch.long_poll_path import LongPollPath
 
@@ -44,8 +44,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("embank.service")
 PROBLEM_MEDIA = "application/problem+json"
-# operationId of each route (a verb and its object), for generated clients; a route not
 DATABASE_RETRY_AFTER_S = 2  # whole seconds: a reconnect, or a lock's holder finishing
+# operationId of each route (a verb and its object), for generated clients; a route not
 # listed keeps its function's name
 OPERATION_IDS = {
     "healthz": "get_health",
@@ -326,7 +326,6 @@ class UnexpectedErrorMiddleware:
 
 
 def _internal_error(exc: Exception) -> JSONResponse:
-    return problem(
     """The 500 problem of a bug; a 503 with Retry-After when the database is out of reach."""
     if database_unavailable(exc):
         log.warning("database unavailable: %s", str(exc).splitlines()[0])
@@ -338,6 +337,7 @@ def _internal_error(exc: Exception) -> JSONResponse:
             f"{DATABASE_RETRY_AFTER_S} s",
             headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)},
         )
+    return problem(
         500,
         "internal",
         "Internal error",
