@@ -14,7 +14,8 @@
     +-- UnsupportedMediaType (415)
     +-- Unprocessable (422)
     |   +-- MapRejected       a survey map that cannot be used (limits, NaN, frame, CRS)
-    |   |   +-- SurveyImplausible  a datum-like offset from the site's state, or too little overlap
+    |   |   +-- SurveyImplausible  implausible heights (terrain.plausibility), a datum-like
+    |   |                          offset from the site's state, or too little overlap
     |   +-- DesignRejected    a design spec that does not parse or cannot balance
     +-- TooManyRequests (429)  a token's previews and exports at once (export_per_token)
     +-- NotReady (503)
@@ -96,7 +97,7 @@ class MapRejected(Unprocessable):
 
 
 class SurveyImplausible(MapRejected):
-    slug, title = "survey-implausible", "Survey implausible against the site's state"
+    slug, title = "survey-implausible", "Survey implausible"
 
 
 class DesignRejected(Unprocessable):

@@ -171,7 +171,24 @@ class Settings(BaseSettings):
         default=1.0, gt=0, description="refuse surveys whose median |dz| to the state exceeds it"
     )
     min_overlap_share: float = Field(
-        default=0.5, ge=0, le=1, description="refuse surveys overlapping the state by less"
+        default=0.5,
+        ge=0,
+        le=1,
+        description="refuse surveys overlapping the state by less, and references knowing "
+        "less of the site",
+    )
+    height_margin_m: float = Field(
+        default=100.0,
+        gt=0,
+        le=24_000,
+        description="refuse surveys with a height beyond the site's known heights +/- this "
+        "(never beyond +/-12,000 m)",
+    )
+    spike_limit_m: float = Field(
+        default=10.0,
+        gt=0,
+        description="refuse surveys with a cell standing more than this (or 20 median steps, "
+        "if more) beyond all of its neighbours",
     )
     poll_interval_s: float = Field(default=0.1, gt=0, description="event poll period on SQLite")
     token_cache_s: float = Field(default=2.0, ge=0)

@@ -2,7 +2,8 @@
 
 Use cases (called by the routes, the job workers and the ROS link alike)::
 
-    accept_survey  a survey (drone, excavator window, manual)  -> plausibility -> fused state
+    accept_survey  a survey (drone, excavator window, manual)  -> plausibility (heights:
+                   terrain.plausibility; overlap and datum: the state) -> fused state
                    + one job per active design, in one transaction
     create_design  a design + its revision-1 job (claimed by the request), then revise
                    (a failure after the first commit removes the design: service.pipeline.undo)
@@ -31,6 +32,7 @@ from datetime import UTC, datetime
 from functools import partial
 from typing import TYPE_CHECKING, Generic, Literal, TypeVar, overload
 
+import numpy as np
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
@@ -46,6 +48,7 @@ from embank.service.storage.db import Database
 from embank.service.storage.event_payloads import SurveyFailedEvent
 from embank.service.storage.events import add_event, lock_site
 from embank.service.watch.hub import EventHub
+from embank.terrain import plausibility
 from embank.terrain.elevation_map import ElevationMap
 
 if TYPE_CHECKING:
@@ -174,9 +177,11 @@ class RevisionPipeline:
         """Check a survey on the site's grid against the site's state, fuse it and queue its jobs.
 
         taken_at None: taken when accepted (fused in the order surveys are accepted).
-        Raises SurveyImplausible (422) naming the figure when its known cells lie a datum-like
-        offset from the state or overlap it too little (unless replaces_reference), after
-        recording a survey_failed event. idempotency: (key, request sha256) stored with it;
+        Raises SurveyImplausible (422) naming the rule and its figure, after recording a
+        survey_failed event, when its heights are implausible (terrain.plausibility: beyond
+        the site's bounds, a spike, or too few known cells for a reference) or its known cells
+        lie a datum-like offset from the state or overlap it too little (unless
+        replaces_reference). idempotency: (key, request sha256) stored with it;
         machine_id: the machine (service/ros/machines.py) whose map this is, recorded with it;
         present(survey, site, job ids): the request's answer, made before the commit (so a
         failure making it stores nothing), returned as AcceptedSurvey.answer.
@@ -185,11 +190,15 @@ class RevisionPipeline:
         with self.db.read() as session:
             site = store.get_site(session, site_name)
             latest, previous = store.current_state(session, site, self.db.states)
-        overlap = None
-        if previous is not None:
-            overlap = overlap_of(previous.elevation.z_m, elevation.z_m)
-            if not replaces_reference:
-                self._check_plausible(site, overlap, source)
+        state_z_m = None if previous is None else previous.elevation.z_m
+        overlap = None if state_z_m is None else overlap_of(state_z_m, elevation.z_m)
+        self._check_plausible(
+            site,
+            elevation.z_m,
+            None if replaces_reference else state_z_m,
+            overlap,
+            source,
+        )
         prepared = store.prepare_state(
             None if latest is None else latest.id,
             previous,
@@ -231,31 +240,61 @@ class RevisionPipeline:
         )
         return AcceptedSurvey(survey, site, job_ids, answer)
 
-    def _check_plausible(self, site: models.Site, overlap: Overlap, source: str) -> None:
-        limit_m = self.settings.max_datum_offset_m
-        min_share = self.settings.min_overlap_share
+    def _check_plausible(
+        self,
+        site: models.Site,
+        survey_z_m: np.ndarray,
+        state_z_m: np.ndarray | None,
+        overlap: Overlap | None,
+        source: str,
+    ) -> None:
+        """Refuse a survey that, fused onto a state (state_z_m; None for a first survey or a
+        new reference), overlaps it too little or lies at a datum-like offset from it, or
+        whose heights break a rule of terrain.plausibility: a survey_failed event, then
+        SurveyImplausible naming the rule and its figure."""
         reason = None
-        if overlap.overlap_share < min_share:
-            reason = (
-                f"the survey overlaps the site's known state by {overlap.overlap_share:.1%} of its "
-                f"{overlap.survey_cells:,} known cells, below the minimum of {min_share:.1%}"
+        if state_z_m is not None and overlap is not None:  # a datum offset says so first
+            reason = self._overlap_refusal(overlap)
+        if reason is None:
+            refusal = plausibility.survey_refusal(
+                survey_z_m,
+                state_z_m,
+                margin_m=self.settings.height_margin_m,
+                spike_floor_m=self.settings.spike_limit_m,
+                min_reference_share=self.settings.min_overlap_share,
             )
-        elif overlap.median_abs_dz_m is not None and overlap.median_abs_dz_m > limit_m:
-            reason = (
-                f"the survey's median |dz| against the site's state is {overlap.median_abs_dz_m:.3f} m "
-                f"over {overlap.overlap_cells:,} overlapping cells, beyond {limit_m:g} m: a datum "
-                "offset? Upload with replaces_reference=true if it is the new reference"
-            )
+            reason = None if refusal is None else str(refusal)
         if reason is None:
             return
         with self.db.write() as session:
             lock_site(session, site.id)
             failed = SurveyFailedEvent(
-                site.name, source, reason, overlap.overlap_share, overlap.median_abs_dz_m
+                site.name,
+                source,
+                reason,
+                None if overlap is None else overlap.overlap_share,
+                None if overlap is None else overlap.median_abs_dz_m,
             )
             add_event(session, site.id, failed)
         self.hub.poke()
         raise SurveyImplausible(reason)
+
+    def _overlap_refusal(self, overlap: Overlap) -> str | None:
+        """Why a survey overlaps the state too little or lies a datum-like offset from it."""
+        limit_m = self.settings.max_datum_offset_m
+        min_share = self.settings.min_overlap_share
+        if overlap.overlap_share < min_share:
+            return (
+                f"the survey overlaps the site's known state by {overlap.overlap_share:.1%} of its "
+                f"{overlap.survey_cells:,} known cells, below the minimum of {min_share:.1%}"
+            )
+        if overlap.median_abs_dz_m is not None and overlap.median_abs_dz_m > limit_m:
+            return (
+                f"the survey's median |dz| against the site's state is {overlap.median_abs_dz_m:.3f} m "
+                f"over {overlap.overlap_cells:,} overlapping cells, beyond {limit_m:g} m: a datum "
+                "offset? Upload with replaces_reference=true if it is the new reference"
+            )
+        return None
 
     # --- designs and specs ------------------------------------------------------------
     def create_design(

@@ -49,13 +49,14 @@ class SurveyEvent(_Fields):
 
 @dataclass(frozen=True)
 class SurveyFailedEvent(_Fields):
-    """A survey was refused as implausible against the site's state; nothing was stored."""
+    """A survey was refused as implausible (its heights, or against the site's state);
+    nothing was stored."""
 
     kind: ClassVar[Literal["survey_failed"]] = "survey_failed"
     site: str
     source: str
     error: str
-    overlap_share: float
+    overlap_share: float | None  # None: the site had no state to overlap
     median_abs_dz_m: float | None  # None: no cell overlaps
 
 

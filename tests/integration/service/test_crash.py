@@ -50,6 +50,9 @@ def _env(**extra: str) -> dict:
     env["EMBANK_POLL_INTERVAL_S"] = "0.05"
     env["EMBANK_JOB_LEASE_S"] = "1.0"  # a killed worker's job is claimed again after 1 s
     env["EMBANK_STANDIN_KILLS"] = "1"  # svc_standin_engine.KILL_ENV
+    # the poison survey's one cell of KILLER_HEIGHT_M passes the height rules with these
+    env["EMBANK_HEIGHT_MARGIN_M"] = "1000"
+    env["EMBANK_SPIKE_LIMIT_M"] = "1000"
     # the uploads here are small map JSON, decoded in the request thread with or without
     # decode workers (their crashes and kills: test_decode_workers.py)
     env["EMBANK_DECODE_PROCESSES"] = "0"

@@ -220,18 +220,18 @@ def test_a_survey_that_replaces_the_reference_is_taken_as_it_is(checked, site_na
 def test_a_survey_overlapping_the_state_too_little_is_refused(checked, site_name):
     make_site(checked, site_name)
     west = ramp_map().z_m.copy()
-    west[:, 2:] = np.nan  # the state knows columns 0 and 1
+    west[:, 3:] = np.nan  # the state knows columns 0 to 2 (a reference knows half or more)
     assert upload(checked, site_name, ramp_map().with_z(west)).status_code == 201
     east = ramp_map().z_m.copy()
-    east[:, :2] = np.nan  # 12 known cells, none of which the state knows
+    east[:, :3] = np.nan  # 8 known cells, none of which the state knows
     r = upload(checked, site_name, ramp_map().with_z(east))
     assert r.status_code == 422
-    assert "overlaps the site's known state by 0.0% of its 12 known cells" in r.json()["detail"]
+    assert "overlaps the site's known state by 0.0% of its 8 known cells" in r.json()["detail"]
     assert "below the minimum of 50.0%" in r.json()["detail"]
     # half of its cells known to the state is enough
     half = ramp_map().z_m.copy()
-    half[:, :1] = np.nan
-    half[:, 3:] = np.nan  # columns 1 (known) and 2 (new)
+    half[:, :2] = np.nan
+    half[:, 4:] = np.nan  # columns 2 (known) and 3 (new)
     assert upload(checked, site_name, ramp_map().with_z(half)).status_code == 201
 
 
