@@ -8,6 +8,7 @@
      +-- PathError (ValueError)          a nav_msgs/Path or design line that cannot be converted
      +-- PoseError (ValueError)          a geometry_msgs/PoseStamped or pose that cannot be converted
      +-- FrameError (ValueError)         a message in another frame than the machine's, a bad frame
+     +-- InputRefused (ValueError)       a machine's message refused before any work (.reason)
      +-- RelayRequestError (ValueError)  one client message the local relay cannot serve
      +-- JsonSpanError (ValueError)      a relay frame that is not one JSON object
 
@@ -40,6 +41,15 @@ class PoseError(BridgeError, ValueError):
 
 class FrameError(BridgeError, ValueError):
     """A message is in another frame than its link's, or a frame cannot be made."""
+
+
+class InputRefused(BridgeError, ValueError):
+    """A machine's map, tile manifest, tile or pose refused by bridge/checks.py; ``reason`` is
+    one of its REASONS."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason = reason
 
 
 class RelayRequestError(BridgeError, ValueError):

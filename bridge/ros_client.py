@@ -30,6 +30,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from embank.bridge.checks import MachineLimits, check_manifest, check_manifest_bytes
+from embank.bridge.errors import InputRefused
 from embank.bridge.gridmap import DEFAULT_FRAME_ID, GRIDMAP_TYPE
 from embank.bridge.tiles import (
     DEFAULT_MAX_MESSAGE_BYTES,
@@ -54,6 +56,8 @@ LOG_TOPICS = frozenset(topic for topic, _, _ in ROSOUT)
 PROBE_OP = "embank_log_probe"
 PROBE_TRIES, PROBE_INTERVAL_S = 10, 0.3
 _LOG_ID = re.compile(r"\[id: ([^\]]+)\]\s*(.*)", re.S)
+# what reading a message of the wrong shape raises (a data list of objects: TypeError)
+MALFORMED = (ValueError, TypeError, KeyError, AttributeError)
 
 
 @dataclass(frozen=True)
@@ -404,13 +408,18 @@ class RosClient:
         queue_length: int = 1,
         crs: str | None = None,
         expect_manifest: bool = False,
+        limits: Callable[[], MachineLimits] | None = None,
+        on_refused: Callable[[InputRefused], None] | None = None,
     ) -> None:
         """Receive whole or tiled maps on topic; callback gets each newer complete map.
 
         ``expect_manifest``: a whole map waits for its manifest (and so has its revision);
-        leave it False for plain GridMap publishers, which send none.
+        leave it False for plain GridMap publishers, which send none. ``limits``: what a
+        machine may send (bridge/checks.py), checked on every message before it is decoded
+        and before a manifest's tile topics are subscribed; ``on_refused`` gets (on the
+        dispatcher) every message dropped, as an InputRefused naming why.
         """
-        assembler = TileAssembler(crs=crs, expect_manifest=expect_manifest)
+        assembler = TileAssembler(crs=crs, expect_manifest=expect_manifest, limits=limits)
         lock = threading.Lock()
         tile_topics: set[int] = set()
         gridmap_type = GRIDMAP_TYPE[self.ros_version]
@@ -425,30 +434,40 @@ class RosClient:
                 on_dispatcher=False,
             )
 
-        def handle(add: Callable[..., ReceivedMap | None], *args: Any) -> None:
+        def refused(exc: Exception, reason: str) -> None:
+            LOGGER.warning("dropped a map message on %s: %s", topic, exc)
+            if on_refused is not None:
+                why = exc if isinstance(exc, InputRefused) else InputRefused(reason, str(exc))
+                self._calls.put((on_refused, (why,)))
+
+        def handle(add: Callable[..., ReceivedMap | None], reason: str, *args: Any) -> None:
             try:
                 with lock:
                     received = add(*args)
-            except ValueError as exc:
-                LOGGER.warning("dropped a map message on %s: %s", topic, exc)
+            except MALFORMED as exc:
+                refused(exc, reason)
                 return
             if received is not None:
                 self._calls.put((callback, (received,)))
 
         def tile_handler(k: int) -> Callable[[dict[str, Any]], None]:
-            return lambda m: handle(assembler.add_tile, k, m)
+            return lambda m: handle(assembler.add_tile, "tile", k, m)
 
         def on_manifest(msg: dict[str, Any]) -> None:
             try:
+                if limits is not None:
+                    check_manifest_bytes(msg, limits(), what="a tile manifest")
                 manifest = manifest_from_msg(msg)
-            except ValueError as exc:
-                LOGGER.warning("dropped a tile manifest on %s: %s", topic, exc)
+                if limits is not None:
+                    check_manifest(manifest, limits(), what="a tile manifest")
+            except MALFORMED as exc:
+                refused(exc, "manifest")
                 return
             for k in range(len(manifest["tiles"])):
                 if k not in tile_topics:
                     tile_topics.add(k)
                     listen(tile_topic(topic, k), gridmap_type, tile_handler(k))
-            handle(assembler.add_manifest, manifest)
+            handle(assembler.add_manifest, "manifest", manifest)
 
         listen(manifest_topic(topic), STRING_TYPE[self.ros_version], on_manifest)
-        listen(topic, gridmap_type, lambda m: handle(assembler.add_whole, m))
+        listen(topic, gridmap_type, lambda m: handle(assembler.add_whole, "layout", m))

@@ -19,8 +19,14 @@ Inside the HTTP service (created by ``create_app`` when ``settings.rosbridge_url
 * maps, paths and poses go out in the link's RosFrame (bridge/frames.py: local coordinates
   under ``frame_id`` by default) and the transform from the CRS frame to it goes out latched
   on ``/tf_static`` with every revision and after every connect; a map or pose that comes
-  back in another frame is refused (``wrong_frame``, ``last_error``, ``ok`` false until one in
-  the right frame arrives), the others are moved back into site coordinates;
+  back in another frame is refused (``wrong_frame``), the others are moved back into site
+  coordinates;
+* every map, tile manifest, tile and pose that comes in is checked first against the link's
+  ``MachineLimits`` (bridge/checks.py: frame, layout, resolution, position, window, size,
+  tiles), before it is decoded; a refused one is counted in the link's ``RefusalTally`` by
+  reason, named in ``last_error``, counts as neither ``received`` nor ``poses``, and makes
+  ``ok`` false until a message that passes arrives (a map the service refuses to store,
+  reason ``survey``, and a pose coalesced away, ``pose_rate``, are counted but leave ``ok``);
 * a revision counts as published only when rosbridge accepted it: no refusal of an op on
   our topics (bridge/ros_client.py reads them) within ``SETTLE_S`` of sending; a refusal
   makes ``status().ok`` false with rosbridge's own words in ``last_error`` until a
@@ -33,13 +39,14 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from embank.bridge.errors import FrameError
+from embank.bridge.checks import MachineLimits, RefusalTally
+from embank.bridge.errors import InputRefused, PoseError
 from embank.bridge.frames import (
     TF_STATIC_TOPIC,
     TF_TYPE,
@@ -64,6 +71,8 @@ REPUBLISH_DELAY_S = 0.3
 SETTLE_S = 0.6
 LAYERS = ("desired_elevation", "part", "elevation", "error")
 MAX_QUEUED = 32
+# refusals that say nothing of the machine's messages' form: they leave the link ok
+SOFT_REASONS = frozenset({"survey", "pose_rate"})
 # publish only once rosbridge's log reaches us (RosClient.log_live), or this long after a
 # connect for a server whose log we cannot read
 LOG_WAIT_S = 3.0
@@ -100,6 +109,9 @@ class LinkStatus:
     reconnects: int
     wrong_frame: int = 0  # maps and poses refused for coming in another frame than frame_id
     frame_id: str = DEFAULT_FRAME_ID  # the frame of what the link sends and takes
+    # the machine's messages refused, by reason (bridge/checks.py), and the last one
+    input_refused: dict[str, int] = field(default_factory=dict)
+    last_input_refusal: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON form /readyz shows."""
@@ -140,6 +152,8 @@ class ServiceRosLink:
         frame: RosFrame | None = None,
         crs: str | None = None,
         transforms: StaticTransforms | None = None,
+        limits_of: Callable[[RosFrame], MachineLimits] | None = None,
+        refusals: RefusalTally | None = None,
     ) -> None:
         if not callable(submit_survey):
             raise ValueError("submit_survey must be callable")
@@ -183,7 +197,10 @@ class ServiceRosLink:
         self.received = 0
         self.poses = 0
         self.wrong_frame = 0
-        self._frame_refusal: str | None = None  # why the last map or pose in was refused
+        # what the machine may send in the link's frame as it is now; by default its frame id
+        self.limits_of = limits_of or (lambda frame: MachineLimits(frame_id=frame.frame_id))
+        self.refusals = RefusalTally() if refusals is None else refusals
+        self._input_refusal: str | None = None  # why the last map or pose in was refused
         self.refused = 0
         self.superseded = 0
         self.last_error: str | None = None
@@ -194,7 +211,11 @@ class ServiceRosLink:
         self.client.on_refusal(self._on_refusal)
         self.client.start()
         self.client.subscribe_map(
-            self.excavator_topic, self._on_excavator_map, throttle_ms=self.throttle_ms
+            self.excavator_topic,
+            self._on_excavator_map,
+            throttle_ms=self.throttle_ms,
+            limits=self.limits,
+            on_refused=self._refuse,
         )
         if self.pose_topic is not None:
             pose_type = POSE_TYPE[self.client.ros_version]
@@ -222,12 +243,13 @@ class ServiceRosLink:
             if refusal
             else None
         )
-        frame_refusal = self._frame_refusal
+        input_refusal = self._input_refusal
+        refusals = self.refusals.snapshot()
         return LinkStatus(
-            ok=client.connected and refusal is None and frame_refusal is None,
+            ok=client.connected and refusal is None and input_refusal is None,
             connected=client.connected,
             url=client.url,
-            last_error=error or frame_refusal or self.last_error or client.last_error,
+            last_error=error or input_refusal or self.last_error or client.last_error,
             refused=self.refused,
             superseded=self.superseded,
             published=self.published,
@@ -235,6 +257,8 @@ class ServiceRosLink:
             poses=self.poses,
             wrong_frame=self.wrong_frame,
             frame_id=self.frame.frame_id,
+            input_refused=dict(refusals.counts),
+            last_input_refusal=None if refusals.last is None else refusals.last.as_dict(),
             site=self.site,
             latest_revision=latest,
             published_revision=self.published_revision,
@@ -407,49 +431,78 @@ class ServiceRosLink:
         return ok
 
     # --- excavator maps in --------------------------------------------------------------
-    def _refuse_frame(self, exc: Exception) -> None:
+    def limits(self) -> MachineLimits:
+        """What the machine may send now (bridge/checks.py), in the link's current frame."""
+        return self.limits_of(self.frame)
+
+    def _refuse(self, exc: InputRefused) -> None:
+        """Count a refused message by reason; one of a bad form makes the link not ok."""
+        self.refusals.add(exc)
         with self._lock:
-            self.wrong_frame += 1
-            self._frame_refusal = f"refused: {exc}"
-        LOGGER.warning("%s: %s", self.site, exc)
+            if exc.reason == "frame":
+                self.wrong_frame += 1
+            if exc.reason not in SOFT_REASONS:
+                self._input_refusal = f"refused ({exc.reason}): {exc}"
+        LOGGER.warning("%s: refused (%s): %s", self.site, exc.reason, exc)
+
+    def _passed(self) -> None:
+        with self._lock:
+            self._input_refusal = None
 
     def _on_excavator_map(self, received: ReceivedMap) -> None:
+        """Store a map that passed its checks (RosClient.subscribe_map made them)."""
         layers = received.maps.layers
         name = "elevation" if "elevation" in layers else next(iter(layers))
-        try:
-            self.frame.check_frame_id(received.maps.frame_id, f"a map on {self.excavator_topic}")
-        except FrameError as exc:
-            self._refuse_frame(exc)
+        try:  # made before decoding too; a map assembled from tiles carries the last one's
+            self.limits().check_frame_id(received.maps.frame_id, f"a map on {self.excavator_topic}")
+        except InputRefused as exc:
+            self._refuse(exc)
             return
-        self._frame_refusal = None
+        self._passed()
         try:
             elevation = received.maps.map(name)
             crs = self.crs or elevation.frame.crs  # a link without a site CRS keeps the map's
             self.submit_survey(self.frame.map_in(elevation, crs=crs))
-            self.received += 1
-        except Exception as exc:  # the service refused it; report, keep the link up
+        except InputRefused as exc:  # the service refused to store it (reason "survey")
+            self.last_error = f"storing an excavator map: {exc}"
+            self._refuse(exc)
+            return
+        except Exception as exc:  # report, keep the link up
             self.last_error = f"storing an excavator map: {exc}"
             LOGGER.exception("submit_survey failed")
+            return
+        self.received += 1
 
     # --- the machine's pose in ------------------------------------------------------------
+    def _pose_of(self, msg: dict[str, Any]) -> Pose2:
+        """The pose of a PoseStamped that passes the checks, in site coordinates."""
+        what = f"a pose on {self.pose_topic}"
+        limits = self.limits()
+        header = msg.get("header")
+        limits.check_frame_id(header.get("frame_id", "") if isinstance(header, dict) else "", what)
+        try:
+            pose = pose_from_msg(msg, frame_id=self.frame.frame_id)
+        except PoseError as exc:
+            raise InputRefused("position", f"{what}: {exc}") from None
+        limits.check_pose(pose, what)
+        return self.frame.pose_in(pose)
+
     def _on_pose(self, msg: dict[str, Any]) -> None:
         if self.submit_pose is None:
             return
-        frame_id = str((msg.get("header") or {}).get("frame_id", ""))
         try:
-            self.frame.check_frame_id(frame_id, f"a pose on {self.pose_topic}")
-        except FrameError as exc:
-            self._refuse_frame(exc)
+            pose = self._pose_of(msg)
+        except InputRefused as exc:
+            self._refuse(exc)
             return
-        self._frame_refusal = None
+        self._passed()
         try:
-            pose = pose_from_msg(msg, frame_id=self.frame.frame_id)
-        except ValueError as exc:  # bridge.errors.PoseError
-            self.last_error = f"a pose on {self.pose_topic}: {exc}"
+            self.submit_pose(pose)
+        except InputRefused as exc:
+            self._refuse(exc)
             return
-        try:
-            self.submit_pose(self.frame.pose_in(pose))
-            self.poses += 1
-        except Exception as exc:  # the service refused it; report, keep the link up
+        except Exception as exc:  # report, keep the link up
             self.last_error = f"storing a pose from {self.pose_topic}: {exc}"
             LOGGER.exception("submit_pose failed")
+            return
+        self.poses += 1

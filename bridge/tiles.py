@@ -29,13 +29,14 @@ blocks planned from the worst-case bound of 26 bytes per value (``plan_tiles``).
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, TypedDict
 
 import numpy as np
 
-from embank.bridge.errors import TileError
+from embank.bridge.checks import MachineLimits, check_manifest, check_tile_block, gridmap_window
+from embank.bridge.errors import InputRefused, TileError
 from embank.bridge.gridmap import (
     DEFAULT_FRAME_ID,
     ORIGIN_DECIMALS,
@@ -43,6 +44,7 @@ from embank.bridge.gridmap import (
     gridmap_from_msg,
     gridmap_msg,
     short_float32_values,
+    stamp_ns_of,
 )
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
@@ -357,6 +359,8 @@ def assemble(manifest: Manifest, tiles: Mapping[int, GridMapLayers]) -> Received
         expected = replace(frame.sub_frame(r0, c0, rows, cols), crs=tile.frame.crs)
         if not tile.frame.same_grid(expected, tol_m=tol_m) or tile.stamp_ns != manifest["stamp_ns"]:
             raise TileError(f"tile {k} does not fit block {(r0, c0, rows, cols)} of the manifest")
+        if any(n not in tile.layers for n in names):
+            raise TileError(f"tile {k} has layers {list(tile.layers)}, the manifest {names}")
         for n in names:
             full[n][r0 : r0 + rows, c0 : c0 + cols] = tile.layers[n]
     for z in full.values():
@@ -378,11 +382,19 @@ class TileAssembler:
     """
 
     def __init__(
-        self, *, crs: str | None = None, keep_stamps: int = 4, expect_manifest: bool = False
+        self,
+        *,
+        crs: str | None = None,
+        keep_stamps: int = 4,
+        expect_manifest: bool = False,
+        limits: Callable[[], MachineLimits] | None = None,
     ) -> None:
         self.crs = crs
         self.keep_stamps = keep_stamps
         self.expect_manifest = expect_manifest
+        # what a machine may send (bridge/checks.py), read at each message: every manifest,
+        # whole map and tile is checked before it is decoded (InputRefused)
+        self.limits = limits
         self.last_stamp_ns = -1
         self._manifests: dict[int, Manifest] = {}
         self._tiles: dict[int, dict[int, GridMapLayers]] = {}
@@ -392,6 +404,8 @@ class TileAssembler:
         stamp = int(manifest["stamp_ns"])
         if stamp <= self.last_stamp_ns:
             return None
+        if self.limits is not None:
+            check_manifest(manifest, self.limits(), what="a tile manifest")
         self._manifests[stamp] = manifest
         self._prune()
         if not manifest["tiles"] and stamp in self._wholes:
@@ -399,6 +413,8 @@ class TileAssembler:
         return self._try(stamp)
 
     def add_whole(self, msg: Mapping[str, Any]) -> ReceivedMap | None:
+        if self.limits is not None:
+            gridmap_window(msg, self.limits(), what="a map")
         maps = gridmap_from_msg(msg, crs=self.crs)
         if maps.stamp_ns <= self.last_stamp_ns:
             return None
@@ -420,12 +436,38 @@ class TileAssembler:
         return self._deliver(ReceivedMap(maps, revision, 0))
 
     def add_tile(self, index: int, msg: Mapping[str, Any]) -> ReceivedMap | None:
+        if self.limits is not None:
+            self._check_tile(index, msg, self.limits())
         tile = gridmap_from_msg(msg, crs=self.crs)
         if tile.stamp_ns <= self.last_stamp_ns:
             return None
         self._tiles.setdefault(tile.stamp_ns, {})[index] = tile
         self._prune()
         return self._try(tile.stamp_ns)
+
+    def _check_tile(self, index: int, msg: Mapping[str, Any], limits: MachineLimits) -> None:
+        """A tile checked like a map and, once its manifest is here, against its block; one
+        before its manifest may hold no more cells than a map may have, with its stamp's
+        other early tiles."""
+        what = f"tile {index}"
+        header = msg.get("header") if "header" in msg else (msg.get("info") or {}).get("header")
+        stamp = stamp_ns_of(header) if isinstance(header, Mapping) else 0
+        manifest = self._manifests.get(stamp)
+        if manifest is not None:
+            if index >= len(manifest["tiles"]):
+                raise InputRefused(
+                    "tile", f"{what}: the manifest names {len(manifest['tiles'])} tiles"
+                )
+            check_tile_block(msg, manifest["tiles"][index], manifest["layers"], limits, what=what)
+            return
+        _, rows, cols = gridmap_window(msg, limits, what=what)
+        early = sum(t.frame.cell_count for k, t in self._tiles.get(stamp, {}).items() if k != index)
+        if early + rows * cols > limits.max_cells:
+            raise InputRefused(
+                "tile",
+                f"{what}: {early + rows * cols:,} cells of tiles before their manifest, over "
+                f"the limit of {limits.max_cells:,}",
+            )
 
     def _try(self, stamp: int) -> ReceivedMap | None:
         manifest = self._manifests.get(stamp)

@@ -40,12 +40,35 @@ class MachineCreate(BaseModel):
     )
 
 
+class InputRefusal(BaseModel):
+    """One message of the machine the service refused, before any work."""
+
+    reason: str = Field(
+        description="frame, layout, resolution, position, off_site, size, manifest, tile, "
+        "survey (the map was refused when stored) or pose_rate (a pose coalesced away)"
+    )
+    detail: str = Field(description="what was wrong, and the limit")
+    at: datetime
+
+
+class MachineInput(BaseModel):
+    """What this service process refused of the machine's maps, tiles and poses."""
+
+    refused: dict[str, int] = Field(
+        default_factory=dict, description="refused messages by reason since the service started"
+    )
+    last_refusal: InputRefusal | None = None
+
+
 class MachinePublic(MachineCreate):
     id: int
     site: str
     topics: dict[str, str] = Field(
         description="this machine's topics by role: desired map, design line, excavator "
         "map, pose and progress (bridge/topics.py)"
+    )
+    input: MachineInput = Field(
+        default_factory=MachineInput, description="its refused messages (docs/service.md)"
     )
 
 
@@ -59,6 +82,16 @@ class PoseCreate(BaseModel):
     heading_rad: float = Field(
         ge=-100.0, le=100.0, description="chassis heading [rad], 0 = east, counter-clockwise"
     )
+
+
+class PoseHeld(BaseModel):
+    """A pose over the machine's rate (machine_pose_hz): held, stored within store_within_s
+    unless a newer pose replaces it."""
+
+    machine: str
+    held: Literal[True] = True
+    store_within_s: float
+    detail: str
 
 
 class PosePublic(BaseModel):

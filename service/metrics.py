@@ -57,6 +57,13 @@ class Metrics:
         self.revisions = Counter(
             "embank_revisions", "revisions computed by this process", registry=self.registry
         )
+        self.machine_input_refused = Counter(
+            "embank_machine_input_refused",
+            "machine maps, tile manifests, tiles and poses refused before any work, and poses "
+            "coalesced over machine_pose_hz (service.ros.machine_input), by reason",
+            ("site", "reason"),
+            registry=self.registry,
+        )
         self.job_seconds = Histogram(
             "embank_job_duration_seconds",
             "time to run one job",

@@ -43,6 +43,13 @@ class Settings(BaseSettings):
     ros_decimals: int | None = Field(
         default=None, ge=0, le=9, description="round heights to this many decimals (None: exact)"
     )
+    machine_pose_hz: float = Field(
+        default=10.0,
+        gt=0,
+        le=1000,
+        description="poses stored per machine a second (over ROS or HTTP); more are coalesced, "
+        "the newest kept",
+    )
     insecure_dev: bool = False
     max_upload_bytes: int = Field(default=128 * 1024 * 1024, ge=1)
     max_json_bytes: int = Field(

@@ -30,6 +30,7 @@ from embank.service.metrics import Metrics
 from embank.service.pipeline.engine import DesignEngine, load_engine
 from embank.service.pipeline.revisions import RevisionPipeline
 from embank.service.pipeline.workers import JobWorkers
+from embank.service.ros.machine_input import MachineInputs
 from embank.service.settings import Settings, compute_processes, job_threads
 from embank.service.storage.blobs import BlobCorrupted
 from embank.service.storage.db import Database
@@ -109,6 +110,9 @@ def create_app(settings: Settings | None = None, *, engine: DesignEngine | None 
         latest_etag=LatestCache(hub),
         exports=_export_cache(settings),
         decoder=_decoder(settings),
+        machine_input=MachineInputs(
+            metrics.machine_input_refused, pose_hz=settings.machine_pose_hz
+        ),
     )
     worker = JobWorkers(pipeline, hub, idle_wait_s=min(1.0, settings.poll_interval_s * 5))
 
@@ -139,6 +143,7 @@ def create_app(settings: Settings | None = None, *, engine: DesignEngine | None 
             links = app.state.ctx.ros_link
             if links is not None:
                 links.stop()
+            ctx.machine_input.stop()  # no held pose is stored after the database closes
             db.dispose()
 
     app = ServiceApp(

@@ -17,6 +17,7 @@ from embank.service.ingest.upload import Uploads
 from embank.service.metrics import Metrics
 from embank.service.pipeline.engine import DesignEngine
 from embank.service.pipeline.revisions import RevisionPipeline, RevisionSubscriber
+from embank.service.ros.machine_input import MachineInputs
 from embank.service.settings import Settings
 from embank.service.storage.db import Database
 from embank.service.watch.hub import EventHub
@@ -42,6 +43,8 @@ class Context:
     decoder: SurveyDecoder = field(default_factory=InProcessDecoder)  # survey uploads
     ros_link: RosLinks | None = None  # set when the app starts with a rosbridge URL
     reads: SingleFlight = field(default_factory=SingleFlight)  # shared long-poll reads
+    # each machine's refused messages and pose rate (service.ros.machine_input)
+    machine_input: MachineInputs = field(default_factory=MachineInputs)
     # the previews and exports running now (service.http.export_budget)
     budget: ExportBudget = field(default_factory=ExportBudget)
 

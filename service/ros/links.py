@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import select
 
-from embank.service.errors import SurveyImplausible
+from embank.service.errors import MapRejected
 from embank.service.ingest.maps_in import place_on_site
 from embank.service.ros.machines import MachineLinkStatus, RosContext, publish_result
 from embank.service.storage import models, store
@@ -26,12 +26,14 @@ from embank.service.storage import models, store
 if TYPE_CHECKING:
     from prometheus_client.metrics_core import Metric
 
+    from embank.bridge.checks import MachineLimits
     from embank.bridge.frames import Coordinates, RosFrame, StaticTransforms
     from embank.bridge.service_link import LinkStatus, ServiceRosLink
     from embank.design.result import RevisionResult
     from embank.fabrication.machine import Pose2
     from embank.service.settings import Settings
     from embank.terrain.elevation_map import ElevationMap
+    from embank.terrain.frame import MapFrame
 
 log = logging.getLogger("embank.service.ros.links")
 # on_revision's callback: (site name, number, RevisionResult, current state, design id)
@@ -112,11 +114,15 @@ def _link(
     if settings.rosbridge_url is None:
         raise ValueError("a ROS link needs settings.rosbridge_url")
     if machine_id is not None:
-        topics["submit_pose"] = pose_submitter(ctx, machine_id)
+        topics["submit_pose"] = pose_submitter(ctx, machine_id, site)
     return ServiceRosLink(
         settings.rosbridge_url,
         site=site,
         submit_survey=survey_submitter(ctx, site, machine_id=machine_id),
+        limits_of=machine_limits(ctx, site),
+        refusals=ctx.machine_input.tally(
+            f"site:{site}" if machine_id is None else machine_id, site
+        ),
         ros_version=ros_version,
         max_message_bytes=settings.ros_max_message_bytes,
         layers=ros_layers(settings),
@@ -126,6 +132,33 @@ def _link(
         transforms=transforms,
         **topics,
     ).start()
+
+
+def machine_limits(ctx: RosContext, site_name: str) -> Callable[[RosFrame], MachineLimits]:
+    """What a machine of site_name may send in a frame (bridge/checks.py): the site's grid
+    (read once it exists; a site's grid never changes) and the excavator role's max_cells."""
+    from embank.bridge.checks import MachineLimits
+
+    settings = ctx.settings
+    max_cells = int(settings.role_max_cells.get("excavator", settings.max_cells))
+    grid: list[MapFrame] = []
+
+    def limits_of(frame: RosFrame) -> MachineLimits:
+        if not grid:
+            with ctx.db.read() as session:
+                row = session.execute(
+                    select(models.Site).where(models.Site.name == site_name)
+                ).scalar_one_or_none()
+                if row is not None:
+                    grid.append(store.site_frame(row))
+        return MachineLimits.of_site(
+            grid[0] if grid else None,
+            frame_id=frame.frame_id,
+            offset_m=frame.offset_m,
+            max_cells=max_cells,
+        )
+
+    return limits_of
 
 
 def site_ros_frame(
@@ -287,13 +320,16 @@ def survey_submitter(
     ctx: RosContext, site_name: str, *, machine_id: int | None = None
 ) -> Callable[[ElevationMap], None]:
     """A thread-safe callable that stores a map as an "excavator" survey of site_name
-    (recording machine_id as the machine that sent it, when given)."""
+    (recording machine_id as the machine that sent it, when given); a map the service refuses
+    (MapRejected: implausible, not placeable) raises InputRefused "survey", which the link
+    counts and names in its last_error (/readyz, the machine's status)."""
+    from embank.bridge.errors import InputRefused
 
     def submit(elevation: ElevationMap) -> None:
         with ctx.db.read() as session:
             site = store.get_site(session, site_name)
-        on_site, reprojected_from = place_on_site(elevation, store.site_frame(site))
         try:
+            on_site, reprojected_from = place_on_site(elevation, store.site_frame(site))
             ctx.pipeline.accept_survey(
                 site_name,
                 on_site,
@@ -303,30 +339,36 @@ def survey_submitter(
                 reprojected_from=reprojected_from,
                 machine_id=machine_id,
             )
-        except SurveyImplausible as exc:  # recorded as a survey_failed event already
+        except MapRejected as exc:  # an implausible one is a survey_failed event already
             log.warning("a map from ROS on site %s was refused: %s", site_name, exc.detail)
+            raise InputRefused("survey", exc.detail) from None
 
     return submit
 
 
-def pose_submitter(ctx: RosContext, machine_id: int) -> Callable[[Pose2], None]:
-    """A thread-safe callable that stores a Pose2 as the pose of machine machine_id; a pose
-    the service refuses (off the site: a pose in another frame) is logged and dropped."""
+def pose_submitter(ctx: RosContext, machine_id: int, site_name: str) -> Callable[[Pose2], None]:
+    """A thread-safe callable that stores a Pose2 as the pose of machine machine_id, through
+    the machine's pose gate (machine_pose_hz, the newest kept); a pose the service refuses
+    raises InputRefused (off the site: "off_site"; out of PoseCreate's bounds: "position")."""
     from pydantic import ValidationError
 
+    from embank.bridge.errors import InputRefused
     from embank.schemas.machines import PoseCreate
     from embank.service.errors import Unprocessable
     from embank.service.ros import machines
 
+    def store_pose(body: PoseCreate) -> None:
+        try:
+            machines.store_pose(ctx.db, machine_id, body)
+        except Unprocessable as exc:
+            raise InputRefused("off_site", exc.detail) from None
+
     def submit(pose: Pose2) -> None:
         try:
             body = PoseCreate(x_m=pose.x_m, y_m=pose.y_m, heading_rad=pose.heading_rad)
-            with ctx.db.write() as session:
-                machine = session.get_one(models.Machine, machine_id)
-                site = session.get_one(models.Site, machine.site_id)
-                machines.record_pose(session, site, machine, body)
-        except (ValidationError, Unprocessable) as exc:
-            log.warning("a pose from ROS of machine %s was refused: %s", machine_id, exc)
+        except ValidationError as exc:
+            raise InputRefused("position", f"the pose is out of bounds: {exc}") from None
+        ctx.machine_input.gate(machine_id, site_name).offer(body, store_pose)
 
     return submit
 

@@ -22,10 +22,14 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from embank.bridge.checks import SITE_MARGIN_M as POSE_MARGIN_M
+from embank.bridge.checks import Refusals
 from embank.bridge.topics import topics_of
 from embank.schemas.machines import (
     DrivingPathPublic,
+    InputRefusal,
     MachineCreate,
+    MachineInput,
     MachinePublic,
     PoseCreate,
     PosePublic,
@@ -40,6 +44,7 @@ if TYPE_CHECKING:
     from embank.design.result import RevisionResult
     from embank.service.metrics import Metrics
     from embank.service.pipeline.revisions import RevisionPipeline
+    from embank.service.ros.machine_input import MachineInputs
     from embank.service.settings import Settings
     from embank.service.storage.db import Database
     from embank.terrain.elevation_map import ElevationMap
@@ -61,6 +66,8 @@ class RosContext(Protocol):
     def pipeline(self) -> RevisionPipeline: ...
     @property
     def metrics(self) -> Metrics: ...
+    @property
+    def machine_input(self) -> MachineInputs: ...
 
 
 @dataclass(frozen=True)
@@ -75,7 +82,21 @@ class MachineLinkStatus:
         return {**self.link.as_dict(), "design_id": self.design_id}
 
 
-def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:
+def machine_input(refusals: Refusals) -> MachineInput:
+    """A tally's snapshot (bridge/checks.py) as the wire's MachineInput."""
+    last = refusals.last
+    return MachineInput(
+        refused=dict(refusals.counts),
+        last_refusal=None
+        if last is None
+        else InputRefusal(reason=last.reason, detail=last.detail, at=last.at),
+    )
+
+
+def machine_public(
+    machine: models.Machine, site: models.Site, refusals: Refusals | None = None
+) -> MachinePublic:
+    """The machine on the wire, with what this process refused of its messages."""
     return MachinePublic(
         id=machine.id,
         site=site.name,
@@ -86,6 +107,7 @@ def machine_public(machine: models.Machine, site: models.Site) -> MachinePublic:
         frame_id=machine.frame_id,
         coordinates="crs" if machine.coordinates == "crs" else "local",
         topics=topics_of(machine.ros_namespace),
+        input=machine_input(refusals or Refusals()),
     )
 
 
@@ -144,18 +166,8 @@ def machine_survey_ids(session: Session, machine: models.Machine) -> list[int]:
     return [r[0] for r in rows]
 
 
-# A machine farther off its site than its arm's geometric reach (8.5 m, FACTS) cannot work
-# it: a pose beyond this margin around the site's grid is refused as a wrong frame.
-POSE_MARGIN_M = 10.0
-
-
-def record_pose(
-    session: Session, site: models.Site, machine: models.Machine, body: PoseCreate
-) -> PosePublic:
-    """Store a pose the machine reports and publish it as a ``pose`` event of its site.
-
-    Unprocessable when the position lies more than POSE_MARGIN_M off the site's grid.
-    """
+def check_pose_on_site(site: models.Site, body: PoseCreate) -> None:
+    """Unprocessable when the position lies more than POSE_MARGIN_M off the site's grid."""
     frame = store.site_frame(site)
     x0, y0 = frame.origin_x_m - POSE_MARGIN_M, frame.origin_y_m - POSE_MARGIN_M
     x1 = frame.origin_x_m + frame.cols * frame.resolution_m + POSE_MARGIN_M
@@ -165,6 +177,16 @@ def record_pose(
             f"pose ({body.x_m}, {body.y_m}) lies more than {POSE_MARGIN_M} m off site "
             f"{site.name!r} (x {x0}..{x1} m, y {y0}..{y1} m): a pose in another frame?"
         )
+
+
+def record_pose(
+    session: Session, site: models.Site, machine: models.Machine, body: PoseCreate
+) -> PosePublic:
+    """Store a pose the machine reports and publish it as a ``pose`` event of its site.
+
+    Unprocessable when the position lies more than POSE_MARGIN_M off the site's grid.
+    """
+    check_pose_on_site(site, body)
     heading = math.atan2(math.sin(body.heading_rad), math.cos(body.heading_rad))
     lock_site(session, site.id)
     row = models.MachinePose(machine_id=machine.id, x_m=body.x_m, y_m=body.y_m, heading_rad=heading)
@@ -173,6 +195,13 @@ def record_pose(
     public = pose_public(row, machine)
     add_event(session, site.id, PoseEvent(public))
     return public
+
+
+def store_pose(db: Database, machine_id: int, body: PoseCreate) -> PosePublic:
+    """record_pose in a transaction of its own (a pose the machine's gate let through)."""
+    with db.write() as session:
+        machine = session.get_one(models.Machine, machine_id)
+        return record_pose(session, session.get_one(models.Site, machine.site_id), machine, body)
 
 
 def pose_public(row: models.MachinePose, machine: models.Machine) -> PosePublic:

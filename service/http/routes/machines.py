@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Query, Response
+from fastapi.responses import JSONResponse
 
 from embank.schemas.machines import (
     MACHINE_NAME_PATTERN,
     MachineCreate,
     MachinePublic,
     PoseCreate,
+    PoseHeld,
     PosePublic,
 )
 from embank.service.auth import Principal
@@ -62,7 +64,8 @@ def list_machines(
     with ctx.db.read() as session:
         site_row = store.get_site(session, site)
         return [
-            machines.machine_public(m, site_row) for m in machines.list_machines(session, site_row)
+            machines.machine_public(m, site_row, ctx.machine_input.refusals(m.id))
+            for m in machines.list_machines(session, site_row)
         ]
 
 
@@ -80,22 +83,41 @@ def machine_surveys(
         return machines.machine_survey_ids(session, machines.get_machine(session, site_row, name))
 
 
-@router.post("/{name}/poses", status_code=201, response_model=PosePublic)
+@router.post(
+    "/{name}/poses",
+    status_code=201,
+    response_model=PosePublic,
+    responses={202: {"model": PoseHeld, "description": "over the machine's pose rate: held"}},
+)
 def post_pose(
     site: SiteName,
     body: PoseCreate,
     name: str = MachineName,
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
-) -> PosePublic:
+) -> PosePublic | JSONResponse:
     """Where the machine stands now (its worker reports it); stored in order and sent to
-    the site's event stream as a ``pose`` event."""
+    the site's event stream as a ``pose`` event.
+
+    At most ``machine_pose_hz`` poses of a machine are stored a second (over ROS and HTTP
+    together, a second's worth at once): one over the rate gets 202 and is held, stored
+    when the rate allows unless a newer one replaces it (then counted as ``pose_rate`` in
+    the machine's ``input``)."""
     who.require("upload_survey", site)
-    with ctx.db.write() as session:
+    with ctx.db.read() as session:
         site_row = store.get_site(session, site)
-        return machines.record_pose(
-            session, site_row, machines.get_machine(session, site_row, name), body
-        )
+        machine_id = machines.get_machine(session, site_row, name).id
+        machines.check_pose_on_site(site_row, body)
+    gate = ctx.machine_input.gate(machine_id, site)
+    stored = gate.offer(body, lambda b: machines.store_pose(ctx.db, machine_id, b))
+    if stored is not None:
+        return stored
+    held = PoseHeld(
+        machine=name,
+        store_within_s=round(gate.wait_s(), 3),
+        detail=f"over {gate.rate_hz:g} poses a second: held, stored unless a newer one comes",
+    )
+    return JSONResponse(held.model_dump(), status_code=202)
 
 
 @router.get("/{name}/poses", response_model=list[PosePublic])

@@ -14,6 +14,7 @@ from embank.bridge.ros_client import RosClient
 from embank.bridge.service_link import ServiceRosLink
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
+from tests.support.relay_topics import relay_topics
 
 from .conftest import wait_until
 
@@ -119,23 +120,12 @@ def test_excavator_maps_become_surveys_throttled(relay, links, clients):
     link = links(relay.url, submit=submit, throttle_ms=300)
     machine = clients(relay.url)
     assert machine.wait_connected() and wait_until(lambda: link.status().connected)
-    assert wait_until(lambda: "/excavator/elevation_map/tiles" in _topics(relay))
+    assert wait_until(lambda: "/excavator/elevation_map/tiles" in relay_topics(relay))
     for k in range(8):
         machine.publish_map("/excavator/elevation_map", {"elevation": _map(float(k))})
     assert wait_until(lambda: surveys and surveys[-1].equals(_map(7.0)))
     assert len(surveys) <= 3  # a burst of 8 collapses to the newest at the throttle pace
     assert link.status().received == len(surveys)
-
-
-def _topics(relay) -> list[str]:
-    import roslibpy
-
-    ros = roslibpy.Ros("127.0.0.1", relay.port)
-    ros.run(10)
-    try:
-        return ros.get_topics()
-    finally:
-        ros.close()
 
 
 def _free_port() -> int:

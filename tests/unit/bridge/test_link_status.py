@@ -45,6 +45,8 @@ def test_a_link_status_reads_as_its_fields_by_name():
         "reconnects": 1,
         "wrong_frame": 0,
         "frame_id": "map",
+        "input_refused": {},
+        "last_input_refusal": None,
     }
 
 
