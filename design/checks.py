@@ -245,6 +245,8 @@ def _band_in_window(
 
     band = spec_band(spec, site_frame, cache=cache)
     rows, cols = window
+    if rows.stop - rows.start == site_frame.rows and cols.stop - cols.start == site_frame.cols:
+        return band.flat, np.asarray(band.s_m)  # the window is the whole map
     row, col = np.divmod(band.flat, site_frame.cols)
     inside = (row >= rows.start) & (row < rows.stop) & (col >= cols.start) & (col < cols.stop)
     width = cols.stop - cols.start

@@ -218,6 +218,42 @@ def upstream_of(receiver: np.ndarray, target: np.ndarray) -> np.ndarray:
     return hit
 
 
+def reaches(receiver: np.ndarray, target: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """(S,) bool: whether the water of each start cell passes a target cell (itself included).
+
+    receiver : (N,) int64 as SurfaceFlow.receiver (-1 where the path ends); target : (N,)
+    bool; starts : (S,) flat indices. The starts walk down their paths together; a walker
+    that steps onto a cell another has walked merges into it (the same way on from there),
+    so no cell is walked twice: the time of the cells below the starts, not of the map
+    (upstream_of answers for every cell at once, in log2(path length) passes over the map).
+    """
+    target = np.asarray(target, dtype=bool)
+    starts = np.asarray(starts, dtype=np.int64)
+    hit = np.zeros(starts.size, dtype=bool)
+    into = np.arange(starts.size)  # the walker each one merged into (itself: not merged)
+    owner = np.full(receiver.size, -1, dtype=np.int64)  # the walker that walked each cell
+    ids, cell = into.copy(), starts.copy()
+    while ids.size:
+        at_target = target[cell]
+        hit[ids[at_target]] = True
+        before = owner[cell]
+        merged = (before >= 0) & ~at_target
+        into[ids[merged]] = before[merged]
+        go = ~(at_target | merged)
+        ids, cell = ids[go], cell[go]
+        owner[cell] = ids  # of walkers meeting on one cell, the last one's write stays
+        first = owner[cell] == ids
+        into[ids[~first]] = owner[cell[~first]]
+        ids, cell = ids[first], receiver[cell[first]]
+        on = cell >= 0
+        ids, cell = ids[on], cell[on]
+    while True:  # a merged walker goes the way of the one it merged into
+        deeper = into[into]
+        if np.array_equal(deeper, into):
+            return hit[into]
+        into = deeper
+
+
 Window = tuple[slice, slice]  # rows, cols of a block of a map's cells
 COARSE_BLOCK = 8  # cells per side of the blocks of catchment_flow's first guess
 
@@ -277,16 +313,28 @@ def catchment_flow(
         c0, c1 = max(0, box[2] - grow[2]), min(cols, box[3] + grow[3])
         frame = surface.frame.sub_frame(r0, c0, r1 - r0, c1 - c0)
         flow = surface_flow(ElevationMap(frame, surface.z_m[r0:r1, c0:c1]))
-        near = upstream_of(flow.receiver, target[r0:r1, c0:c1].ravel()).reshape(frame.shape)
-        touching = (
-            r0 > 0 and near[0].any(),
-            r1 < rows and near[-1].any(),
-            c0 > 0 and near[:, 0].any(),
-            c1 < cols and near[:, -1].any(),
-        )
+        inner = (r0 > 0, r1 < rows, c0 > 0, c1 < cols)  # the sides short of the map's edge
+        touching = _sides_draining_into(flow.receiver, target[r0:r1, c0:c1], inner)
         if not any(touching):
             return (slice(r0, r1), slice(c0, c1)), flow
         grow = [g * 4 if t else g for g, t in zip(grow, touching, strict=True)]
+
+
+def _sides_draining_into(
+    receiver: np.ndarray, target: np.ndarray, inner: tuple[bool, bool, bool, bool]
+) -> tuple[bool, ...]:
+    """Whether cells on each side of a block (first row, last row, first col, last col)
+    drain into target; False for the sides not inner (on the map's own edge)."""
+    n_r, n_c = target.shape
+    grid = np.arange(n_r * n_c, dtype=np.int64).reshape(n_r, n_c)
+    sides = (grid[0], grid[-1], grid[:, 0], grid[:, -1])
+    if not any(inner):
+        return (False,) * 4
+    starts = [side for side, check in zip(sides, inner, strict=True) if check]
+    found = reaches(receiver, target.ravel(), np.concatenate(starts))
+    ends = np.cumsum([side.size for side in starts])
+    answers = iter(np.split(found, ends[:-1]))
+    return tuple(bool(next(answers).any()) if check else False for check in inner)
 
 
 def _bounds(mask: np.ndarray) -> tuple[int, int, int, int]:

@@ -8,7 +8,13 @@ import pytest
 
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
-from embank.terrain.hydrology import catchment_flow, descent_end, surface_flow, upstream_of
+from embank.terrain.hydrology import (
+    catchment_flow,
+    descent_end,
+    reaches,
+    surface_flow,
+    upstream_of,
+)
 
 FRAME = MapFrame(0.0, 0.0, 0.5, 200, 240)
 
@@ -46,3 +52,20 @@ def test_the_block_grows_past_its_first_guess_where_water_comes_from_beyond_it()
 def test_steepest_descent_ends_at_the_lowest_edge_cell_of_a_plane():
     plane = ElevationMap.from_function(MapFrame(0.0, 0.0, 1.0, 5, 6), lambda x, y: x + 0.1 * y)
     assert descent_end(plane, 4 * 6 + 5) == 0  # from the north-east corner to the south-west
+
+
+def test_walking_from_start_cells_answers_as_the_upstream_cells_of_the_whole_map():
+    """reaches (walkers from a few cells, merging where their paths meet) says for each start
+    cell what upstream_of says of it, on a map whose paths wind through filled pits."""
+    flow = surface_flow(wavy_site())
+    target = np.zeros(FRAME.shape, dtype=bool)
+    target[100:106, 30:36] = True
+    upstream = upstream_of(flow.receiver, target.ravel())
+    grid = np.arange(FRAME.rows * FRAME.cols).reshape(FRAME.shape)
+    starts = np.r_[
+        grid[0], grid[-1], grid[:, 0], grid[:, -1], grid[100:106, 30], grid[::7, 3::11].ravel()
+    ]
+    found = reaches(flow.receiver, target.ravel(), starts)
+    assert np.array_equal(found, upstream[starts])
+    assert 0 < found.sum() < found.size  # some of them drain into the target, some do not
+    assert not reaches(flow.receiver, target.ravel(), np.empty(0, dtype=np.int64)).size
