@@ -93,17 +93,27 @@ class LocalOrigin(_In):
 LOCAL_ORIGIN_DEFAULT = "null: the frame's lower-left corner rounded down to whole metres, z 0"
 
 
+HEIGHT_MARGIN_DOC = (
+    "a survey's heights must lie within the site's known heights +/- this [m] (never beyond "
+    "+/-12,000 m); null: the service's HEIGHT_MARGIN_M"
+)
+HeightMargin = Annotated[float | None, Field(gt=0, le=24_000, description=HEIGHT_MARGIN_DOC)]
+
+
 class SiteCreate(_In):
     name: str = Field(pattern=SITE_NAME_PATTERN)
     frame: FramePayload
     description: str = Field(default="", max_length=2000)
     local_origin: LocalOrigin | None = Field(default=None, description=LOCAL_ORIGIN_DEFAULT)
+    height_margin_m: HeightMargin = None
 
 
 class SitePatch(_In):
-    """What a PATCH of a site may change: its local origin (null: back to the default)."""
+    """What a PATCH of a site may change: its local origin and its height margin (null: back
+    to the default; a field left out stays as it is)."""
 
-    local_origin: LocalOrigin | None = Field(description=LOCAL_ORIGIN_DEFAULT)
+    local_origin: LocalOrigin | None = Field(default=None, description=LOCAL_ORIGIN_DEFAULT)
+    height_margin_m: HeightMargin = None
 
 
 class SitePublic(BaseModel):
@@ -113,6 +123,7 @@ class SitePublic(BaseModel):
     description: str
     local_origin: LocalOrigin
     local_origin_default: bool = Field(description="true while the site uses the default origin")
+    height_margin_m: HeightMargin = None
     created_at: datetime
     survey_count: int
     latest_survey_id: int | None

@@ -189,7 +189,7 @@ class Settings(BaseSettings):
         gt=0,
         le=24_000,
         description="refuse surveys with a height beyond the site's known heights +/- this "
-        "(never beyond +/-12,000 m)",
+        "(a site's own height_margin_m wins; never beyond +/-12,000 m)",
     )
     spike_limit_m: float = Field(
         default=10.0,

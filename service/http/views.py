@@ -44,6 +44,7 @@ def site_public(
         description=site.description,
         local_origin=LocalOrigin.of(store.site_local_origin_m(site)),
         local_origin_default=site.local_origin_x_m is None,
+        height_margin_m=site.height_margin_m,
         created_at=site.created_at,
         survey_count=survey_count,
         latest_survey_id=latest_survey_id,

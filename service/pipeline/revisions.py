@@ -259,7 +259,7 @@ class RevisionPipeline:
             refusal = plausibility.survey_refusal(
                 survey_z_m,
                 state_z_m,
-                margin_m=self.settings.height_margin_m,
+                margin_m=_height_margin_m(site, self.settings),
                 spike_floor_m=self.settings.spike_limit_m,
                 min_reference_share=self.settings.min_overlap_share,
             )
@@ -655,6 +655,11 @@ def after_commit(*steps: Callable[[], object]) -> None:
             step()
         except Exception:
             log.exception("a step after the commit failed; the change is stored")
+
+
+def _height_margin_m(site: models.Site, settings: Settings) -> float:
+    """The site's own height margin, else the service's (terrain.plausibility.height_bounds_m)."""
+    return settings.height_margin_m if site.height_margin_m is None else site.height_margin_m
 
 
 def _cannot_make(cause: str, exc: Exception) -> str:

@@ -98,6 +98,9 @@ class Site(Base):
     local_origin_x_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     local_origin_y_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     local_origin_z_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # a survey's heights lie within the site's known heights +/- this (terrain.plausibility);
+    # None: settings.height_margin_m (migration 0011)
+    height_margin_m: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class Survey(Base):

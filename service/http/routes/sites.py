@@ -118,6 +118,7 @@ def post_site(
         row = store.add_site(
             session, body.name, frame, description=body.description, local_origin_m=origin
         )
+        row.height_margin_m = body.height_margin_m
         public = site_public(row, survey_count=0, latest_survey_id=None)  # before the commit
     after_commit(lambda: _refresh_ros(ctx, body.name))
     return public
@@ -131,14 +132,19 @@ def patch_site(
     who: Principal = Depends(get_principal),
 ) -> SitePublic:
     """Set the site's local origin (admin, designer; null: back to the default): its ROS
-    links move their frames to it and publish /tf_static again, local mesh files follow."""
+    links move their frames to it and publish /tf_static again, local mesh files follow.
+    height_margin_m bounds later surveys' heights (terrain.plausibility); a field left out
+    stays as it is."""
     who.require("create_site", site)
     with ctx.db.write() as session:
         row = store.get_site(session, site)
         origin = body.local_origin
-        store.set_site_local_origin(
-            row, None if origin is None else _checked_origin(origin, row.crs)
-        )
+        if "local_origin" in body.model_fields_set:
+            store.set_site_local_origin(
+                row, None if origin is None else _checked_origin(origin, row.crs)
+            )
+        if "height_margin_m" in body.model_fields_set:
+            row.height_margin_m = body.height_margin_m
         session.flush()
         count, latest = queries.survey_stats(session, row)
         public = site_public(row, survey_count=count, latest_survey_id=latest)

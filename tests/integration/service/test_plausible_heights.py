@@ -173,6 +173,41 @@ def test_a_half_known_first_survey_may_be_the_reference(admin, site_name):
     assert npy_upload(admin, site_name, known_only(10)).status_code == 201
 
 
+def test_a_sites_own_height_margin_bounds_its_surveys(admin, site_name):
+    r = admin.post(
+        "/v1/sites",
+        json={
+            "name": site_name,
+            "frame": {
+                "origin_x_m": 0.0,
+                "origin_y_m": 0.0,
+                "resolution_m": 1.0,
+                "rows": 4,
+                "cols": 5,
+            },
+            "height_margin_m": 5.0,
+        },
+    )
+    assert r.status_code == 201 and r.json()["height_margin_m"] == 5.0, r.text
+    assert upload(admin, site_name, ramp_map()).status_code == 201
+    low = ramp_map().z_m.copy()
+    low[:, 0] = -4.4  # 4.9 m below the site's lowest known height: within 5 m
+    assert npy_upload(admin, site_name, low).status_code == 201
+    lower = with_cell(low, 0, 0, -10.0)  # the state now reaches -4.4 m: -9.4 m is the bound
+    assert_refused(
+        npy_upload(admin, site_name, lower),
+        "height bounds",
+        "cell (0, 0) at -10.000 m lies 0.600 m below the plausible heights -9.400 .. 9.500 m",
+    )
+    # a PATCH back to the service's margin (100 m) takes it; a PATCH leaves out what it omits
+    patched = admin.patch(f"/v1/sites/{site_name}", json={"height_margin_m": None})
+    assert patched.status_code == 200 and patched.json()["height_margin_m"] is None
+    assert patched.json()["local_origin_default"] is True
+    assert npy_upload(admin, site_name, lower).status_code == 201
+    bad = admin.patch(f"/v1/sites/{site_name}", json={"height_margin_m": 0})
+    assert bad.status_code == 422 and "height_margin_m" in bad.text
+
+
 def test_a_3e38_point_from_grasshopper_is_refused_the_same_way(server, admin, site_name):
     from embank.schemas.hops import solve_request
 
