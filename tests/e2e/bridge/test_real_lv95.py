@@ -4,8 +4,9 @@ The machine gets its maps in local coordinates (site less the local origin 26831
 1247200) and the transform from ``epsg_2056`` on /tf_static. A rospy node draws the desired
 map's cell centres the way RViz's grid_map plugin does, through float32: every one must be
 distinct and, moved by the transform, lie within 1 mm of where the revision's GeoTIFF puts
-it. A map the machine sends in another frame is refused with the reason in /readyz; one in
-its frame lands on the site. The simulated worker builds the small S-curve there.
+it. A map the machine sends in another frame is refused with the reason in /readyz, in the
+machine's status and on /metrics; one in its frame lands on the site. The simulated worker
+builds the small S-curve there.
 """
 
 from __future__ import annotations
@@ -172,6 +173,15 @@ def test_a_map_in_another_frame_is_refused_in_readyz_and_one_in_the_machines_lan
         assert "'map'" in status["last_error"]
         assert c.get("/readyz").status_code == 503
         assert c.get(f"/v1/sites/{SITE}/machines/heap1/surveys").json() == []
+        assert status["input_refused"] == {"frame": 1} and status["received"] == 0
+        # the machine's own status says why, as /metrics counts it
+        machine = c.get(f"/v1/sites/{SITE}/machines").json()[0]
+        assert machine["name"] == "heap1" and machine["input"]["refused"] == {"frame": 1}
+        last = machine["input"]["last_refusal"]
+        assert last["reason"] == "frame" and "'epsg_2056'" in last["detail"]
+        assert "'map'" in last["detail"]
+        metrics = c.get("/metrics").text
+        assert 'embank_machine_input_refused_total{reason="frame",site="lv95"} 1.0' in metrics
         _end(nodes.pop())
         nodes.append(_publish_map(real_ros1, tmp_path, "map", (0.0, 0.0), z))
         sent = f"/v1/sites/{SITE}/machines/heap1/surveys"
