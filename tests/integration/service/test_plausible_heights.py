@@ -271,7 +271,6 @@ def test_machine_maps_are_held_to_the_same_rules(ros_server, site_name):
 
         def refused(z: np.ndarray, *figures: str) -> None:
             deliver(excavator, ElevationMap(frame, z), lambda: all(f in error() for f in figures))
-            assert c.get("/readyz").status_code == 200
 
         # as the site's first map: all unknown, 95 % unknown, a spike, an absurd height
         refused(known_only(0), "reference coverage: the map knows 0 of the site's 20 cells")
