@@ -18,12 +18,17 @@ Prints, for SQLite and PostgreSQL:
   (``--pure``), measured in each repeat;
 * SQLite upload latency on site B, idle and while site A computes a slow revision
   (``other-site``);
+* (issue 26) the revision's critical path (``critical``): upload -> revision (stored and
+  announced, the machine's map) p50 / p95 with the flat and the real design engine, and
+  upload -> its design checks stored, on the bench survey and on one with 5 mm of noise;
+  ``--rounds`` rounds of ``--critical-uploads`` uploads, the median of the rounds' figures;
 * 200 SSE + 100 long-poll watchers, in their own process: 200 connects until each first
   byte, idle CPU, upload p50/p95 with and without them, upload -> revision event p95
   (``watchers``; ``--watch-rounds`` rounds of ``--watch-uploads`` uploads, medians).
 
 Run: ``.venv/bin/python bench/service.py [--sections uploads,parallel,other-site,watchers]
-[--uploads 20] [--design-uploads 10] [--seconds 5] [--backends sqlite,postgres]``.
+[--uploads 20] [--design-uploads 10] [--seconds 5] [--backends sqlite,postgres]``;
+``--sections critical [--rounds 3] [--critical-uploads 10]`` for the critical path.
 The server runs in a subprocess (``bench/service.py --serve``) so client and server do not
 share one interpreter; it is served as ``embank serve`` serves (service.http.serving.serve: its
 long-lived objects frozen once started).
@@ -840,8 +845,10 @@ def main() -> None:
     parser.add_argument(
         "--sections",
         default="uploads,parallel,other-site,watchers",
-        help="comma-separated: uploads, parallel, other-site, watchers",
+        help="comma-separated: uploads, parallel, other-site, watchers, critical",
     )
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of the critical section")
+    parser.add_argument("--critical-uploads", type=int, default=10, help="uploads per round")
     parser.add_argument("--parallel-sites", type=int, default=4)
     parser.add_argument(
         "--parallel-surveys", type=int, default=6, help="per site and round; the first warms up"
@@ -873,6 +880,8 @@ def main() -> None:
             token = admin_token(url)
             if "uploads" in sections:
                 upload_figures(backend, url, token, args)
+            if "critical" in sections:
+                critical_figures(backend, url, token, args)
             if "parallel" in sections and backend == "postgres":
                 parallel_rates(
                     url,
@@ -889,6 +898,92 @@ def main() -> None:
         finally:
             drop()
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+NOISE_M = 0.005  # the noisy survey's standard deviation (drone surveys have some mm)
+
+
+def critical_latencies(
+    base: str, token: str, spec: dict, uploads: int, *, noise_m: float, checks: bool
+) -> tuple[list[float], list[float]]:
+    """(upload -> revision, upload -> its checks stored) [s] of `uploads` uploads in turn on a
+    new site; each survey lowered 2 mm more, with fresh noise_m of noise; checks: wait for them
+    (the summary's checks state leaves pending) before the next upload."""
+    import httpx
+
+    site = f"crit-{uuid.uuid4().hex[:6]}"
+    rng = np.random.default_rng(26)
+    z = site_terrain()
+
+    def survey(k: int) -> bytes:
+        noise = rng.normal(0.0, noise_m, z.shape) if noise_m else 0.0
+        return npy((z - 0.002 * k + noise).astype(np.float32))
+
+    revised, checked = [], []
+    with httpx.Client(
+        base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=120
+    ) as c:
+        design_id = _bench_site(c, site, ROWS, COLS, z, spec)
+        designs = f"/v1/sites/{site}/designs/{design_id}"
+        for i in range(uploads):
+            body = survey(i + 1)
+            started = time.perf_counter()
+            c.post(
+                f"/v1/sites/{site}/surveys", content=body, params={"format": "npy"}
+            ).raise_for_status()
+            while not (
+                got := c.get(f"{designs}/revisions", params={"after": i + 1, "timeout": 30}).json()
+            ):
+                pass
+            revised.append(time.perf_counter() - started)
+            while checks and (got[0].get("checks") or {}).get("state", "pending") == "pending":
+                time.sleep(0.005)
+                got = [c.get(f"{designs}/revisions/{got[0]['number']}").json()]
+            if checks:
+                checked.append(time.perf_counter() - started)
+    return revised, checked
+
+
+def critical_figures(backend: str, url: str, token: str, args) -> None:
+    """The critical path of a revision: its map first, its checks after (issue 26)."""
+    from embank.design.synthetic import s_curve_spec_doc
+
+    for engine in ("flat", "design"):
+        proc, base = start_server(url, engine)
+        try:
+            spec = {} if engine == "flat" else s_curve_spec_doc()
+            for noise_m in (0.0, NOISE_M):
+                rounds = [
+                    critical_latencies(
+                        base,
+                        token,
+                        spec,
+                        args.critical_uploads,
+                        noise_m=noise_m,
+                        checks=engine == "design",
+                    )
+                    for _ in range(args.rounds)
+                ]
+
+                def median_of(q: float, k: int, rounds=rounds) -> float:
+                    return float(np.median([p(r[k], q) for r in rounds]))
+
+                checks = (
+                    f"; upload->checks stored p50 {median_of(50, 1):.3f} s p95 "
+                    f"{median_of(95, 1):.3f} s"
+                    if engine == "design"
+                    else ""
+                )
+                per_round = ", ".join(f"{p(r[0], 95):.3f}" for r in rounds)
+                print(
+                    f"{backend:8s} {engine:6s} survey noise {noise_m * 1000:g} mm: "
+                    f"upload->revision p50 {median_of(50, 0):.3f} s p95 {median_of(95, 0):.3f} s"
+                    f"{checks} (median of {args.rounds} rounds of {args.critical_uploads}; "
+                    f"revision p95 per round {per_round}; load {os.getloadavg()[0]:.1f})"
+                )
+        finally:
+            proc.terminate()
+            proc.wait(timeout=30)
 
 
 def upload_figures(backend: str, url: str, token: str, args) -> None:
