@@ -55,6 +55,21 @@ class Settings(BaseSettings):
     max_json_bytes: int = Field(
         default=4 * 1024 * 1024, ge=1024, description="a JSON document other than a survey"
     )
+    hops_max_bytes: int = Field(
+        default=8 * 1024 * 1024, ge=1024, description="the body of a Hops solve (413 above)"
+    )
+    hops_token_window_bytes: int = Field(
+        default=64 * 1024,
+        ge=1024,
+        description="a Hops solve without an Authorization header: the leading bytes of its "
+        "body searched for the token input before the rest is read (401 without one)",
+    )
+    max_multipart_parts: int = Field(
+        default=16, ge=1, description="parts of a multipart/form-data upload (413 above)"
+    )
+    parse_threads: int = Field(
+        default=2, ge=1, description="threads parsing JSON and multipart bodies at once"
+    )
     max_cells: int = Field(default=16_000_000, ge=1)
     max_points: int = Field(default=30_000_000, ge=1, description="points of a cloud upload")
     max_header_bytes: int = Field(

@@ -158,13 +158,9 @@ def create_app(settings: Settings | None = None, *, engine: DesignEngine | None 
     _install_problem_handlers(app)
     _include_routes(app)
     app.add_middleware(LongPollPath)  # innermost: inside the request id, log and size limit
+    app.add_middleware(TokenBeforeBodyMiddleware)  # a body is read only with a valid token
     app.add_middleware(UnexpectedErrorMiddleware)  # around the app and the short way, in the log
-    app.add_middleware(
-        BodySizeLimitMiddleware,
-        max_bytes=settings.max_upload_bytes,
-        body_timeout_s=settings.body_read_timeout_s,
-        max_json_bytes=settings.max_json_bytes,
-    )
+    app.add_middleware(BodySizeLimitMiddleware, settings=settings)  # its route's limit
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
     return app
 

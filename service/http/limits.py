@@ -1,11 +1,12 @@
 """Limits in front of every route and for every upload (docs/service.md, "Limits").
 
-* ``BodySizeLimitMiddleware`` (pure ASGI): a declared body over ``max_upload_bytes`` gets 413
-  at once; a ``Content-Encoding`` other than identity gets 415 (bodies are never inflated,
-  so a gzip bomb is never decoded); a body whose next bytes do not arrive within
-  ``body_read_timeout_s`` ends the request with 408 and the connection is closed.
-  Survey uploads also count the bytes as they stream in (routes/surveys.py), which covers
-  bodies sent without a Content-Length.
+* ``BodySizeLimitMiddleware`` (pure ASGI): a declared body over its route's limit
+  (``body_limit``: survey uploads ``max_upload_bytes``, Hops solves ``hops_max_bytes``, any
+  other route ``max_json_bytes``, whatever the Content-Type, or none) gets 413 at once; a
+  ``Content-Encoding`` other than identity gets 415 (bodies are never inflated, so a gzip
+  bomb is never decoded); a body whose next bytes do not arrive within
+  ``body_read_timeout_s`` ends the request with 408 and the connection is closed; a body
+  sent without a Content-Length is counted as it streams in, 413 past the limit.
 * ``upload_limits(settings, role)``: the terrain readers' limits (cells, points, header
   bytes) for a role; ``Deadline``: decoding and gridding stop at ``decode_timeout_s`` or when
   the server begins to shut down.
@@ -15,8 +16,10 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -30,57 +33,75 @@ from embank.service.errors import (
 from embank.service.settings import Settings
 from embank.terrain.io.limits import ReadLimits
 
+SURVEY_UPLOAD = re.compile(r"/v1/sites/[^/]+/surveys/?")
+
+
+@dataclass(frozen=True)
+class BodyLimit:
+    """The largest body a route takes, and the words a 413 names it with."""
+
+    max_bytes: int
+    what: str  # " for a survey upload (max_upload_bytes)"
+
+
+def is_hops(path: str) -> bool:
+    """Whether path is a Hops solve (routes/hops.py): /hops/<name> or /solve."""
+    return path.rstrip("/") == "/solve" or path.startswith("/hops/")
+
+
+def body_limit(settings: Settings, method: str, path: str) -> BodyLimit:
+    """The body limit of a request by its route; the media type never raises it (a route
+    parses what it takes, and a body without a Content-Type is held to the same limit).
+    max_upload_bytes caps every route's limit."""
+    upload = BodyLimit(settings.max_upload_bytes, " for a survey upload (max_upload_bytes)")
+    if method == "POST" and SURVEY_UPLOAD.fullmatch(path):
+        return upload
+    if is_hops(path):
+        limit = BodyLimit(settings.hops_max_bytes, " for a Hops solve (hops_max_bytes)")
+    else:
+        limit = BodyLimit(settings.max_json_bytes, " for a JSON document (max_json_bytes)")
+    if limit.max_bytes > upload.max_bytes:
+        return BodyLimit(upload.max_bytes, " for any body (max_upload_bytes)")
+    return limit
+
 
 class BodySizeLimitMiddleware:
-    """Pure ASGI: refuse a request whose Content-Length exceeds max_bytes or whose body is
-    encoded (RFC 9457 problems), and time out a body that stalls."""
+    """Pure ASGI: refuse a request whose Content-Length exceeds its route's limit or whose
+    body is encoded (RFC 9457 problems), and time out a body that stalls."""
 
-    def __init__(
-        self,
-        app: ASGIApp,
-        max_bytes: int,
-        body_timeout_s: float | None = None,
-        max_json_bytes: int | None = None,
-    ):
+    def __init__(self, app: ASGIApp, settings: Settings):
         self.app = app
-        self.max_bytes = max_bytes
-        self.body_timeout_s = body_timeout_s
-        self.max_json_bytes = max_json_bytes
+        self.settings = settings
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "http":
             path = scope.get("path", "")
-            length = _header(scope, b"content-length")
+            length = header(scope, b"content-length")
             declared = int(length) if length and length.isdigit() else None
-            limit, what = self._limit(scope)
-            if declared is not None and declared > limit:
-                detail = f"the request body of {declared:,} bytes exceeds the limit of {limit:,} bytes{what}"
-                await _problem(
+            limit = body_limit(self.settings, scope.get("method", ""), path)
+            if declared is not None and declared > limit.max_bytes:
+                detail = (
+                    f"the request body of {declared:,} bytes exceeds the limit of "
+                    f"{limit.max_bytes:,} bytes{limit.what}"
+                )
+                await send_problem(
                     send, 413, "payload-too-large", "Upload over the size limit", detail, path
                 )
                 return
-            encoding = (_header(scope, b"content-encoding") or "identity").strip().lower()
+            encoding = (header(scope, b"content-encoding") or "identity").strip().lower()
             if encoding != "identity":
                 detail = (
                     f"Content-Encoding {encoding[:40]!r} is not supported: send the body "
                     "uncompressed (uploads are compressed formats already: LAZ, deflate GeoTIFF)"
                 )
-                await _problem(
+                await send_problem(
                     send, 415, "unsupported-media-type", "Unsupported upload format", detail, path
                 )
                 return
-            receive = _guarded_receive(receive, self.body_timeout_s, limit, what)
+            receive = _guarded_receive(
+                receive, self.settings.body_read_timeout_s, limit.max_bytes, limit.what
+            )
         await self.app(scope, receive, send)
-
-    def _limit(self, scope: Scope) -> tuple[int, str]:
-        """JSON documents the routes parse (designs, sites, tokens) get max_json_bytes; survey
-        uploads (map JSON too) stream through routes/surveys.py under max_bytes."""
-        media = (_header(scope, b"content-type") or "").split(";")[0].strip().lower()
-        is_upload = scope.get("path", "").endswith("/surveys")
-        json_limit = self.max_json_bytes or self.max_bytes
-        if json_limit < self.max_bytes and media.endswith("json") and not is_upload:
-            return json_limit, " for a JSON document (max_json_bytes)"
-        return self.max_bytes, ""
 
 
 def _guarded_receive(receive: Receive, timeout_s: float | None, limit: int, what: str) -> Receive:
@@ -113,14 +134,25 @@ def _guarded_receive(receive: Receive, timeout_s: float | None, limit: int, what
     return guarded
 
 
-def _header(scope: Scope, name: bytes) -> str | None:
+def header(scope: Scope, name: bytes) -> str | None:
+    """The value of the request header name (lower-case bytes), None without one."""
     for key, value in scope.get("headers", ()):
         if key == name:
             return value.decode("latin-1")
     return None
 
 
-async def _problem(send: Send, status: int, slug: str, title: str, detail: str, path: str) -> None:
+async def send_problem(
+    send: Send,
+    status: int,
+    slug: str,
+    title: str,
+    detail: str,
+    path: str,
+    headers: Mapping[str, str] | None = None,
+) -> None:
+    """An RFC 9457 problem sent straight from a middleware, closing the connection (the
+    body, if any, was not read)."""
     body = json.dumps(
         {
             "type": PROBLEM_BASE + slug,
@@ -130,12 +162,10 @@ async def _problem(send: Send, status: int, slug: str, title: str, detail: str, 
             "instance": path,
         }
     ).encode()
-    headers = [
-        (b"content-type", b"application/problem+json"),
-        (b"content-length", str(len(body)).encode()),
-        (b"connection", b"close"),
-    ]
-    await send({"type": "http.response.start", "status": status, "headers": headers})
+    fields = {"content-type": "application/problem+json", "content-length": str(len(body))}
+    fields |= {k.lower(): v for k, v in (headers or {}).items()} | {"connection": "close"}
+    head = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in fields.items()]
+    await send({"type": "http.response.start", "status": status, "headers": head})
     await send({"type": "http.response.body", "body": body})
 
 
@@ -164,4 +194,3 @@ class Deadline:
             raise MapRejected(
                 f"{what} took longer than the limit of {self.timeout_s:g} s (decode_timeout_s)"
             )
-

@@ -70,11 +70,15 @@ SUFFIX_FORMATS = {".json": "json", ".tif": "tif", ".tiff": "tif", ".npy": "npy"}
 }
 
 
-def multipart_file(body: bytes, content_type: str) -> tuple[bytes, str | None]:
+def multipart_file(
+    body: bytes, content_type: str, *, max_parts: int = 16
+) -> tuple[bytes, str | None]:
     """(content, format or None) of the one file part of a multipart/form-data upload.
 
     The format comes from the part's Content-Type, else its file name's extension; None when
-    neither says (the caller then needs ?format=). Raises MapRejected without a file part.
+    neither says (the caller then needs ?format=). Raises MapRejected without a file part or
+    for a part header over python-multipart's 4,224 bytes, PayloadTooLarge past max_parts
+    parts (python-multipart is pure Python: a million empty parts cost seconds of CPU).
     """
     from python_multipart.multipart import MultipartParser, parse_options_header
 
@@ -86,6 +90,10 @@ def multipart_file(body: bytes, content_type: str) -> tuple[bytes, str | None]:
     header: list[bytes] = [b"", b""]
 
     def on_part_begin() -> None:
+        if len(parts) == max_parts:
+            raise PayloadTooLarge(
+                f"the multipart upload has more than {max_parts:,} parts (max_multipart_parts)"
+            )
         parts.append({"headers": {}, "data": []})
 
     def on_header_field(data: bytes, start: int, end: int) -> None:
@@ -114,6 +122,8 @@ def multipart_file(body: bytes, content_type: str) -> tuple[bytes, str | None]:
         )
         parser.write(body)
         parser.finalize()
+    except ServiceError:
+        raise
     except Exception as exc:  # python-multipart raises its own error types for bad framing
         raise MapRejected(f"the multipart body cannot be read: {exc}") from None
     for part in parts:
@@ -181,12 +191,17 @@ def _decode(
 def _decode_json(body: bytes, *, max_cells: int) -> ElevationMap:
     from pydantic import ValidationError
 
-    from embank.schemas.maps import MapDecodeError, MapPayload
+    from embank.schemas.maps import MAX_JSON_DEPTH, MapDecodeError, MapPayload
 
     try:
         payload = MapPayload.model_validate_json(body)
     except ValidationError as exc:
         first = exc.errors()[0]
+        if "recursion limit" in first["msg"]:  # pydantic's parser stops at its own depth
+            raise MapRejected(
+                "the map JSON nests too deeply for the parser (documents may nest at most "
+                f"{MAX_JSON_DEPTH} levels)"
+            ) from None
         where = ".".join(str(p) for p in first["loc"]) or "body"
         raise MapRejected(f"the map JSON is malformed at {where}: {first['msg']}") from None
     _check_cells(payload.frame, max_cells)

@@ -11,6 +11,7 @@ from pydantic import ValidationError
 from embank.schemas.service import DesignCreate, DesignPatch, DesignPublic
 from embank.service.auth import Principal
 from embank.service.errors import DOMAIN_ERRORS, Conflict, DesignRejected
+from embank.service.http.bodies import BodyRoute
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import DesignId, SiteName
 from embank.service.http.views import design_public
@@ -19,7 +20,7 @@ from embank.service.pipeline.revisions import after_commit
 from embank.service.storage import queries, store
 from embank.service.storage.event_payloads import SpecEvent
 
-router = APIRouter(prefix="/v1/sites/{site}/designs", tags=["designs"])
+router = APIRouter(prefix="/v1/sites/{site}/designs", tags=["designs"], route_class=BodyRoute)
 
 
 CREATE_BODY = {

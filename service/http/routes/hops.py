@@ -4,23 +4,30 @@ In Grasshopper, a Hops component with the path ``http://HOST:8000/hops/embankmen
 ``/hops/upload_survey``, ``/hops/latest_revision``) reads its inputs and outputs from ``GET``
 and solves by ``POST``. Auth is the API's: the ``token`` input (a Panel holding
 ``emb_...``) or an ``Authorization: Bearer`` header, with the same roles as the REST routes.
-Metadata needs no token (like /openapi.json). Errors come back as Hops errors (HTTP 200
-with ``errors``) for bad inputs, and as problem+json for a missing component.
+Metadata needs no token (like /openapi.json). A solve without a valid token is refused
+before its body is read (service.http.auth_first); the body, at most ``hops_max_bytes``, is
+parsed in a parse thread (service.http.bodies) and nests at most 64 levels. Errors come
+back as Hops errors (HTTP 200 with ``errors``) for inputs a solver refuses, and as
+problem+json for a missing component, a body that is no solve, and an id, step or source
+out of range (422 naming the input).
 """
 
 from __future__ import annotations
 
 import io
 import json
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from embank.schemas.hops import HopsComponent, HopsInputError, HopsParam, item, outputs, read_inputs
+from embank.schemas.maps import MAX_JSON_DEPTH
+from embank.schemas.service import MAX_ID, MAX_NUMBER, SurveySource
 from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
-from embank.service.http.context import Context, get_context
+from embank.service.http.bodies import BodyTooDeep, json_document, off_loop
+from embank.service.http.context import Context, get_context, principal_of
 from embank.service.http.export_budget import check_cost, export_cost
 from embank.service.http.routes.preview import previewed
 from embank.service.http.views import revision_public, survey_public
@@ -28,6 +35,8 @@ from embank.service.ingest.upload import SurveyUpload, handle_upload
 from embank.service.storage import queries, store
 
 router = APIRouter(tags=["hops"])
+SOURCES = get_args(SurveySource)
+INTEGER_RANGES = {"design": (0, MAX_ID), "survey": (0, MAX_ID), "step": (0, MAX_NUMBER)}
 
 
 class HopsBodyError(ServiceError):
@@ -164,12 +173,7 @@ async def solve_hops_component(name: str, request: Request, ctx: Context = Depen
 @router.post("/solve", include_in_schema=False)
 async def solve_hops_pointer(request: Request, ctx: Context = Depends(get_context)):
     """Hops' other way of solving: the component's uri in the body's "pointer"."""
-    body = await _body(request)
-    pointer = str(body.get("pointer") or "")
-    path = pointer.split("://", 1)[-1]
-    path = "/" + path.split("/", 1)[1] if "://" in pointer and "/" in path else path
-    path = path if path.startswith("/") else "/" + path
-    return await _solve(_component(path.split("?")[0].rstrip("/") or "/"), request, ctx, body)
+    return await _solve(None, request, ctx)
 
 
 def _component(uri: str) -> HopsComponent:
@@ -178,27 +182,46 @@ def _component(uri: str) -> HopsComponent:
     return COMPONENTS[uri]
 
 
-async def _body(request: Request) -> dict:
+def _pointer_path(pointer: str) -> str:
+    """The component path of a pointer: a uri (http://host/hops/x?a) or a path."""
+    path = pointer.split("://", 1)[-1]
+    path = "/" + path.split("/", 1)[1] if "://" in pointer and "/" in path else path
+    path = path if path.startswith("/") else "/" + path
+    return path.split("?")[0].rstrip("/") or "/"
+
+
+def _read_solve(component: HopsComponent | None, body: bytes) -> tuple[HopsComponent, dict]:
+    """(component, inputs) of a solve body, for a parse thread: the body's document is
+    dropped here, only the inputs' values are kept. Raises HopsBodyError, BodyTooDeep,
+    NotFound (an unknown pointer) or HopsInputError (a Hops answer with errors)."""
     try:
-        body = json.loads(await request.body())
+        document = json_document(body)
     except ValueError:
-        body = None
-    if not isinstance(body, dict):
+        document = None
+    if not isinstance(document, dict):
         raise HopsBodyError("the solve body must be a JSON object with 'values'")
-    return body
-
-
-async def _solve(component: HopsComponent, request: Request, ctx: Context, body=None):
-    body = body if body is not None else await _body(request)
+    if component is None:
+        component = _component(_pointer_path(str(document.get("pointer") or "")))
     try:
-        inputs = read_inputs(component, body)
+        return component, read_inputs(component, document)
+    except RecursionError:  # an input's data is JSON text of its own
+        raise BodyTooDeep(
+            f"an input's data nests too deeply for the parser (at most {MAX_JSON_DEPTH} levels)"
+        ) from None
+
+
+async def _solve(component: HopsComponent | None, request: Request, ctx: Context):
+    body = await request.body()
+    try:
+        component, inputs = await off_loop(request.scope, _read_solve, component, body)
     except HopsInputError as exc:
         return _errors(str(exc))
+    finally:
+        del body
     header = request.headers.get("authorization")
     token = inputs.get("token") or ""
-    who = await run_in_threadpool(
-        ctx.verifier.principal, header if header or not token else f"Bearer {token}"
-    )
+    who = await principal_of(ctx, header if header or not token else f"Bearer {token}")
+    _check_inputs(inputs)
     solver = {
         "/hops/embankment": _embankment,
         "/hops/upload_survey": _upload_survey,
@@ -213,6 +236,18 @@ async def _solve(component: HopsComponent, request: Request, ctx: Context, body=
     except DOMAIN_ERRORS as exc:
         return _errors(str(exc))
     return Response(json.dumps(outputs(component, values)), media_type="application/json")
+
+
+def _check_inputs(inputs: dict) -> None:
+    """HopsBodyError (422) naming the input whose value no solver may take: an id or a
+    step outside what the database and Hops' Int32 hold, a survey source not offered."""
+    for name, (low, high) in INTEGER_RANGES.items():
+        value = inputs.get(name)
+        if value is not None and not low <= value <= high:
+            raise HopsBodyError(f"input {name!r} is {value:,}, outside {low:,} .. {high:,}")
+    source = inputs.get("source")
+    if source and source not in SOURCES:
+        raise HopsBodyError(f"input 'source' is {source[:40]!r}, not one of {', '.join(SOURCES)}")
 
 
 def _errors(message: str) -> Response:
@@ -251,8 +286,6 @@ def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     site = inputs["site"]
     who.require("upload_survey", site)
     source = inputs["source"] or "manual"
-    if source not in ("drone", "excavator", "manual"):
-        raise ValueError(f"source must be drone, excavator or manual, got {source!r}")
     points = np.asarray(inputs["points"], dtype=np.float64).reshape(-1, 3)
     with ctx.db.read() as session:
         frame = store.site_frame(store.get_site(session, site))

@@ -14,13 +14,14 @@ from embank.schemas.machines import (
     PosePublic,
 )
 from embank.service.auth import Principal
+from embank.service.http.bodies import BodyRoute
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
 from embank.service.pipeline.revisions import after_commit
 from embank.service.ros import machines
 from embank.service.storage import store
 
-router = APIRouter(prefix="/v1/sites/{site}/machines", tags=["machines"])
+router = APIRouter(prefix="/v1/sites/{site}/machines", tags=["machines"], route_class=BodyRoute)
 MachineName = Path(pattern=MACHINE_NAME_PATTERN, description="machine name")
 
 

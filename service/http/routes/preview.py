@@ -15,6 +15,7 @@ from embank.schemas.maps import FramePayload
 from embank.schemas.service import PreviewCreate, PreviewPublic
 from embank.service.auth import Principal
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable
+from embank.service.http.bodies import BodyRoute
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.export_budget import Deadline, check_cost, export_cost, plan_pairs
 from embank.service.http.maps_out import (
@@ -32,7 +33,9 @@ from embank.terrain.elevation_map import ElevationMap
 if TYPE_CHECKING:
     from embank.design.result import RevisionResult
 
-router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["designs"])
+router = APIRouter(
+    prefix="/v1/sites/{site}/designs/{design_id}", tags=["designs"], route_class=BodyRoute
+)
 PreviewFormat = Literal[
     "summary", "json", "tif", "npy", "landxml", "obj", "stl", "glb", "ply", "3dm", "compas", "png"
 ]

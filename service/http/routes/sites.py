@@ -19,6 +19,7 @@ from embank.schemas.service import (
 from embank.service import auth
 from embank.service.auth import ALL_SITES, Principal, create_token
 from embank.service.errors import NotFound, Unprocessable
+from embank.service.http.bodies import BodyRoute
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
 from embank.service.http.views import site_public
@@ -26,7 +27,7 @@ from embank.service.pipeline.revisions import after_commit
 from embank.service.storage import queries, store
 from embank.terrain.frame import FrameError
 
-router = APIRouter(prefix="/v1", tags=["sites"])
+router = APIRouter(prefix="/v1", tags=["sites"], route_class=BodyRoute)
 
 
 @router.post("/tokens", status_code=201, response_model=TokenPublic, tags=["auth"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from datetime import datetime
 from typing import Literal
 
@@ -12,6 +13,7 @@ from embank.schemas.service import JobPublic, SurveyPublic, SurveySource
 from embank.service.auth import Principal
 from embank.service.compute.memory import release_free_memory
 from embank.service.errors import PayloadTooLarge, UnsupportedMediaType
+from embank.service.http.bodies import off_loop
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.maps_out import (
     MEDIA,
@@ -111,7 +113,8 @@ async def post_survey(
     taken = taken_at_utc(taken_at)
     body = await _read_limited(request, ctx.settings.max_upload_bytes)
     if fmt is None:  # multipart: the file part names it
-        body, part_format = multipart_file(body, content_type)
+        one_file = functools.partial(multipart_file, max_parts=ctx.settings.max_multipart_parts)
+        body, part_format = await off_loop(request.scope, one_file, body, content_type)
         if part_format is None and not format:
             raise UnsupportedMediaType(
                 "the file part names no upload format: give it a Content-Type or a file name "

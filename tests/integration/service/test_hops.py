@@ -190,10 +190,11 @@ def test_hops_auth_is_the_apis(hops):
 
 
 def test_bad_inputs_come_back_as_hops_errors(hops):
+    token = {"token": ("Text", [hops["viewer"]])}
     r = hops["plain"].post(
-        "/solve", json=solve_request("/hops/embankment", {"site": ("Text", ["gh"])})
+        "/solve", json=solve_request("/hops/embankment", token | {"site": ("Text", ["gh"])})
     )
     assert r.status_code == 200
     assert r.json()["errors"] == ["input 'points' of Embankment needs a value"]
-    r = hops["plain"].post("/solve", json={"pointer": "/hops/nothing", "values": []})
+    r = hops["plain"].post("/solve", json=solve_request("/hops/nothing", token))
     assert r.status_code == 404
