@@ -14,13 +14,25 @@ Target: a balanced revision of a 1 M-cell map in <= 0.1 s.
 The design checks stage (design.checks on the revision: flow, swale, capacity, stability)
 has the target <= 1 s on a 1 M-cell map; it also times the flow on a survey with 1 cm of
 noise (many more pits) and the checks picture. ``--only-checks`` skips the other stages.
+
+``--headline 16000000 [--baseline-src DIR]`` (issue 26): the three figures of the finer case
+at that size, each in a process of its own (median of --repeat, wall and CPU): the balanced
+revision cold and warm, the design checks of that revision (with a cache warmed by the
+revision, as the service's engine has), and the process's peak memory; with --baseline-src
+the same figures of the package tree in DIR (``git archive <commit> | tar -x -C DIR``) in
+the same run, in turn with this tree's. Targets: <= 1 s cold, <= 0.25 s warm, checks
+<= 1 s, peak <= 1.5 GB.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import resource
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -212,6 +224,55 @@ def run_size(
         )
 
 
+def headline_figures(n: int, repeat: int) -> dict:
+    """Cold, warm and checks [s] (median wall, median CPU) of the finer case on n cells, and
+    the peak resident memory [MB] of this process: the site, the revision and its checks."""
+    from embank.design.checks import design_checks
+
+    site = make_site(n, "finer")
+    doc = s_curve_spec_doc(s_curve_line(vertices=200))
+    cache = RevisionCache()
+
+    def cold():
+        cache.clear()
+        return rv.compute_revision(doc, site, site, cache=cache)
+
+    fig = {"cells": site.frame.cell_count, "cold": median_wall_cpu_s(cold, repeat)}
+    result = rv.compute_revision(doc, site, site, cache=cache)
+    fig["warm"] = median_wall_cpu_s(
+        lambda: rv.compute_revision(doc, site, site, cache=cache), repeat
+    )
+    spec = parse_spec(doc)
+    fig["checks"] = median_wall_cpu_s(lambda: design_checks(spec, result, cache=cache), repeat)
+    fig["band"] = int(rv.spec_band(spec, site.frame).flat.size)
+    fig["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return fig
+
+
+def headline(n: int, repeat: int, baseline_src: str | None) -> None:
+    """headline_figures of this tree (and of baseline_src), each in a fresh process."""
+    trees = [("this tree", None)] + ([("baseline", baseline_src)] if baseline_src else [])
+    for name, src in trees:
+        env = dict(os.environ)
+        if src is not None:
+            env["PYTHONPATH"] = os.path.abspath(src)
+        out = subprocess.run(
+            [sys.executable, __file__, "--figures", str(n), "--repeat", str(repeat)],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+        fig = json.loads(out.splitlines()[-1])
+        parts = ", ".join(
+            f"{k} {fig[k][0]:.3f} s ({fig[k][1]:.3f} s CPU)" for k in ("cold", "warm", "checks")
+        )
+        print(
+            f"[finer {fig['cells']:,} cells, band {fig['band']:,}] {name}: {parts}; "
+            f"peak {fig['peak_mb']:.0f} MB (median of {repeat}; load {os.getloadavg()[0]:.1f})"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="250000,1000000,4000000")
@@ -220,7 +281,16 @@ def main() -> None:
         "--modes", default="finer,larger", help="finer and/or larger (see make_site)"
     )
     parser.add_argument("--only-checks", action="store_true", help="the design checks stage only")
+    parser.add_argument("--headline", type=int, help="the issue 26 figures at this size")
+    parser.add_argument("--baseline-src", help="a package tree to measure beside this one")
+    parser.add_argument("--figures", type=int, help=argparse.SUPPRESS)  # one headline process
     args = parser.parse_args()
+    if args.figures:
+        print(json.dumps(headline_figures(args.figures, args.repeat)))
+        return
+    if args.headline:
+        headline(args.headline, args.repeat, args.baseline_src)
+        return
     line = s_curve_line(vertices=200)
     doc = s_curve_spec_doc(line)
     for mode in args.modes.split(","):
