@@ -6,6 +6,7 @@ the database is down without its error text; --insecure-dev refuses a non-loopba
 
 from __future__ import annotations
 
+import contextlib
 import sqlite3
 
 import psycopg
@@ -15,20 +16,25 @@ from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
 from embank.cli import main
 from tests.support.polling import wait_until
-from tests.support.postgres import PG_ADMIN_DSN, database_name
+from tests.support.postgres import PG_ADMIN_DSN, database_name, fresh_database, sqlalchemy_url
 
 MAX_PENDING = 2
 
 
-@pytest.fixture(scope="module")
-def idle_server(tmp_path_factory):
-    """No job workers: every job stays pending, so a site's backlog only grows."""
-    folder = tmp_path_factory.mktemp("backlog")
-    server = start_server(
-        f"sqlite:///{folder / 'backlog.db'}", workers=0, site_max_pending_jobs=MAX_PENDING
-    )
-    yield server
-    server.stop()
+@pytest.fixture(scope="module", params=["sqlite", "postgres"])
+def idle_server(request, tmp_path_factory):
+    """No job workers: every job stays pending, so a site's backlog only grows (on a database
+    of its own: no other server's workers take its jobs)."""
+    with contextlib.ExitStack() as stack:
+        if request.param == "sqlite":
+            url = f"sqlite:///{tmp_path_factory.mktemp('backlog') / 'backlog.db'}"
+        else:
+            template = request.getfixturevalue("pg_template")
+            dsn = stack.enter_context(fresh_database("embank_backlog", template=template))
+            url = sqlalchemy_url(dsn)
+        server = start_server(url, workers=0, site_max_pending_jobs=MAX_PENDING)
+        yield server
+        server.stop()
 
 
 def test_uploads_past_a_sites_pending_jobs_get_503_with_retry_after_and_store_nothing(
@@ -59,6 +65,7 @@ def test_uploads_past_a_sites_pending_jobs_get_503_with_retry_after_and_store_no
     assert elsewhere.status_code == 201  # the limit is the site's own
 
 
+@pytest.mark.parametrize("idle_server", ["sqlite"], indirect=True)
 def test_a_locked_sqlite_database_is_a_503_with_retry_after(idle_server):
     def locked():
         raise OperationalError(

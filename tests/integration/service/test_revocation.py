@@ -20,10 +20,13 @@ SLACK_S = 1.5  # scheduling on a loaded machine
 WAIT_S = 30  # a long-poll's own timeout: far longer than the bound
 
 
-@pytest.fixture(scope="module")
-def served(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("revocation")
-    server = start_server(f"sqlite:///{folder / 'revoke.db'}", token_cache_s=TOKEN_CACHE_S)
+@pytest.fixture(scope="module", params=["sqlite", "postgres"])
+def served(request, tmp_path_factory):
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path_factory.mktemp('revocation') / 'revoke.db'}"
+    else:
+        url = request.getfixturevalue("pg_url")
+    server = start_server(url, token_cache_s=TOKEN_CACHE_S)
     yield server
     server.stop()
 
