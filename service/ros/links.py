@@ -292,7 +292,7 @@ class RosCollector:
         ("published", "revisions rosbridge accepted (no refusal within the settle time)"),
         ("refused", "ops on our topics that rosbridge refused (its status or log)"),
         ("received", "excavator maps stored as surveys"),
-        ("poses", "machine poses received (each stored unless refused)"),
+        ("poses", "machine poses that passed their checks (stored, or coalesced over the rate)"),
         ("superseded", "queued revisions dropped while rosbridge was away (newest kept)"),
     )
 
