@@ -34,6 +34,8 @@ EARTH_LIMIT_M = 12_000.0
 # A summit in steep terrain rises about one median step above its neighbours, a rough outcrop
 # a few: twenty leave room for them and for gridding noise, and still catch a lone wrong cell.
 SPIKE_STEPS = 20.0
+BLOCK_ROWS = 256  # rows the spike rule judges at once: it holds a few blocks, never the grid
+MEDIAN_SAMPLE_CELLS = 1_000_000  # cells the median step reads at most
 
 Rule = str  # "height bounds", "spike" or "reference coverage"
 
@@ -87,30 +89,27 @@ def height_bounds_m(state_z_m: np.ndarray | None, *, margin_m: float) -> tuple[f
     """
     if margin_m < 0:
         raise ValueError(f"margin_m must be >= 0, got {margin_m!r}")
-    if state_z_m is None or not np.isfinite(state_z_m).any():
+    known = None if state_z_m is None else _known_range_m(state_z_m)
+    if known is None:
         return -EARTH_LIMIT_M, EARTH_LIMIT_M
-    known = state_z_m[np.isfinite(state_z_m)].astype(np.float64)
-    low = max(float(known.min()) - margin_m, -EARTH_LIMIT_M)
-    high = min(float(known.max()) + margin_m, EARTH_LIMIT_M)
-    return low, high
+    return max(known[0] - margin_m, -EARTH_LIMIT_M), min(known[1] + margin_m, EARTH_LIMIT_M)
 
 
 def outside_bounds(z_m: np.ndarray, low_m: float, high_m: float) -> Refusal | None:
     """The refusal naming the known cell furthest outside [low_m, high_m], or None."""
-    z = z_m.astype(np.float64)
-    known = np.isfinite(z)
-    beyond = np.where(known, np.maximum(z - high_m, low_m - z), 0.0)
-    count = int(np.count_nonzero(beyond > 0))
-    if count == 0:
+    known = _known_range_m(z_m)
+    if known is None or (known[0] >= low_m and known[1] <= high_m):
         return None
-    row, col = np.unravel_index(int(np.argmax(beyond)), z.shape)
-    height = float(z[row, col])
-    side = "above" if height > high_m else "below"
-    edge = high_m if height > high_m else low_m
+    count = int(np.count_nonzero(z_m < low_m)) + int(np.count_nonzero(z_m > high_m))
+    above = known[1] - high_m >= low_m - known[0]  # the furthest out: the highest or lowest
+    row, col = np.unravel_index(int(np.nanargmax(z_m) if above else np.nanargmin(z_m)), z_m.shape)
+    height = float(z_m[row, col])
+    edge = high_m if above else low_m
     return Refusal(
         "height bounds",
-        f"cell ({row}, {col}) at {_m(height)} m lies {_m(abs(height - edge))} m {side} the "
-        f"plausible heights {_m(low_m)} .. {_m(high_m)} m ({_cells(count)} outside)",
+        f"cell ({row}, {col}) at {_m(height)} m lies {_m(abs(height - edge))} m "
+        f"{'above' if above else 'below'} the plausible heights {_m(low_m)} .. {_m(high_m)} m "
+        f"({_cells(count)} outside)",
     )
 
 
@@ -136,34 +135,27 @@ def worst_spike(z_m: np.ndarray, *, floor_m: float) -> Spike | None:
     Parameters
     ----------
     z_m : ndarray of shape (rows, cols)
-        Heights [m], NaN unknown; cells with no known neighbour are not judged.
+        Heights [m], NaN unknown; cells with no known neighbour are not judged. Judged
+        BLOCK_ROWS rows at a time, in float32 (the worst cell's figures in float64).
     """
     if floor_m <= 0:
         raise ValueError(f"floor_m must be > 0, got {floor_m!r}")
-    z = np.where(np.isfinite(z_m), z_m, np.nan).astype(np.float64)
-    low, high, count = _neighbour_range(z)
-    judged = np.isfinite(z) & (count > 0)
-    above = np.where(judged, z - high, 0.0)
-    below = np.where(judged, low - z, 0.0)
-    excess = np.maximum(above, below)
-    step_m = median_step_m(z)
+    step_m = median_step_m(z_m)
     limit_m = max(floor_m, SPIKE_STEPS * step_m)
-    spikes = int(np.count_nonzero(excess > limit_m))
-    if spikes == 0:
+    rows, cols = z_m.shape
+    count, worst_m, worst_at = 0, -np.inf, (0, 0)
+    for first in range(0, rows, BLOCK_ROWS):
+        excess = _excess_m(z_m, first, min(first + BLOCK_ROWS, rows))
+        beyond = int(np.count_nonzero(excess > limit_m))
+        if beyond == 0:
+            continue
+        count += beyond
+        flat = int(np.nanargmax(excess))
+        if excess.flat[flat] > worst_m:
+            worst_m, worst_at = float(excess.flat[flat]), (first + flat // cols, flat % cols)
+    if count == 0:
         return None
-    row, col = np.unravel_index(int(np.argmax(excess)), z.shape)
-    is_above = above[row, col] >= below[row, col]
-    return Spike(
-        int(row),
-        int(col),
-        float(z[row, col]),
-        float(excess[row, col]),
-        float(high[row, col] if is_above else low[row, col]),
-        int(count[row, col]),
-        limit_m,
-        step_m,
-        spikes,
-    )
+    return _spike_at(z_m, *worst_at, limit_m=limit_m, step_m=step_m, count=count)
 
 
 def spike_refusal(z_m: np.ndarray, *, floor_m: float) -> Refusal | None:
@@ -201,30 +193,60 @@ def reference_coverage(z_m: np.ndarray, *, min_share: float) -> Refusal | None:
 
 
 def median_step_m(z_m: np.ndarray) -> float:
-    """The median |dz| [m] between 4-adjacent known cells (0.0 when no two are adjacent)."""
-    z = z_m.astype(np.float64)
-    steps = np.concatenate([np.abs(np.diff(z, axis=1)).ravel(), np.abs(np.diff(z, axis=0)).ravel()])
+    """The median |dz| [m] between 4-adjacent known cells (0.0 when no two are adjacent);
+    on a grid of more than MEDIAN_SAMPLE_CELLS, between those of every k-th row and along
+    them to the row below."""
+    stride = max(1, -(-z_m.size // MEDIAN_SAMPLE_CELLS))
+    along = np.abs(np.diff(z_m[::stride].astype(np.float64), axis=1)).ravel()
+    across = np.abs(z_m[1::stride].astype(np.float64) - z_m[:-1:stride]).ravel()
+    steps = np.concatenate([along, across])
     steps = steps[np.isfinite(steps)]
     return float(np.median(steps)) if steps.size else 0.0
 
 
-def _neighbour_range(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per cell, the lowest and highest known height among its 8 neighbours (+inf and -inf
-    without one) and how many are known."""
-    rows, cols = z.shape
-    padded = np.pad(z, 1, constant_values=np.nan)
-    low = np.full(z.shape, np.inf)
-    high = np.full(z.shape, -np.inf)
-    count = np.zeros(z.shape, dtype=np.int64)
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            if dr == dc == 0:
+def _excess_m(z_m: np.ndarray, first: int, end: int) -> np.ndarray:
+    """How far each cell of rows first..end-1 stands above the highest, or below the lowest,
+    of its known 8-neighbours [m] (float32; NaN where it, or every neighbour, is unknown)."""
+    rows, cols = z_m.shape
+    slab = np.full((end - first + 2, cols + 2), np.nan, dtype=np.float32)
+    top, bottom = max(first - 1, 0), min(end + 1, rows)
+    slab[top - first + 1 : bottom - first + 1, 1:-1] = z_m[top:bottom]
+    low = np.full((end - first, cols), np.inf, dtype=np.float32)
+    high = np.full((end - first, cols), -np.inf, dtype=np.float32)
+    for dr in (0, 1, 2):
+        for dc in (0, 1, 2):
+            if dr == dc == 1:
                 continue
-            neighbour = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
-            low = np.fmin(low, neighbour)
-            high = np.fmax(high, neighbour)
-            count += np.isfinite(neighbour)
-    return low, high, count
+            neighbour = slab[dr : dr + end - first, dc : dc + cols]
+            np.fmin(low, neighbour, out=low)
+            np.fmax(high, neighbour, out=high)
+    centre = slab[1:-1, 1:-1]
+    with np.errstate(over="ignore", invalid="ignore"):
+        excess = np.fmax(centre - high, low - centre)
+    excess[np.isnan(centre) | np.isinf(low)] = np.nan
+    return excess
+
+
+def _spike_at(
+    z_m: np.ndarray, row: int, col: int, *, limit_m: float, step_m: float, count: int
+) -> Spike:
+    """The Spike of cell (row, col), its figures in float64."""
+    top, left = max(row - 1, 0), max(col - 1, 0)
+    around = z_m[top : row + 2, left : col + 2].astype(np.float64)
+    height = float(around[row - top, col - left])
+    around[row - top, col - left] = np.nan
+    neighbours = around[np.isfinite(around)]
+    above = height - neighbours.max() >= neighbours.min() - height
+    neighbour = float(neighbours.max() if above else neighbours.min())
+    excess_m = abs(height - neighbour)
+    return Spike(row, col, height, excess_m, neighbour, neighbours.size, limit_m, step_m, count)
+
+
+def _known_range_m(z_m: np.ndarray) -> tuple[float, float] | None:
+    """(lowest, highest) known height [m], or None when none is known."""
+    if not np.isfinite(z_m).any():
+        return None
+    return float(np.nanmin(z_m)), float(np.nanmax(z_m))
 
 
 def _cells(count: int) -> str:

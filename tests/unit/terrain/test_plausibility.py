@@ -119,6 +119,22 @@ def test_a_3e38_cell_is_a_spike_without_overflow():
     assert spike.excess_m == pytest.approx(3e38, rel=1e-6) and np.isfinite(spike.excess_m)
 
 
+def test_blocks_of_rows_see_their_neighbours_across_the_block_edge(monkeypatch):
+    monkeypatch.setattr(p, "BLOCK_ROWS", 2)
+    z = np.zeros((5, 5), np.float32)
+    z[1, 2] = z[2, 2] = 30.0  # a 2-cell post across the edge of blocks 0-1 and 2-3
+    assert p.worst_spike(z, floor_m=10.0) is None
+    z[4, 0], z[0, 4] = 12.0, -25.0  # a spike in the last block, a deeper one in the first
+    spike = p.worst_spike(z, floor_m=10.0)
+    assert spike == p.Spike(0, 4, -25.0, 25.0, 0.0, 3, 10.0, 0.0, 2)
+
+
+def test_the_median_step_of_a_large_grid_reads_every_kth_row(monkeypatch):
+    monkeypatch.setattr(p, "MEDIAN_SAMPLE_CELLS", 10)
+    # rows 0 and 2: 8 steps of 1 m along them; rows 1-0 and 3-2: 10 steps of 0 m
+    assert p.median_step_m(ramp()) == 0.0
+
+
 # --- reference coverage -------------------------------------------------------------------
 def test_an_all_unknown_map_cannot_be_a_reference_even_with_no_minimum():
     got = p.reference_coverage(np.full((4, 5), NAN), min_share=0.0)
