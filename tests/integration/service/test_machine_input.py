@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
 import time
 import tracemalloc
 
@@ -283,3 +284,59 @@ def test_a_good_map_after_the_refusals_lands_and_the_link_is_ok_again(ros):
     assert _wait(lambda: len(c.get(f"/v1/sites/{SITE}/machines/mi1/surveys").json()) == 1)
     assert _wait(lambda: _link(c)["ok"] and _link(c)["received"] == 1), _link(c)
     assert _input(c)["last_refusal"] is not None  # the record stays
+
+
+@pytest.fixture(params=["sqlite"])
+def served_ros(request, tmp_path):
+    """A real `embank serve` under RLIMIT_AS (hostile_server.py) with a ROS link to a relay
+    here, the site and machine mi1; (served, admin client, relay, excavator)."""
+    from hostile_server import client_of, serve_hostile
+    from svc_helpers import ENGINE, HERE
+
+    from embank.bridge.relay import RelayThread
+
+    relay = RelayThread().start()
+    env = {
+        "EMBANK_ROSBRIDGE_URL": relay.url,
+        "EMBANK_DESIGN_ENGINE": ENGINE,
+        "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
+    }
+    excavator = RosClient(relay.url).start()
+    try:
+        for served in serve_hostile(request, tmp_path, env):
+            with client_of(served) as c:
+                make_site(c, SITE)
+                assert upload(c, SITE, ramp_map()).status_code == 201
+                spec = {"name": "d", "spec": {"pad": PAD}}
+                design = c.post(f"/v1/sites/{SITE}/designs", json=spec).json()
+                body = {"name": "mi1", "ros_namespace": NS, "design_id": design["id"]}
+                assert c.post(f"/v1/sites/{SITE}/machines", json=body).status_code == 201
+                assert excavator.wait_connected() and _wait(lambda: _link(c)["connected"])
+                yield served, c, relay, excavator
+    finally:
+        excavator.stop()
+        relay.stop()
+
+
+def test_the_huge_manifests_leave_a_real_servers_memory_as_it_was(served_ros):
+    served, c, _, excavator = served_ros
+    many = _manifest(4, 5, [[0, 0, 1, 1]] * 50_000, stamp_ns=_stamp())
+    stamp = _stamp()
+    huge = _manifest(20_000, 20_000, [[0, 0, 1, 1]], stamp_ns=stamp)
+    tile = _map_msg(MapFrame(0.0, 19_999.0, 1.0, 1, 1), stamp_ns=stamp)
+    for reason, send in (
+        ("manifest", lambda: _publish_manifest(excavator, many)),
+        (
+            "size",
+            lambda: (_publish_map_tile(excavator, 0, tile), _publish_manifest(excavator, huge)),
+        ),
+    ):
+        before_mib = served.rss_mib()
+        served.reset_peak()
+        send()
+        refused = functools.partial(lambda why: _input(c)["refused"].get(why) == 1, reason)
+        assert _wait(refused), (_input(c), served.errors())
+        grown_mib = served.peak_mib() - before_mib
+        print(f"{reason}: RSS {before_mib:.0f} MiB, peak +{grown_mib:.1f} MiB")
+        assert grown_mib < 50, grown_mib
+    assert c.get("/healthz").status_code == 200
