@@ -48,30 +48,39 @@ def checked_local_origin(origin_m: Sequence[float], crs: str | None) -> tuple[fl
     origin = _xyz(origin_m)
     if not all(abs(v) <= MAX_COORDINATE_M for v in origin):
         raise ValueError(f"local_origin {list(origin)} lies beyond ±{MAX_COORDINATE_M:.0e} m")
-    bounds = _area_of_use(crs) if crs else None
-    if bounds is not None:
-        west, south, east, north = bounds
-        latitude, longitude = latitude_longitude_deg(crs or "", origin[0], origin[1])
-        inside_lon = (
-            west - AREA_MARGIN_DEG <= longitude <= east + AREA_MARGIN_DEG
-            if west <= east  # else the area crosses the antimeridian
-            else longitude >= west - AREA_MARGIN_DEG or longitude <= east + AREA_MARGIN_DEG
-        )
-        if not (inside_lon and south - AREA_MARGIN_DEG <= latitude <= north + AREA_MARGIN_DEG):
-            raise ValueError(
-                f"local_origin (E {origin[0]!r}, N {origin[1]!r}) lies at latitude "
-                f"{latitude:.4f}, longitude {longitude:.4f}: outside the area of use of {crs} "
-                f"(longitude {west}..{east}, latitude {south}..{north})"
-            )
+    if crs:
+        _check_in_area_of_use(origin, crs)
     return origin
 
 
-def _area_of_use(crs: str) -> tuple[float, float, float, float] | None:
-    """(west, south, east, north) [deg] where pyproj says the CRS applies, None if unknown."""
+def _check_in_area_of_use(origin: tuple[float, float, float], crs: str) -> None:
+    """ValueError when pyproj places the origin outside the CRS's area of use; a CRS with no
+    area of use, or one pyproj cannot take to WGS 84, is not checked."""
     from pyproj import CRS
+    from pyproj.exceptions import ProjError
 
-    area = CRS.from_user_input(crs).area_of_use
-    return None if area is None else (area.west, area.south, area.east, area.north)
+    try:
+        area = CRS.from_user_input(crs).area_of_use
+        if area is None:
+            return
+        latitude, longitude = latitude_longitude_deg(crs, origin[0], origin[1])
+    except ProjError:
+        return
+    except ExportError as exc:
+        raise ValueError(f"local_origin: {exc}") from None
+    west, south, east, north = area.west, area.south, area.east, area.north
+    m = AREA_MARGIN_DEG
+    inside_lon = (
+        west - m <= longitude <= east + m
+        if west <= east  # else the area crosses the antimeridian
+        else longitude >= west - m or longitude <= east + m
+    )
+    if not (inside_lon and south - m <= latitude <= north + m):
+        raise ValueError(
+            f"local_origin (E {origin[0]!r}, N {origin[1]!r}) lies at latitude "
+            f"{latitude:.4f}, longitude {longitude:.4f}: outside the area of use of {crs} "
+            f"(longitude {west}..{east}, latitude {south}..{north})"
+        )
 
 
 def crs_name(crs: str | None) -> str:

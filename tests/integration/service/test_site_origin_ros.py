@@ -42,7 +42,7 @@ def running(tmp_path_factory):
     tfs: list = []
     excavator.subscribe_map("/design/desired_elevation_map", maps.append, expect_manifest=True)
     excavator.subscribe("/tf_static", TF_TYPE[1], tfs.append)
-    yield server, maps, tfs
+    yield server, maps, tfs, excavator
     excavator.stop()
     server.stop()
     relay.stop()
@@ -58,14 +58,10 @@ def _local_origin_of_map(received) -> tuple[float, float]:
 
 
 def test_the_ros_site_link_takes_the_frames_of_a_site_created_after_it_started(running):
-    server, maps, tfs = running
+    server, maps, tfs, _ = running
     with server.client(server.admin_token) as c:
-        assert (
-            c.post(
-                "/v1/sites", json={"name": SITE, "frame": LV95, "local_origin": ORIGIN}
-            ).status_code
-            == 201
-        )
+        body = {"name": SITE, "frame": LV95, "local_origin": ORIGIN}
+        assert c.post("/v1/sites", json=body).status_code == 201
         up = c.post(
             f"/v1/sites/{SITE}/surveys",
             content=map_json(lv95_ground()),
@@ -86,7 +82,7 @@ def test_the_ros_site_link_takes_the_frames_of_a_site_created_after_it_started(r
 
 
 def test_a_new_local_origin_republishes_the_transform_and_the_revision(running):
-    server, maps, tfs = running
+    server, maps, tfs, _ = running
     seen = len(maps)
     with server.client(server.admin_token) as c:
         r = c.patch(f"/v1/sites/{SITE}", json={"local_origin": MOVED})
@@ -111,7 +107,7 @@ def _stl_vertices(data: bytes) -> np.ndarray:
 
 
 def test_the_stl_measures_from_the_sites_origin_and_names_it(running):
-    server, _, _ = running
+    server, _, _, _ = running
     origin = {"x_m": 2683100.0, "y_m": 1247200.0, "z_m": 450.0}
     with server.client(server.admin_token) as c:
         design_id = c.get(f"/v1/sites/{SITE}/designs").json()[0]["id"]
@@ -137,3 +133,21 @@ def test_the_stl_measures_from_the_sites_origin_and_names_it(running):
         float(np.float32((1247200.6 - 1247200.0) + j + 0.5)) for j in range(4)
     ]
     assert vertices[:, 2].min() == 0.0  # column 0 at 450 m, the origin's height
+
+
+def test_a_machine_link_starts_in_the_stored_origin_and_follows_a_new_one(running):
+    server, _, _, excavator = running
+    got: list = []
+    excavator.subscribe_map("/heap9/design/desired_elevation_map", got.append, expect_manifest=True)
+    with server.client(server.admin_token) as c:
+        design_id = c.get(f"/v1/sites/{SITE}/designs").json()[0]["id"]
+        origin = c.get(f"/v1/sites/{SITE}").json()["local_origin"]  # the one set before
+        body = {"name": "heap9", "ros_namespace": "/heap9", "design_id": design_id}
+        assert c.post(f"/v1/sites/{SITE}/machines", json=body).status_code == 201
+        assert _wait(lambda: len(got) >= 1)
+        expected = [2683100.4 - origin["x_m"], 1247200.6 - origin["y_m"]]
+        np.testing.assert_allclose(_local_origin_of_map(got[-1]), expected, rtol=0, atol=1e-9)
+        assert c.patch(f"/v1/sites/{SITE}", json={"local_origin": ORIGIN}).status_code == 200
+    moved = 2683100.4 - 2683050.125
+    assert _wait(lambda: abs(_local_origin_of_map(got[-1])[0] - moved) < 1e-9)
+    assert got[-1].maps.map("desired_elevation").z_m[:, 0].tolist() == [49.5] * 4

@@ -12,7 +12,7 @@ import pytest
 import embank
 from embank.design.errors import ExportError
 from embank.design.exports import export_bytes, offset_json
-from embank.design.georef import local_origin_m, offset_text
+from embank.design.georef import checked_local_origin, local_origin_m, offset_text
 from embank.design.mesh_files import read_origin_m
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
@@ -207,3 +207,37 @@ def test_the_landxml_alignment_is_the_design_line():
     np.testing.assert_allclose(np.array(ends)[:, ::-1], LINE[1:], rtol=0, atol=1e-6)
     stations = [float(line.get("staStart")) for line in lines]
     assert stations == pytest.approx([0.0, lengths[0]], abs=1e-6)
+
+
+SITE_ORIGIN = (2_683_050.0, 1_247_150.0, 400.0)  # a site's setting, not its grid's corner
+
+
+@pytest.mark.parametrize("fmt", ["stl", "ply", "glb", "obj"])
+def test_the_local_meshes_measure_from_the_sites_own_origin(fmt):
+    data = export_bytes(DESIRED, fmt, name=NAME, coordinates="local", origin_m=SITE_ORIGIN)
+    if fmt == "glb":
+        back = export_readers.trimesh_glb(data)
+    else:
+        assert read_origin_m(data).tolist() == list(SITE_ORIGIN)
+        back = export_readers.trimesh_file(data, fmt, np.asarray(SITE_ORIGIN))
+    assert_on_the_geotiff(back.vertices_m, DESIRED)
+    how = {"coordinates": "local", "origin_m": SITE_ORIGIN}
+    assert json.loads(offset_json(FRAME, fmt, name=NAME, **how))["offset_m"] == list(SITE_ORIGIN)
+
+
+def test_the_3dm_anchors_at_the_sites_own_origin():
+    model, _ = _rhino(origin_m=SITE_ORIGIN)
+    base = model.Settings.EarthAnchorPoint.ModelBasePoint
+    assert (base.X, base.Y, base.Z) == SITE_ORIGIN
+    assert model.Settings.EarthAnchorPoint.EarthBasepointElevation == 400.0
+
+
+def test_a_local_origin_to_store_is_checked_against_the_crs():
+    assert checked_local_origin((2_683_050, 1_247_150), "EPSG:2056") == (2683050.0, 1247150.0, 0.0)
+    assert checked_local_origin((5.0, 5.0, 1.0), None) == (5.0, 5.0, 1.0)
+    with pytest.raises(ValueError, match=r"beyond ±1e\+07 m"):
+        checked_local_origin((2e7, 0.0), None)
+    with pytest.raises(ValueError, match="outside the area of use of EPSG:2056"):
+        checked_local_origin((2_683_050, 0.0), "EPSG:2056")
+    with pytest.raises(ExportError, match="2 or 3 finite numbers"):
+        checked_local_origin((float("inf"), 0.0), None)
