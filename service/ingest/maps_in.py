@@ -82,18 +82,13 @@ def multipart_file(
     """
     from python_multipart.multipart import MultipartParser, parse_options_header
 
-    _, options = parse_options_header(content_type)
-    boundary = options.get(b"boundary")
-    if not boundary:
-        raise UnsupportedMediaType("a multipart/form-data upload needs a boundary parameter")
+    boundary = multipart_boundary(content_type)
     parts: list[dict] = []
     header: list[bytes] = [b"", b""]
 
     def on_part_begin() -> None:
         if len(parts) == max_parts:
-            raise PayloadTooLarge(
-                f"the multipart upload has more than {max_parts:,} parts (max_multipart_parts)"
-            )
+            raise _too_many_parts(max_parts)
         parts.append({"headers": {}, "data": []})
 
     def on_header_field(data: bytes, start: int, end: int) -> None:
@@ -137,6 +132,45 @@ def multipart_file(
             fmt = next((f for sfx, f in SUFFIX_FORMATS.items() if name.endswith(sfx)), None)
         return b"".join(part["data"]), fmt
     raise MapRejected("the multipart upload holds no file part (a field with a filename)")
+
+
+def multipart_boundary(content_type: str) -> bytes:
+    """The boundary of a multipart/form-data Content-Type; UnsupportedMediaType without one."""
+    from python_multipart.multipart import parse_options_header
+
+    _, options = parse_options_header(content_type)
+    boundary = options.get(b"boundary")
+    if not boundary:
+        raise UnsupportedMediaType("a multipart/form-data upload needs a boundary parameter")
+    return boundary
+
+
+class PartCounter:
+    """Counts the parts of a multipart body as it streams in, on the event loop at memmem
+    speed (each part ends with CRLF "--" boundary), so a body of too many parts is refused
+    at its first chunk instead of once read and parsed."""
+
+    def __init__(self, content_type: str, max_parts: int):
+        self._delimiter = b"\r\n--" + multipart_boundary(content_type)
+        self._max_parts = max_parts
+        self._tail = b""
+        self._ends = 0
+
+    def add(self, chunk: bytes) -> None:
+        """Count chunk's part ends; PayloadTooLarge past max_parts parts."""
+        edge = len(self._delimiter) - 1  # a delimiter across two chunks is counted once
+        self._ends += (self._tail + chunk[:edge]).count(self._delimiter) + chunk.count(
+            self._delimiter
+        )
+        self._tail = chunk[-edge:] if len(chunk) >= edge else (self._tail + chunk)[-edge:]
+        if self._ends > self._max_parts:
+            raise _too_many_parts(self._max_parts)
+
+
+def _too_many_parts(max_parts: int) -> PayloadTooLarge:
+    return PayloadTooLarge(
+        f"the multipart upload has more than {max_parts:,} parts (max_multipart_parts)"
+    )
 
 
 def decode_survey(

@@ -24,7 +24,7 @@ from embank.service.http.maps_out import (
 )
 from embank.service.http.routes.params import SiteName, SurveyId
 from embank.service.http.views import job_public, survey_public
-from embank.service.ingest.maps_in import multipart_file, upload_format
+from embank.service.ingest.maps_in import PartCounter, multipart_file, upload_format
 from embank.service.ingest.upload import SurveyUpload, checked_key, handle_upload, taken_at_utc
 from embank.service.storage import queries, store
 
@@ -111,7 +111,8 @@ async def post_survey(
         )
     fmt = None if multipart else upload_format(None if octets else content_type, format)
     taken = taken_at_utc(taken_at)
-    body = await _read_limited(request, ctx.settings.max_upload_bytes)
+    parts = PartCounter(content_type, ctx.settings.max_multipart_parts) if multipart else None
+    body = await _read_limited(request, ctx.settings.max_upload_bytes, parts)
     if fmt is None:  # multipart: the file part names it
         one_file = functools.partial(multipart_file, max_parts=ctx.settings.max_multipart_parts)
         body, part_format = await off_loop(request.scope, one_file, body, content_type)
@@ -145,14 +146,17 @@ async def post_survey(
     return uploaded.answer
 
 
-async def _read_limited(request: Request, limit: int) -> bytes:
+async def _read_limited(request: Request, limit: int, parts: PartCounter | None) -> bytes:
     """The body, counted as it streams in (a declared Content-Length is checked in front,
-    by service.http.limits); chunked uploads over the limit stop here."""
+    by service.http.limits); chunked uploads over the limit, and multipart bodies of too
+    many parts, stop here."""
     chunks, size = [], 0
     async for chunk in request.stream():
         size += len(chunk)
         if size > limit:
             raise PayloadTooLarge(f"the upload exceeds the limit of {limit:,} bytes")
+        if parts is not None:
+            parts.add(chunk)
         chunks.append(chunk)
     return b"".join(chunks)
 

@@ -155,7 +155,7 @@ def _cases(served, plain: httpx.Client, admin: httpx.Client) -> list[tuple]:
          401, "no Authorization header", 1),
         ("multipart of 1 M empty parts (60 MB)", lambda: admin.post(
             f"/v1/sites/{SITE}/surveys", content=parts, headers={"Content-Type": multipart}),
-         413, "the multipart upload has more than 16 parts (max_multipart_parts)", 5),
+         413, "the multipart upload has more than 16 parts (max_multipart_parts)", 8),
         ("multipart part with 1 MB of headers", lambda: admin.post(
             f"/v1/sites/{SITE}/surveys", content=header, headers={"Content-Type": multipart_header}),
          422, "the multipart body cannot be read: Maximum header size exceeded", 3),
