@@ -126,38 +126,74 @@ def soil_budget_m3(
     return needed, available
 
 
+@dataclass(frozen=True, eq=False)
+class Narrowing:
+    """What narrowed finds of a model at one value whatever the soil: the heights and the
+    footprint of every var cell at value, the cells that differ from the narrowest value
+    (keep, and their indices) and the model of those cells. Held in a Narrowings of the
+    model, a later survey of the design reuses it (its first evaluation is at the same value).
+    """
+
+    value: float
+    z: np.ndarray
+    in_design: np.ndarray
+    keep: np.ndarray
+    index: np.ndarray
+    model: SectionModel
+
+
+Narrowings = dict[float, Narrowing]  # of one model, by value (the caller's, kept with the model)
+
+
+def narrowing(model: SectionModel, value: float) -> Narrowing:
+    """The model's Narrowing at value (in cache-sized pieces, design.section.chunks)."""
+    n = model.var.size
+    z, in_design, keep = np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+    for sl in chunks(n):
+        piece = model.subset(sl)
+        z[sl], in_design[sl] = piece.surface_var(value, labels=False)
+        kept = keep[sl]
+        np.not_equal(piece.narrow_z, z[sl], out=kept)
+        kept |= (piece.narrow_part != 0) != in_design[sl]
+    index = np.flatnonzero(keep)
+    return Narrowing(value, z, in_design, keep, index, model.subset(index))
+
+
 def narrowed(
-    model: SectionModel, soil: SoilState, value: float
+    model: SectionModel, soil: SoilState, value: float, narrowings: Narrowings | None = None
 ) -> tuple[tuple[float, float], SectionModel, SoilState, np.ndarray]:
     """The budget at value on all var cells, and the model, soil and indices of the cells
     that differ between value and the model's narrowest value.
 
     z is monotone in the free parameter, so a cell equal at both values is constant in
-    between: its budget moves into the fixed sums. Evaluated in cache-sized pieces
-    (design.section.chunks), the surface, its budget and the comparison one piece at a time.
+    between: its budget moves into the fixed sums. Summed in cache-sized pieces
+    (design.section.chunks); the model's Narrowing at value comes from narrowings when it
+    holds it (the same sums, bit for bit), else it is made and kept there.
     """
-    keep = np.empty(model.var.size, dtype=bool)
+    found = None if narrowings is None else narrowings.get(value)
+    if found is None:
+        found = narrowing(model, value)
+        if narrowings is not None:
+            narrowings.clear()  # one value per model: its arrays are as large as the model's
+            narrowings[value] = found
     needed = available = gone_needed = gone_available = 0.0
-    for sl in chunks(keep.size):
-        piece = model.subset(sl)
-        z, in_design = piece.surface_var(value, labels=False)
+    for sl in chunks(model.var.size):
         original_z, current_z, known = soil.original_z[sl], soil.current_z[sl], soil.known[sl]
-        more = _budget(z, in_design, original_z, current_z, known, **_soil_constants(soil))
-        needed, available = needed + more[0], available + more[1]
-        kept = keep[sl]
-        np.not_equal(piece.narrow_z, z, out=kept)
-        kept |= (piece.narrow_part != 0) != in_design
-        gone = ~kept
         more = _budget(
-            piece.narrow_z[gone],
-            piece.narrow_part[gone],
+            found.z[sl], found.in_design[sl], original_z, current_z, known, **_soil_constants(soil)
+        )
+        needed, available = needed + more[0], available + more[1]
+        gone = ~found.keep[sl]
+        more = _budget(
+            model.narrow_z[sl][gone],
+            model.narrow_part[sl][gone],
             original_z[gone],
             current_z[gone],
             known[gone],
             **_soil_constants(soil),
         )
         gone_needed, gone_available = gone_needed + more[0], gone_available + more[1]
-    index = np.flatnonzero(keep)
+    index = found.index
     soil_k = SoilState(
         soil.original_z[index],
         soil.current_z[index],
@@ -168,7 +204,7 @@ def narrowed(
         soil.cell_area_m2,
     )
     budget = soil.fixed_needed_m3 + needed, soil.fixed_available_m3 + available
-    return budget, model.subset(index), soil_k, index
+    return budget, found.model, soil_k, index
 
 
 def _soil_constants(soil: SoilState) -> dict:
@@ -180,8 +216,8 @@ class _Imbalance:
     var cells and keeps the cells that differ between it and the model's narrowest value
     (narrowed); a narrower value runs on those only. Counts its evaluations."""
 
-    def __init__(self, model: SectionModel, soil: SoilState):
-        self.model, self.soil = model, soil
+    def __init__(self, model: SectionModel, soil: SoilState, narrowings: Narrowings | None):
+        self.model, self.soil, self.narrowings = model, soil, narrowings
         self.count = 0
         self._cover: tuple[float, SectionModel, SoilState, np.ndarray] | None = None
 
@@ -196,7 +232,9 @@ class _Imbalance:
         self.count += 1
         model, soil, keep = self._on(value)
         if keep is None:
-            (needed, available), small, small_soil, index = narrowed(model, soil, value)
+            (needed, available), small, small_soil, index = narrowed(
+                model, soil, value, self.narrowings
+            )
             self._cover = (value, small, small_soil, index)
         else:
             z, in_design = model.surface_var(value, labels=False)
@@ -235,6 +273,7 @@ def solve_balance(
     bounds: tuple[float, float],
     initial: float,
     enabled: bool = True,
+    narrowings: Narrowings | None = None,
 ) -> BalanceSolution:
     """Solve imbalance = 0 for the free parameter within bounds (bracket, then Brent's method).
 
@@ -242,8 +281,9 @@ def solve_balance(
     runs on the cells that change below the widest value evaluated (_Imbalance) and stops at a
     value within half the tolerance. Without a sign change in the bounds, the bound with the
     smaller |imbalance| is returned with balanced=False and a message saying so.
+    narrowings: the model's, kept by the caller with it (narrowed): the same solution.
     """
-    imbalance = _Imbalance(model, soil)
+    imbalance = _Imbalance(model, soil, narrowings)
 
     def finish(value: float, message: str) -> BalanceSolution:
         z, part, needed, available = imbalance.labelled(value)

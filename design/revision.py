@@ -68,6 +68,7 @@ def embankment_revision(
     _check_line_on_map(spec, original)
     terrain = spec_band_terrain(spec, original, cache=cache)
     swale = spec_swale(spec, original, terrain, cache=cache)
+    narrowings = None
     if cache is None or spec_key is None:
         model = build_section_model(spec, terrain, swale=(swale.z, swale.part))
     else:
@@ -76,6 +77,7 @@ def embankment_revision(
             original,
             lambda: build_section_model(spec, terrain, swale=(swale.z, swale.part)),
         )
+        narrowings = cache.narrowings(spec_key, original)
     static_volumes = swale.cut_m3, swale.fill_m3
     now = spec_band_soil(spec, original, current, terrain, cache=cache)
     moved = now.moved
@@ -89,6 +91,7 @@ def embankment_revision(
         bounds=spec.balance.bounds,
         initial=spec.parameter(free).base,
         enabled=spec.balance.enabled,
+        narrowings=narrowings,
     )
     desired, part = _compose(original, terrain, swale, solution)
     # model.cells.terrain_z: the original's float32 heights of the var cells, as float64

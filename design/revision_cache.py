@@ -13,6 +13,9 @@ engine) creates one RevisionCache and passes it in. It keeps, each for the last 
   keyed by the band terrain's key, the swale fields and the original map: a moved
   embankment-side or free parameter reuses them; their soil budgets on the current map
   share the band soils' LRU, keyed by the swale side's key, the swell factor and both maps;
+* the narrowings of section models (design.balance.Narrowings: the model at the value the
+  balance narrows at), keyed like the models, for the last NARROWED_MODELS: a later survey
+  of a design skips the first evaluation's surface;
 * the ponds of built surfaces (terrain.hydrology_ponds.WaterMap of a survey's filled map),
   keyed by the map alone, for the last BUILT_SURVEYS surveys: the design checks of every
   design of a site read the ponds of its survey from one filling.
@@ -36,6 +39,7 @@ from embank.design.errors import DesignError
 from embank.terrain.elevation_map import ElevationMap
 
 BUILT_SURVEYS = 2  # surveys whose ponds a cache keeps (a label per wet cell, and the map)
+NARROWED_MODELS = 2  # models whose narrowing a cache keeps (a height per var cell, and more)
 
 
 class RevisionCache:
@@ -52,6 +56,9 @@ class RevisionCache:
         self._models: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._soils: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
         self._swales: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
+        self._narrowings: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = (
+            OrderedDict()
+        )
         self._built: OrderedDict[Hashable, tuple[tuple[ElevationMap, ...], Any]] = OrderedDict()
 
     def band(self, key: Hashable, make: Callable[[], Any]) -> Any:
@@ -81,6 +88,11 @@ class RevisionCache:
         """The swale side of (key, original), made on a miss or when the heights differ."""
         return self._on_maps(self._swales, key, (original,), make)
 
+    def narrowings(self, spec_key: str, original: ElevationMap) -> dict:
+        """The narrowings of the section model of (spec_key, original): a dict the balance
+        fills (design.balance.narrowed), empty on a miss or when the heights differ."""
+        return self._on_maps(self._narrowings, spec_key, (original,), dict, NARROWED_MODELS)
+
     def built_water(self, built: ElevationMap, make: Callable[[], Any]) -> Any:
         """The ponds of a built surface (design.checks), made on a miss or when the heights
         differ; the last BUILT_SURVEYS are kept."""
@@ -94,6 +106,7 @@ class RevisionCache:
                 self._models,
                 self._soils,
                 self._swales,
+                self._narrowings,
                 self._built,
             ):
                 entries.clear()

@@ -135,3 +135,27 @@ def test_the_cache_keeps_at_most_its_capacity():
 def test_capacity_below_one_is_refused():
     with pytest.raises(ValueError, match="capacity must be >= 1, got 0"):
         RevisionCache(capacity=0)
+
+
+def test_a_later_survey_reuses_the_models_narrowing_and_balances_bit_for_bit(
+    site, first_revision, monkeypatch
+):
+    """The balance's first evaluation narrows the model at a value that depends on the spec
+    only: the cache keeps that narrowing with the model, a later survey (another current map)
+    reuses it, and its revision is the uncached one bit for bit."""
+    from embank.design import balance
+
+    made = []
+    narrowing = balance.narrowing
+    monkeypatch.setattr(
+        balance, "narrowing", lambda model, value: made.append(value) or narrowing(model, value)
+    )
+    current, _ = partially_built_map(site, first_revision)
+    cache = RevisionCache()
+    first = compute_revision(s_curve_spec_doc(), site, site, cache=cache)
+    later = compute_revision(s_curve_spec_doc(), site, current, cache=cache)
+    assert len(made) == 1
+    assert later.free_value != first.free_value  # the later survey balances elsewhere
+    _same(later, compute_revision(s_curve_spec_doc(), site, current))
+    _same(first, first_revision)
+    assert len(made) == 2  # the uncached revision narrows for itself
