@@ -22,7 +22,7 @@ LV95 = {
     "crs": "EPSG:2056",
 }
 PAD = {"min_x_m": 2683101.0, "min_y_m": 1247201.0, "max_x_m": 2683104.0, "max_y_m": 1247204.0}
-ORIGIN = {"x_m": 2683050.125, "y_m": 1247150.25, "z_m": 400.5}
+ORIGIN = {"x_m": 2683050.125, "y_m": 1247150.3, "z_m": 400.5}  # 0.3: no binary fraction
 
 
 def lv95_ground() -> ElevationMap:
@@ -107,8 +107,8 @@ def test_the_offset_sidecar_follows_the_sites_origin(admin, site_name):
     wait_revision(admin, site_name, design["id"], 1)
     offset = f"/v1/sites/{site_name}/designs/{design['id']}/revisions/1/desired/offset"
     sidecar = admin.get(offset).json()
-    assert sidecar["offset_m"] == [2683050.125, 1247150.25, 400.5]
-    assert sidecar["file"].endswith("-desired-E2683050.125-N1247150.25-Z400.5.stl")
+    assert sidecar["offset_m"] == [2683050.125, 1247150.3, 400.5]
+    assert sidecar["file"].endswith("-desired-E2683050.125-N1247150.3-Z400.5.stl")
     admin.patch(f"/v1/sites/{site_name}", json={"local_origin": {"x_m": 2683000, "y_m": 1247000}})
     sidecar = admin.get(offset).json()
     assert sidecar["offset_m"] == [2683000.0, 1247000.0, 0.0]

@@ -71,11 +71,11 @@ def test_the_ros_site_link_takes_the_frames_of_a_site_created_after_it_started(r
         design = c.post(f"/v1/sites/{SITE}/designs", json={"name": "d", "spec": {"pad": PAD}})
         wait_revision(c, SITE, design.json()["id"], 1)
     assert _wait(lambda: any(m.revision == 1 for m in maps))
-    assert _translation(tfs) == ("epsg_2056", (2683050.125, 1247150.25, 400.5))
+    assert _translation(tfs) == ("epsg_2056", (2683050.125, 1247150.3, 400.5))
     sent = next(m for m in maps if m.revision == 1)
     x0, y0 = _local_origin_of_map(sent)
     np.testing.assert_allclose(
-        [x0, y0], [2683100.4 - 2683050.125, 1247200.6 - 1247150.25], rtol=0, atol=1e-9
+        [x0, y0], [2683100.4 - 2683050.125, 1247200.6 - 1247150.3], rtol=0, atol=1e-9
     )
     heights = sent.maps.map("desired_elevation").z_m
     assert heights[:, 0].tolist() == [49.5] * 4  # outside the pad: 450 m less the origin's z
