@@ -278,6 +278,15 @@ def test_poses_over_the_rate_are_coalesced_over_http_with_202(ros):
     assert _input(c, "mi2")["refused"]["pose_rate"] == 30 - stored
 
 
+def test_a_map_the_service_refuses_to_store_is_counted_as_survey_and_leaves_the_link_ok(ros):
+    _, _, c, excavator = ros
+    msg = _map_msg(stamp_ns=_stamp())
+    msg["data"][0]["data"][7] = 3.0e38  # a lone absurd cell (the plausible heights' rule)
+    assert _wait(lambda: _link(c)["ok"]), _link(c)  # the poses before passed their checks
+    _refused_then(c, "survey", lambda: _publish_map(excavator, msg), "3.0e+38")
+    assert _link(c)["ok"] and "3.0e+38" in _link(c)["last_error"]
+
+
 def test_a_good_map_after_the_refusals_lands_and_the_link_is_ok_again(ros):
     _, _, c, excavator = ros
     _publish_map(excavator, _map_msg(stamp_ns=_stamp()))
