@@ -6,7 +6,9 @@ SSE stream or a long-poll was authorised once, at its start, and would outlive t
 least MIN_RECHECK_S) and trusts a cached lookup only as old as that interval, so a stream ends
 at most two intervals after the revocation: within token_cache_s, or within 2 * MIN_RECHECK_S
 when the cache time is shorter. The checks of the streams of one token share their database
-reads (service.http.context.principal_of).
+reads (service.http.context.principal_of). While the database is out of reach the check
+is put off to the next interval: the stream goes on from memory, as it would without the
+check, rather than being cut, and the token is checked once the database answers.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import time
 
 from embank.service.http.context import Context, principal_of
+from embank.service.storage.outage import database_unavailable
 
 MIN_RECHECK_S = 0.5
 
@@ -39,5 +42,10 @@ class StreamAccess:
         if now < self._next_check:
             return
         self._next_check = now + self.interval_s
-        who = await principal_of(self._ctx, self._authorization, max_age_s=self.interval_s)
+        try:
+            who = await principal_of(self._ctx, self._authorization, max_age_s=self.interval_s)
+        except Exception as exc:
+            if database_unavailable(exc):
+                return  # checked again at the next interval (module docstring)
+            raise
         who.require("read", self._site)

@@ -6,14 +6,17 @@ before it kept delivering events, or waiting, for as long as it stayed open."""
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 
 import httpx
+import psycopg
 import pytest
 from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
 from tests.support.polling import wait_until
+from tests.support.postgres import PG_ADMIN_DSN, database_name
 
 TOKEN_CACHE_S = 2.0  # Settings' default
 SLACK_S = 1.5  # scheduling on a loaded machine
@@ -115,3 +118,66 @@ def test_a_waiting_long_poll_answers_401_within_the_token_cache_time_of_its_revo
     assert response.headers["content-type"] == "application/problem+json"
     assert response.json()["detail"] == "the token is unknown or revoked"
     assert answered["at"] - revoked_at <= TOKEN_CACHE_S + SLACK_S
+
+
+@pytest.fixture()
+def pg_served(own_pg_url):
+    server = start_server(own_pg_url, token_cache_s=TOKEN_CACHE_S)
+    server.db_name = database_name(own_pg_url)
+    yield server
+    server.stop()
+
+
+def test_an_sse_stream_outlives_a_database_outage_and_still_ends_at_a_revoke(pg_served, site_name):
+    """The re-check puts itself off while the database is out of reach (the stream is not
+    cut), and ends the stream once the database is back and the token revoked."""
+    with pg_served.client(pg_served.admin_token) as admin:
+        make_site(admin, site_name)
+        token_id, secret = _viewer(admin, site_name)
+        with socket.create_connection(("127.0.0.1", _port(pg_served.url)), timeout=10) as sse:
+            sse.sendall(
+                f"GET /v1/sites/{site_name}/events HTTP/1.1\r\nHost: x\r\n"
+                f"Authorization: Bearer {secret}\r\n\r\n".encode()
+            )
+            assert b"retry: 2000" in _received_until(sse, b"retry: 2000", timeout_s=10)
+            with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as pg:
+                pg.execute(f'ALTER DATABASE "{pg_served.db_name}" ALLOW_CONNECTIONS false')
+                try:
+                    pg.execute(
+                        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+                        "WHERE datname = %s AND pid <> pg_backend_pid()",
+                        (pg_served.db_name,),
+                    )
+                    # two re-checks fall in the outage: the stream stays open and silent
+                    during = _received_until(sse, b"event: ", timeout_s=2 * TOKEN_CACHE_S)
+                finally:
+                    pg.execute(f'ALTER DATABASE "{pg_served.db_name}" ALLOW_CONNECTIONS true')
+            uploaded = lambda: upload(admin, site_name, ramp_map()).status_code == 201  # noqa: E731
+            assert wait_until(uploaded, deadline_s=15, poll_s=0.2)  # the database is back
+            alive = _received_until(sse, b"event: survey", timeout_s=10)  # still streaming
+            assert admin.delete(f"/v1/tokens/{token_id}").status_code == 204
+            revoked_at = time.monotonic()
+            after = _received_until(sse, b"event: unauthorized", timeout_s=10)
+            ended_s = time.monotonic() - revoked_at
+    assert during == b"" and b"event: survey" in alive
+    assert b"event: unauthorized" in after
+    assert ended_s <= TOKEN_CACHE_S + SLACK_S, ended_s
+
+
+def _port(url: str) -> int:
+    return int(url.rsplit(":", 1)[1])
+
+
+def _received_until(sock: socket.socket, marker: bytes, *, timeout_s: float) -> bytes:
+    """What sock receives until marker arrives, the peer closes or timeout_s passes."""
+    data, deadline = b"", time.monotonic() + timeout_s
+    while marker not in data and (left := deadline - time.monotonic()) > 0:
+        sock.settimeout(left)
+        try:
+            chunk = sock.recv(65536)
+        except TimeoutError:
+            break
+        if not chunk:
+            break
+        data += chunk
+    return data
