@@ -2,10 +2,13 @@
 
 ``start_link(ctx)`` builds the ServiceRosLink from the settings (``--rosbridge``,
 ``--ros-version``, ``--ros-max-message-bytes``, ``--ros-layers``, ``--ros-decimals``) and
-registers its counters with /metrics. Every map that comes back goes through one function,
-``survey_submitter``'s ``submit``, so the revision pipeline can take it over in one place;
-every pose a machine publishes goes through ``pose_submitter``'s, which stores it with
-``machines.record_pose`` as ``POST .../machines/{name}/poses`` does.
+registers its counters with /metrics. Each link checks what its machine sends against
+``machine_limits`` (bridge/checks.py: the site's grid, the excavator role's max_cells) and
+counts refusals in the machine's tally (service/ros/machine_input.py). Every map that passes
+goes through one function, ``survey_submitter``'s ``submit``, so the revision pipeline can
+take it over in one place; every pose through ``pose_submitter``'s, which stores it through
+the machine's pose gate with ``machines.store_pose``, as ``POST .../machines/{name}/poses``
+does.
 """
 
 from __future__ import annotations
