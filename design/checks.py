@@ -268,7 +268,7 @@ def _site_report(flow: SurfaceFlow) -> dict:
             }
         )
     return {
-        "standing_water_m3": round(float(depth.sum() * area), 4),
+        "standing_water_m3": round(float(depth.sum(dtype=np.float64) * area), 4),
         "max_depth_m": round(float(depth.max()), 4),
         "outlets": outlets,
     }

@@ -59,9 +59,11 @@ _HALF = ((0, 1), (1, -1), (1, 0), (1, 1))
 class SurfaceFlow:
     """Where water goes on a map.
 
-    filled_m : (rows, cols) float64, the surface with every depression filled to its spill
-        height (NaN where the map is unknown).
-    depth_m : (rows, cols) float64, filled - z: the depth of standing water (0 off ponds).
+    filled_m : (rows, cols) float32, the surface with every depression filled to its spill
+        height (NaN where the map is unknown); exact: every level is some cell's height, a
+        float32 value (the fill runs in float32, half the memory of float64, no rounding).
+    depth_m : (rows, cols) float64, filled - z: the depth of standing water (0 off ponds),
+        exact (a float32 difference rounds near 0 m, where z and filled differ in exponent).
     receiver : (rows * cols,) int64, the flat index each cell drains to; -1 at outlets
         (water leaves the map there) and at unknown cells.
     accumulation_cells : (rows, cols) float64, cells draining through each cell, itself
@@ -370,7 +372,7 @@ def _coarse_upstream(
 # --- steps --------------------------------------------------------------------------------
 def _fill(surface: ElevationMap) -> _Fill:
     rows, cols = surface.frame.shape
-    z = surface.z_m.astype(np.float64)
+    z = surface.z_m  # float32: every water level is some cell's height (SurfaceFlow)
     known = ~np.isnan(z)
     receiver = d8_receivers(surface.z_m)
     border = _border_cells(known)
@@ -378,7 +380,7 @@ def _fill(surface: ElevationMap) -> _Fill:
     level, exit_cell, entry_cell, to_outside = _water_levels(z, known, border, basin, sinks)
     level = np.r_[level, np.nan]  # basin -1 (unknown cells) reads the NaN at the end
     filled = np.where(known, np.fmax(z, level[basin.reshape(rows, cols)]), np.nan)
-    depth = np.where(known, filled - z, np.nan)
+    depth = np.where(known, filled.astype(np.float64) - z, np.nan)
     return _Fill(known, receiver, sinks, exit_cell, entry_cell, to_outside, filled, depth)
 
 
@@ -483,7 +485,7 @@ def _water_levels(z, known, border, basin, sinks):
     r, c = tree.row.astype(np.int64), tree.col.astype(np.int64)
     child = np.where(pred[r] == c, r, c)
     parent = np.where(child == r, c, r)
-    level = np.full(nb + 1, -np.inf)
+    level = np.full(nb + 1, -np.inf, dtype=z.dtype)
     level[child] = height[edge]
     # the end of the edge in the child basin and the end in the parent basin
     in_child = np.where(ba[edge] == child, ca[edge], cb[edge])

@@ -158,3 +158,29 @@ def test_filled_surface_is_the_fill_of_surface_flow_bit_for_bit():
     a, labels_a = ponds(flow, min_depth_m=0.01)
     b, labels_b = ponds(filled, min_depth_m=0.01)
     assert a == b and np.array_equal(labels_a, labels_b)
+
+
+def test_the_float32_fill_is_the_float64_fill_bit_for_bit():
+    """The fill runs on the map's float32 heights: every water level is the height of some
+    cell, so the filled surface is exactly what float64 arithmetic gives, near 0 m and below
+    it too (where a float32 depth would round: depth_m stays float64, exact)."""
+    from embank.terrain.hydrology import _basins, _border_cells, _water_levels, d8_receivers
+
+    rng = np.random.default_rng(3)
+    frame = MapFrame(0.0, 0.0, 0.1, 90, 110)
+    for offset_m in (450.0, 0.0, -0.3):
+        z = 0.5 * np.sin(np.arange(90)[:, None] / 7.0) * np.cos(np.arange(110)[None, :] / 5.0)
+        z = (z + offset_m + rng.normal(0.0, 0.01, z.shape)).astype(np.float32)
+        z[40:43, 50:60] = np.nan  # a survey hole
+        surface = ElevationMap(frame, z)
+        flow = surface_flow(surface)
+        assert flow.filled_m.dtype == np.float32 and flow.depth_m.dtype == np.float64
+        z64 = z.astype(np.float64)
+        known = ~np.isnan(z64)
+        basin, sinks = _basins(d8_receivers(z), known)
+        level = _water_levels(z64, known, _border_cells(known), basin, sinks)[0]
+        level = np.r_[level, np.nan]
+        filled64 = np.where(known, np.fmax(z64, level[basin.reshape(z.shape)]), np.nan)
+        assert np.array_equal(flow.filled_m.astype(np.float64), filled64, equal_nan=True)
+        assert np.array_equal(flow.depth_m, filled64 - z64, equal_nan=True)
+        assert np.nansum(flow.depth_m) > 0.1  # the noise holds water
