@@ -19,7 +19,8 @@ while a lone wrong cell (3e38 m, a reflection) stands above, or below, every one
 median step makes the rule scale with the terrain: on a steep slope a summit cell rises
 about one step above its neighbours, far below SPIKE_STEPS of them.
 
-Heights are read as float64: float32 heights near 3.4e38 overflow when subtracted.
+The spike rule judges BLOCK_ROWS rows at a time in float32 (memory bounded on any grid);
+the figures of the cell a refusal names are read in float64.
 """
 
 from __future__ import annotations
