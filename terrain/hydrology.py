@@ -263,18 +263,34 @@ COARSE_BLOCK = 8  # cells per side of the blocks of catchment_flow's first guess
 def descent_end(surface: ElevationMap, cell: int) -> int:
     """The flat index where water from `cell` stops going down by steepest descent (D8): off
     the map at a sink on its border, or in a pit (whose filling the descent does not see).
+    Each step is d8_receivers' choice for that cell (_steepest_neighbour), one cell at a time.
     """
     rows, cols = surface.frame.shape
     z = surface.z_m
     while True:
-        r, c = divmod(cell, cols)
-        r0, c0 = max(r - 1, 0), max(c - 1, 0)
-        block = z[r0 : r + 2, c0 : c + 2]
-        down = int(d8_receivers(block)[(r - r0) * block.shape[1] + (c - c0)])
-        if down < 0:
+        down = _steepest_neighbour(z, *divmod(cell, cols))
+        if down is None:
             return cell
-        dr, dc = divmod(down, block.shape[1])
-        cell = (r0 + dr) * cols + c0 + dc
+        cell = down[0] * cols + down[1]
+
+
+def _steepest_neighbour(z_m: np.ndarray, row: int, col: int) -> tuple[int, int] | None:
+    """(row, col) of d8_receivers' receiver of one cell, or None: the same slopes in the
+    heights' precision, the same first-wins order, off-map and NaN neighbours never taken."""
+    rows, cols = z_m.shape
+    dtype = z_m.dtype.type
+    here = z_m[row, col]
+    best, found = dtype(0), None
+    for k, (dr, dc) in enumerate(_D8):
+        r, c = row + dr, col + dc
+        if not (0 <= r < rows and 0 <= c < cols) or np.isnan(z_m[r, c]):
+            continue
+        slope = here - z_m[r, c]
+        if _INV_DIST[k] != 1.0:
+            slope = slope * dtype(_INV_DIST[k])
+        if slope > best:
+            best, found = slope, (r, c)
+    return found
 
 
 def catchment_flow(

@@ -69,3 +69,16 @@ def test_walking_from_start_cells_answers_as_the_upstream_cells_of_the_whole_map
     assert np.array_equal(found, upstream[starts])
     assert 0 < found.sum() < found.size  # some of them drain into the target, some do not
     assert not reaches(flow.receiver, target.ravel(), np.empty(0, dtype=np.int64)).size
+
+
+def test_each_step_of_the_descent_is_the_d8_receiver():
+    """The descent steps cell by cell as d8_receivers routes, holes and the map's edge too."""
+    from embank.terrain.hydrology import _steepest_neighbour, d8_receivers
+
+    rng = np.random.default_rng(5)
+    z = (wavy_site().z_m + rng.normal(0.0, 0.01, FRAME.shape)).astype(np.float32)
+    z[50:55, 60:70] = np.nan
+    receiver = d8_receivers(z)
+    for cell in rng.choice(z.size, 3000, replace=False).tolist() + [0, z.size - 1]:
+        step = _steepest_neighbour(z, *divmod(cell, FRAME.cols))
+        assert (-1 if step is None else step[0] * FRAME.cols + step[1]) == receiver[cell]
