@@ -56,7 +56,10 @@ class Settings(BaseSettings):
         default=4 * 1024 * 1024, ge=1024, description="a JSON document other than a survey"
     )
     hops_max_bytes: int = Field(
-        default=8 * 1024 * 1024, ge=1024, description="the body of a Hops solve (413 above)"
+        default=2 * 1024 * 1024,
+        ge=1024,
+        description="the body of a Hops solve (413 above): json.loads holds the GIL for the "
+        "whole body, about 70 ms a MiB",
     )
     hops_token_window_bytes: int = Field(
         default=64 * 1024,
@@ -131,7 +134,7 @@ class Settings(BaseSettings):
         default=30.0, gt=0, description="deadline of one preview or export (503 past it)"
     )
     preview_max_plan_pairs: int = Field(
-        default=20_000_000,
+        default=10_000_000,
         ge=1,
         description="cell-triangle pairs a mesh-plan preview rasterizes (413 above)",
     )

@@ -32,6 +32,7 @@ from embank.service.settings import Settings
 from embank.terrain.frame import MapFrame
 
 RETRY_AFTER_S = 2
+CHILD_MIN_BYTES = 256 * 1024**2  # a writer's child: numpy and rhino3dm's own mappings
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,13 @@ def check_cost(settings: Settings, role: str, cost: ExportCost) -> None:
         )
 
 
+def child_memory_bytes(settings: Settings, role: str, fmt: str) -> int:
+    """The address space a writer's child process may add (service.http.export_child): the
+    role's memory limit, else what all previews and exports may hold at once."""
+    limit = _limit(settings.export_memory_bytes, role, fmt)
+    return max(limit or settings.export_memory_total_bytes, CHILD_MIN_BYTES)
+
+
 def _what(fmt: str) -> str:
     return {"hops": "Hops mesh output", "summary": "preview summary"}.get(fmt, f"{fmt} export")
 
@@ -172,6 +180,9 @@ class Deadline:
     def __init__(self, timeout_s: float):
         self.timeout_s = timeout_s
         self._end = time.monotonic() + timeout_s
+
+    def remaining_s(self) -> float:
+        return self._end - time.monotonic()
 
     def check(self, what: str) -> None:
         if time.monotonic() > self._end:

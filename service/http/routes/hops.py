@@ -28,7 +28,13 @@ from embank.schemas.service import MAX_ID, MAX_NUMBER, SurveySource
 from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
 from embank.service.http.bodies import BodyTooDeep, json_document, off_loop
 from embank.service.http.context import Context, get_context, principal_of
-from embank.service.http.export_budget import check_cost, export_cost
+from embank.service.http.export_budget import (
+    Deadline,
+    check_cost,
+    child_memory_bytes,
+    export_cost,
+)
+from embank.service.http.export_child import hops_meshes, run_in_child
 from embank.service.http.routes.preview import previewed
 from embank.service.http.views import revision_public, survey_public
 from embank.service.ingest.upload import SurveyUpload, handle_upload
@@ -267,10 +273,19 @@ def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     overrides: dict[str, Any] = {"design_line": [list(p[:2]) for p in inputs["points"]]}
     overrides |= {SECTION[k]: inputs[k] for k in SECTION if inputs.get(k) is not None}
     step = inputs["step"] or 1
-    how = {"design_id": design_id, "spec": spec, "overrides": overrides}
-    with previewed(ctx, who, site, "hops", step, survey_id=inputs["survey"] or None, **how) as done:
+    with previewed(
+        ctx,
+        who,
+        site,
+        "hops",
+        step,
+        design_id=design_id,
+        spec=spec,
+        overrides=overrides,
+        survey_id=inputs["survey"] or None,
+    ) as done:
         result = done.result
-        meshes = _meshes(result.desired, result.part, step)
+        meshes = _meshes(ctx, who, result.desired, result.part, step, done.deadline)
     names = [n for n in ("swale", "front_face", "crest", "back_face") if n in meshes]
     return {
         "mesh": meshes.get("desired"),
@@ -318,7 +333,8 @@ def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     cost = export_cost("hops", frame, step=step)
     check_cost(ctx.settings, who.role, cost)
     with ctx.budget.admit(ctx.settings, who.token_id, cost):
-        meshes = _meshes(desired, part, step)
+        deadline = Deadline(ctx.settings.export_timeout_s)
+        meshes = _meshes(ctx, who, desired, part, step, deadline)
     volumes = public.volumes
     return {
         "number": item("Integer", public.number),
@@ -337,13 +353,20 @@ def _volumes(cut_m3: float, fill_m3: float, free_value: float) -> dict:
     }
 
 
-def _meshes(desired, part, step: int) -> dict[str, dict | None]:
-    """The tree items of the rhino3dm meshes of every step-th cell (design.rhino_file), made
-    inside the caller's budget (service.http.export_budget: counted as format "hops")."""
-    from embank.design.rhino_file import rhino_meshes
-
-    meshes = rhino_meshes(desired, part, step=step)
-    return {name: _geometry("Mesh", mesh) for name, mesh in meshes.items()}
+def _meshes(ctx: Context, who, desired, part, step: int, deadline: Deadline) -> dict:
+    """The tree items of the rhino3dm meshes of every step-th cell, made in a child process
+    (service.http.export_child: rhino3dm's Encode holds the GIL) inside the caller's budget
+    (service.http.export_budget: counted as format "hops")."""
+    encoded = run_in_child(
+        hops_meshes,
+        desired,
+        part,
+        step,
+        memory_bytes=child_memory_bytes(ctx.settings, who.role, "hops"),
+        timeout_s=deadline.remaining_s(),
+        what="the Hops meshes",
+    )
+    return {name: item("Mesh", data) for name, data in encoded.items()}
 
 
 def _polyline(desired, line_xy: np.ndarray):

@@ -17,7 +17,14 @@ from embank.service.auth import Principal
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable
 from embank.service.http.bodies import BodyRoute
 from embank.service.http.context import Context, get_context, get_principal
-from embank.service.http.export_budget import Deadline, check_cost, export_cost, plan_pairs
+from embank.service.http.export_budget import (
+    Deadline,
+    check_cost,
+    child_memory_bytes,
+    export_cost,
+    plan_pairs,
+)
+from embank.service.http.export_child import exporter
 from embank.service.http.maps_out import (
     DESIRED_FORMATS,
     MEDIA,
@@ -73,14 +80,15 @@ async def preview_design(
 def _preview(
     ctx: Context, who: Principal, site: str, design_id: int, body: PreviewCreate, fmt, step: int
 ):
-    how = {"design_id": design_id, "spec": body.spec, "overrides": body.overrides}
-    with previewed(ctx, who, site, fmt, step, **how) as computed:
+    with previewed(
+        ctx, who, site, fmt, step, design_id=design_id, spec=body.spec, overrides=body.overrides
+    ) as computed:
         return _answer(ctx, site, design_id, fmt, step, computed)
 
 
 def _answer(ctx: Context, site: str, design_id: int, fmt: str, step: int, computed: Previewed):
     """The preview's answer in fmt, made inside its budget."""
-    result, original, current, survey_id, deadline = computed
+    result, original, current, survey_id, deadline, _ = computed
     desired, part = every_step(result.desired, result.part, step)
     summary = PreviewPublic(
         design_id=design_id,
@@ -118,7 +126,7 @@ def _answer(ctx: Context, site: str, design_id: int, fmt: str, step: int, comput
         try:
             with ctx.db.read() as session:  # mesh files measure from the site's local origin
                 origin = store.site_local_origin_m(store.get_site(session, site))
-            data = ctx.engine.export(fmt, desired, part, result.design_line_xy, origin_m=origin)
+            data = _export(ctx, computed, fmt, desired, part, origin)
         except (ImportError, NotImplementedError) as exc:
             raise NotAcceptable(f"this representation is not available here: {exc}") from None
     header = json.dumps(
@@ -127,12 +135,25 @@ def _answer(ctx: Context, site: str, design_id: int, fmt: str, step: int, comput
     return Response(data, media_type=MEDIA[fmt], headers={"X-Embank-Preview": header})
 
 
+def _export(ctx: Context, computed: Previewed, fmt: str, desired, part, origin) -> bytes:
+    """The engine's export of the preview (a writer that holds the GIL in a child process)."""
+    export = exporter(
+        ctx.engine,
+        ctx.settings.design_engine,
+        fmt,
+        memory_bytes=computed.child_memory_bytes,
+        deadline=computed.deadline,
+    )
+    return export(fmt, desired, part, computed.result.design_line_xy, origin_m=origin)
+
+
 class Previewed(NamedTuple):
     result: RevisionResult
     original: ElevationMap
     current: ElevationMap
     survey_id: int
     deadline: Deadline  # of the whole preview (export_timeout_s)
+    child_memory_bytes: int  # of a writer's child process (service.http.export_child)
 
 
 @contextlib.contextmanager
@@ -158,6 +179,9 @@ def previewed(
     the current state itself).
     """
     deadline = Deadline(ctx.settings.export_timeout_s)
+    with ctx.db.read() as session:  # the site's frame: a refusal reads no map
+        frame = store.site_frame(store.get_site(session, site))
+    check_cost(ctx.settings, who.role, export_cost(fmt, frame, step=step, compute=True))
     spec, original, current, survey_id = _inputs(ctx, site, design_id, spec, survey_id)
     spec = _parsed(ctx, spec, overrides)
     try:
@@ -172,7 +196,8 @@ def previewed(
         except DOMAIN_ERRORS as exc:
             raise DesignRejected(f"the design cannot be made: {exc}") from None
         deadline.check("the preview's design")
-        yield Previewed(result, original, current, survey_id, deadline)
+        memory = child_memory_bytes(ctx.settings, who.role, fmt)
+        yield Previewed(result, original, current, survey_id, deadline, memory)
 
 
 def _parsed(ctx: Context, spec: dict, overrides: dict | None) -> dict:

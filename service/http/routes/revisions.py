@@ -17,8 +17,14 @@ from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic,
 from embank.service.auth import Principal
 from embank.service.errors import BadRequest, NotAcceptable, NotFound
 from embank.service.http.context import Context, get_context, get_principal
-from embank.service.http.export_budget import Deadline, check_cost, export_cost
+from embank.service.http.export_budget import (
+    Deadline,
+    check_cost,
+    child_memory_bytes,
+    export_cost,
+)
 from embank.service.http.export_cache import chunks
+from embank.service.http.export_child import exporter
 from embank.service.http.maps_out import (
     DESIRED_FORMATS,
     MAP_FORMATS,
@@ -241,8 +247,12 @@ def _cached_desired(
         maps = _revision_maps(ctx, site, design_id, number)
         if fmt in MAP_FORMATS:
             return encode_map(maps["desired"], fmt)
+        memory = child_memory_bytes(ctx.settings, who.role, fmt)
+        export = exporter(
+            ctx.engine, ctx.settings.design_engine, fmt, memory_bytes=memory, deadline=deadline
+        )
         return _engine_call(
-            ctx.engine.export,
+            export,
             fmt,
             maps["desired"],
             maps["part"],

@@ -86,6 +86,7 @@ def test_upload_point_limits_are_per_role(exports_server, site_name, tmp_path):
     data = write_las(tmp_path / "c.las", points).read_bytes()
     with exports_server.client(exports_server.admin_token) as admin:
         make_site(admin, site_name)
+        assert upload(admin, site_name, ramp_map()).status_code == 201  # the reference
         with _as(exports_server, admin, "excavator", [site_name]) as digger:
             r = digger.post(
                 f"/v1/sites/{site_name}/surveys", content=data, params={"format": "las"}
@@ -261,5 +262,6 @@ def test_a_token_over_its_previews_at_once_gets_429_and_all_over_theirs_503(budg
                         "(export_at_once); send it again shortly"
                     )
                     assert r.headers["retry-after"] == "2"
+            assert ctx.budget.running() == (1, cost.memory_bytes)
         assert ctx.budget.running() == (0, 0)
         assert _preview(viewer, budget_server, "summary").status_code == 200

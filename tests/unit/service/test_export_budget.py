@@ -112,13 +112,16 @@ def test_a_token_runs_at_most_export_per_token_and_all_at_most_export_at_once():
     settings = Settings(export_per_token=2, export_at_once=3)
     budget, cost = ExportBudget(), export_cost("npy", FRAME)
     with budget.admit(settings, 1, cost), budget.admit(settings, 1, cost):
-        with pytest.raises(TooManyRequests) as caught:
-            budget.admit(settings, 1, cost).__enter__()
+        with pytest.raises(TooManyRequests) as caught, budget.admit(settings, 1, cost):
+            pass
         assert caught.value.status == 429 and caught.value.headers == {"Retry-After": "2"}
         assert "(export_per_token)" in caught.value.detail
-        with budget.admit(settings, 2, cost):
-            with pytest.raises(NotReady, match=r"3 previews or exports at once already"):
-                budget.admit(settings, 3, cost).__enter__()
+        with (
+            budget.admit(settings, 2, cost),
+            pytest.raises(NotReady, match=r"3 previews or exports at once already"),
+            budget.admit(settings, 3, cost),
+        ):
+            pass
     assert budget.running() == (0, 0)
 
 
@@ -126,9 +129,12 @@ def test_the_memory_in_flight_is_bounded_and_a_memory_error_is_a_503():
     cost = export_cost("npy", FRAME)  # 3,200 bytes
     settings = Settings(export_memory_total_bytes=5_000)
     budget = ExportBudget()
-    with budget.admit(settings, 1, cost):
-        with pytest.raises(NotReady, match=r"3,200 of the 5,000 bytes .* are taken"):
-            budget.admit(settings, 2, cost).__enter__()
+    with (
+        budget.admit(settings, 1, cost),
+        pytest.raises(NotReady, match=r"3,200 of the 5,000 bytes .* are taken"),
+        budget.admit(settings, 2, cost),
+    ):
+        pass
     with pytest.raises(NotReady) as caught, budget.admit(settings, 1, cost):
         raise MemoryError
     assert caught.value.detail.startswith("the npy export of 200 cells ran out of memory")
