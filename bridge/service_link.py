@@ -303,7 +303,10 @@ class ServiceRosLink:
 
     def set_frame(self, frame: RosFrame, crs: str | None) -> None:
         """Move the link to the site's frame as it is now (the site was created, or its local
-        origin changed): /tf_static and the newest revision go out again, in it."""
+        origin changed): /tf_static and the newest revision go out again, in it (nothing
+        when the frame is the link's already)."""
+        if (frame, crs) == (self.frame, self.crs):
+            return
         self.frame, self.crs = frame, crs
         self.transforms.add(frame)
         with self._lock:

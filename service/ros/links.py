@@ -200,10 +200,8 @@ class RosLinks:
         self.transforms = StaticTransforms()
         self.site_link: ServiceRosLink | None = None
         self._site_publish: RevisionPublisher | None = None
-        self._site_unknown = False  # --ros-site names no site yet: its frame comes later
-        if settings.rosbridge_site:
+        if settings.rosbridge_site:  # a site not created yet gets its frame in refresh_site
             frame, crs = site_ros_frame(ctx, settings.rosbridge_site)
-            self._site_unknown = frame is None
             self.site_link = _link(
                 ctx,
                 site=settings.rosbridge_site,
@@ -241,20 +239,19 @@ class RosLinks:
         current: ElevationMap,
         design: int | None = None,
     ) -> None:
-        if self._site_unknown and site == self.ctx.settings.rosbridge_site:
-            self.refresh_site(site)  # created where refresh_site was not told (another process)
+        self.refresh_site(site)  # created or moved by another process sharing the database
         if self._site_publish is not None:
             self._site_publish(site, number, result, current, design)
         self.machines.on_revision(site, number, result, current, design)
 
     def refresh_site(self, site: str) -> None:
         """Give the site's links its frames as stored now (the site was created, or its local
-        origin changed): each re-publishes /tf_static and its newest revision in them."""
+        origin changed): each link whose frame moved re-publishes /tf_static and its newest
+        revision in it."""
         link = self.site_link
         if link is not None and link.site == site:
             frame, crs = site_ros_frame(self.ctx, site)
             if frame is not None:
-                self._site_unknown = False
                 link.set_frame(frame, crs)
         for machine_id, (_, _, machine_link) in list(self.machines.links.items()):
             if machine_link.site != site:

@@ -151,3 +151,26 @@ def test_a_machine_link_starts_in_the_stored_origin_and_follows_a_new_one(runnin
     moved = 2683100.4 - 2683050.125
     assert _wait(lambda: abs(_local_origin_of_map(got[-1])[0] - moved) < 1e-9)
     assert got[-1].maps.map("desired_elevation").z_m[:, 0].tolist() == [49.5] * 4
+
+
+def test_an_origin_moved_by_another_process_is_taken_at_the_next_revision(running):
+    from embank.service.storage import store
+
+    server, maps, tfs, _ = running
+    with server.app.state.ctx.db.write() as session:  # as a second service on the database
+        store.set_site_local_origin(store.get_site(session, SITE), (2683090.0, 1247190.0, 0.0))
+    with server.client(server.admin_token) as c:
+        design_id = c.get(f"/v1/sites/{SITE}/designs").json()[0]["id"]
+        number = c.get(f"/v1/sites/{SITE}/designs/{design_id}").json()["latest_revision"] + 1
+        higher = lv95_ground()
+        up = c.post(
+            f"/v1/sites/{SITE}/surveys",
+            content=map_json(higher.with_z(higher.z_m + 0.25)),
+            headers={"Content-Type": "application/json"},
+        )
+        assert up.status_code == 201, up.text
+        wait_revision(c, SITE, design_id, number)
+    assert _wait(lambda: any(m.revision == number for m in maps))
+    sent = next(m for m in maps if m.revision == number)
+    np.testing.assert_allclose(_local_origin_of_map(sent), [10.4, 10.6], rtol=0, atol=1e-9)
+    assert _translation(tfs) == ("epsg_2056", (2683090.0, 1247190.0, 0.0))
