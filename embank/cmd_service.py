@@ -34,7 +34,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     serve.add_argument(
         "--rosbridge", dest="rosbridge_url", help="rosbridge URL, e.g. ws://127.0.0.1:9090"
     )
-    serve.add_argument("--ros-site", dest="rosbridge_site", help="site whose maps go over ROS")
+    serve.add_argument(
+        "--ros-site",
+        dest="rosbridge_site",
+        help="site whose maps go over ROS (it may be created later: the link takes its frames "
+        "then, and again whenever its local origin changes)",
+    )
     serve.add_argument(
         "--ros-version", type=int, choices=(1, 2), help="ROS 1 or ROS 2 messages (default 1)"
     )
