@@ -21,7 +21,8 @@ revision cold and warm, the design checks of that revision (with a cache warmed 
 revision, as the service's engine has), and the process's peak memory; with --baseline-src
 the same figures of the package tree in DIR (``git archive <commit> | tar -x -C DIR``) in
 the same run, in turn with this tree's. Targets: <= 1 s cold, <= 0.25 s warm, checks
-<= 1 s, peak <= 1.5 GB.
+<= 1 s, peak <= 1.5 GB (the process's resident peak, the map and the cache included,
+measured from after the synthetic site is made).
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -237,16 +237,28 @@ def headline_figures(n: int, repeat: int) -> dict:
         cache.clear()
         return rv.compute_revision(doc, site, site, cache=cache)
 
+    peak_from_here()
     fig = {"cells": site.frame.cell_count, "cold": median_wall_cpu_s(cold, repeat)}
     result = rv.compute_revision(doc, site, site, cache=cache)
     fig["warm"] = median_wall_cpu_s(
         lambda: rv.compute_revision(doc, site, site, cache=cache), repeat
     )
+    fig["revision_mb"] = peak_from_here()
     spec = parse_spec(doc)
     fig["checks"] = median_wall_cpu_s(lambda: design_checks(spec, result, cache=cache), repeat)
+    fig["checks_mb"] = peak_from_here()
     fig["band"] = int(rv.spec_band(spec, site.frame).flat.size)
-    fig["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return fig
+
+
+def peak_from_here() -> float:
+    """The process's peak resident memory [MB] since the last call (Linux: VmHWM, reset
+    through /proc/self/clear_refs), so the synthetic site's own making is left out."""
+    with open("/proc/self/status") as status:
+        peak = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+    with open("/proc/self/clear_refs", "w") as clear:
+        clear.write("5")
+    return peak / 1024
 
 
 def headline(n: int, repeat: int, baseline_src: str | None) -> None:
@@ -269,7 +281,9 @@ def headline(n: int, repeat: int, baseline_src: str | None) -> None:
         )
         print(
             f"[finer {fig['cells']:,} cells, band {fig['band']:,}] {name}: {parts}; "
-            f"peak {fig['peak_mb']:.0f} MB (median of {repeat}; load {os.getloadavg()[0]:.1f})"
+            f"peak memory {fig['revision_mb']:.0f} MB in the revisions (the cache holding its "
+            f"model), {fig['checks_mb']:.0f} MB in the checks (median of {repeat}; load "
+            f"{os.getloadavg()[0]:.1f})"
         )
 
 
