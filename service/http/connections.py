@@ -11,7 +11,11 @@ the head's size nor the number of connections. ``GuardedProtocol`` adds, per con
   the connection's opening for the first request): else 408 problem+json, closed;
 * ``max_head_bytes``: a head larger than this (counted in the reads that carry it) gets
   431, closed;
-* ``max_connections``: a connection accepted while that many are open is answered 503
+* ``max_connections``: a connection accepted while that many are open takes the place of
+  the one that has waited longest (at least EVICT_AFTER_S) for its next request head, or
+  for the rest of it: that one gets 408 and is closed, so a flood of unfinished heads
+  cannot shut out a client that sends a whole request. With none such (every connection
+  busy: SSE streams, long-polls, running requests) the new one is answered 503
   problem+json with Retry-After as soon as it sends (or after REFUSAL_WAIT_S) and closed,
   holding its socket no longer; past OVERFLOW_SHARE more it is closed unanswered;
 * ``max_requests``: the response to a connection's max_requests-th request closes it
@@ -38,6 +42,7 @@ from embank.service.errors import PROBLEM_BASE
 log = logging.getLogger("embank.service.http.connections")
 
 REFUSAL_WAIT_S = 1.0  # how long a refused connection may take to send its request
+EVICT_AFTER_S = 1.0  # a connection waiting for a head this long may give its place up
 OVERFLOW_SHARE = 0.25  # refused connections answered beyond max_connections, as a share of it
 RETRY_AFTER_S = 1  # whole seconds, as Retry-After takes them
 LOG_EVERY_S = 10.0  # refusals are logged once per this many seconds, not once each
@@ -60,13 +65,15 @@ def overflow_of(max_connections: int) -> int:
 
 def guarded_protocol(limits: ConnectionLimits) -> type[GuardedProtocol]:
     """A protocol class for uvicorn's ``Config(http=...)`` holding limits."""
-    return type("GuardedProtocol", (GuardedProtocol,), {"limits": limits})
+    return type("GuardedProtocol", (GuardedProtocol,), {"limits": limits, "_waiting": {}})
 
 
 class GuardedProtocol(HttpToolsProtocol):
     """uvicorn's httptools protocol with the limits of the module docstring."""
 
     limits: ClassVar[ConnectionLimits]
+    # the server's connections waiting for a request head, since when, oldest first
+    _waiting: ClassVar[dict[GuardedProtocol, float]]
     _last_log: ClassVar[float] = 0.0
 
     def __init__(self, *args, **kwargs) -> None:
@@ -82,7 +89,8 @@ class GuardedProtocol(HttpToolsProtocol):
         already_open = len(self.connections)  # before this one joins them
         super().connection_made(transport)
         cap = self.limits.max_connections
-        if already_open < cap:
+        if already_open < cap or self._evict_longest_waiting():
+            self._wait_for_head()
             self._arm_head_timer(self.limits.header_timeout_s)
             return
         self._note_refusal(already_open)
@@ -94,6 +102,7 @@ class GuardedProtocol(HttpToolsProtocol):
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._cancel_head_timer()
+        self._waiting.pop(self, None)
         super().connection_lost(exc)
 
     def data_received(self, data: bytes) -> None:
@@ -122,10 +131,40 @@ class GuardedProtocol(HttpToolsProtocol):
     def on_headers_complete(self) -> None:
         self._in_head = False
         self._cancel_head_timer()
+        self._waiting.pop(self, None)
         self._requests += 1
         super().on_headers_complete()
         if self._requests >= self.limits.max_requests and self.cycle is not None:
             self.cycle.keep_alive = False  # this response closes the connection
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if not self.transport.is_closing() and (self.cycle is None or self.cycle.response_complete):
+            self._wait_for_head()  # idle until its next request (none pipelined)
+
+    # --- the connections waiting for a head ------------------------------------------
+    def _wait_for_head(self) -> None:
+        self._waiting.pop(self, None)
+        self._waiting[self] = time.monotonic()
+
+    def _evict_longest_waiting(self) -> bool:
+        """Close the connection that has waited longest for a head, if for EVICT_AFTER_S
+        (408); whether one was closed."""
+        if not self._waiting:
+            return False
+        oldest, since = next(iter(self._waiting.items()))
+        waited_s = time.monotonic() - since
+        if waited_s < EVICT_AFTER_S:
+            return False
+        del self._waiting[oldest]
+        oldest._answer_and_close(
+            408,
+            "request-timeout",
+            "Request head too slow",
+            f"no whole request head came in {waited_s:.1f} s while the service held its limit "
+            f"of {self.limits.max_connections} open connections (max_connections)",
+        )
+        return True
 
     # --- timers and answers -----------------------------------------------------------
     def _arm_head_timer(self, delay_s: float) -> None:

@@ -1,8 +1,9 @@
 """Connections a client holds open against a real `embank serve` (service.http.connections):
 heads that never finish (slow-loris) are answered 408 and closed within the header timeout
-while /healthz answers, a head over its size limit gets 431, a connection past the cap gets a
-503 problem+json with Retry-After, and keep-alive connections end after their idle time and
-their last allowed request. Before, nothing timed out a partial head: 1,100 of them took every
+while /healthz answers, and when they fill the connection cap the longest waiting gives its
+place to a new connection; a head over its size limit gets 431, a connection past a cap of
+busy connections gets a 503 problem+json with Retry-After, and keep-alive connections end
+after their idle time and their last allowed request. Before, nothing timed out a partial head: 1,100 of them took every
 file descriptor and failed every route."""
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ import pytest
 from hostile_server import HealthPoller, serve_hostile
 from svc_helpers import FRAME
 
+from embank.service.http.connections import EVICT_AFTER_S
 from tests.support.polling import wait_until
 
-HEADER_TIMEOUT_S = 2.0
+HEADER_TIMEOUT_S = 3.0
 MAX_CONNECTIONS = 330
 KEEP_ALIVE_S = 1.0
 MAX_REQUESTS = 3
@@ -122,6 +124,34 @@ def test_slow_loris_heads_get_408_within_the_header_timeout_while_healthz_answer
     )
     assert {_status_and_body(data)[0] for _, data in closed.values()} == {408}
     assert poller.failures == [] and poller.answers > answers_before, poller.failures
+
+
+def test_unfinished_heads_filling_the_cap_give_their_place_to_a_whole_request(served):
+    socks = []
+    try:
+        for _ in range(MAX_CONNECTIONS):
+            s = _connect(served)
+            s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ")
+            socks.append(s)
+        first_at = time.monotonic() - 0.05  # socks[0] was accepted before this
+        assert wait_until(lambda: time.monotonic() - first_at > EVICT_AFTER_S, deadline_s=5)
+        with _connect(served) as whole:
+            whole.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            answered_s = time.monotonic() - first_at
+            healthz = _read_all(whole)
+        socks[0].settimeout(5)
+        status, _, problem = _status_and_body(_read_all(socks[0]))  # the longest waiting
+    finally:
+        for s in socks:
+            s.close()
+    assert answered_s < HEADER_TIMEOUT_S, "the heads timed out first: the test proves nothing"
+    assert healthz.startswith(b"HTTP/1.1 200 OK"), healthz[:80]
+    assert status == 408
+    assert problem["detail"].startswith("no whole request head came in ")
+    assert problem["detail"].endswith(
+        f"s while the service held its limit of {MAX_CONNECTIONS} open connections "
+        "(max_connections)"
+    )
 
 
 def test_a_head_over_its_size_limit_gets_431(served):
