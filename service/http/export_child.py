@@ -6,8 +6,8 @@ request of the process for 4-6 s (profiled 2026-12-25, cProfile). COMPAS's mesh 
 Python, about 2.7 kB and 0.1 ms a cell. These formats (``CHILD_FORMATS``) are made by
 ``run_in_child``: a process forked from a forkserver that has imported the writers once,
 capped in address space at the work's memory budget (RLIMIT_AS), killed at the work's
-deadline; the request's thread waits on a pipe, so the server's event loop and its memory
-are not the writer's. A MemoryError there, or a child that dies, is a 503 naming the budget.
+deadline, at a lower CPU priority; the request's thread waits on a pipe, so the server's
+event loop and its memory are not the writer's. A MemoryError there, or a child that dies, is a 503 naming the budget.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from embank.service.pipeline.engine import DesignEngine
 CHILD_FORMATS = ("3dm", "compas", "hops")
 PRELOAD = ("numpy", "rhino3dm", "embank.design.exports", "embank.service.pipeline.engine")
 RETRY_AFTER = {"Retry-After": "2"}
+CHILD_NICE = 10  # the CPU share of a writer's child: about a tenth of the server's (Linux CFS)
 
 _context = multiprocessing.get_context("forkserver")
 _preload_set = threading.Lock()
@@ -79,6 +80,7 @@ def _preload_once() -> None:
 
 
 def _child_main(send: Connection, memory_bytes: int, fn: Callable[..., Any], args) -> None:
+    os.nice(CHILD_NICE)  # the server's requests come first on a busy machine
     _limit_address_space(memory_bytes)
     try:
         answer: tuple[bool, Any] = (True, fn(*args))
