@@ -123,24 +123,32 @@ def serve(app: FastAPI, *, host: str, port: int, grace_s: int = GRACEFUL_SHUTDOW
 def connection_limits(settings: Settings) -> ConnectionLimits:
     """The settings' connection limits, max_connections lowered so that the connections it
     allows (and the refused ones answered past it) fit in RLIMIT_NOFILE beside FD_RESERVE."""
-    cap = settings.max_connections
     soft, _hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    if soft != resource.RLIM_INFINITY:
-        room = soft - FD_RESERVE  # for cap + overflow_of(cap), at most cap * (1 + share) + 1
-        cap = max(1, min(cap, int((room - 1) / (1 + OVERFLOW_SHARE))))
-        if cap < settings.max_connections:
-            log.warning(
-                "max_connections %d lowered to %d: RLIMIT_NOFILE is %d",
-                settings.max_connections,
-                cap,
-                soft,
-            )
+    cap = connection_cap(settings.max_connections, None if soft == resource.RLIM_INFINITY else soft)
+    if cap < settings.max_connections:
+        log.warning(
+            "max_connections %d lowered to %d: RLIMIT_NOFILE is %d",
+            settings.max_connections,
+            cap,
+            soft,
+        )
     return ConnectionLimits(
         header_timeout_s=settings.header_timeout_s,
         max_head_bytes=settings.max_request_head_bytes,
         max_connections=cap,
         max_requests=settings.keep_alive_max_requests,
     )
+
+
+def connection_cap(wanted: int, nofile: int | None) -> int:
+    """The connection cap under a file descriptor limit of nofile (None: no limit): wanted,
+    or less, so that the cap and the refused connections answered past it
+    (service.http.connections.overflow_of, at most cap * (1 + OVERFLOW_SHARE) + 1) fit
+    beside FD_RESERVE."""
+    if nofile is None:
+        return wanted
+    room = nofile - FD_RESERVE
+    return max(1, min(wanted, int((room - 1) / (1 + OVERFLOW_SHARE))))
 
 
 def exit_now(code: int) -> NoReturn:
