@@ -45,3 +45,14 @@ def sqlalchemy_url(dsn: str) -> str:
 
 def database_name(dsn: str) -> str:
     return dsn.rsplit("/", 1)[1]
+
+
+def terminate_backends(admin, name: str) -> int:
+    """End every session connected to database name but admin's own (pg_terminate_backend),
+    as a server restart or a network cut would; the number ended."""
+    found = admin.execute(
+        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+        "WHERE datname = %s AND pid <> pg_backend_pid()",
+        (name,),
+    ).fetchall()
+    return len(found)

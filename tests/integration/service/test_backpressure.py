@@ -16,7 +16,13 @@ from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
 from embank.cli import main
 from tests.support.polling import wait_until
-from tests.support.postgres import PG_ADMIN_DSN, database_name, fresh_database, sqlalchemy_url
+from tests.support.postgres import (
+    PG_ADMIN_DSN,
+    database_name,
+    fresh_database,
+    sqlalchemy_url,
+    terminate_backends,
+)
 
 MAX_PENDING = 2
 
@@ -88,27 +94,17 @@ def pg_server(own_pg_url):
     server.stop()
 
 
-def _terminate_backends(admin: psycopg.Connection, db_name: str) -> int:
-    return len(
-        admin.execute(
-            "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
-            "WHERE datname = %s AND pid <> pg_backend_pid()",
-            (db_name,),
-        ).fetchall()
-    )
-
-
 def test_a_dropped_postgresql_database_is_a_503_and_readyz_names_no_error_text(pg_server):
     with (
         pg_server.client(pg_server.admin_token) as c,
         psycopg.connect(PG_ADMIN_DSN, autocommit=True) as admin,
     ):
         assert c.get("/v1/sites").status_code == 200
-        assert _terminate_backends(admin, pg_server.db_name) >= 1
+        assert terminate_backends(admin, pg_server.db_name) >= 1
         reconnected = c.get("/v1/sites")  # the pool sees the dead connections, opens new ones
         admin.execute(f'ALTER DATABASE "{pg_server.db_name}" ALLOW_CONNECTIONS false')
         try:
-            _terminate_backends(admin, pg_server.db_name)
+            terminate_backends(admin, pg_server.db_name)
             dropped = c.get("/v1/sites")
             ready = c.get("/readyz")
         finally:

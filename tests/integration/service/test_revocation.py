@@ -16,7 +16,7 @@ import pytest
 from svc_helpers import PAD, make_site, ramp_map, start_server, upload
 
 from tests.support.polling import wait_until
-from tests.support.postgres import PG_ADMIN_DSN, database_name
+from tests.support.postgres import PG_ADMIN_DSN, database_name, terminate_backends
 
 TOKEN_CACHE_S = 2.0  # Settings' default
 SLACK_S = 1.5  # scheduling on a loaded machine
@@ -143,11 +143,7 @@ def test_an_sse_stream_outlives_a_database_outage_and_still_ends_at_a_revoke(pg_
             with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as pg:
                 pg.execute(f'ALTER DATABASE "{pg_served.db_name}" ALLOW_CONNECTIONS false')
                 try:
-                    pg.execute(
-                        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
-                        "WHERE datname = %s AND pid <> pg_backend_pid()",
-                        (pg_served.db_name,),
-                    )
+                    terminate_backends(pg, pg_served.db_name)
                     # two re-checks fall in the outage: the stream stays open and silent
                     during = _received_until(sse, b"event: ", timeout_s=2 * TOKEN_CACHE_S)
                 finally:
