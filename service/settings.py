@@ -56,10 +56,9 @@ class Settings(BaseSettings):
         default=4 * 1024 * 1024, ge=1024, description="a JSON document other than a survey"
     )
     hops_max_bytes: int = Field(
-        default=2 * 1024 * 1024,
+        default=4 * 1024 * 1024,
         ge=1024,
-        description="the body of a Hops solve (413 above): json.loads holds the GIL for the "
-        "whole body, about 70 ms a MiB",
+        description="the body of a Hops solve (413 above); its parse holds the GIL throughout",
     )
     hops_token_window_bytes: int = Field(
         default=64 * 1024,

@@ -30,7 +30,7 @@ from embank.service.http.limits import body_limit
 from embank.service.settings import Settings
 
 SITE = "bodies"
-HOPS_MAX = 8 * 1024 * 1024  # Settings().hops_max_bytes
+HOPS_MAX = 4 * 1024 * 1024  # Settings().hops_max_bytes
 WINDOW = 64 * 1024  # Settings().hops_token_window_bytes
 MAX_RSS_GROWTH_MIB = 300
 MAX_HEALTH_S = 0.5
