@@ -7,6 +7,7 @@ and maps come back as ``ElevationMap``. Errors (tree in ``clients/errors.py``)::
     +-- ApiError                  the service answered 4xx/5xx (status, title, detail of RFC 9457)
     +-- ServiceUnreachableError   no answer: refused, dropped, DNS, timeout (httpx's as cause)
     +-- SurveyFileError           a survey file whose format cannot be told from its name
+    +-- MissingExtraError         a GeoTIFF map without rasterio: names the extra to install
 
 Example::
 
@@ -35,6 +36,7 @@ import numpy as np
 
 from embank.clients.errors import (
     ApiError,
+    MissingExtraError,
     ServiceUnreachableError,
     SurveyFileError,
 )
@@ -64,6 +66,10 @@ SURVEY_SUFFIXES = {
     ".laz": "application/vnd.laszip",
     ".ply": "application/x-ply",
 }
+
+
+PAGE_SIZE = 100  # items per page of a listing (the routes' default limit)
+ENDING_EVENTS = ("unauthorized", "forbidden")  # a stream's last event when access ends
 
 
 @dataclass(frozen=True)
@@ -150,13 +156,28 @@ class DesignClient:
         return self._json("POST", "/v1/tokens", json=body)["token"]
 
     # --- sites and surveys --------------------------------------------------------------
-    def create_site(self, name: str, frame: MapFrame, *, description: str = "") -> SitePublic:
-        """Create a site on a frame: every survey of the site is put on this grid."""
-        body = {
+    def create_site(
+        self,
+        name: str,
+        frame: MapFrame,
+        *,
+        description: str = "",
+        local_origin_m: tuple[float, float, float] | None = None,
+    ) -> SitePublic:
+        """Create a site on a frame: every survey of the site is put on this grid.
+
+        local_origin_m (x, y, z in the frame's CRS metres) is where the machines' local frame
+        and the local mesh files start; None keeps the service's default, the grid's lower-left
+        corner rounded to whole metres (docs/service.md).
+        """
+        body: dict[str, Any] = {
             "name": name,
             "frame": FramePayload.from_domain(frame).model_dump(),
             "description": description,
         }
+        if local_origin_m is not None:
+            x_m, y_m, z_m = local_origin_m
+            body["local_origin"] = {"x_m": x_m, "y_m": y_m, "z_m": z_m}
         return SitePublic.model_validate(self._json("POST", "/v1/sites", json=body))
 
     def sites(self) -> list[SitePublic]:
@@ -191,9 +212,9 @@ class DesignClient:
         )
 
     def surveys(self, site: str) -> list[SurveyPublic]:
-        return [
-            SurveyPublic.model_validate(s) for s in self._json("GET", f"/v1/sites/{site}/surveys")
-        ]
+        """Every survey of the site, oldest first (read page by page)."""
+        pages = self._pages(f"/v1/sites/{site}/surveys", key="id")
+        return [SurveyPublic.model_validate(s) for s in pages]
 
     def survey_map(self, site: str, survey_id: int) -> ElevationMap:
         response = self._request(
@@ -267,8 +288,21 @@ class DesignClient:
         )
 
     def revisions(self, site: str, design_id: int) -> list[RevisionPublic]:
-        path = f"/v1/sites/{site}/designs/{design_id}/revisions"
-        return [RevisionPublic.model_validate(r) for r in self._json("GET", path)]
+        """Every revision of the design, oldest first (read page by page)."""
+        pages = self._pages(f"/v1/sites/{site}/designs/{design_id}/revisions", key="number")
+        return [RevisionPublic.model_validate(r) for r in pages]
+
+    def _pages(self, path: str, *, key: str) -> list[dict[str, Any]]:
+        """Every item of a listing that pages with ``after`` (the last item's ``key``) and
+        ``limit``: pages are asked for until one comes back short."""
+        items: list[dict[str, Any]] = []
+        after = 0
+        while True:
+            page = self._json("GET", path, params={"after": after, "limit": PAGE_SIZE})
+            items.extend(page)
+            if len(page) < PAGE_SIZE:
+                return items
+            after = page[-1][key]
 
     def latest_revision(
         self, site: str, design_id: int, *, wait: float = 0.0, after: int = 0
@@ -370,19 +404,68 @@ class DesignClient:
         if fmt == "npy":
             return map_from_npy(data, self.site(site).frame.to_domain())
         if fmt == "tif":
+            try:
+                import rasterio  # noqa: F401  (the GeoTIFF reader of terrain.io)
+            except ModuleNotFoundError:
+                raise MissingExtraError("a GeoTIFF map", "tif") from None
             from embank.terrain.io import map_from_bytes
 
             return map_from_bytes(data, "tif")
         return data
 
+    def desired_file(
+        self, site: str, design_id: int, format: MapFormat | FileFormat, revision: int | None = None
+    ) -> bytes:
+        """The desired surface of a revision (default: the latest) as the bytes of the file the
+        service sends in that format (a GeoTIFF needs no rasterio this way)."""
+        number = revision if revision is not None else self._latest_number(site, design_id)
+        path = f"/v1/sites/{site}/designs/{design_id}/revisions/{number}/desired"
+        return self._request("GET", path, params={"format": format}).content
+
     # --- live events --------------------------------------------------------------------
     def events(
-        self, site: str, *, after: int | None = None, timeout_s: float | None = None
+        self,
+        site: str,
+        *,
+        after: int | None = None,
+        timeout_s: float | None = None,
+        reconnects: int = 5,
     ) -> Iterator[Event]:
-        """The site's Server-Sent Events as they come; stops when the stream ends or after timeout_s."""
-        params = {} if after is None else {"after": after}
+        """The site's Server-Sent Events as they come (from ``after``, else from now on).
+
+        A stream that drops or ends is opened again after the last event received (the
+        route's ``after``), waiting 0.5 s, 1 s, 2 s ... up to ``reconnects`` times in a row;
+        then ServiceUnreachableError. A refusal (401 once the token is revoked, 404) raises
+        ApiError. With timeout_s the iteration ends after that many seconds.
+        """
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        read_timeout = 30.0 if timeout_s is None else max(0.1, timeout_s)
+        failures = 0
+        while True:
+            try:
+                for event in self._stream_once(site, after, deadline):
+                    failures = 0
+                    after = event.id if event.id is not None else after
+                    yield event
+            except ServiceUnreachableError:
+                if deadline is not None and time.monotonic() >= deadline:
+                    return
+                failures += 1
+                if failures > reconnects:
+                    raise
+            else:
+                if deadline is not None and time.monotonic() >= deadline:
+                    return
+                failures += 1  # the stream ended: the server stops, or a proxy cut it
+                if failures > reconnects:
+                    url = f"{self._http.base_url}/v1/sites/{site}/events"
+                    raise ServiceUnreachableError("GET", url, "the event stream kept ending")
+            time.sleep(min(0.5 * 2 ** (failures - 1), 8.0))
+
+    def _stream_once(self, site: str, after: int | None, deadline: float | None) -> Iterator[Event]:
+        """The events of one connection to the stream, until it ends or the deadline."""
+        params = {} if after is None else {"after": after}
+        left_s = None if deadline is None else deadline - time.monotonic()
+        read_timeout = 30.0 if left_s is None else max(0.1, left_s)
         timeout = httpx.Timeout(10.0, read=read_timeout)
         path = f"/v1/sites/{site}/events"
         with (
@@ -394,11 +477,15 @@ class DesignClient:
                 raise _api_error(response)
             try:
                 for event in parse_sse(response.iter_lines()):
+                    if event.kind in ENDING_EVENTS:  # the token no longer reads the site
+                        raise _problem_error(event.data)
                     yield event
                     if deadline is not None and time.monotonic() >= deadline:
                         return
-            except (httpx.ReadTimeout, httpx.RemoteProtocolError):  # quiet, or the server went away
-                return
+            except httpx.ReadTimeout:
+                if deadline is not None and time.monotonic() >= deadline:
+                    return
+                raise  # quiet past the heartbeats: _answered makes it ServiceUnreachableError
 
 
 def sse_fields(lines) -> Iterator[tuple[str | None, str, str]]:
@@ -505,3 +592,14 @@ def _api_error(response: httpx.Response) -> ApiError:
     title = str(problem.get("title", response.reason_phrase))
     detail = str(problem.get("detail", response.text[:500]))
     return ApiError(response.status_code, title, detail, problem)
+
+
+def _problem_error(problem: dict[str, Any]) -> ApiError:
+    """The ApiError of a problem carried as an event's data (a stream's last event)."""
+    status = problem.get("status")
+    return ApiError(
+        status if isinstance(status, int) else 401,
+        str(problem.get("title", "")),
+        str(problem.get("detail", "")),
+        problem,
+    )

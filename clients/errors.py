@@ -7,7 +7,9 @@ Error tree::
      +-- ServiceUnreachableError   no answer: connection refused or dropped, DNS, a timeout
      |                             (the httpx.TransportError is its ``__cause__``)
      +-- SurveyFileError           a survey file whose format cannot be told from its name
-                                   (also a ValueError)
+     |                             (also a ValueError)
+     +-- MissingExtraError         a reader the light client does not carry (also an
+                                   ImportError): its message names the extra to install
 
 Each stays importable from ``embank.clients.design_client``.
 """
@@ -43,3 +45,14 @@ class ServiceUnreachableError(DesignClientError):
 
 class SurveyFileError(DesignClientError, ValueError):
     """A survey file whose format is not known from its suffix."""
+
+
+class MissingExtraError(DesignClientError, ImportError):
+    """What was asked needs a library of an optional extra of ``embank-client``."""
+
+    def __init__(self, what: str, extra: str) -> None:
+        super().__init__(
+            f"{what} needs the {extra!r} extra: pip install 'embank-client[{extra}]' "
+            "(or use desired_file(..., format=...) for the file's bytes)"
+        )
+        self.extra = extra

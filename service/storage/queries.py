@@ -53,14 +53,16 @@ def survey_stats(session: Session, site: models.Site) -> tuple[int, int | None]:
     return int(count), None if latest is None else int(latest)
 
 
-def surveys_of(session: Session, site: models.Site, *, limit: int) -> list[models.Survey]:
-    """The site's newest `limit` surveys, oldest first."""
-    stmt = (
-        select(models.Survey)
-        .where(models.Survey.site_id == site.id)
-        .order_by(models.Survey.id.desc())
-        .limit(limit)
-    )
+def surveys_of(
+    session: Session, site: models.Site, *, limit: int, after: int | None = None
+) -> list[models.Survey]:
+    """The site's newest `limit` surveys, or with `after` its first `limit` surveys of an id
+    above it (a page); oldest first either way."""
+    stmt = select(models.Survey).where(models.Survey.site_id == site.id)
+    if after is not None:
+        stmt = stmt.where(models.Survey.id > after).order_by(models.Survey.id).limit(limit)
+        return list(session.execute(stmt).scalars().all())
+    stmt = stmt.order_by(models.Survey.id.desc()).limit(limit)
     return list(reversed(session.execute(stmt).scalars().all()))
 
 

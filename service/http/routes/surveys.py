@@ -165,13 +165,21 @@ async def _read_limited(request: Request, limit: int, parts: PartCounter | None)
 def list_surveys(
     site: SiteName,
     limit: int = Query(default=100, ge=1, le=1000),
+    after: int | None = Query(
+        default=None,
+        ge=0,
+        le=2**62,
+        description="page from the oldest: surveys with an id above this, oldest first "
+        "(without it: the newest `limit` surveys, oldest first)",
+    ),
     ctx: Context = Depends(get_context),
     who: Principal = Depends(get_principal),
 ) -> list[SurveyPublic]:
     who.require("read", site)
     with ctx.db.read() as session:
         row = store.get_site(session, site)
-        return [survey_public(s, row) for s in queries.surveys_of(session, row, limit=limit)]
+        rows = queries.surveys_of(session, row, limit=limit, after=after)
+        return [survey_public(s, row) for s in rows]
 
 
 @router.get("/{survey_id}", response_model=SurveyPublic)

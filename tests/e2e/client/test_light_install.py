@@ -82,3 +82,22 @@ def test_the_readme_snippet_and_the_compas_example_run_there(
     )
     assert run.returncode == 0, run.stderr[-3000:]
     assert re.match(r"revision 1: \d+ vertices, \d+ faces; cut [0-9.]+ m3", run.stdout), run.stdout
+    # A GeoTIFF without rasterio: the map names the extra to install, the file's bytes come
+    probe = (
+        "from embank.clients.design_client import DesignClient\n"
+        "from embank.clients.errors import MissingExtraError\n"
+        f"with DesignClient({url!r}, {token!r}) as client:\n"
+        "    design = client.designs('s-curve')[0]\n"
+        "    try:\n"
+        "        client.desired_map('s-curve', design.id, format='tif')\n"
+        "    except MissingExtraError as exc:\n"
+        "        print(exc.extra, str(exc))\n"
+        "    print(client.desired_file('s-curve', design.id, 'tif')[:4])\n"
+    )
+    run = subprocess.run(
+        [str(light_python), "-c", probe], capture_output=True, text=True, timeout=300, cwd=tmp_path
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    refused, tif = run.stdout.splitlines()
+    assert refused.startswith("tif ") and "pip install 'embank-client[tif]'" in refused
+    assert tif == "b'II*\\x00'"  # a little-endian TIFF

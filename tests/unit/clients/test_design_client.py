@@ -26,6 +26,18 @@ def test_create_site_round_trips_the_frame(client):
     assert client.site(name).frame.to_domain() == frame
     assert name in [s.name for s in client.sites()]
     assert created.survey_count == 0
+    assert (created.local_origin.x_m, created.local_origin.y_m) == (100.0, 200.0)  # the corner
+    assert created.local_origin_default
+
+
+def test_create_site_takes_a_local_origin(client):
+    frame = MapFrame(2683100.0, 1247200.0, 0.2, 4, 6, crs="EPSG:2056")
+    created = client.create_site(
+        unique("origin"), frame, local_origin_m=(2683000.0, 1247150.25, 400.0)
+    )
+    origin = created.local_origin
+    assert (origin.x_m, origin.y_m, origin.z_m) == (2683000.0, 1247150.25, 400.0)
+    assert not created.local_origin_default
 
 
 def test_upload_of_a_map_and_of_an_array_store_the_same_heights(client):
