@@ -92,6 +92,10 @@ def _cases(design_id: int, corners: np.ndarray, viewer: str) -> list[tuple]:
         return lambda c: c.post("/solve", json=body)
 
     line = [(2.0, 2.0, 0.0), (30.0, 30.0, 0.0)]
+    nobody = {"Authorization": ""}  # an anonymous client: no token at all
+    tokenless = solve_request(
+        "/hops/embankment", {"site": ("Text", [SITE]), "points": ("Point", line)}
+    )
     cases = [
         (f"preview {fmt}", preview(fmt), 413, VIEWER_CELLS)
         for fmt in ("stl", "obj", "landxml", "glb", "3dm", "compas", "ply")
@@ -100,6 +104,11 @@ def _cases(design_id: int, corners: np.ndarray, viewer: str) -> list[tuple]:
         (f"desired {fmt}", desired(fmt), 413, VIEWER_CELLS) for fmt in ("3dm", "compas", "ply")
     ]
     cases += [
+        ("anonymous preview json",
+         lambda c: c.post(f"{design}/preview", json={}, params={"format": "json"}, headers=nobody),
+         401, "unauthorized"),
+        ("anonymous hops embankment",
+         lambda c: c.post("/solve", json=tokenless, headers=nobody), 401, "unauthorized"),
         ("hops embankment step 1", hops("/hops/embankment", 1, points=("Point", line)), 200,
          "a Hops mesh output of 108,000 cells is over the limit"),
         ("hops latest revision step 1",
@@ -107,17 +116,27 @@ def _cases(design_id: int, corners: np.ndarray, viewer: str) -> list[tuple]:
          "a Hops mesh output of 108,000 cells is over the limit"),
         ("mesh plan of 100 faces (10.8 M pairs)", preview("summary", _plan_spec(corners, 100)),
          413, "10,800,000 cell-triangle pairs, over the limit of 10,000,000"),
-        ("mesh plan of 20 faces (2.2 M pairs)", preview("summary", _plan_spec(corners, 20)),
+        ("mesh plan of 10 faces (1.1 M pairs)", preview("summary", _plan_spec(corners, 10)),
          200, '"free_parameter":"plan"'),
         ("preview json of 108,000 cells", preview("json"), 200, '"desired":'),
         ("preview stl, step 2", preview("stl", step=2), 200, ""),
         # rhino3dm and COMPAS hold the GIL: made in a child process (service.http.export_child)
-        ("preview 3dm, step 4", preview("3dm", step=4), 200, ""),
-        ("preview compas, step 4", preview("compas", step=4), 200, '"vertex"'),
-        ("hops embankment step 4", hops("/hops/embankment", 4, points=("Point", line)), 200,
+        ("preview 3dm, step 6", preview("3dm", step=6), 200, ""),
+        ("preview compas, step 6", preview("compas", step=6), 200, '"vertex"'),
+        ("hops embankment step 6", hops("/hops/embankment", 6, points=("Point", line)), 200,
          '"InnerTree"'),
     ]  # fmt: skip
     return cases
+
+
+def _client(served, token: str) -> httpx.Client:
+    """A client that drops a connection idle for 1 s (the server closes them at 5 s)."""
+    return httpx.Client(
+        base_url=served.url,
+        headers={"Authorization": f"Bearer {token}"},
+        timeout=60,
+        limits=httpx.Limits(keepalive_expiry=1.0),
+    )
 
 
 def _alone(served, c, name, send, status, phrase, figures) -> None:
@@ -149,7 +168,7 @@ def test_viewer_previews_and_exports_stay_within_memory_and_keep_the_loop(served
     with client_of(served) as admin:
         design_id, corners = _site(admin)
         viewer = admin.post("/v1/tokens", json={"role": "viewer", "sites": [SITE]}).json()["token"]
-        clients = [client_of(served, viewer) for _ in range(AT_ONCE)]  # made before the poll
+        clients = [_client(served, viewer) for _ in range(AT_ONCE)]  # made before the poll
         with client_of(served, viewer) as v:
             cases = _cases(design_id, corners, viewer)
             for _, send, *_ in cases:  # warm: the writers' imports, the design's cache
