@@ -22,7 +22,7 @@ from embank.service.errors import SiteBacklogged, Unprocessable
 from embank.service.http.limits import upload_limits
 from embank.service.ingest.decodes import SurveyDecoder
 from embank.service.pipeline.jobs import site_unfinished_jobs
-from embank.service.pipeline.revisions import RevisionPipeline
+from embank.service.pipeline.revisions import RevisionPipeline, SurveyIntake
 from embank.service.settings import Settings
 from embank.service.storage import models, store
 from embank.service.storage.db import Database
@@ -96,16 +96,19 @@ def handle_upload(uploads: Uploads, upload: SurveyUpload, present: Present[T]) -
     )
     made: list[T] = []
     try:
-        uploads.pipeline.accept_survey(
-            upload.site,
-            decoded.elevation,
+        intake = SurveyIntake(
             source=upload.source,
-            taken_at=upload.taken_at,
             input_format=decoded.input_format,
+            taken_at=upload.taken_at,
             reprojected_from=decoded.reprojected_from,
             replaces_reference=upload.replaces_reference,
             idempotency=idempotency,
-            present=lambda row, site_row, job_ids: made.append(present(row, site_row, job_ids)),
+        )
+        uploads.pipeline.accept_survey(
+            upload.site,
+            decoded.elevation,
+            intake,
+            lambda row, site_row, job_ids: made.append(present(row, site_row, job_ids)),
         )
         return Uploaded(made[0], False)
     except IntegrityError:

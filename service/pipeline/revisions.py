@@ -63,6 +63,24 @@ Made = TypeVar("Made")
 
 
 @dataclass(frozen=True)
+class SurveyIntake:
+    """Where a survey comes from and how, as accept_survey stores it with the map.
+
+    taken_at None: taken when accepted (fused in the order surveys are accepted);
+    idempotency: (key, request sha256) stored with it; machine_id: the machine
+    (service/ros/machines.py) whose map this is, recorded with it.
+    """
+
+    source: str
+    input_format: str
+    taken_at: datetime | None = None
+    reprojected_from: str | None = None
+    replaces_reference: bool = False
+    idempotency: tuple[str, str] | None = None
+    machine_id: int | None = None
+
+
+@dataclass(frozen=True)
 class AcceptedSurvey(Generic[Answer]):
     survey: models.Survey
     site: models.Site
@@ -130,18 +148,7 @@ class RevisionPipeline:
     # --- surveys ----------------------------------------------------------------------
     @overload
     def accept_survey(
-        self,
-        site_name: str,
-        elevation: ElevationMap,
-        *,
-        source: str,
-        taken_at: datetime | None = None,
-        input_format: str,
-        reprojected_from: str | None = None,
-        replaces_reference: bool = False,
-        idempotency: tuple[str, str] | None = None,
-        machine_id: int | None = None,
-        present: None = None,
+        self, site_name: str, elevation: ElevationMap, intake: SurveyIntake, present: None = None
     ) -> AcceptedSurvey[None]: ...
 
     @overload
@@ -149,14 +156,7 @@ class RevisionPipeline:
         self,
         site_name: str,
         elevation: ElevationMap,
-        *,
-        source: str,
-        taken_at: datetime | None = None,
-        input_format: str,
-        reprojected_from: str | None = None,
-        replaces_reference: bool = False,
-        idempotency: tuple[str, str] | None = None,
-        machine_id: int | None = None,
+        intake: SurveyIntake,
         present: Callable[[models.Survey, models.Site, list[int]], Made],
     ) -> AcceptedSurvey[Made]: ...
 
@@ -164,29 +164,20 @@ class RevisionPipeline:
         self,
         site_name: str,
         elevation: ElevationMap,
-        *,
-        source: str,
-        taken_at: datetime | None = None,
-        input_format: str,
-        reprojected_from: str | None = None,
-        replaces_reference: bool = False,
-        idempotency: tuple[str, str] | None = None,
-        machine_id: int | None = None,
+        intake: SurveyIntake,
         present: Callable[[models.Survey, models.Site, list[int]], Made] | None = None,
     ) -> AcceptedSurvey[Made | None]:
         """Check a survey on the site's grid against the site's state, fuse it and queue its jobs.
 
-        taken_at None: taken when accepted (fused in the order surveys are accepted).
+        intake: where the survey comes from and how (SurveyIntake).
         Raises SurveyImplausible (422) naming the rule and its figure, after recording a
         survey_failed event, when its heights are implausible (terrain.plausibility: beyond
         the site's bounds, a spike, or too few known cells for a reference) or its known cells
         lie a datum-like offset from the state or overlap it too little (unless
-        replaces_reference). idempotency: (key, request sha256) stored with it;
-        machine_id: the machine (service/ros/machines.py) whose map this is, recorded with it;
-        present(survey, site, job ids): the request's answer, made before the commit (so a
+        intake.replaces_reference). present(survey, site, job ids): the request's answer, made before the commit (so a
         failure making it stores nothing), returned as AcceptedSurvey.answer.
         """
-        taken = None if taken_at is None else models.as_utc(taken_at)
+        taken = None if intake.taken_at is None else models.as_utc(intake.taken_at)
         with self.db.read() as session:
             site = store.get_site(session, site_name)
             latest, previous = store.current_state(session, site, self.db.states)
@@ -195,43 +186,44 @@ class RevisionPipeline:
         self._check_plausible(
             site,
             elevation.z_m,
-            None if replaces_reference else state_z_m,
+            None if intake.replaces_reference else state_z_m,
             overlap,
-            source,
+            intake.source,
         )
         prepared = store.prepare_state(
             None if latest is None else latest.id,
             previous,
             elevation,
             taken or datetime.now(UTC),
-            replaces_reference=replaces_reference,
+            replaces_reference=intake.replaces_reference,
         )
         with self.db.write() as session:
             survey, job_ids = store.add_survey(
                 session,
                 site,
                 elevation,
-                source=source,
+                source=intake.source,
                 taken_at=taken,
-                input_format=input_format,
-                reprojected_from=reprojected_from,
-                replaces_reference=replaces_reference,
+                input_format=intake.input_format,
+                reprojected_from=intake.reprojected_from,
+                replaces_reference=intake.replaces_reference,
                 prepared=prepared,
                 overlap=overlap,
                 state_cache=self.db.states,
             )
-            if idempotency is not None:
+            if intake.idempotency is not None:
+                key, request_sha256 = intake.idempotency
                 session.add(
                     models.IdempotencyKey(
                         site_id=site.id,
-                        key=idempotency[0],
-                        request_sha256=idempotency[1],
+                        key=key,
+                        request_sha256=request_sha256,
                         survey_id=survey.id,
                     )
                 )
                 session.flush()
-            if machine_id is not None:
-                session.add(models.MachineSurvey(survey_id=survey.id, machine_id=machine_id))
+            if intake.machine_id is not None:
+                session.add(models.MachineSurvey(survey_id=survey.id, machine_id=intake.machine_id))
             answer = None if present is None else present(survey, site, job_ids)
         # committed: remember the map, wake the workers and readers; none of it may fail
         # the request now (its survey is stored)

@@ -23,6 +23,7 @@ from sqlalchemy import select
 
 from embank.service.errors import MapRejected
 from embank.service.ingest.maps_in import place_on_site
+from embank.service.pipeline.revisions import SurveyIntake
 from embank.service.ros.machines import MachineLinkStatus, RosContext, publish_result
 from embank.service.storage import models, store
 
@@ -330,15 +331,14 @@ def survey_submitter(
             site = store.get_site(session, site_name)
         try:
             on_site, reprojected_from = place_on_site(elevation, store.site_frame(site))
-            ctx.pipeline.accept_survey(
-                site_name,
-                on_site,
+            intake = SurveyIntake(
                 source="excavator",
-                taken_at=datetime.now(UTC),
                 input_format="ros",
+                taken_at=datetime.now(UTC),
                 reprojected_from=reprojected_from,
                 machine_id=machine_id,
             )
+            ctx.pipeline.accept_survey(site_name, on_site, intake)
         except MapRejected as exc:  # an implausible one is a survey_failed event already
             log.warning("a map from ROS on site %s was refused: %s", site_name, exc.detail)
             raise InputRefused("survey", exc.detail) from None
