@@ -2,7 +2,8 @@
 
 A revision never changes, so its export is named by what it is made of: the desired map's
 and part layer's sha256, the design line, the engine and the format. The first request
-makes it (one export at a time per process: a 1 M-cell mesh peaks at about 0.7 GB), writes
+makes it, admitted first by the caller's budget (service.http.export_budget) and then one
+export at a time per process (a 1 M-cell mesh peaks at about 0.7 GB), writes
 ``<key>.<fmt>.<pid>.<random>.part`` and renames it into place; every later request, in any
 process sharing the folder, streams the file in 1 MiB chunks. The folder is trimmed to
 max_bytes (least recently used first), and ``sweep()`` at start-up removes the ``.part``
