@@ -98,7 +98,9 @@ def export_bytes(
         return geotiff_bytes(surface)
     if fmt not in MESH_FORMATS:
         raise ExportError(f"fmt must be one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
-    return mesh_bytes(surface, fmt, name=name, coordinates=coordinates, origin_m=origin_m)
+    return mesh_bytes(
+        surface, fmt, name=name, coordinates=coordinates, origin_m=origin_m, part=part
+    )
 
 
 def mesh_origin_m(
@@ -178,16 +180,18 @@ def mesh_bytes(
     name: str = "desired",
     coordinates: str | None = None,
     origin_m=None,
+    part: np.ndarray | None = None,
 ) -> bytes:
     """The surface as an OBJ, STL (binary), PLY (binary) or GLB file's content, its vertices
-    measured from mesh_origin_m (stated in the file)."""
+    measured from mesh_origin_m (stated in the file); part (rows, cols) gives the GLB one
+    primitive and material per part (a face on the part of its block's lower-left cell)."""
     from embank.design import mesh_files
 
     fmt = fmt.lower().lstrip(".")
     if fmt not in MESH_FORMATS:
         raise ExportError(f"fmt must be one of {', '.join(MESH_FORMATS)}, got {fmt!r}")
     origin = mesh_origin_m(surface.frame, fmt, coordinates=coordinates, origin_m=origin_m)
-    local, faces = surface_vertices_faces(surface, mask=mask, origin_m=origin)
+    local, faces, blocks = vertices_faces_blocks(surface, mask, origin)
     crs, double = surface.frame.crs, _coordinates(fmt, coordinates) == "absolute"
     if fmt == "obj":
         return mesh_files.obj_bytes(local, faces, origin, crs=crs, double=double)
@@ -195,7 +199,8 @@ def mesh_bytes(
         return mesh_files.stl_bytes(local, faces, origin)
     if fmt == "ply":
         return mesh_files.ply_bytes(local, faces, origin, crs=crs, double=double)
-    return mesh_files.glb_bytes(local, faces, origin, crs=crs, name=name)
+    face_part = None if part is None else np.asarray(part, dtype=np.uint8).reshape(-1)[blocks]
+    return mesh_files.glb_bytes(local, faces, origin, crs=crs, name=name, face_part=face_part)
 
 
 def rhino_bytes(

@@ -9,7 +9,8 @@ So every file holds vertex = site position - origin, and says where the origin i
 * STL: the 80-byte header ``embank origin_m <x> <y> <z>``;
 * PLY: a header line ``comment origin_m <x> <y> <z>``;
 * GLB: the node's ``translation`` (doubles in the JSON chunk), so any glTF reader puts the
-  mesh back in site coordinates; the origin and the CRS are also in the node's ``extras``.
+  mesh back in site coordinates; the origin and the CRS are also in the node's ``extras``;
+  one primitive per part, each with a material in the part's colour.
 
 ``read_origin_m`` finds the stated origin again (design.plan_spec uses it when one of these
 files comes back as a mesh plan). GLB is Y-up as glTF requires: (x, y, z) -> (x, z, -y).
@@ -26,6 +27,8 @@ import numpy as np
 
 from embank.design.errors import ExportError
 from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.part_colours import PART_RGB, srgb_to_linear
+from embank.terrain.parts import Part
 
 ORIGIN_RE = re.compile(rb"origin_m (\S+) (\S+) (\S+)")
 GLB_MAGIC, GLB_JSON, GLB_BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
@@ -125,16 +128,42 @@ def ply_bytes(
 
 
 def glb_bytes(
-    local_xyz: np.ndarray, faces: np.ndarray, origin_m, *, crs: str | None, name: str
+    local_xyz: np.ndarray,
+    faces: np.ndarray,
+    origin_m,
+    *,
+    crs: str | None,
+    name: str,
+    face_part: np.ndarray | None = None,
 ) -> bytes:
     """glTF 2.0 binary: float32 local positions (Y up), uint32 indices, the origin as the
-    node's translation."""
+    node's translation. face_part (F,) labels each face with its Part: one primitive per part
+    present, each with its material in the part's colour (terrain.part_colours); None: one
+    primitive on the ``outside`` material."""
     ox, oy, oz = (float(v) for v in origin_m)
     position = np.c_[local_xyz[:, 0], local_xyz[:, 2], -local_xyz[:, 1]].astype("<f4")
-    indices = np.asarray(faces, dtype="<u4").reshape(-1)
-    blob = position.tobytes() + indices.tobytes()
+    labels = np.zeros(len(faces), np.uint8) if face_part is None else np.asarray(face_part)
+    groups = [(p, np.asarray(faces[labels == p], dtype="<u4").reshape(-1)) for p in Part]
+    groups = [(p, idx) for p, idx in groups if len(idx)] or [(Part.OUTSIDE, np.zeros(0, "<u4"))]
+    blob = position.tobytes()
+    views = [{"buffer": 0, "byteOffset": 0, "byteLength": position.nbytes, "target": 34962}]
+    for _, idx in groups:
+        views.append(
+            {"buffer": 0, "byteOffset": len(blob), "byteLength": idx.nbytes} | {"target": 34963}
+        )
+        blob += idx.tobytes()
     lo = position.min(axis=0).tolist() if len(position) else [0.0] * 3
     hi = position.max(axis=0).tolist() if len(position) else [0.0] * 3
+    accessors = [
+        {"bufferView": 0, "componentType": 5126, "count": len(position), "type": "VEC3"}
+        | {"min": lo, "max": hi}
+    ] + [
+        {"bufferView": i + 1, "componentType": 5125, "count": len(idx), "type": "SCALAR"}
+        for i, (_, idx) in enumerate(groups)
+    ]
+    primitives = [
+        {"attributes": {"POSITION": 0}, "indices": i + 1, "material": i} for i in range(len(groups))
+    ]
     doc = {
         "asset": {"version": "2.0", "generator": "embank design.mesh_files"},
         "scene": 0,
@@ -147,17 +176,10 @@ def glb_bytes(
                 "extras": {"origin_m": [ox, oy, oz], "crs": crs, "up_axis_in_file": "y"},
             }
         ],
-        "meshes": [{"name": name, "primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
-        "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": len(position), "type": "VEC3"}
-            | {"min": lo, "max": hi},
-            {"bufferView": 1, "componentType": 5125, "count": len(indices), "type": "SCALAR"},
-        ],
-        "bufferViews": [
-            {"buffer": 0, "byteOffset": 0, "byteLength": position.nbytes, "target": 34962},
-            {"buffer": 0, "byteOffset": position.nbytes, "byteLength": indices.nbytes}
-            | {"target": 34963},
-        ],
+        "meshes": [{"name": name, "primitives": primitives}],
+        "materials": [_material(p) for p, _ in groups],
+        "accessors": accessors,
+        "bufferViews": views,
         "buffers": [{"byteLength": len(blob)}],
     }
     text = json.dumps(doc, separators=(",", ":")).encode()
@@ -171,6 +193,19 @@ def glb_bytes(
         + struct.pack("<II", len(blob), GLB_BIN)
         + blob
     )
+
+
+def _material(part: Part) -> dict:
+    """A matte glTF material in the part's colour: baseColorFactor is linear light, so the
+    sRGB colour is converted (a viewer shows the sRGB one again); extras keep the sRGB."""
+    rgb = PART_RGB[part]
+    factor = [srgb_to_linear(c) for c in rgb] + [1.0]
+    return {
+        "name": part.key,
+        "pbrMetallicRoughness": {"baseColorFactor": factor, "metallicFactor": 0.0}
+        | {"roughnessFactor": 1.0},
+        "extras": {"part": part.key, "srgb": list(rgb)},
+    }
 
 
 def _glb_json(data: bytes) -> dict:

@@ -2,7 +2,8 @@
 
 * plan_png: plan view with hillshade, cut in red and fill in blue, and the design line (paper Fig. 7).
 * height_png: plan view of the heights themselves: hillshade under a height colour scale with its legend.
-* section_png: a section across the line at a station: terrain, design, cut and fill (Fig. 6b, 17).
+* section_png: a section across the line at a station: terrain, design, cut and fill (Fig. 6b,
+  17), and the parts under it in their colours.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import numpy as np
 
 from embank.design.errors import GeometryError
 from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.part_colours import part_hex
+from embank.terrain.parts import Part
 
 VERTICAL_EXAGGERATION = 2.0
 
@@ -161,10 +164,13 @@ def section_png(
     half_width_m: float = 6.0,
     current: ElevationMap | None = None,
     previous: ElevationMap | None = None,
+    part: np.ndarray | None = None,
 ) -> bytes:
     """Section across the design line at station_m: terrain, design, cut (red) and fill (blue).
 
-    current adds the surveyed surface; previous adds an earlier design (the Fig. 17 comparison).
+    current adds the surveyed surface; previous adds an earlier design (the Fig. 17 comparison);
+    part (rows, cols of Part labels) adds a band under the section in the parts' colours
+    (terrain.part_colours), with a legend of the parts it crosses.
     """
     res = desired.frame.resolution_m
     d = np.arange(-half_width_m, half_width_m + 0.5 * res, 0.5 * res)
@@ -204,8 +210,35 @@ def section_png(
     if known.size:
         ax.set_ylim(known.min() - 0.6, known.max() + 0.4)
     ax.set_aspect(VERTICAL_EXAGGERATION, adjustable="box")
+    if part is not None:
+        _part_band(ax, d, _parts_at(part, desired.frame, pts))
     ax.legend(loc="lower left", fontsize=7, ncol=3)
     return _png(fig)
+
+
+def _parts_at(part: np.ndarray, frame, pts: np.ndarray) -> np.ndarray:
+    """The Part label of the cell under each point; OUTSIDE off the frame."""
+    row, col = frame.index_of(pts[:, 0], pts[:, 1])
+    inside = row >= 0
+    labels = np.full(len(pts), int(Part.OUTSIDE), dtype=np.int64)
+    labels[inside] = np.asarray(part)[row[inside], col[inside]]
+    return labels
+
+
+def _part_band(ax, d: np.ndarray, labels: np.ndarray) -> None:
+    """A strip along the foot of the section axes, one solid rectangle per run of samples of
+    one part, and a second legend naming the parts in it."""
+    from matplotlib.patches import Patch
+
+    half = 0.5 * (d[1] - d[0]) if len(d) > 1 else 0.5
+    cut = np.flatnonzero(np.diff(labels)) + 1
+    for start, stop in zip(np.r_[0, cut], np.r_[cut, len(d)], strict=True):
+        colour = part_hex(Part(int(labels[start])))
+        x0, x1 = d[start] - half, d[stop - 1] + half
+        ax.axvspan(x0, x1, ymin=0.0, ymax=0.05, color=colour, lw=0, antialiased=False)
+    shown = [Part(v) for v in sorted(set(labels.tolist()))]
+    handles = [Patch(color=part_hex(p), label=p.key.replace("_", " ")) for p in shown]
+    ax.add_artist(ax.legend(handles=handles, loc="upper right", fontsize=7, title="parts"))
 
 
 def write_png(data: bytes, path: str | os.PathLike) -> Path:

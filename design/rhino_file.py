@@ -1,7 +1,8 @@
 """The desired surface as a Rhino .3dm file (rhino3dm, imported lazily).
 
 * one mesh per part on a layer named after it (``swale``, ``front_face``, ``crest``,
-  ``back_face``, ``outside``), each with its colour: a 2 x 2 block of cells belongs to the
+  ``back_face``, ``outside``), each with its colour (terrain.part_colours) as the layer's
+  colour and render material: a 2 x 2 block of cells belongs to the
   part of its lower-left cell (row, col); each object is named "<name>-<part>", name being
   "<site>-d<design>-r<revision>" from the service;
 * the design line as a polyline curve on the layer ``design_line``, at the height of the
@@ -25,17 +26,11 @@ import embank
 from embank.design.errors import ExportError
 from embank.design.georef import crs_name, latitude_longitude_deg
 from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.part_colours import PART_RGB
 from embank.terrain.parts import Part
 
-# (r, g, b, a) of each part's layer: water blue swale, the front face in the paper's orange,
-# green crest, brown back face, grey surroundings.
-PART_COLOURS = {
-    Part.OUTSIDE: (160, 160, 160, 255),
-    Part.SWALE: (40, 110, 200, 255),
-    Part.FRONT_FACE: (230, 140, 30, 255),
-    Part.CREST: (60, 160, 70, 255),
-    Part.BACK_FACE: (140, 95, 55, 255),
-}
+# (r, g, b, a) of each part's layer: the one table every picture and file uses
+PART_COLOURS = {part: (*rgb, 255) for part, rgb in PART_RGB.items()}
 LINE_LAYER, LINE_COLOUR = "design_line", (220, 30, 30, 255)
 ARCHIVE_VERSIONS = (2, 3, 4, 5, 6, 7, 8)  # what File3dm.Write takes
 
@@ -133,8 +128,11 @@ def _earth_anchor(rhino3dm, anchor, crs: str | None, origin_m):
 def _layer(model, name: str, colour) -> int:
     import rhino3dm
 
+    material = rhino3dm.Material()  # rendered views show the material, not the layer colour
+    material.Name, material.DiffuseColor = name, colour
     layer = rhino3dm.Layer()
     layer.Name, layer.Color = name, colour
+    layer.RenderMaterialIndex = model.Materials.Add(material)
     return model.Layers.Add(layer)
 
 

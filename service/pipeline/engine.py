@@ -265,6 +265,7 @@ class DesignPackageEngine:
                 design_line_xy,
                 station_m=_mid_station_m(design_line_xy),
                 current=current,
+                part=part,
             )
         raise ValueError(f"picture kind must be cutfill, error, section or heights, got {kind!r}")
 
