@@ -40,7 +40,7 @@ def difference(from_map: ElevationMap, to_map: ElevationMap) -> Difference:
     dz = np.subtract(to_map.z_m, from_map.z_m, dtype=np.float64)
     return Difference(
         dz=to_map.with_z(dz),
-        cut_m3=cut,
+        cut_m3=cut + 0.0,  # a cut of -0.0 (no cell lower) reads 0
         fill_m3=fill,
         known_cells=int(np.isfinite(dz).sum()),
     )

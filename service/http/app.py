@@ -243,6 +243,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
 
 def _include_routes(app: FastAPI) -> None:
     from embank.service.http.routes import (
+        compare,
         designs,
         driving,
         events,
@@ -259,9 +260,9 @@ def _include_routes(app: FastAPI) -> None:
     from embank.service.http.web import router as web_router
 
     for module in (
-        ops, sites, surveys, state, designs, preview, spec_history, revisions, events, hops,
-        machines, driving,
-    ):  # fmt: skip
+        ops, sites, compare, surveys, state, designs, preview, spec_history, revisions, events,
+        hops, machines, driving,
+    ):  # fmt: skip  (compare before surveys: /surveys/compare is no survey id)
         app.include_router(module.router)
     app.include_router(spec_history.bounds_router)
     app.include_router(web_router)

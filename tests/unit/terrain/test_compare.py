@@ -19,6 +19,7 @@ def test_a_prism_placed_and_one_dug_give_their_volumes_and_the_map_of_dz():
     d = difference(before, after)
     assert (d.cut_m3, d.fill_m3, d.net_m3) == (0.5, 4.0, 3.5)
     assert d.known_cells == 48 and d.known_area_m2 == 12.0
+    assert str(d.cut_m3) == "0.5" and str(difference(before, before).cut_m3) == "0.0"
     np.testing.assert_array_equal(d.dz.z_m, (z - 10.0).astype(np.float32))
     back = difference(after, before)
     assert (back.cut_m3, back.fill_m3, back.net_m3) == (4.0, 0.5, -3.5)
