@@ -143,27 +143,38 @@ def glb_bytes(
     ox, oy, oz = (float(v) for v in origin_m)
     position = np.c_[local_xyz[:, 0], local_xyz[:, 2], -local_xyz[:, 1]].astype("<f4")
     labels = np.zeros(len(faces), np.uint8) if face_part is None else np.asarray(face_part)
-    groups = [(p, np.asarray(faces[labels == p], dtype="<u4").reshape(-1)) for p in Part]
-    groups = [(p, idx) for p, idx in groups if len(idx)] or [(Part.OUTSIDE, np.zeros(0, "<u4"))]
-    blob = position.tobytes()
-    views = [{"buffer": 0, "byteOffset": 0, "byteLength": position.nbytes, "target": 34962}]
-    for _, idx in groups:
-        views.append(
-            {"buffer": 0, "byteOffset": len(blob), "byteLength": idx.nbytes} | {"target": 34963}
+    groups = [(p, faces[labels == p]) for p in Part]
+    groups = [(p, f) for p, f in groups if len(f)] or [(Part.OUTSIDE, faces)]
+    chunks: list[bytes] = []
+    views: list[dict] = []
+    accessors: list[dict] = []
+    primitives: list[dict] = []
+    for _, chosen in groups:
+        if len(groups) == 1:  # every vertex, as without parts
+            used, local = np.arange(len(position)), chosen
+        else:  # each primitive holds only its own vertices, so readers do not repeat them all
+            used, local = np.unique(chosen, return_inverse=True)
+        points, idx = position[used], np.asarray(local, dtype="<u4").reshape(-1)
+        lo = points.min(axis=0).tolist() if len(points) else [0.0] * 3
+        hi = points.max(axis=0).tolist() if len(points) else [0.0] * 3
+        for data, target in ((points, 34962), (idx, 34963)):
+            offset = sum(len(c) for c in chunks)
+            views.append({"buffer": 0, "byteOffset": offset, "byteLength": data.nbytes})
+            views[-1]["target"] = target
+            chunks.append(data.tobytes())
+        accessors.append(
+            {"bufferView": len(views) - 2, "componentType": 5126, "count": len(points)}
+            | {"type": "VEC3", "min": lo, "max": hi}
         )
-        blob += idx.tobytes()
-    lo = position.min(axis=0).tolist() if len(position) else [0.0] * 3
-    hi = position.max(axis=0).tolist() if len(position) else [0.0] * 3
-    accessors = [
-        {"bufferView": 0, "componentType": 5126, "count": len(position), "type": "VEC3"}
-        | {"min": lo, "max": hi}
-    ] + [
-        {"bufferView": i + 1, "componentType": 5125, "count": len(idx), "type": "SCALAR"}
-        for i, (_, idx) in enumerate(groups)
-    ]
-    primitives = [
-        {"attributes": {"POSITION": 0}, "indices": i + 1, "material": i} for i in range(len(groups))
-    ]
+        accessors.append(
+            {"bufferView": len(views) - 1, "componentType": 5125, "count": len(idx)}
+            | {"type": "SCALAR"}
+        )
+        primitives.append(
+            {"attributes": {"POSITION": len(accessors) - 2}, "indices": len(accessors) - 1}
+            | {"material": len(primitives)}
+        )
+    blob = b"".join(chunks)
     doc = {
         "asset": {"version": "2.0", "generator": "embank design.mesh_files"},
         "scene": 0,

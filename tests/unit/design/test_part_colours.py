@@ -63,13 +63,16 @@ def test_the_glb_has_one_primitive_and_material_per_part_in_its_colour():
     pygltflib = pytest.importorskip("pygltflib")
     gltf = pygltflib.GLTF2.load_from_bytes(export_bytes(SURFACE, "glb", part=STRIPES))
     (mesh,) = gltf.meshes
-    colours, indices = {}, {}
+    colours, indices, positions = {}, {}, {}
     for primitive in mesh.primitives:
         material = gltf.materials[primitive.material]
         factor = material.pbrMetallicRoughness.baseColorFactor
         colours[material.name] = tuple(linear_to_srgb(c) for c in factor[:3])
         indices[material.name] = gltf.accessors[primitive.indices].count
+        positions[material.name] = gltf.accessors[primitive.attributes.POSITION].count
     assert colours == {p.key: rgb for p, rgb in PART_RGB.items()}
     # a face is on the part of its block's lower-left cell: 19 rows of 19 blocks, the four
     # stripes of 4 rows and the outside's last 3, 2 triangles of 3 indices per block
     assert indices == {p.key: (3 if p is Part.OUTSIDE else 4) * 19 * 6 for p in Part}
+    # each primitive holds its own vertices only: its block rows and the row above, 20 each
+    assert positions == {p.key: (4 if p is Part.OUTSIDE else 5) * 20 for p in Part}
