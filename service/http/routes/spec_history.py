@@ -13,6 +13,7 @@ from embank.service.errors import NotFound
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
 from embank.service.storage import queries
+from embank.terrain.part_colours import part_colours_hex
 
 router = APIRouter(prefix="/v1/sites/{site}/designs/{design_id}", tags=["revisions"])
 bounds_router = APIRouter(prefix="/v1/spec", tags=["designs"])
@@ -24,6 +25,14 @@ def get_section_parameters(who: Principal = Depends(get_principal)) -> list[Sect
     bounds the spec schema gives them: the ranges of the site page's sliders."""
     who.require("read")
     return section_parameters()
+
+
+@bounds_router.get("/part-colours", response_model=dict[str, str])
+def get_part_colours(who: Principal = Depends(get_principal)) -> dict[str, str]:
+    """{part key: "#rrggbb"} of every part (outside included): the colours of the section
+    PNG, the .3dm layers and the GLB materials (terrain.part_colours), for the site page."""
+    who.require("read")
+    return part_colours_hex()
 
 
 @router.get("/revisions/{number}/spec", response_model=dict[str, Any])

@@ -16,6 +16,7 @@ from embank.clients.design_client import DesignClient
 from embank.design.synthetic import s_curve_spec_doc
 from embank.fabrication.pictures import ERROR_COLOURS, ERROR_LIMIT_M
 from embank.terrain.frame import MapFrame
+from embank.terrain.part_colours import PART_RGB, part_colours_hex
 from tests.e2e.web.page_helpers import (
     READABILITY_JS,
     SCREENSHOTS,
@@ -69,7 +70,7 @@ def npy(url: str, path: str, token: str | None = None) -> np.ndarray:
 
 def test_page_shows_a_new_revision_live_after_a_survey_upload(open_service, browser):
     with DesignClient(open_service) as client:
-        name, z, _ = build_site(client)
+        name, z, design_id = build_site(client)
         open_page(browser, f"{open_service}/?site={name}")
         wait_for_revision(browser, 1)
         wait_until(browser, "return document.getElementById('live').textContent === 'live';")
@@ -77,7 +78,7 @@ def test_page_shows_a_new_revision_live_after_a_survey_upload(open_service, brow
         browser.execute_script("window.__marker = arguments[0];", marker)
         lowered = z.copy()
         lowered[10:20, 10:30] -= 0.2
-        client.upload_survey(name, lowered, source="excavator")
+        survey = client.upload_survey(name, lowered, source="excavator")
         row = wait_for(browser, '#timeline tbody tr[data-number="2"]')
     assert "survey" in row.text
     assert browser.execute_script("return window.__marker;") == marker  # no reload
@@ -86,8 +87,23 @@ def test_page_shows_a_new_revision_live_after_a_survey_upload(open_service, brow
         browser,
         "return document.getElementById('machine-note').textContent.includes('200 cells changed');",
     )
-    events = browser.find_element("id", "events").text
-    assert "revision" in events and "survey" in events
+    # each event one line in words, from its payload
+    lines = browser.execute_script(
+        "return [...document.querySelectorAll('#events li')]"
+        ".map((li) => [li.dataset.kind, li.querySelector('.line').textContent]);"
+    )
+    assert ["survey", f"survey {survey.id} from excavator stored"] in lines
+    start = f"revision 2 of design {design_id} from survey {survey.id} after a new survey, "
+    assert any(kind == "revision" and line.startswith(start) for kind, line in lines), lines
+    assert not any(line.startswith("{") for _, line in lines)
+    # the page's part colours are the API's one table (terrain/part_colours.py)
+    colours = httpx.get(f"{open_service}/v1/spec/part-colours", timeout=10).json()
+    assert colours == part_colours_hex()
+    swatches = browser.execute_script(
+        "return Object.fromEntries([...document.querySelectorAll('.swatch[data-part]')]"
+        ".map((s) => [s.dataset.part, getComputedStyle(s).backgroundColor]));"
+    )
+    assert swatches == {p.key: "rgb({}, {}, {})".format(*rgb) for p, rgb in PART_RGB.items()}
 
 
 def test_hover_shows_x_y_and_the_cells_values_from_the_api(open_service, browser, worked_site):
@@ -219,7 +235,7 @@ def test_timeline_axes_follow_the_values_not_zero(open_service, browser, worked_
     assert {p.get_attribute("data-part") for p in parts} >= {"swale", "front_face"}
 
 
-def test_downloads_of_the_desired_surface_in_every_format(
+def test_downloads_of_the_desired_surface_in_every_format_under_the_apis_name(
     open_service, browser, worked_site, tmp_path
 ):
     name, design_id, _ = worked_site
@@ -227,37 +243,37 @@ def test_downloads_of_the_desired_surface_in_every_format(
     open_page(browser, f"{open_service}/?site={name}")
     wait_for_revision(browser, 2)
     starts = {
-        "landxml": ("xml", b"<?xml"),
-        "tif": ("tif", b"II*\x00"),
-        "obj": ("obj", None),
-        "glb": ("glb", b"glTF"),
-        "stl": ("stl", None),
-        "npy": ("npy", b"\x93NUMPY"),
-        "json": ("json", b'{"frame"'),
-        "png": ("png", PNG),
+        "3dm": b"3D Geometry File Format",
+        "compas": b"{",
+        "ply": b"ply",
+        "obj": None,
+        "stl": None,
+        "glb": b"glTF",
+        "landxml": b"<?xml",
+        "tif": b"II*\x00",
+        "npy": b"\x93NUMPY",
+        "json": b'{"frame"',
+        "png": PNG,
     }
     buttons = browser.find_elements("css selector", "#downloads button")
-    assert [b.get_attribute("data-format") for b in buttons] == list(
-        ("landxml", "tif", "obj", "glb", "stl", "npy", "json", "png")
-    )
+    assert [b.get_attribute("data-format") for b in buttons] == list(starts)
     for button in buttons:
         fmt = button.get_attribute("data-format")
-        ext, start = starts[fmt]
-        file = f"{name}-design{design_id}-rev2-desired.{ext}"
-        button.click()
-        data = downloaded(tmp_path, file)
         api = httpx.get(
             f"{open_service}/v1/sites/{name}/designs/{design_id}/revisions/2/desired",
             params={"format": fmt},
             timeout=60,
         )
+        file = api.headers["content-disposition"].split('filename="')[1].rstrip('"')
+        assert file.startswith(f"{name}-d{design_id}-r2-desired"), file
+        button.click()
+        data = downloaded(tmp_path, file)  # saved under the API's name
         assert data == api.content, fmt
-        if start is not None:
-            assert data.startswith(start), (fmt, data[:16])
+        if starts[fmt] is not None:
+            assert data.startswith(starts[fmt]), (fmt, data[:16])
         status = browser.find_element("id", "download-status")
-        wait_until(
-            browser, "return arguments[0].textContent.startsWith(arguments[1]);", status, file
-        )
+        wait_until(browser, "return arguments[0].dataset.format === arguments[1];", status, fmt)
+        assert status.get_attribute("data-name") == file
         assert status.get_attribute("data-type") == api.headers["content-type"].split(";")[0]
 
 

@@ -13,13 +13,15 @@ const state = {
   path: null, tracks: {},
 };
 const $ = (id) => document.getElementById(id);
-const EVENT_KINDS = ["revision", "progress", "checks", "survey", "job_failed", "pose"];
+const EVENT_KINDS = ["revision", "progress", "checks", "survey", "survey_failed", "job_failed", "spec", "pose", "unauthorized", "forbidden"];
 const TRACK_POSES = 2000; // poses per machine kept on the map
 const MAP_IDS = ["current", "desired", "cutfill", "error"];
 // the desired surface in every format GET .../revisions/{n}/desired offers (docs/service.md)
+// every format GET .../revisions/{n}/desired offers (service/http/routes/revisions.py)
 const DOWNLOADS = [
-  ["landxml", "xml", "LandXML"], ["tif", "tif", "GeoTIFF"], ["obj", "obj", "OBJ"], ["glb", "glb", "glTF binary"],
-  ["stl", "stl", "STL"], ["npy", "npy", "NumPy"], ["json", "json", "map JSON"], ["png", "png", "PNG picture"],
+  ["3dm", "3dm", "Rhino"], ["compas", "compas.json", "COMPAS JSON"], ["ply", "ply", "PLY"], ["obj", "obj", "OBJ"],
+  ["stl", "stl", "STL"], ["glb", "glb", "glTF binary"], ["landxml", "xml", "LandXML"], ["tif", "tif", "GeoTIFF"],
+  ["npy", "npy", "NumPy"], ["json", "json", "map JSON"], ["png", "png", "PNG picture"],
 ];
 // what a survey file's extension says about its body (POST .../surveys)
 const UPLOAD_TYPES = {
@@ -30,7 +32,9 @@ const UPLOAD_TYPES = {
 // roles that may do each kind of write (service/auth.py PERMISSIONS)
 const MAY = { "write-survey": ["admin", "designer", "excavator"], "write-design": ["admin", "designer"] };
 const PART_KEYS = ["swale", "front_face", "crest", "back_face"];
-const PART_LINE_COLOURS = { swale: "#8c6d46", front_face: "#d9a441", crest: "#5a8f3d", back_face: "#7e6bb5" };
+// "#rrggbb" by part key, one table for the page, the PNGs and the .3dm/GLB materials
+// (terrain/part_colours.py), read from GET /v1/spec/part-colours
+const PART_LINE_COLOURS = {};
 
 // --- the API ---------------------------------------------------------------------------
 function headers(extra = {}) { return state.token ? { Authorization: `Bearer ${state.token}`, ...extra } : extra; }
@@ -48,7 +52,7 @@ async function request(path, { method = "GET", body, type, kind = "json" } = {})
     const error = new Error(problemText(res.status, res.statusText, await res.text()));
     error.status = res.status; throw error;
   }
-  return kind === "json" ? res.json() : res.blob();
+  return kind === "json" ? res.json() : kind === "response" ? res : res.blob();
 }
 const api = (path, kind = "json") => request(path, { kind });
 const sitePath = () => `/v1/sites/${encodeURIComponent(state.site)}`;
@@ -56,6 +60,13 @@ const designPath = () => `${sitePath()}/designs/${state.design}`;
 const latest = () => state.revisions[state.revisions.length - 1];
 
 function say(text) { const m = $("message"); m.textContent = text || ""; m.hidden = !text; }
+
+async function loadPartColours() {
+  const colours = await api("/v1/spec/part-colours");
+  Object.assign(PART_LINE_COLOURS, colours);
+  Charts.PART_COLOURS.splice(0, Charts.PART_COLOURS.length, ...["outside", ...PART_KEYS].map((k) => colours[k]));
+  for (const s of document.querySelectorAll(".swatch[data-part]")) s.style.background = colours[s.dataset.part];
+}
 
 // --- role: hide what the token may not do --------------------------------------------------
 async function loadRole() {
@@ -160,6 +171,7 @@ async function refreshDesign() {
   const fresh = await api(`${designPath()}/revisions?after=${after}`);
   for (const r of fresh) addRevision(r, after > 0);
   drawTimeline();
+  fillCompare();
   if (!latest()) { $("progress-text").textContent = "no revision yet"; drawAll(); return; }
   const n = latest().number;
   $("maps-revision").textContent = `design ${state.design}, revision ${n}`;
@@ -842,16 +854,51 @@ function showDownloads(n) {
   }
 }
 
+// the file name the API gives (Content-Disposition: attachment; filename="..."), else its rule
+function fileName(disposition, n, ext) {
+  const m = /filename="([^"]+)"/.exec(disposition || "");
+  return m ? m[1] : `${state.site}-d${state.design}-r${n}-desired.${ext}`;
+}
+
 async function download(n, fmt, ext) {
-  const name = `${state.site}-design${state.design}-rev${n}-desired.${ext}`;
+  const status = $("download-status");
   try {
-    const blob = await api(`${designPath()}/revisions/${n}/desired?format=${fmt}`, "blob");
+    const res = await request(`${designPath()}/revisions/${n}/desired?format=${fmt}`, { kind: "response" });
+    const name = fileName(res.headers.get("content-disposition"), n, ext);
+    const blob = await res.blob();
     const a = document.createElement("a"), url = URL.createObjectURL(blob);
     a.href = url; a.download = name; document.body.appendChild(a); a.click(); a.remove();
     setTimeout(() => URL.revokeObjectURL(url), 10000);
-    $("download-status").textContent = `${name}: ${blob.type}, ${blob.size} bytes`;
-    $("download-status").dataset.type = blob.type;
-  } catch (e) { $("download-status").textContent = `${name}: ${e.message}`; }
+    status.textContent = `${name}: ${blob.type}, ${blob.size} bytes`;
+    Object.assign(status.dataset, { type: blob.type, name, format: fmt });
+  } catch (e) { status.textContent = `${fmt}: ${e.message}`; }
+}
+
+// --- compare two revisions (GET .../designs/{d}/compare?from=&to=) ------------------------
+function fillCompare() {
+  const numbers = state.revisions.map((r) => r.number);
+  const options = numbers.map((n) => [n, `revision ${n}`]);
+  const kept = (select, fallback) => (numbers.includes(Number(select.value)) ? select.value : fallback);
+  fillSelect($("compare-from"), options, kept($("compare-from"), numbers[Math.max(numbers.length - 2, 0)]));
+  fillSelect($("compare-to"), options, kept($("compare-to"), numbers[numbers.length - 1]));
+}
+
+async function compareRevisions(event) {
+  event.preventDefault();
+  const from = $("compare-from").value, to = $("compare-to").value, out = $("compare-volumes");
+  if (!from || !to) { out.textContent = "no revision to compare yet"; return; }
+  const path = `${designPath()}/compare?from=${from}&to=${to}`;
+  try {
+    const c = await api(path);
+    $("compare-label").textContent = `revision ${to} against revision ${from}`;
+    const errors = (r) => `${mm(r.mean_error_m)}${Object.keys(r.mean_error_by_part_m || {}).length ? ` (${Object.entries(r.mean_error_by_part_m).map(([k, e]) => `${k.replace("_", " ")} ${mm(e)}`).join(", ")})` : ""}`;
+    out.textContent = `cut ${fixed(c.cut_m3, 2)} m\u00b3, fill ${fixed(c.fill_m3, 2)} m\u00b3, net ${fixed(c.net_m3, 2)} m\u00b3 ` +
+      `over ${c.known_cells} of ${c.cells} cells; mean error: revision ${from} ${errors(c.from)}, revision ${to} ${errors(c.to)}`;
+    Object.assign(out.dataset, { cut: c.cut_m3, fill: c.fill_m3, net: c.net_m3 });
+    const img = $("compare-picture");
+    if (img.src) URL.revokeObjectURL(img.src);
+    img.src = URL.createObjectURL(await api(`${path}&format=png`, "blob"));
+  } catch (e) { out.textContent = `compare: ${e.message}`; }
 }
 
 // --- live updates ------------------------------------------------------------------------
@@ -917,10 +964,37 @@ async function readBlocks(reader) {
   }
 }
 
+// one event in words (the payloads of service/storage/event_payloads.py)
+const pctWords = (share) => (share == null ? "?" : `${Math.round(100 * share)} %`);
+const mmWords = (m) => (m == null ? "?" : `${Math.round(1000 * m)} mm`);
+const CAUSES = { survey: "a new survey", design: "a new design", spec: "a spec change" };
+const EVENT_LINES = {
+  survey: (d) => `survey ${d.survey_id} from ${d.source} stored`,
+  survey_failed: (d) => `a survey from ${d.source} was refused: ${d.error}` +
+    (d.overlap_share == null ? "" : ` (overlap ${pctWords(d.overlap_share)}, median |dz| ${mmWords(d.median_abs_dz_m)})`),
+  revision: (d) => `revision ${d.number} of design ${d.design_id} from survey ${d.survey_id} after ${CAUSES[d.cause] || d.cause}, ${d.balanced ? "balanced" : "not balanced"}`,
+  progress: (d) => `progress of design ${d.design_id} revision ${d.number} after survey ${d.survey_id}: ${pctWords(d.moved_share)} moved, mean error ${mmWords(d.mean_error_m)}` +
+    (d.p95_abs_error_m == null ? "" : `, 95 % within ${mmWords(d.p95_abs_error_m)}`),
+  checks: (d) => `checks of design ${d.design_id} revision ${d.number} ${d.state === "failed" ? `failed: ${d.error}` : d.state}`,
+  job_failed: (d) => `a revision job of design ${d.design_id} failed: ${d.error}` + (d.design_state ? `; the design is ${d.design_state}` : ""),
+  spec: (d) => `spec of design ${d.design_id} changed: ${d.changed.join(", ") || "nothing"}` +
+    (d.locked_changed.length ? `; locked parts changed: ${d.locked_changed.join(", ")}${d.confirmed ? " (confirmed)" : ""}` : ""),
+  pose: (d) => `${d.machine} at x ${d.x_m.toFixed(2)} m, y ${d.y_m.toFixed(2)} m, heading ${Math.round((d.heading_rad * 180) / Math.PI)}°`,
+  unauthorized: (d) => `the stream ended: ${d.detail || d.title}`,
+  forbidden: (d) => `the stream ended: ${d.detail || d.title}`,
+};
+
+function eventLine(kind, data) {
+  try { if (EVENT_LINES[kind]) return EVENT_LINES[kind](data); } catch (_) { /* a field is missing: the short form */ }
+  const short = Object.entries(data || {}).filter(([, v]) => v === null || typeof v !== "object").map(([k, v]) => `${k} ${v}`).join(", ");
+  return `${kind.replace(/_/g, " ")}${short ? `: ${short}` : ""}`.slice(0, 160);
+}
+
 async function onEvent(kind, data, id) {
   if (id) state.lastEventId = id;
-  const item = document.createElement("li");
-  item.textContent = `${new Date().toLocaleTimeString()} ${kind} ${JSON.stringify(data)}`;
+  const item = document.createElement("li"), line = document.createElement("span");
+  item.dataset.kind = kind; line.className = "line"; line.textContent = eventLine(kind, data);
+  item.append(`${new Date().toLocaleTimeString()} `, line);
   $("events").prepend(item);
   while ($("events").children.length > 50) $("events").lastChild.remove();
   try {
@@ -973,6 +1047,7 @@ async function start() {
   $("archive-button").onclick = archiveDesign;
   $("tune-save").onclick = saveTune;
   $("tune-reset").onclick = resetTune;
+  $("compare-form").onsubmit = compareRevisions;
   $("zoom-in").onclick = () => zoom(1 / 1.5);
   $("zoom-out").onclick = () => zoom(1.5);
   $("zoom-reset").onclick = () => state.shared.resetView();
@@ -988,6 +1063,7 @@ async function boot(site) {
   say("");
   try {
     await loadRole();
+    await loadPartColours();
     await loadParameters();
     await loadSites();
     if (site || state.sites.length) await selectSite(site || state.sites[0].name);

@@ -5,7 +5,8 @@
 const Charts = (() => {
   const NS = "http://www.w3.org/2000/svg";
   const PART_NAMES = ["outside", "swale", "front face", "crest", "back face"];
-  const PART_COLOURS = ["#cfd5db", "#8c6d46", "#d9a441", "#5a8f3d", "#7e6bb5"];
+  // by label (0 outside ... 4 back face); the page fills it from GET /v1/spec/part-colours
+  const PART_COLOURS = [];
   const EXAGGERATIONS = [1, 2, 5, 10, 20, 50];
 
   function adder(svg) {
