@@ -70,7 +70,10 @@ class Settings(BaseSettings):
         default=16, ge=1, description="parts of a multipart/form-data upload (413 above)"
     )
     parse_threads: int = Field(
-        default=2, ge=1, description="threads parsing JSON and multipart bodies at once"
+        default=1,
+        ge=1,
+        description="threads parsing and validating JSON and multipart bodies at once (the "
+        "work holds the GIL: more threads add no throughput, only event-loop latency)",
     )
     max_cells: int = Field(default=16_000_000, ge=1)
     max_points: int = Field(default=30_000_000, ge=1, description="points of a cloud upload")

@@ -5,9 +5,10 @@
   the same 422): pure, for a thread.
 * ``off_loop(scope, fn, *args)``: fn in one of ``parse_threads`` threads of the app, so a
   large or hostile body never holds the event loop (and /healthz) while it is parsed.
-* ``BodyRoute``: the route class of every router whose routes take a JSON body; FastAPI
-  parses it with ``json_document`` in ``off_loop`` (FastAPI's documented custom route
-  class, "Custom Request and APIRoute class").
+* ``BodyRoute``: the route class of every router whose routes take a JSON body; its body
+  is parsed with ``json_document`` and validated as the route's model in ``off_loop``, and
+  FastAPI takes the model as it is (FastAPI's documented custom route class, "Custom
+  Request and APIRoute class").
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any, TypeVar
 import anyio
 import anyio.to_thread
 from fastapi import Request, Response
+from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
 from starlette.types import Scope
 
@@ -82,14 +84,44 @@ class BodyRequest(Request):
             self._json = await off_loop(self.scope, json_document, await self.body())
         return self._json
 
+    async def validate_as(self, field: Any) -> None:
+        """Parse the JSON body and validate it as field's model in a parse thread, so that
+        FastAPI takes the model as it is: validation (check_storable walks every value in
+        Python) stays off the event loop too. RequestValidationError as FastAPI's own."""
+        body = await self.body()
+        if not body:
+            return
+        try:
+            value, errors = await off_loop(self.scope, _validated, body, field)
+        except ValueError:  # not JSON: FastAPI's own json() answers it
+            return
+        if errors:
+            raise RequestValidationError(errors)
+        self._json = value
+
+
+def _validated(body: bytes, field: Any) -> tuple[Any, list]:
+    return field.validate(json_document(body), {}, loc=("body",))
+
 
 class BodyRoute(APIRoute):
-    """A route whose JSON body FastAPI reads through BodyRequest."""
+    """A route whose JSON body FastAPI reads, and validates, through BodyRequest."""
 
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         handler = super().get_route_handler()
+        field = self.body_field if len(self.dependant.body_params) == 1 else None
 
         async def bounded(request: Request) -> Response:
-            return await handler(BodyRequest(request.scope, request.receive))
+            request = BodyRequest(request.scope, request.receive)
+            if field is not None and _is_json(request.headers.get("content-type")):
+                await request.validate_as(field)
+            return await handler(request)
 
         return bounded
+
+
+def _is_json(content_type: str | None) -> bool:
+    media = (content_type or "").split(";")[0].strip().lower()
+    return media == "application/json" or (
+        media.startswith("application/") and media.endswith("+json")
+    )

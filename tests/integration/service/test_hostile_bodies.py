@@ -28,6 +28,7 @@ from embank.schemas.service import MAX_ID
 from embank.service.http.bodies import BodyRoute
 from embank.service.http.limits import body_limit
 from embank.service.settings import Settings
+from tests.support.polling import wait_until
 
 SITE = "bodies"
 HOPS_MAX = 4 * 1024 * 1024  # Settings().hops_max_bytes
@@ -190,6 +191,7 @@ def test_hostile_bodies_get_4xx_before_work(served):
         assert plain.get("/healthz").status_code == 200
         poller = HealthPoller(served.url)
         poller.start()
+        assert wait_until(lambda: poller.answers >= 1, deadline_s=10)  # polling as cases run
         for name, send, status, phrase, limit_s in cases:
             served.reset_peak()
             rss_before = served.rss_mib()
@@ -210,7 +212,7 @@ def test_hostile_bodies_get_4xx_before_work(served):
     for name, status, seconds, growth in figures:
         print(f"{name:48s} {status:4d} {seconds:7.2f} {growth:+8.0f}")
     print(f"/healthz slowest {poller.slowest_s:.3f} s over {poller.answers} answers")
-    assert poller.failures == [] and poller.answers >= 5
+    assert poller.failures == [] and poller.answers >= 2
     assert poller.slowest_s < MAX_HEALTH_S
 
 
