@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_serializer, model_validator
 
-from embank.schemas.maps import FramePayload, NoNulModel
+from embank.schemas.maps import FramePayload, MapPayload, NoNulModel
 from embank.schemas.roles import Role
 
 SurveySource = Literal["drone", "excavator", "manual"]
@@ -205,6 +205,72 @@ BY_PART_DOC = (
 )
 
 
+class _GivenOnly(BaseModel):
+    """A stored JSON document, typed: it is sent back with the keys it was given (unknown keys
+    of older or newer rows too), never with nulls for the fields it lacks. Reads like the dict
+    it was (``doc["cut_m3"]``, ``doc.get("plans")``) for the Python callers of that time."""
+
+    model_config = ConfigDict(extra="allow")
+
+    @model_serializer(mode="wrap")
+    def _given_keys(self, handler: Any):  # no return type: it would replace the JSON schema
+        return {k: v for k, v in handler(self).items() if k in self.model_fields_set}
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.model_fields_set:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return getattr(self, key) if key in self.model_fields_set else default
+
+
+class PartVolumesPublic(_GivenOnly):
+    cut_m3: float
+    fill_m3: float
+
+
+class PlanStatusPublic(_GivenOnly):
+    name: str
+    cells: int
+    mean_abs_error_m: float | None
+    complete: bool
+
+
+class VolumesPublic(_GivenOnly):
+    """The volumes of a design (design.result.Volumes.as_dict): fields it lacks were None."""
+
+    cut_m3: float | None = Field(None, description="cut volume [m3] (null: unknown)")
+    fill_m3: float | None = Field(None, description="fill volume [m3], swell included")
+    net_m3: float | None = None
+    swell_factor: float | None = None
+    cut_so_far_m3: float | None = None
+    fill_so_far_m3: float | None = None
+    unplaced_m3: float | None = None
+    imbalance_m3: float | None = None
+    needed_m3: float | None = None
+    available_m3: float | None = None
+    free_parameter: str | None = None
+    free_value: float | None = None
+    balanced: bool | None = None
+    message: str | None = None
+    active_plan: int | None = None
+    parts: dict[str, PartVolumesPublic] | None = Field(None, description="per part of the design")
+    plans: list[PlanStatusPublic] | None = Field(None, description="the mesh plans, in order")
+    checks: dict[str, Any] | None = Field(
+        None, description="the checks headline as stored (the revision's checks field reads it)"
+    )
+
+
+class ErrorsByPartPublic(_GivenOnly):
+    """Mean |error| [m] per part of the design; a part without a known cell is left out."""
+
+    swale: float | None = None
+    front_face: float | None = None
+    crest: float | None = None
+    back_face: float | None = None
+
+
 class RevisionChecksPublic(BaseModel):
     """The headline of a revision's design checks (the whole report: .../revisions/{n}/checks).
 
@@ -254,7 +320,7 @@ class RevisionPublic(BaseModel):
     cause: RevisionCause
     survey_id: int | None
     created_at: datetime
-    volumes: dict[str, Any] = Field(
+    volumes: VolumesPublic = Field(
         description="cut_m3, fill_m3, net_m3, swell_factor, ... (design.result)"
     )
     free_parameter: str
@@ -264,8 +330,9 @@ class RevisionPublic(BaseModel):
     mean_error_m: float | None = Field(
         description=ERROR_DOC.format(what="mean |error|", survey="the causing survey")
     )
-    mean_error_by_part_m: dict[str, float] = Field(
-        default_factory=dict, description=BY_PART_DOC.format(survey="the causing survey")
+    mean_error_by_part_m: ErrorsByPartPublic = Field(
+        default_factory=ErrorsByPartPublic,
+        description=BY_PART_DOC.format(survey="the causing survey"),
     )
     p95_abs_error_m: float | None = Field(
         None,
@@ -297,8 +364,9 @@ class ProgressPublic(BaseModel):
     mean_error_m: float | None = Field(
         description=ERROR_DOC.format(what="mean |error|", survey="the latest survey")
     )
-    mean_error_by_part_m: dict[str, float] = Field(
-        default_factory=dict, description=BY_PART_DOC.format(survey="the latest survey")
+    mean_error_by_part_m: ErrorsByPartPublic = Field(
+        default_factory=ErrorsByPartPublic,
+        description=BY_PART_DOC.format(survey="the latest survey"),
     )
     p95_abs_error_m: float | None = Field(
         None,
@@ -346,7 +414,7 @@ class PreviewPublic(BaseModel):
     balanced: bool
     imbalance_m3: float
     message: str = ""
-    volumes: dict[str, Any] = Field(description="cut_m3, fill_m3, ... (design.result)")
+    volumes: VolumesPublic = Field(description="cut_m3, fill_m3, ... (design.result)")
     step: int = Field(
         default=1, description="the desired map sent holds every step-th cell (?step=)"
     )
@@ -355,10 +423,10 @@ class PreviewPublic(BaseModel):
         description="the frame of the desired map sent: the site's at step 1, else step times "
         "its resolution, cell (i, j) = cell (o + i step, o + j step), o = (step - 1) // 2",
     )
-    desired: dict[str, Any] | None = Field(
+    desired: MapPayload | None = Field(
         default=None, description="the desired map (map JSON) unless ?format=summary"
     )
-    parts: dict[str, Any] | None = Field(
+    parts: MapPayload | None = Field(
         default=None,
         description="with ?format=json: the part layer on desired_frame (map JSON of the labels "
         "as float32, as GET .../revisions/{n}/parts?format=json), the outlines of the parts",

@@ -242,6 +242,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
 
 
 def _include_routes(app: FastAPI) -> None:
+    from embank.service.http.openapi import add_file_twins
     from embank.service.http.routes import (
         compare,
         designs,
@@ -263,6 +264,7 @@ def _include_routes(app: FastAPI) -> None:
         ops, sites, compare, surveys, state, designs, preview, spec_history, revisions, events,
         hops, machines, driving,
     ):  # fmt: skip  (compare before surveys: /surveys/compare is no survey id)
+        add_file_twins(module.router)  # <download>/file: the same reply declared as bytes
         app.include_router(module.router)
     app.include_router(spec_history.bounds_router)
     app.include_router(web_router)

@@ -14,6 +14,7 @@ from embank.schemas.service import (
     DesignLinePublic,
     DesignPublic,
     DesignState,
+    ErrorsByPartPublic,
     JobPublic,
     LocalOrigin,
     RevisionCause,
@@ -23,6 +24,7 @@ from embank.schemas.service import (
     StateSurvey,
     SurveyPublic,
     SurveySource,
+    VolumesPublic,
 )
 from embank.service.pipeline.engine import spec_summary
 from embank.service.storage import models, store
@@ -117,13 +119,13 @@ def revision_public(revision: models.Revision) -> RevisionPublic:
         cause=cast(RevisionCause, revision.cause),
         survey_id=revision.survey_id,
         created_at=revision.created_at,
-        volumes=revision.volumes,
+        volumes=VolumesPublic(**(revision.volumes or {})),
         free_parameter=revision.free_parameter,
         free_value=revision.free_value,
         balanced=revision.balanced,
         imbalance_m3=revision.imbalance_m3,
         mean_error_m=revision.mean_error_m,
-        mean_error_by_part_m=revision.mean_error_by_part_m or {},
+        mean_error_by_part_m=ErrorsByPartPublic(**(revision.mean_error_by_part_m or {})),
         p95_abs_error_m=revision.p95_abs_error_m,
         moved_share=revision.moved_share,
         checks=checks,

@@ -12,7 +12,7 @@ from fastapi import APIRouter, Depends, Query, Response
 from fastapi.concurrency import run_in_threadpool
 
 from embank.schemas.maps import FramePayload
-from embank.schemas.service import PreviewCreate, PreviewPublic
+from embank.schemas.service import PreviewCreate, PreviewPublic, VolumesPublic
 from embank.service.auth import Principal
 from embank.service.errors import DOMAIN_ERRORS, DesignRejected, NotAcceptable
 from embank.service.http.bodies import BodyRoute
@@ -98,7 +98,7 @@ def _answer(ctx: Context, site: str, design_id: int, fmt: str, step: int, comput
         balanced=result.balanced,
         imbalance_m3=result.imbalance_m3,
         message=getattr(result, "message", ""),
-        volumes=result.volumes.as_dict(),
+        volumes=VolumesPublic(**result.volumes.as_dict()),
         step=step,
         desired_frame=FramePayload.from_domain(desired.frame),
     )

@@ -13,7 +13,13 @@ from fastapi.responses import StreamingResponse
 
 from embank.design.exports import ORIGIN_FORMATS, mesh_origin_m, offset_json
 from embank.design.georef import offset_text
-from embank.schemas.service import MAX_NUMBER, DesignLinePublic, ProgressPublic, RevisionPublic
+from embank.schemas.service import (
+    MAX_NUMBER,
+    DesignLinePublic,
+    ErrorsByPartPublic,
+    ProgressPublic,
+    RevisionPublic,
+)
 from embank.service.auth import Principal
 from embank.service.errors import BadRequest, NotAcceptable, NotFound
 from embank.service.http.context import Context, get_context, get_principal
@@ -499,7 +505,7 @@ def get_progress(
         survey_id=survey_id,
         moved_share=progress.moved_share if progress.moved_share is not None else 0.0,
         mean_error_m=progress.mean_error_m,
-        mean_error_by_part_m=dict(progress.mean_error_by_part_m),
+        mean_error_by_part_m=ErrorsByPartPublic(**progress.mean_error_by_part_m),
         p95_abs_error_m=progress.p95_abs_error_m,
         error_cells=progress.error_cells,
     )

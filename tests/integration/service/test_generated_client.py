@@ -1,12 +1,15 @@
 """A client generated from schemas/openapi.json by openapi-python-client drives the designer's loop:
-create site -> upload survey -> create design -> latest revision -> desired map, all typed."""
+create site -> raw TIFF survey -> create design -> latest revision -> desired map (map JSON,
+GeoTIFF, LandXML, Rhino .3dm) -> preview, typed, the files as bytes."""
 
 from __future__ import annotations
 
 import importlib
+import io
 import json
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from importlib.resources import files
 from pathlib import Path
 
@@ -14,7 +17,9 @@ import numpy as np
 import pytest
 from svc_helpers import start_server
 
+from embank.schemas.maps import MapPayload
 from embank.service.http.openapi import OPENAPI_PATH
+from embank.terrain.io import map_from_bytes
 
 # one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
 pytestmark = pytest.mark.xdist_group("generated_client")
@@ -59,8 +64,10 @@ def test_the_generated_client_runs_the_designers_loop(generated, tmp_path):
     create_site = importlib.import_module("embank_api.api.sites.create_site")
     upload_survey = importlib.import_module("embank_api.api.surveys.upload_survey")
     create_design = importlib.import_module("embank_api.api.designs.create_design")
+    preview = importlib.import_module("embank_api.api.designs.preview_design")
     latest = importlib.import_module("embank_api.api.revisions.get_latest_revision")
     desired = importlib.import_module("embank_api.api.revisions.get_desired_map")
+    desired_file = importlib.import_module("embank_api.api.revisions.get_desired_file")
 
     server = start_server(
         f"sqlite:///{tmp_path / 'gen.db'}",
@@ -74,8 +81,10 @@ def test_the_generated_client_runs_the_designers_loop(generated, tmp_path):
         )
         site = create_site.sync(client=client, body=models.SiteCreate(name="gen", frame=frame))
         assert isinstance(site, models.SitePublic) and site.name == "gen"
-        body = models.UploadSurveyFilesBody(file=types.File(payload=SITE_TIF, file_name="site.tif"))
-        survey = upload_survey.sync("gen", client=client, body=body)
+        raw_tif = types.File(payload=io.BytesIO(SITE_TIF), mime_type="image/tiff")
+        survey = upload_survey.sync(
+            "gen", client=client, body=raw_tif, format_=models.UploadSurveyFormatType0.TIF
+        )
         assert isinstance(survey, models.SurveyPublic), survey
         assert survey.input_format == "tif" and survey.valid_share == 1.0
         design = create_design.sync(
@@ -86,12 +95,50 @@ def test_the_generated_client_runs_the_designers_loop(generated, tmp_path):
         revision = latest.sync("gen", design.id, client=client)
         assert isinstance(revision, models.RevisionPublic)
         assert revision.number == 1 and revision.balanced is True
+        volumes = revision.volumes
+        assert isinstance(volumes, models.VolumesPublic) and volumes.balanced is True
+        assert volumes.fill_m3 == pytest.approx(volumes.swell_factor * volumes.cut_m3, rel=1e-3)
+        assert isinstance(volumes.parts["swale"], models.PartVolumesPublic)
+        assert isinstance(revision.mean_error_by_part_m, models.ErrorsByPartPublic)
+
         surface = desired.sync("gen", design.id, 1, client=client)
         assert isinstance(surface, models.MapPayload)
         assert (surface.frame.rows, surface.frame.cols) == (150, 180)
-        from embank.schemas.maps import MapPayload
-
         heights = MapPayload.model_validate(surface.to_dict()).to_domain()
         assert np.isfinite(heights.z_m).all()
+
+        def file_of(fmt: str) -> bytes:
+            formats = importlib.import_module("embank_api.models.get_desired_file_format_type_0")
+            answer = desired_file.sync(
+                "gen", design.id, 1, client=client, format_=formats.GetDesiredFileFormatType0(fmt)
+            )
+            assert isinstance(answer, types.File), answer
+            return answer.payload.read()
+
+        tif = map_from_bytes(file_of("tif"), "tif")
+        assert tif.frame == heights.frame and np.array_equal(tif.z_m, heights.z_m)
+        landxml = ET.fromstring(file_of("landxml"))
+        assert landxml.tag.endswith("LandXML")
+        assert _rhino_meshes(file_of("3dm"), tmp_path) == 5  # swale, faces, crest, outside
+
+        previewed = preview.sync(
+            "gen",
+            design.id,
+            client=client,
+            body=models.PreviewCreate.from_dict({"overrides": {"crest.width_m": 0.8}}),
+        )
+        assert isinstance(previewed, models.PreviewPublic)
+        assert isinstance(previewed.volumes, models.VolumesPublic)
+        assert isinstance(previewed.desired, models.MapPayload)
+        assert previewed.desired.frame.rows == 150 and previewed.balanced is True
     finally:
         server.stop()
+
+
+def _rhino_meshes(data: bytes, tmp_path: Path) -> int:
+    import rhino3dm
+
+    path = tmp_path / "desired.3dm"
+    path.write_bytes(data)
+    model = rhino3dm.File3dm.Read(str(path))
+    return sum(isinstance(o.Geometry, rhino3dm.Mesh) for o in model.Objects)
