@@ -20,6 +20,7 @@ from embank.service.http.views import revision_public, survey_public
 from embank.service.storage import store
 from embank.terrain.compare import Difference, difference
 from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.frame import MapFrame
 
 router = APIRouter(prefix="/v1/sites/{site}", tags=["compare"])
 
@@ -56,8 +57,7 @@ def compare_revisions(
         design = store.get_design(session, site_row, design_id)
         first, second = (store.get_revision(session, design, n) for n in (from_, to))
         frame = store.site_frame(site_row)
-        cost = export_cost(_cost_format(fmt), frame)
-        check_cost(ctx.settings, who.role, cost)
+        cost = _cost(ctx, who, fmt, frame)
         maps = (store.desired_map(first, frame), store.desired_map(second, frame))
         states: dict[str, object] = {"design_id": design_id, "from": revision_public(first)}
         states["to"] = revision_public(second)
@@ -88,8 +88,7 @@ def compare_surveys(
         site_row = store.get_site(session, site)
         first, second = (store.get_survey(session, site_row, i) for i in (from_, to))
         frame = store.site_frame(site_row)
-        cost = export_cost(_cost_format(fmt), frame)
-        check_cost(ctx.settings, who.role, cost)
+        cost = _cost(ctx, who, fmt, frame)
         maps = (store.survey_map(first, frame), store.survey_map(second, frame))
         states: dict[str, object] = {"from": survey_public(first, site_row)}
         states["to"] = survey_public(second, site_row)
@@ -98,9 +97,15 @@ def compare_surveys(
     return _answer(ctx, who, (fmt, cost), maps, (stem, title), (SurveysCompared, states))
 
 
-def _cost_format(fmt: str) -> str:
-    """The export whose cost bounds the request: the JSON decodes the two maps a GeoTIFF does."""
-    return "tif" if fmt == "json" else fmt
+def _cost(ctx: Context, who: Principal, fmt: str, frame: MapFrame) -> ExportCost:
+    """The cost of the answer, refused (413) over the role's export limits for a PNG or a
+    GeoTIFF; the JSON, a few hundred bytes, is not refused but holds the memory of the two
+    maps, as a GeoTIFF does, while it is made."""
+    if fmt == "json":
+        return export_cost("tif", frame)
+    cost = export_cost(fmt, frame)
+    check_cost(ctx.settings, who.role, cost)
+    return cost
 
 
 def _volumes(diff: Difference) -> dict:

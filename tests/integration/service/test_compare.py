@@ -196,3 +196,30 @@ def test_a_token_of_another_site_may_not_compare(server, built):
             f"/v1/sites/{built['site']}/surveys/compare", params={"from": first, "to": second}
         )
     assert r.status_code == 403, r.text
+
+
+def test_the_pictures_are_bounded_as_exports_and_the_volumes_are_not(tmp_path):
+    from svc_helpers import start_server
+
+    running = start_server(f"sqlite:///{tmp_path / 'c.db'}", export_max_bytes={"viewer": 300})
+    try:
+        with running.client(running.admin_token) as admin:
+            assert admin.post("/v1/sites", json={"name": "small", "frame": LV95}).status_code == 201
+            frame = MapFrame(**LV95)
+            ids = [_upload(admin, "small", ElevationMap(frame, z)) for z in (_ground(), _later())]
+            token = admin.post("/v1/tokens", json={"role": "viewer", "sites": ["small"]}).json()
+        url, params = "/v1/sites/small/surveys/compare", {"from": ids[0], "to": ids[1]}
+        with running.client(token["token"]) as viewer:
+            for fmt in ("png", "tif"):
+                r = viewer.get(url, params={**params, "format": fmt})
+                assert r.status_code == 413, r.text
+                detail = r.json()["detail"]
+                assert detail.startswith(f"a {fmt} export of 48 cells makes about ")
+                assert detail.endswith(
+                    "over the limit of 300 bytes for role 'viewer' (export_max_bytes)"
+                )
+            assert viewer.get(url, params=params).json()["fill_m3"] == 4.0
+        with running.client(running.admin_token) as admin:  # no limit for an admin here
+            assert admin.get(url, params={**params, "format": "tif"}).status_code == 200
+    finally:
+        running.stop()
