@@ -43,6 +43,7 @@ from embank.service.http.maps_out import (
     encode_parts,
     negotiate,
 )
+from embank.service.http.openapi import file_content
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
 from embank.service.http.views import design_line_public, etag_of, revision_public
 from embank.service.pipeline import revision_checks
@@ -371,7 +372,7 @@ def get_line(
 @router.get(
     "/revisions/{number}/pictures/{kind}",
     response_class=Response,
-    responses={200: {"content": content_of(("png",))}},
+    responses={200: {"content": file_content(("png",))}},  # bytes in a generated client
 )
 def get_picture(
     site: SiteName,

@@ -38,6 +38,10 @@ TRIM_AFTER_BYTES = 1 << 20
 
 UPLOAD_BODY = {
     "required": True,
+    "description": "the survey as map JSON, a GeoTIFF, an NPY (heights of the site's frame), "
+    "LAS, LAZ or PLY, by its Content-Type, or as one multipart file part; raw bytes sent as "
+    "application/octet-stream (as a generated client sends a File) name their format with "
+    "?format=",
     "content": {
         media: {"schema": {"$ref": "#/components/schemas/MapPayload"}}
         if media == "application/json"

@@ -40,6 +40,8 @@ def generated(tmp_path_factory):
         timeout=120,
     )
     assert run.returncode == 0, run.stdout + run.stderr
+    # every reply is generated: a download the generator cannot read would be left out
+    assert "response will be omitted" not in run.stdout + run.stderr, run.stdout
     sys.path.insert(0, str(out))
     yield run.stdout
     sys.path.remove(str(out))
