@@ -73,7 +73,6 @@ def test_the_generated_client_runs_the_designers_loop(generated, tmp_path):
 
     server = start_server(
         f"sqlite:///{tmp_path / 'gen.db'}",
-        decode_workers=True,
         design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     try:
