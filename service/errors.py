@@ -11,6 +11,7 @@
     +-- RequestTimeout (408)  the body did not arrive within body_read_timeout_s
     +-- Conflict (409)
     +-- PayloadTooLarge (413)
+    |   +-- ExportTooLarge    a preview or export over its role's limits (export_budget)
     +-- UnsupportedMediaType (415)
     +-- Unprocessable (422)
     |   +-- MapRejected       a survey map that cannot be used (limits, NaN, frame, CRS)
@@ -19,6 +20,7 @@
     |   +-- DesignRejected    a design spec that does not parse or cannot balance
     +-- TooManyRequests (429)  a token's previews and exports at once (export_per_token)
     +-- NotReady (503)
+    |   +-- ExportBusy        previews and exports at once, their memory, their deadline
     |   +-- DatabaseUnavailable  the database is out of reach (connection lost, locked): Retry-After
     |   +-- SiteBacklogged       a site with site_max_pending_jobs jobs waiting: Retry-After
     StartupError              the service refuses to start (not an HTTP error)
@@ -84,6 +86,10 @@ class PayloadTooLarge(ServiceError):
     status, slug, title = 413, "payload-too-large", "Upload over the size limit"
 
 
+class ExportTooLarge(PayloadTooLarge):
+    """A preview or export over its role's limits, counted before it starts."""
+
+
 class UnsupportedMediaType(ServiceError):
     status, slug, title = 415, "unsupported-media-type", "Unsupported upload format"
 
@@ -110,6 +116,10 @@ class TooManyRequests(ServiceError):
 
 class NotReady(ServiceError):
     status, slug, title = 503, "not-ready", "Service not ready"
+
+
+class ExportBusy(NotReady):
+    """A preview or export refused for what runs at once, or stopped (memory, deadline)."""
 
 
 class DatabaseUnavailable(NotReady):

@@ -27,12 +27,14 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
-from embank.service.errors import NotReady, PayloadTooLarge, TooManyRequests
+from embank.service.errors import ExportBusy, ExportTooLarge, TooManyRequests
 from embank.service.settings import Settings
 from embank.terrain.frame import MapFrame
 
 RETRY_AFTER_S = 2
 CHILD_MIN_BYTES = 256 * 1024**2  # a writer's child: numpy and rhino3dm's own mappings
+# what the budget refuses with: Hops passes these on as HTTP answers (routes/hops.py)
+REFUSALS = (ExportTooLarge, ExportBusy, TooManyRequests)
 
 
 @dataclass(frozen=True)
@@ -121,32 +123,32 @@ def check_cost(settings: Settings, role: str, cost: ExportCost) -> None:
     fmt, what = cost.fmt, _what(cost.fmt)
     cells_limit = _limit(settings.export_max_cells, role, fmt)
     if fmt in MESH_FORMATS and cells_limit is not None and cost.cells > cells_limit:
-        raise PayloadTooLarge(
+        raise ExportTooLarge(
             f"a {what} of {cost.cells:,} cells is over the limit of {cells_limit:,} cells "
             f"for role {role!r} (export_max_cells); the map itself is offered as format=tif "
             "or npy"
         )
     bytes_limit = _limit(settings.export_max_bytes, role, fmt)
     if bytes_limit is not None and cost.output_bytes > bytes_limit:
-        raise PayloadTooLarge(
+        raise ExportTooLarge(
             f"a {what} of {cost.cells:,} cells makes about {cost.output_bytes:,} bytes, over "
             f"the limit of {bytes_limit:,} bytes for role {role!r} (export_max_bytes)"
         )
     if cost.plan_pairs > settings.preview_max_plan_pairs:
-        raise PayloadTooLarge(
+        raise ExportTooLarge(
             f"the mesh plans of this preview test {cost.plan_pairs:,} cell-triangle pairs, "
             f"over the limit of {settings.preview_max_plan_pairs:,} (preview_max_plan_pairs); "
             "send fewer or smaller triangles"
         )
     memory_limit = _limit(settings.export_memory_bytes, role, fmt)
     if memory_limit is not None and cost.memory_bytes > memory_limit:
-        raise PayloadTooLarge(
+        raise ExportTooLarge(
             f"a {what} of {cost.cells:,} cells needs about {cost.memory_bytes:,} bytes of "
             f"memory, over the limit of {memory_limit:,} bytes for role {role!r} "
             "(export_memory_bytes)"
         )
     if cost.memory_bytes > settings.export_memory_total_bytes:
-        raise PayloadTooLarge(
+        raise ExportTooLarge(
             f"a {what} of {cost.cells:,} cells needs about {cost.memory_bytes:,} bytes of "
             f"memory, over the {settings.export_memory_total_bytes:,} bytes of all previews "
             "and exports at once (export_memory_total_bytes)"
@@ -186,7 +188,7 @@ class Deadline:
 
     def check(self, what: str) -> None:
         if time.monotonic() > self._end:
-            raise NotReady(
+            raise ExportBusy(
                 f"{what} took longer than the limit of {self.timeout_s:g} s "
                 "(export_timeout_s); send it again, or ask for less (step, format=tif)",
                 headers={"Retry-After": str(RETRY_AFTER_S)},
@@ -210,7 +212,7 @@ class ExportBudget:
         try:
             yield
         except MemoryError:
-            raise NotReady(
+            raise ExportBusy(
                 f"the {_what(cost.fmt)} of {cost.cells:,} cells ran out of memory "
                 f"(estimated {cost.memory_bytes:,} bytes; export_memory_bytes, "
                 "export_memory_total_bytes); send it again later, or ask for less",
@@ -234,13 +236,13 @@ class ExportBudget:
                     headers=retry,
                 )
             if self._running >= settings.export_at_once:
-                raise NotReady(
+                raise ExportBusy(
                     f"the service runs {settings.export_at_once} previews or exports at once "
                     "already (export_at_once); send it again shortly",
                     headers=retry,
                 )
             if self._memory_bytes + cost.memory_bytes > settings.export_memory_total_bytes:
-                raise NotReady(
+                raise ExportBusy(
                     f"the {_what(cost.fmt)} needs about {cost.memory_bytes:,} bytes and "
                     f"{self._memory_bytes:,} of the {settings.export_memory_total_bytes:,} "
                     "bytes for previews and exports at once are taken "

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any
 
-from embank.service.errors import NotReady
+from embank.service.errors import ExportBusy
 from embank.service.http.export_budget import Deadline
 from embank.service.pipeline.engine import DesignEngine
 
@@ -39,7 +39,7 @@ def run_in_child(
 ) -> Any:
     """fn(*args) in a child process (fn and args picklable); its value, or its exception.
 
-    Raises NotReady (503, Retry-After) when the child passes timeout_s (it is killed), or
+    Raises ExportBusy (503, Retry-After) when the child passes timeout_s (it is killed), or
     ends without an answer (out of memory_bytes, or killed); MemoryError when it ran out.
     """
     _preload_once()
@@ -49,14 +49,14 @@ def run_in_child(
     send.close()
     try:
         if not receive.poll(max(timeout_s, 0.0)):
-            raise NotReady(
+            raise ExportBusy(
                 f"{what} took longer than the limit of {timeout_s:g} s left of export_timeout_s "
                 "and was stopped; send it again, or ask for less (step, format=tif)",
                 headers=RETRY_AFTER,
             )
         ok, value = receive.recv()
     except EOFError:
-        raise NotReady(
+        raise ExportBusy(
             f"{what} ended without an answer (its process was killed, or ran past its "
             f"{memory_bytes:,} bytes of memory: export_memory_bytes); send it again later",
             headers=RETRY_AFTER,

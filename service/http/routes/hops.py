@@ -29,6 +29,7 @@ from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
 from embank.service.http.bodies import BodyTooDeep, json_document, off_loop
 from embank.service.http.context import Context, get_context, principal_of
 from embank.service.http.export_budget import (
+    REFUSALS,
     Deadline,
     check_cost,
     child_memory_bytes,
@@ -236,7 +237,7 @@ async def _solve(component: HopsComponent | None, request: Request, ctx: Context
     try:
         values = await run_in_threadpool(solver, ctx, who, inputs)
     except ServiceError as exc:
-        if exc.status in (401, 403):
+        if exc.status in (401, 403) or isinstance(exc, REFUSALS):  # 413, 429, 503 as HTTP
             raise
         return _errors(f"{exc.title}: {exc.detail}")
     except DOMAIN_ERRORS as exc:
@@ -319,21 +320,21 @@ def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
 def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     site = inputs["site"]
     who.require("read", site)
-    with ctx.db.read() as session:
-        site_row = store.get_site(session, site)
-        revision = queries.latest_revision(
-            session, store.get_design(session, site_row, inputs["design"])
-        )
-        frame = store.site_frame(site_row)
-        desired = store.desired_map(revision, frame)
-        part = store.part_array(revision, frame)
-        line = store.design_line_xy(revision)
-        public = revision_public(revision)
     step = inputs["step"] or 1
+    deadline = Deadline(ctx.settings.export_timeout_s)
+    with ctx.db.read() as session:  # the frame first: a refusal decodes no map
+        frame = store.site_frame(store.get_site(session, site))
     cost = export_cost("hops", frame, step=step)
     check_cost(ctx.settings, who.role, cost)
     with ctx.budget.admit(ctx.settings, who.token_id, cost):
-        deadline = Deadline(ctx.settings.export_timeout_s)
+        with ctx.db.read() as session:
+            site_row = store.get_site(session, site)
+            design = store.get_design(session, site_row, inputs["design"])
+            revision = queries.latest_revision(session, design)
+            desired = store.desired_map(revision, frame)
+            part = store.part_array(revision, frame)
+            line = store.design_line_xy(revision)
+            public = revision_public(revision)
         meshes = _meshes(ctx, who, desired, part, step, deadline)
     volumes = public.volumes
     return {

@@ -223,17 +223,14 @@ def test_hops_mesh_outputs_are_counted_with_their_step(budget_server):
         "design": ("Integer", [int(budget_server.design.rsplit("/", 1)[1])]),
     }
     with budget_server.client() as plain:
-        for step, errors in (
-            (1, [
-                "Upload over the size limit: a Hops mesh output of 20 cells is over the limit "
-                "of 10 cells for role 'viewer' (export_max_cells); the map itself is offered "
-                "as format=tif or npy"
-            ]),
-            (2, None),  # 2 x 3 cells
-        ):  # fmt: skip
-            body = solve_request("/hops/latest_revision", inputs | {"step": ("Integer", [step])})
-            r = plain.post("/solve", json=body)
-            assert r.status_code == 200 and r.json().get("errors") == errors, r.text
+        body = solve_request("/hops/latest_revision", inputs | {"step": ("Integer", [1])})
+        assert _problem(plain.post("/solve", json=body), 413) == (
+            "a Hops mesh output of 20 cells is over the limit of 10 cells for role 'viewer' "
+            "(export_max_cells); the map itself is offered as format=tif or npy"
+        )
+        body = solve_request("/hops/latest_revision", inputs | {"step": ("Integer", [2])})
+        r = plain.post("/solve", json=body)  # 2 x 3 cells
+        assert r.status_code == 200 and r.json().get("errors") is None, r.text
 
 
 def test_a_token_over_its_previews_at_once_gets_429_and_all_over_theirs_503(budget_server):
