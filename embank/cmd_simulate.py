@@ -1,7 +1,8 @@
 """`embank simulate`: the paper's experiments in the excavator simulator, and the policy
 comparison over seeds.
 
-    embank simulate s-curve|s-curve-symmetric|corner|repair [--policy paper|lookahead] [--seed N] -o OUTDIR
+    embank simulate s-curve|s-curve-symmetric|corner|repair [--policy paper|lookahead] [--seed N]
+        [--work-zone paper|dump-reach] -o OUTDIR
     embank simulate compare [--compare-experiment s-curve] [--first-seed 10] [--seeds 10] [--jobs N] [-o OUTDIR]
     embank simulate tradeoff --setting NAME=VALUE[,NAME=VALUE] ... [--first-seed 0] [--seeds 5] [-o OUTDIR]
 
@@ -85,6 +86,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="compare: no runs, the table of these report.json files (or folders of them: "
         "a comparison's runs/, single runs' -o folders), in the comparison's order",
     )
+    parser.add_argument(
+        "--work-zone",
+        default="paper",
+        choices=("paper", "dump-reach"),
+        help="where the machine dumps: paper (default; Sect. 3: only the cells it digs and "
+        "measures, within its reach of the driving path) or dump-reach (the earlier zone: "
+        "the back face too, out to the dump reach; for comparison)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -162,6 +171,7 @@ def _single(args) -> int:
             args.seed,
             on_cycle=_on_cycle(bar),
             max_cycles=args.max_cycles,
+            work_zone=args.work_zone,
         )
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
@@ -179,7 +189,7 @@ def _single(args) -> int:
         f"{k} {v:.4f} m" for k, v in report["mean_error_by_line_part_map_m"].items()
     )
     print(
-        f"{args.experiment} ({args.policy}, seed {args.seed}): mean error on the machine's map "
+        f"{args.experiment} ({args.policy}, seed {args.seed}, work zone {args.work_zone}): mean error on the machine's map "
         f"{report['mean_error_map_m']:.4f} m (p95 {report['p95_abs_error_map_m']:.3f} m; "
         f"{by_line}), on the true ground {report['mean_error_m']:.4f} m "
         f"(p95 {report['p95_abs_error_m']:.3f} m), "

@@ -121,6 +121,7 @@ def s_curve(
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
+    work_zone: str = "paper",
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The paper's S-curve (examples/s-curve-paper.json) on a sloping site, soil loss on,
@@ -133,6 +134,7 @@ def s_curve(
         on_cycle=on_cycle,
         max_cycles=max_cycles,
         rebalance_share=rebalance_share,
+        work_zone=work_zone,
         **policy_options,
     )
 
@@ -144,6 +146,7 @@ def s_curve_symmetric(
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
+    work_zone: str = "paper",
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The earlier symmetric S-curve (examples/s-curve.json, 3.6 m radius in both halves)."""
@@ -155,6 +158,7 @@ def s_curve_symmetric(
         on_cycle=on_cycle,
         max_cycles=max_cycles,
         rebalance_share=rebalance_share,
+        work_zone=work_zone,
         **policy_options,
     )
 
@@ -168,6 +172,7 @@ def _s_curve_run(
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
+    work_zone: str = "paper",
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """An S-curve embankment on the sloping site, soil loss on, one re-balance."""
@@ -177,7 +182,8 @@ def _s_curve_run(
     start = time.perf_counter()
     original = sloping_site()
     revision = compute_revision(spec, original, original)
-    site = SimSite(original, soil=site_soil(spec))
+    # The drone survey's noise is the run's own (the corner's is too).
+    site = SimSite(original, soil=site_soil(spec), survey_seed=seed)
     mission = Mission(
         site,
         revision.desired,
@@ -185,6 +191,7 @@ def _s_curve_run(
         revision.design_line_xy,
         _policy_for(policy, revision.design_line_xy, **policy_options),
         seed,
+        config=MissionConfig(work_zone=work_zone),
     )
     result = ExperimentResult(name, policy, seed, mission, original, original)
     result.revisions.append((0, revision.message))
@@ -220,6 +227,7 @@ def corner(
     *,
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
+    work_zone: str = "paper",
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """Two-faced corner from two mesh plans in sequence, grading loose truck-dumped soil
@@ -237,7 +245,12 @@ def corner(
     revision = compute_revision(doc, original, ground, base_dir=EXAMPLES)
     # All of the soil above the original ground is loose, dumped from a truck.
     site = SimSite(ground, bank_top=original, survey_seed=seed, soil=soil)
-    config = MissionConfig(stroke_mode="grade", dump_parts=(2,), reach_parts=(Part.FRONT_FACE,))
+    config = MissionConfig(
+        stroke_mode="grade",
+        work_zone=work_zone,
+        dump_parts=(Part.FRONT_FACE,),
+        reach_parts=(Part.FRONT_FACE,),
+    )
     desired, part, line = plan_design(original, heights, 0)
     mission = Mission(
         site, desired, part, line, _policy_for(policy, line, **policy_options), seed, config=config
@@ -377,6 +390,7 @@ def repair(
     *,
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
+    work_zone: str = "paper",
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The corner built by the machine, a 3 m stretch of its northern leg torn down by
@@ -386,7 +400,14 @@ def repair(
     from embank.terrain.parts import Part
 
     start = time.perf_counter()
-    built = corner(policy, seed, on_cycle=None, max_cycles=max_cycles, **policy_options)
+    built = corner(
+        policy,
+        seed,
+        on_cycle=None,
+        max_cycles=max_cycles,
+        work_zone=work_zone,
+        **policy_options,
+    )
     site0, frame = built.mission.site, built.mission.site.frame
     doc = json.loads((EXAMPLES / "corner.json").read_text())
     original = built.original
@@ -414,7 +435,12 @@ def repair(
     near = (y_m >= y0 - 1.0) & (y_m <= y1 + 1.0)
     # Where the soil was thrown: the machine may take it back (the band in front of the toe).
     spill = near & (x_m >= REPAIR_TOE_X_M - 2.0) & (x_m < REPAIR_TOE_X_M) & (part == Part.OUTSIDE)
-    config = MissionConfig(stroke_mode="grade", dump_parts=(2,), reach_parts=(Part.FRONT_FACE,))
+    config = MissionConfig(
+        stroke_mode="grade",
+        work_zone=work_zone,
+        dump_parts=(Part.FRONT_FACE,),
+        reach_parts=(Part.FRONT_FACE,),
+    )
     mission = Mission(
         site,
         desired,

@@ -29,7 +29,13 @@ from embank.fabrication.errors import MissionError
 from embank.fabrication.planners_excavation import PlanPoint
 from embank.fabrication.policies import PlanContext, Policy
 from embank.fabrication.pure_pursuit import follow_path
-from embank.fabrication.reach import REACHABLE_PARTS, reachable_mask
+from embank.fabrication.reach import (
+    DUMP_PARTS,
+    REACHABLE_PARTS,
+    WORK_ZONES,
+    dump_zone_mask,
+    reachable_mask,
+)
 from embank.fabrication.site import BUCKET_ROOM_EPS_M3, SimSite
 from embank.fabrication.soil import Stroke
 from embank.fabrication.tool import stroke_error_draw
@@ -42,7 +48,12 @@ class MissionConfig:
     """Loop options (not machine or soil physics)."""
 
     stroke_mode: str = "dig"  # "dig" (force-controlled digging) or "grade" (Sect. 4.2)
-    dump_parts: tuple[int, ...] = (Part.SWALE, Part.FRONT_FACE, Part.CREST, Part.BACK_FACE)
+    # Where the machine may dump (reach.py, WORK_ZONES): "paper" only on cells of
+    # dump_parts it digs and is measured on, within reach_max_m of the driving path
+    # (Sect. 3: "the excavator cannot reach the back face"); "dump-reach", the earlier
+    # zone kept for comparison, on dump_parts and the back face out to dump_reach_max_m.
+    work_zone: str = "paper"
+    dump_parts: tuple[int, ...] = DUMP_PARTS
     max_cycles: int = 2000
     patience_cycles: int = 80  # stop when the error has not improved by 1 mm for this long
     relax_radius_m: float = 1.5  # margin around a stroke or a mound that relaxation covers
@@ -51,6 +62,12 @@ class MissionConfig:
     # Parts the machine works and is measured on, where the arm reaches them from the
     # driving path (reach.py); the corner's plans are all front face.
     reach_parts: tuple[int, ...] = REACHABLE_PARTS
+
+    def __post_init__(self) -> None:
+        if self.work_zone not in WORK_ZONES:
+            raise MissionError(
+                f"work_zone must be one of {', '.join(WORK_ZONES)}, got {self.work_zone!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -109,6 +126,8 @@ class Mission:
         self.cycles = 0
         self.driving_m = 0.0
         self.volume_moved_m3 = 0.0
+        # Placed m3 by the part label of the dump point ("spoil": the fallback spot).
+        self.placed_by_part_m3: dict[str, float] = {}
         self.done = False
         self._best_error = math.inf
         self._best_cycle = 0
@@ -165,10 +184,17 @@ class Mission:
             & desired.valid_mask
         )
         self.dig_mask = self.reach_mask | (extra & (dist <= self.site.spec.reach_max_m))
-        self.dump_mask = extra & (dist <= self.site.spec.dump_reach_max_m) | (
-            np.isin(part, self.config.dump_parts)
+        self.dump_mask = (
+            dump_zone_mask(
+                part,
+                dist,
+                self.reach_mask,
+                zone=self.config.work_zone,
+                dump_parts=self.config.dump_parts,
+                spec=self.site.spec,
+                extra=extra,
+            )
             & desired.valid_mask
-            & (dist <= self.site.spec.dump_reach_max_m)
         )
         self.cell_s_m = self._cell_arc_lengths(x_m, y_m, self.dig_mask | self.dump_mask)
         # Outside the design a stroke only picks up loose soil lying over 3 cm above the
@@ -411,6 +437,8 @@ class Mission:
         placed = site.dump(
             point.x_m, point.y_m, spoil=point.fallback, relax_radius_m=self.config.relax_radius_m
         )
+        key = "spoil" if point.fallback else Part(int(self.part[point.row, point.col])).key
+        self.placed_by_part_m3[key] = self.placed_by_part_m3.get(key, 0.0) + placed
         self.clock.add("dump", spec.dump_time_s + spec.swing_time_s_per_rad * swing)
         site.relax(point.x_m, point.y_m, self.config.relax_radius_m)
         return placed, (point.x_m, point.y_m), point.fallback, driven

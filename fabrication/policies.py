@@ -155,7 +155,7 @@ class PaperPolicy:
 
 @dataclass(frozen=True)
 class LookaheadPolicy:
-    """Stroke-yield aware work along the path, several strokes per dump, theta- = 0.
+    """Stroke-yield aware work along the path, several strokes per dump, theta- = -0.02 m.
 
     Scores are in bank m3 of work: the soil a stroke would bring (the excess over a
     bucket-sized box around the cell, capped at the bucket) minus the driving it costs, a

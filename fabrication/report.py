@@ -119,6 +119,8 @@ def build_report(result: Any) -> dict:
         "policy": result.policy,
         "policy_parameters": policy_parameters(mission.policy),
         "seed": result.seed,
+        "work_zone": mission.config.work_zone,
+        "placed_by_dump_part_m3": dict(mission.placed_by_part_m3),
         "mean_error_m": truth["mean_m"],
         "p95_abs_error_m": truth["p95_m"],
         "mean_error_map_m": seen["mean_m"],

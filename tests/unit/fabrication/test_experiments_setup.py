@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from embank.examples import example_spec
 from embank.experiments import run as ex
@@ -51,3 +52,27 @@ def test_truck_piles_keep_the_plans_soil_on_the_plan():
         # 3 % more than the plan needs is brought; less than that slides off the plan.
         assert abs(dz.sum() * area - 1.03 * need_m3) <= 1e-3 * need_m3
         assert off_plan_m3 < 0.03 * need_m3
+
+
+def _s_curve_unscanned_survey(seed: int) -> np.ndarray:
+    """The machine's starting map on cells beyond its LiDAR's range: the drone survey alone."""
+    mission = ex.s_curve("paper", seed, max_cycles=0).mission
+    x_m, y_m = mission.site.frame.cell_centers()
+    pose = mission.site.pose
+    far = np.hypot(x_m - pose.x_m, y_m - pose.y_m) > mission.site.lidar.range_m + 0.5
+    assert far.sum() > 1000
+    return mission.observed_map().z_m[far] - mission.site.z_m[far]
+
+
+def test_s_curve_survey_noise_is_the_seeds_own():
+    first, again, other = (_s_curve_unscanned_survey(s) for s in (11, 11, 12))
+    assert np.array_equal(first, again)
+    assert not np.allclose(first, other)
+    assert np.std(first) == pytest.approx(0.03, rel=0.1)  # LidarParams.sigma_m
+
+
+def test_experiments_run_in_the_papers_work_zone_unless_told():
+    assert ex.s_curve("paper", 0, max_cycles=0).mission.config.work_zone == "paper"
+    earlier = ex.s_curve("paper", 0, max_cycles=0, work_zone="dump-reach").mission
+    assert earlier.config.work_zone == "dump-reach"
+    assert (earlier.dump_mask & (earlier.part == 4)).any()  # the back face, as before

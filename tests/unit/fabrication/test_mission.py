@@ -4,7 +4,6 @@ import pytest
 from embank.fabrication.machine import MachineSpec
 from embank.fabrication.mission import Mission, MissionError
 from embank.fabrication.policies import PolicyError, make_policy
-from embank.fabrication.scenarios import Section, balanced_design, frame_around, sloping_site
 from embank.fabrication.site import SimSite
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.parts import Part
@@ -13,12 +12,8 @@ LINE = np.array([[2.0, 7.0], [2.0, 3.0]])  # south-bound: swale east (left), rid
 
 
 @pytest.fixture(scope="module")
-def small():
-    frame = frame_around(LINE, margin_m=5.0, resolution_m=0.1)
-    original = sloping_site(frame, slope_x=0.0, slope_y=0.02)
-    sec = Section(swale_width_m=1.5, swale_depth_m=0.3, crest_height_m=0.3, crest_width_m=0.3)
-    design = balanced_design(original, LINE, sec, swell_factor=1.05)
-    return original, design
+def small(small_design):
+    return small_design
 
 
 def _run(small, policy, seed=3):

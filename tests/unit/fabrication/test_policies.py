@@ -93,3 +93,19 @@ def test_digging_reach_is_a_cone_around_the_paths_normal_dumping_is_the_ring():
     assert (off_deg[dig_reach] <= SPEC.max_approach_deg + 1e-9).all()
     ring = dump_reach & (np.hypot(x_m - 6.0, y_m - 1.0) <= SPEC.reach_max_m)
     assert (dig_reach == (ring & (off_deg <= SPEC.max_approach_deg))).all()
+
+
+def test_policy_docstrings_name_the_thresholds_the_policies_use():
+    import re
+
+    from embank.fabrication import policies
+
+    look = policies.LookaheadPolicy()
+    first_line = policies.LookaheadPolicy.__doc__.splitlines()[0]
+    assert float(re.search(r"theta- = (-?[\d.]+) m", first_line).group(1)) == look.theta_minus_m
+    module = policies.__doc__
+    found = re.search(r"theta\+ = ([\d.]+) m,\s+theta- = (-?[\d.]+) m", module)
+    assert (float(found.group(1)), float(found.group(2))) == (
+        look.theta_plus_m,
+        look.theta_minus_m,
+    )
