@@ -38,7 +38,16 @@ MANY = 2147483647  # AtMost of a list access parameter
 
 @dataclass(frozen=True)
 class HopsParam:
-    """One input or output of a component; list=True takes or gives any number of items."""
+    """One input or output of a component; list=True takes or gives any number of items.
+
+    Hops gives an input item access (a slider or a panel, one value) only for AtLeast =
+    AtMost = 1, list access else (RemoteDefinition.AccessFromInput); an optional single
+    value is thus AtLeast = AtMost = 1 with a Default, which Hops puts in the input. Hops
+    refuses a number below Minimum or above Maximum itself (RemoteDefinition.CheckMinMax).
+    A request without the input reads as default, or as None with default_is_hint (the
+    Default is then only what Hops fills in: a sender that leaves the input out keeps what
+    the server has, such as a design's own section).
+    """
 
     name: str
     param_type: str
@@ -46,6 +55,9 @@ class HopsParam:
     list: bool = False
     optional: bool = False
     default: Any = None
+    minimum: float | None = None
+    maximum: float | None = None
+    default_is_hint: bool = False
 
     def metadata(self) -> dict:
         meta = {
@@ -54,12 +66,11 @@ class HopsParam:
             "Description": self.description,
             "ParamType": self.param_type,
             "ResultType": RESULT_TYPES[self.param_type],
-            "AtLeast": 0 if self.optional else 1,
+            "AtLeast": 0 if self.optional and self.list else 1,
             "AtMost": MANY if self.list else 1,
         }
-        if self.default is not None:
-            meta["Default"] = self.default
-        return meta
+        bounds = {"Default": self.default, "Minimum": self.minimum, "Maximum": self.maximum}
+        return meta | {key: value for key, value in bounds.items() if value is not None}
 
 
 @dataclass(frozen=True)
@@ -128,21 +139,37 @@ def read_inputs(component: HopsComponent, body: dict) -> dict[str, Any]:
         if not items:
             if not param.optional:
                 raise HopsInputError(f"input {param.name!r} of {component.name} needs a value")
-            out[param.name] = [] if param.list else param.default
+            out[param.name] = [] if param.list else None if param.default_is_hint else param.default
             continue
+        if len(items) > 1 and not param.list:
+            raise HopsInputError(
+                f"input {param.name!r} of {component.name} takes one value, not {len(items)}"
+            )
         values = [_value(param, i) for i in items]
         out[param.name] = values if param.list else values[0]
     return out
 
 
-def outputs(component: HopsComponent, values: dict[str, Any]) -> dict:
+def reply(
+    values: list[dict] | None = None,
+    *,
+    errors: list[str] | None = None,
+    warnings: list[str] | None = None,
+) -> dict:
+    """A body Hops reads as its Schema (Resthopper.IO.Schema): the output trees, and the
+    errors and warnings it shows on the component (red, orange), one sentence each. Hops
+    reads every reply so, a failed one too; ``values`` must be a list (Hops loops on it)."""
+    return {"values": values or [], "errors": errors or [], "warnings": warnings or []}
+
+
+def outputs(component: HopsComponent, values: dict[str, Any], warnings: list[str] | None = None):
     """The solve answer: each output's items (tree items; None: no item) in branch "0"."""
     answer = []
     for param in component.outputs:
         items = values.get(param.name)
         items = [] if items is None else items if isinstance(items, list) else [items]
         answer.append({"ParamName": param.name, "InnerTree": {"0": items}})
-    return {"values": answer}
+    return reply(answer, warnings=warnings)
 
 
 def read_outputs(answer: dict) -> dict[str, list[Any]]:

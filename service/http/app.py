@@ -20,10 +20,10 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.service.auth import TokenVerifier, has_admin_token
 from embank.service.compute.processes import ProcessComputeEngine
-from embank.service.errors import PROBLEM_BASE, DatabaseUnavailable, ServiceError, StartupError
+from embank.service.errors import DatabaseUnavailable, ServiceError, StartupError
 from embank.service.http.auth_first import TokenBeforeBodyMiddleware
 from embank.service.http.context import Context
-from embank.service.http.limits import BodySizeLimitMiddleware
+from embank.service.http.limits import BodySizeLimitMiddleware, problem_body
 from embank.service.ingest.decodes import InProcessDecoder, ProcessDecoder, SurveyDecoder
 from embank.service.logs import RequestContextMiddleware, configure_logging
 from embank.service.metrics import Metrics
@@ -289,13 +289,7 @@ def problem(
     headers: Mapping[str, str] | None = None,
     **extra: object,
 ) -> JSONResponse:
-    body = {
-        "type": PROBLEM_BASE + slug,
-        "title": title,
-        "status": status,
-        "detail": detail,
-        **extra,
-    }
+    body = problem_body(status, slug, title, detail, **extra)
     return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA, headers=headers)
 
 

@@ -22,6 +22,15 @@ from embank.service.http.limits import header, is_hops, send_problem
 BODILESS = frozenset({"GET", "HEAD", "OPTIONS"})  # a body on these is never read
 TOKEN_TEXT = re.compile(re.escape(TOKEN_PREFIX).encode() + rb"[A-Za-z0-9_-]{16,128}")
 MAX_CANDIDATES = 4  # tokens of the window tried (one is the token input)
+COMPUTE_KEY = b"rhinocomputekey"  # Hops' API key setting, sent as this header (RemoteDefinition)
+
+
+def authorization(scope: Scope) -> str | None:
+    """The request's Authorization header; on a Hops path without one, ``Bearer <key>`` of
+    the RhinoComputeKey header Hops sends when its API key setting is set."""
+    value = header(scope, b"authorization")
+    key = header(scope, COMPUTE_KEY) if value is None and is_hops(scope.get("path", "")) else None
+    return f"Bearer {key.strip()}" if key else value
 
 
 def has_body(scope: Scope) -> bool:
@@ -46,12 +55,12 @@ class TokenBeforeBodyMiddleware:
             await self.app(scope, receive, send)
             return
         ctx = scope["app"].state.ctx
-        authorization = header(scope, b"authorization")
+        given = authorization(scope)
         try:
-            if authorization is None and is_hops(scope.get("path", "")):
+            if given is None and is_hops(scope.get("path", "")):
                 receive = await _hops_token(ctx, scope, receive)
             else:
-                await principal_of(ctx, authorization)
+                await principal_of(ctx, given)
         except ServiceError as exc:  # 401; 408 or 413 while the Hops window was read
             await send_problem(
                 send,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from embank.schemas.hops import reply
 from embank.service.errors import (
     PROBLEM_BASE,
     MapRejected,
@@ -142,6 +143,17 @@ def header(scope: Scope, name: bytes) -> str | None:
     return None
 
 
+def problem_body(status: int, slug: str, title: str, detail: str, **extra: object) -> dict:
+    """An RFC 9457 problem; on a Hops path (its ``instance``) also the fields Hops reads
+    every reply as (schemas.hops.reply), so the component shows the sentence as its error."""
+    body = {"type": PROBLEM_BASE + slug, "title": title, "status": status, "detail": detail}
+    body |= extra
+    instance = extra.get("instance")
+    if isinstance(instance, str) and is_hops(instance):
+        body |= reply(errors=[f"{title}: {detail}"])
+    return body
+
+
 async def send_problem(
     send: Send,
     status: int,
@@ -153,15 +165,7 @@ async def send_problem(
 ) -> None:
     """An RFC 9457 problem sent straight from a middleware, closing the connection (the
     body, if any, was not read)."""
-    body = json.dumps(
-        {
-            "type": PROBLEM_BASE + slug,
-            "title": title,
-            "status": status,
-            "detail": detail,
-            "instance": path,
-        }
-    ).encode()
+    body = json.dumps(problem_body(status, slug, title, detail, instance=path)).encode()
     fields = {"content-type": "application/problem+json", "content-length": str(len(body))}
     fields |= {k.lower(): v for k, v in (headers or {}).items()} | {"connection": "close"}
     head = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in fields.items()]

@@ -3,13 +3,16 @@
 In Grasshopper, a Hops component with the path ``http://HOST:8000/hops/embankment`` (or
 ``/hops/upload_survey``, ``/hops/latest_revision``) reads its inputs and outputs from ``GET``
 and solves by ``POST``. Auth is the API's: the ``token`` input (a Panel holding
-``emb_...``) or an ``Authorization: Bearer`` header, with the same roles as the REST routes.
+``emb_...``), an ``Authorization: Bearer`` header, or the ``RhinoComputeKey`` header (Hops'
+API key setting), with the same roles as the REST routes.
 Metadata needs no token (like /openapi.json). A solve without a valid token is refused
 before its body is read (service.http.auth_first); the body, at most ``hops_max_bytes``, is
 parsed in a parse thread (service.http.bodies) and nests at most 64 levels. Errors come
 back as Hops errors (HTTP 200 with ``errors``) for inputs a solver refuses, and as
-problem+json for a missing component, a body that is no solve, and an id, step or source
-out of range (422 naming the input).
+problem+json for auth, limits, a missing component, a body that is no solve, and an id,
+step or source out of range (422 naming the input); every problem on a Hops path carries
+Hops' ``values``/``errors``/``warnings`` too (service.http.limits.problem_body), so the
+component shows it. An embankment that does not balance is a Hops warning.
 """
 
 from __future__ import annotations
@@ -22,10 +25,20 @@ import numpy as np
 from fastapi import APIRouter, Depends, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from embank.schemas.hops import HopsComponent, HopsInputError, HopsParam, item, outputs, read_inputs
+from embank.design.spec_fields import PARAMETERS
+from embank.schemas.hops import (
+    HopsComponent,
+    HopsInputError,
+    HopsParam,
+    item,
+    outputs,
+    read_inputs,
+    reply,
+)
 from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.schemas.service import MAX_ID, MAX_NUMBER, SurveySource
 from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
+from embank.service.http.auth_first import authorization
 from embank.service.http.bodies import BodyTooDeep, json_document, off_loop
 from embank.service.http.context import Context, get_context, principal_of
 from embank.service.http.export_budget import (
@@ -73,6 +86,23 @@ SECTION_DOC = {
     "crest_width": "crest width dxC [m]",
     "back_slope": "back face slope [deg]",
 }
+
+
+def _section_input(name: str) -> HopsParam:
+    """A section parameter as a slider: its spec default and range (design.spec_fields)."""
+    spec = PARAMETERS[SECTION[name]]
+    return HopsParam(
+        name,
+        "Number",
+        SECTION_DOC[name],
+        optional=True,
+        default=spec.default,
+        minimum=spec.range.low,
+        maximum=spec.range.high,
+        default_is_hint=True,
+    )
+
+
 MESH_OUT = HopsParam("mesh", "Mesh", "the desired surface (site coordinates, m)")
 VOLUME_OUTS = (
     HopsParam("cut", "Number", "cut volume [m3] (bank)"),
@@ -107,7 +137,7 @@ COMPONENTS = {
                     optional=True,
                     default=0,
                 ),
-                *(HopsParam(name, "Number", SECTION_DOC[name], optional=True) for name in SECTION),
+                *(_section_input(name) for name in SECTION),
                 STEP,
             ),
             outputs=(
@@ -225,7 +255,7 @@ async def _solve(component: HopsComponent | None, request: Request, ctx: Context
         return _errors(str(exc))
     finally:
         del body
-    header = request.headers.get("authorization")
+    header = authorization(request.scope)
     token = inputs.get("token") or ""
     who = await principal_of(ctx, header if header or not token else f"Bearer {token}")
     _check_inputs(inputs)
@@ -242,7 +272,9 @@ async def _solve(component: HopsComponent | None, request: Request, ctx: Context
         return _errors(f"{exc.title}: {exc.detail}")
     except DOMAIN_ERRORS as exc:
         return _errors(str(exc))
-    return Response(json.dumps(outputs(component, values)), media_type="application/json")
+    warnings = values.pop("warnings", None)
+    answer = outputs(component, values, warnings)
+    return Response(json.dumps(answer), media_type="application/json")
 
 
 def _check_inputs(inputs: dict) -> None:
@@ -259,7 +291,7 @@ def _check_inputs(inputs: dict) -> None:
 
 def _errors(message: str) -> Response:
     """A Hops answer with an error: the component turns red and shows the message."""
-    return Response(json.dumps({"values": [], "errors": [message]}), media_type="application/json")
+    return Response(json.dumps(reply(errors=[message])), media_type="application/json")
 
 
 def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
@@ -289,11 +321,24 @@ def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
         meshes = _meshes(ctx, who, result.desired, result.part, step, done.deadline)
     names = [n for n in ("swale", "front_face", "crest", "back_face") if n in meshes]
     return {
+        "warnings": _balance_warnings(result),
         "mesh": meshes.get("desired"),
         **_volumes(result.volumes.cut_m3, result.volumes.fill_m3, result.free_value),
         "parts": [meshes[n] for n in names],
         "part_names": [item("Text", n) for n in names],
     }
+
+
+def _balance_warnings(result) -> list[str]:
+    """The warning Hops shows (orange) when the free parameter found no balance."""
+    if result.balanced:
+        return []
+    return [
+        f"the design does not balance: {abs(result.imbalance_m3):,.1f} m3 of soil "
+        f"{'missing' if result.imbalance_m3 > 0 else 'left over'} at {result.free_parameter} "
+        f"= {result.free_value:g} (cut {result.volumes.cut_m3:,.1f} m3, fill "
+        f"{result.volumes.fill_m3:,.1f} m3)"
+    ]
 
 
 def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:

@@ -11,7 +11,9 @@ import pytest
 import rhino3dm
 from svc_helpers import start_server
 
-from embank.schemas.hops import read_outputs, solve_request
+from embank.design.spec_fields import PARAMETERS
+from embank.schemas.hops import MANY, read_outputs, solve_request
+from embank.service.http.routes.hops import SECTION
 from embank.terrain.io import map_from_bytes
 
 # one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
@@ -198,3 +200,135 @@ def test_bad_inputs_come_back_as_hops_errors(hops):
     assert r.json()["errors"] == ["input 'points' of Embankment needs a value"]
     r = hops["plain"].post("/solve", json=solve_request("/hops/nothing", token))
     assert r.status_code == 404
+
+
+def _as_hops_sends(client, uri: str, given: dict) -> dict:
+    """The body Hops posts to /solve (RemoteDefinition.Solve): every input, the ones left
+    unwired holding their Default, and the pointer as the path without its leading slash."""
+    meta = client.get(uri).json()
+    defaults = {
+        p["Name"]: (p["ParamType"], [p["Default"]]) for p in meta["Inputs"] if "Default" in p
+    }
+    return solve_request(uri.lstrip("/"), defaults | given) | GH_FIELDS
+
+
+def _hops_schema(r) -> tuple[list[str], list[str]]:
+    """(errors, warnings) of a reply read as Hops reads every reply: Newtonsoft's
+    JsonConvert.DeserializeObject<Resthopper.IO.Schema> (names matched without case; values
+    a list it loops on, errors and warnings lists of strings)."""
+    document = r.json()
+    assert isinstance(document, dict)
+    fields = {key.lower(): value for key, value in document.items()}
+    assert isinstance(fields.get("values"), list)
+    errors, warnings = fields.get("errors", []), fields.get("warnings", [])
+    assert all(isinstance(m, str) for m in [*errors, *warnings])
+    return errors, warnings
+
+
+def test_single_inputs_are_items_and_sections_are_sliders_of_the_spec_bounds(hops):
+    inputs = {p["Name"]: p for p in hops["plain"].get("/hops/embankment").json()["Inputs"]}
+    assert (inputs["points"]["AtLeast"], inputs["points"]["AtMost"]) == (1, MANY)
+    singles = [n for n in inputs if n != "points"]
+    assert {(inputs[n]["AtLeast"], inputs[n]["AtMost"]) for n in singles} == {(1, 1)}
+    assert [n for n in singles if "Default" not in inputs[n]] == ["site"]
+    for name, path in SECTION.items():
+        spec = PARAMETERS[path]
+        given = (inputs[name]["Default"], inputs[name]["Minimum"], inputs[name]["Maximum"])
+        assert given == (spec.default, spec.range.low, spec.range.high), name
+    assert (inputs["crest_width"]["Default"], inputs["crest_width"]["Maximum"]) == (0.5, 50.0)
+
+
+def test_several_values_for_one_input_name_it(hops):
+    body = _as_hops_sends(
+        hops["plain"],
+        "/hops/embankment",
+        {
+            "token": ("Text", [hops["viewer"]]),
+            "site": ("Text", ["gh"]),
+            "points": ("Point", [(x, y, 0.0) for x, y in LINE]),
+            "crest_width": ("Number", [0.5, 0.9, 1.2]),
+        },
+    )
+    r = hops["plain"].post("/solve", json=body)
+    assert r.status_code == 200
+    assert _hops_schema(r) == (["input 'crest_width' of Embankment takes one value, not 3"], [])
+
+
+def test_the_rhino_compute_key_header_is_the_token(hops):
+    latest = {"site": ("Text", ["gh"]), "design": ("Integer", [hops["design"]["id"]])}
+    body = _as_hops_sends(hops["plain"], "/hops/latest_revision", latest)
+    r = hops["plain"].post("/solve", json=body, headers={"RhinoComputeKey": hops["viewer"]})
+    assert r.status_code == 200 and _hops_schema(r) == ([], [])
+    assert read_outputs(r.json())["number"][0] >= 1
+
+
+def _failures(hops) -> list[tuple[str, object, int, str, str]]:
+    """(case, its reply, status, the problem's title, its detail) of every way a Hops
+    solve fails before or in its solver."""
+    plain, viewer = hops["plain"], hops["viewer"]
+    latest = {"site": ("Text", ["gh"]), "design": ("Integer", [hops["design"]["id"]])}
+    upload = {
+        "token": ("Text", [viewer]),
+        "site": ("Text", ["gh"]),
+        "points": ("Point", [(1, 1, 450)]),
+    }
+    unauthorized = "Missing or unknown token"
+    return [
+        ("no token", plain.post("/solve", json=_as_hops_sends(plain, "/hops/latest_revision", latest)),
+         401, unauthorized, "no valid token: a Hops solve carries it in its 'token' input within the "
+         "first 65,536 bytes of the body (hops_token_window_bytes; Hops sends it first), or in an "
+         "'Authorization: Bearer <token>' header"),
+        ("bad token", plain.post("/solve", json=_as_hops_sends(plain, "/hops/latest_revision", latest),
+                                 headers={"RhinoComputeKey": "emb_" + "x" * 40}),
+         401, unauthorized, "the token is unknown or revoked"),
+        ("viewer's upload", plain.post("/solve", json=_as_hops_sends(plain, "/hops/upload_survey", upload)),
+         403, "Outside the token's role or sites", "role 'viewer' may not upload survey"),
+        ("too big", plain.post("/solve", content=b" " * (4 * 1024 * 1024 + 1),
+                               headers={"RhinoComputeKey": viewer, "Content-Type": "application/json"}),
+         413, "Upload over the size limit", "the request body of 4,194,305 bytes exceeds the limit "
+         "of 4,194,304 bytes for a Hops solve (hops_max_bytes)"),
+        ("step out of range", plain.post("/solve", json=_as_hops_sends(
+            plain, "/hops/latest_revision", latest | {"step": ("Integer", [2**40])}),
+            headers={"RhinoComputeKey": viewer}),
+         422, "Bad Hops request", f"input 'step' is {2**40:,}, outside 0 .. 2,147,483,647"),
+    ]  # fmt: skip
+
+
+def test_every_failure_reaches_the_canvas_as_hops_errors(hops):
+    for case, r, status, title, detail in _failures(hops):
+        assert r.status_code == status, (case, r.text)
+        assert r.headers["content-type"] == "application/problem+json", case
+        problem = r.json()
+        assert (problem["status"], problem["title"], problem["detail"]) == (status, title, detail)
+        assert _hops_schema(r) == ([f"{title}: {detail}"], []), case
+
+
+def test_an_unbalanced_design_is_a_hops_warning(hops):
+    section = {name: PARAMETERS[path].default for name, path in SECTION.items()}
+    section |= {"swale_depth": 3.0, "swale_width": 20.0}  # far more cut than the fill takes
+    given = {name: ("Number", [value]) for name, value in section.items()}
+    line = {"points": ("Point", [(x, y, 0.0) for x, y in LINE]), "site": ("Text", ["gh"])}
+    line |= {"design": ("Integer", [hops["design"]["id"]])}  # the preview's original ground
+    body = _as_hops_sends(hops["plain"], "/hops/embankment", line | given)
+    r = hops["plain"].post("/solve", json=body, headers={"RhinoComputeKey": hops["viewer"]})
+    preview = (
+        hops["admin"]
+        .post(
+            f"/v1/sites/gh/designs/{hops['design']['id']}/preview",
+            json={"spec": SPEC, "overrides": {SECTION[k]: v for k, v in section.items()}},
+            params={"format": "summary"},
+        )
+        .json()
+    )
+    assert preview["balanced"] is False and preview["imbalance_m3"] < 0
+    volumes = preview["volumes"]
+    assert r.status_code == 200
+    assert _hops_schema(r) == (
+        [],
+        [
+            f"the design does not balance: {-preview['imbalance_m3']:,.1f} m3 of soil left over "
+            f"at crest.height_m = {preview['free_value']:g} (cut {volumes['cut_m3']:,.1f} m3, "
+            f"fill {volumes['fill_m3']:,.1f} m3)"
+        ],
+    )
+    assert read_outputs(r.json())["free_value"] == [preview["free_value"]]

@@ -68,14 +68,25 @@ def test_outputs_read_back_and_metadata_counts():
                 "ParamName": "names",
                 "InnerTree": {"0": [{"type": "System.String", "data": '"swale"'}]},
             },
-        ]
+        ],
+        "errors": [],
+        "warnings": [],
     }
     assert read_outputs(answer) == {"cut": [2.5], "names": ["swale"]}
     meta = COMPONENT.metadata()
     assert [(p["Name"], p["AtLeast"], p["AtMost"]) for p in meta["Inputs"]] == [
         ("site", 1, 1),
         ("points", 1, 2147483647),
-        ("width", 0, 1),
-        ("step", 0, 1),
+        ("width", 1, 1),  # item access (a slider), optional ones with their Default
+        ("step", 1, 1),
     ]
     assert meta["Inputs"][3]["Default"] == 1 and "Default" not in meta["Inputs"][2]
+
+
+def test_several_values_for_a_single_input_name_it():
+    body = solve_request(
+        "/hops/t",
+        {"site": ("Text", ["s"]), "points": ("Point", [(1, 2, 3)]), "width": ("Number", [1, 2])},
+    )
+    with pytest.raises(HopsInputError, match="^input 'width' of T takes one value, not 2$"):
+        read_inputs(COMPONENT, body)
