@@ -320,11 +320,12 @@ class UnexpectedErrorMiddleware:
                 raise
             if not database_unavailable(exc):
                 log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
-            await _internal_error(exc)(scope, receive, send)
+            await _internal_error(exc, scope.get("path", ""))(scope, receive, send)
 
 
-def _internal_error(exc: Exception) -> JSONResponse:
-    """The 500 problem of a bug; a 503 with Retry-After when the database is out of reach."""
+def _internal_error(exc: Exception, path: str) -> JSONResponse:
+    """The 500 problem of a bug on path; a 503 with Retry-After when the database is out of
+    reach."""
     if database_unavailable(exc):
         log.warning("database unavailable: %s", str(exc).splitlines()[0])
         return problem(
@@ -334,12 +335,14 @@ def _internal_error(exc: Exception) -> JSONResponse:
             f"the database did not answer ({type(exc).__name__}); retry in "
             f"{DATABASE_RETRY_AFTER_S} s",
             headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)},
+            instance=path,
         )
     return problem(
         500,
         "internal",
         "Internal error",
         f"{type(exc).__name__}: the server failed on this request",
+        instance=path,
     )
 
 
@@ -422,4 +425,4 @@ def _install_problem_handlers(app: FastAPI) -> None:
         request: Request, exc: Exception
     ) -> JSONResponse:  # a middleware's own bug
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return _internal_error(exc)
+        return _internal_error(exc, request.url.path)
