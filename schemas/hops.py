@@ -41,8 +41,9 @@ class HopsParam:
     """One input or output of a component; list=True takes or gives any number of items.
 
     Hops gives an input item access (a slider or a panel, one value) only for AtLeast =
-    AtMost = 1, list access else (RemoteDefinition.AccessFromInput); an optional single
-    value is thus AtLeast = AtMost = 1 with a Default, which Hops puts in the input. Hops
+    AtMost = 1, list access else (RemoteDefinition.AccessFromInput), and makes an input
+    optional for AtLeast = 0 (HopsComponent): an optional single value with a Default is
+    thus AtLeast = AtMost = 1 (Hops puts the Default in it), one without AtLeast = 0. Hops
     refuses a number below Minimum or above Maximum itself (RemoteDefinition.CheckMinMax).
     A request without the input reads as default, or as None with default_is_hint (the
     Default is then only what Hops fills in: a sender that leaves the input out keeps what
@@ -66,7 +67,7 @@ class HopsParam:
             "Description": self.description,
             "ParamType": self.param_type,
             "ResultType": RESULT_TYPES[self.param_type],
-            "AtLeast": 0 if self.optional and self.list else 1,
+            "AtLeast": 0 if self.optional and (self.list or self.default is None) else 1,
             "AtMost": MANY if self.list else 1,
         }
         bounds = {"Default": self.default, "Minimum": self.minimum, "Maximum": self.maximum}

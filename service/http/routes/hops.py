@@ -49,6 +49,7 @@ from embank.service.http.export_budget import (
     export_cost,
 )
 from embank.service.http.export_child import hops_meshes, run_in_child
+from embank.service.http.hops_curve import curve_vertices
 from embank.service.http.routes.preview import previewed
 from embank.service.http.views import revision_public, survey_public
 from embank.service.ingest.upload import SurveyUpload, handle_upload
@@ -122,7 +123,20 @@ COMPONENTS = {
             inputs=(
                 TOKEN,
                 SITE,
-                HopsParam("points", "Point", "the design line's vertices", list=True),
+                HopsParam(
+                    "points",
+                    "Point",
+                    "the design line's vertices (or a curve)",
+                    list=True,
+                    optional=True,
+                ),
+                HopsParam(
+                    "curve",
+                    "Curve",
+                    "the design line as a curve (or points): a polyline gives its vertices, "
+                    "another curve is sampled every cell",
+                    optional=True,
+                ),
                 HopsParam(
                     "design",
                     "Integer",
@@ -303,7 +317,7 @@ def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     spec = None
     if design_id is None:
         spec = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
-    overrides: dict[str, Any] = {"design_line": [list(p[:2]) for p in inputs["points"]]}
+    overrides: dict[str, Any] = {"design_line": _design_line(ctx, site, inputs)}
     overrides |= {SECTION[k]: inputs[k] for k in SECTION if inputs.get(k) is not None}
     step = inputs["step"] or 1
     with previewed(
@@ -327,6 +341,22 @@ def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
         "parts": [meshes[n] for n in names],
         "part_names": [item("Text", n) for n in names],
     }
+
+
+def _design_line(ctx: Context, site: str, inputs: dict) -> list[list[float]]:
+    """The design line's x, y vertices from the points input or the curve input (one of the
+    two), a curve sampled at the site's cell size (service.http.hops_curve)."""
+    points, curve = inputs["points"], inputs["curve"]
+    if bool(points) == (curve is not None):
+        raise HopsInputError(
+            "give the design line as input 'points' or as input 'curve' of Embankment, "
+            f"not {'both' if points else 'neither'}"
+        )
+    if points:
+        return [list(p[:2]) for p in points]
+    with ctx.db.read() as session:
+        frame = store.site_frame(store.get_site(session, site))
+    return curve_vertices("curve", curve, frame.resolution_m).tolist()
 
 
 def _balance_warnings(result) -> list[str]:

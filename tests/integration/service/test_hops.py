@@ -74,7 +74,7 @@ def test_the_metadata_hops_reads(hops):
     meta = hops["plain"].get("/hops/embankment").json()
     assert meta["Uri"] == "/hops/embankment" and meta["Name"] == "Embankment"
     assert [p["Name"] for p in meta["Inputs"]] == [
-        "token", "site", "points", "design", "survey", "swale_depth", "swale_width",
+        "token", "site", "points", "curve", "design", "survey", "swale_depth", "swale_width",
         "side_slope", "front_slope", "crest_height", "crest_width", "back_slope", "step",
     ]  # fmt: skip
     points = meta["Inputs"][2]
@@ -197,7 +197,9 @@ def test_bad_inputs_come_back_as_hops_errors(hops):
         "/solve", json=solve_request("/hops/embankment", token | {"site": ("Text", ["gh"])})
     )
     assert r.status_code == 200
-    assert r.json()["errors"] == ["input 'points' of Embankment needs a value"]
+    assert r.json()["errors"] == [
+        "give the design line as input 'points' or as input 'curve' of Embankment, not neither"
+    ]
     r = hops["plain"].post("/solve", json=solve_request("/hops/nothing", token))
     assert r.status_code == 404
 
@@ -227,10 +229,11 @@ def _hops_schema(r) -> tuple[list[str], list[str]]:
 
 def test_single_inputs_are_items_and_sections_are_sliders_of_the_spec_bounds(hops):
     inputs = {p["Name"]: p for p in hops["plain"].get("/hops/embankment").json()["Inputs"]}
-    assert (inputs["points"]["AtLeast"], inputs["points"]["AtMost"]) == (1, MANY)
-    singles = [n for n in inputs if n != "points"]
-    assert {(inputs[n]["AtLeast"], inputs[n]["AtMost"]) for n in singles} == {(1, 1)}
-    assert [n for n in singles if "Default" not in inputs[n]] == ["site"]
+    access = {name: (p["AtLeast"], p["AtMost"], "Default" in p) for name, p in inputs.items()}
+    assert access.pop("points") == (0, MANY, False)  # the line: points or a curve
+    assert access.pop("curve") == (0, 1, False)
+    assert access.pop("site") == (1, 1, False)
+    assert set(access.values()) == {(1, 1, True)}  # items (sliders) holding their Default
     for name, path in SECTION.items():
         spec = PARAMETERS[path]
         given = (inputs[name]["Default"], inputs[name]["Minimum"], inputs[name]["Maximum"])
@@ -332,3 +335,23 @@ def test_an_unbalanced_design_is_a_hops_warning(hops):
         ],
     )
     assert read_outputs(r.json())["free_value"] == [preview["free_value"]]
+
+
+def test_a_curve_input_is_the_design_line(hops):
+    polyline = rhino3dm.Polyline(len(LINE))
+    for x, y in LINE:
+        polyline.Add(x, y, 0.0)
+    base = {"token": ("Text", [hops["viewer"]]), "site": ("Text", ["gh"])}
+    by_points = base | {"points": ("Point", [(x, y, 0.0) for x, y in LINE])}
+    by_curve = base | {"curve": ("Curve", [polyline.ToPolylineCurve().Encode()])}
+    solved = [
+        read_outputs(_solve(hops["plain"], "/hops/embankment", inputs))
+        for inputs in (by_points, by_curve)
+    ]
+    assert solved[1]["free_value"] == solved[0]["free_value"]
+    assert solved[1]["cut"] == solved[0]["cut"] and solved[1]["fill"] == solved[0]["fill"]
+    r = hops["plain"].post("/solve", json=solve_request("/hops/embankment", by_points | by_curve))
+    assert _hops_schema(r) == (
+        ["give the design line as input 'points' or as input 'curve' of Embankment, not both"],
+        [],
+    )

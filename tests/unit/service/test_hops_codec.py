@@ -77,8 +77,8 @@ def test_outputs_read_back_and_metadata_counts():
     assert [(p["Name"], p["AtLeast"], p["AtMost"]) for p in meta["Inputs"]] == [
         ("site", 1, 1),
         ("points", 1, 2147483647),
-        ("width", 1, 1),  # item access (a slider), optional ones with their Default
-        ("step", 1, 1),
+        ("width", 0, 1),  # optional without a Default: Hops needs AtLeast 0
+        ("step", 1, 1),  # item access (a slider), holding its Default
     ]
     assert meta["Inputs"][3]["Default"] == 1 and "Default" not in meta["Inputs"][2]
 
