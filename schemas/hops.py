@@ -159,8 +159,11 @@ def reply(
 ) -> dict:
     """A body Hops reads as its Schema (Resthopper.IO.Schema): the output trees, and the
     errors and warnings it shows on the component (red, orange), one sentence each. Hops
-    reads every reply so, a failed one too; ``values`` must be a list (Hops loops on it)."""
-    return {"values": values or [], "errors": errors or [], "warnings": warnings or []}
+    reads every reply so, a failed one too; ``values`` must be a list (Hops loops on it),
+    empty errors and warnings are left out (as Hops' Schema writes them: DefaultValueHandling
+    .Ignore)."""
+    messages = {"errors": errors, "warnings": warnings}
+    return {"values": values or []} | {key: m for key, m in messages.items() if m}
 
 
 def outputs(component: HopsComponent, values: dict[str, Any], warnings: list[str] | None = None):

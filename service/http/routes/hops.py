@@ -11,7 +11,7 @@ parsed in a parse thread (service.http.bodies) and nests at most 64 levels. Erro
 back as Hops errors (HTTP 200 with ``errors``) for inputs a solver refuses, and as
 problem+json for auth, limits, a missing component, a body that is no solve, and an id,
 step or source out of range (422 naming the input); every problem on a Hops path carries
-Hops' ``values``/``errors``/``warnings`` too (service.http.limits.problem_body), so the
+Hops' ``values`` and ``errors`` too (service.http.limits.problem_body), so the
 component shows it. An embankment that does not balance is a Hops warning.
 """
 

@@ -68,9 +68,7 @@ def test_outputs_read_back_and_metadata_counts():
                 "ParamName": "names",
                 "InnerTree": {"0": [{"type": "System.String", "data": '"swale"'}]},
             },
-        ],
-        "errors": [],
-        "warnings": [],
+        ]
     }
     assert read_outputs(answer) == {"cut": [2.5], "names": ["swale"]}
     meta = COMPONENT.metadata()
