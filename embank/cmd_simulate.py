@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 EXPERIMENTS = ("s-curve", "s-curve-symmetric", "corner", "repair")
 POLICIES = ("paper", "lookahead")
+WORK_ZONES = ("paper", "dump-reach")  # fabrication.reach.WORK_ZONES
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -89,7 +90,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--work-zone",
         default="paper",
-        choices=("paper", "dump-reach"),
         help="where the machine dumps: paper (default; Sect. 3: only the cells it digs and "
         "measures, within its reach of the driving path) or dump-reach (the earlier zone: "
         "the back face too, out to the dump reach; for comparison)",
@@ -107,6 +107,10 @@ def _check(args) -> None:
         args.first_seed = 0 if args.experiment == "tradeoff" else 10
     if args.policy not in POLICIES:
         raise UsageError(f"--policy must be one of {', '.join(POLICIES)}, got {args.policy!r}")
+    if args.work_zone not in WORK_ZONES:
+        raise UsageError(
+            f"--work-zone must be one of {', '.join(WORK_ZONES)}, got {args.work_zone!r}"
+        )
     if args.max_cycles is not None and args.max_cycles < 1:
         raise UsageError(f"--max-cycles must be >= 1, got {args.max_cycles}")
     if args.experiment == "tradeoff" and not args.from_runs:

@@ -58,6 +58,7 @@ def test_simulate_writes_report_and_pictures(tmp_path, capsys):
     "argv, message",
     [
         (["simulate", "s-curve", "--policy", "greedy", "-o", "x"], "--policy"),
+        (["simulate", "s-curve", "--work-zone", "anywhere", "-o", "x"], "--work-zone"),
         (["simulate", "s-curve"], "-o OUTDIR"),
         (["simulate", "compare", "--seeds", "0"], "--seeds"),
         (["simulate", "compare", "--first-seed", "-1"], "--first-seed"),

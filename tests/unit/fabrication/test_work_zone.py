@@ -112,3 +112,10 @@ def test_every_dump_of_the_paper_zone_lies_on_a_reached_and_measured_cell(small_
     assert "back_face" not in placed
     swell = mission.site.soil.swell_factor
     assert sum(placed.values()) == pytest.approx(mission.site.ledger.dumped_bank_m3 * swell)
+
+
+def test_the_cli_offers_every_work_zone():
+    from embank import cmd_simulate
+    from embank.fabrication.reach import WORK_ZONES
+
+    assert cmd_simulate.WORK_ZONES == WORK_ZONES
