@@ -7,6 +7,7 @@ Error tree::
           +-- SpecError         a field of the design spec is invalid (``.field`` names it)
           +-- GeometryError     a design line or station that does not fit the map or the line
           +-- ExportError       an export format we do not write, or a file we cannot read back
+          +-- GeoreferenceError a local origin beyond the coordinate limit or its CRS's area
 
 A SpecError's message starts with the dotted field name, e.g.
 ``SpecError("crest.width_m must be > 0, got -1")``; ``.field`` is ``"crest.width_m"``.
@@ -39,3 +40,7 @@ class GeometryError(DesignError):
 
 class ExportError(DesignError):
     """An export format that is not one of ours, or an export file that cannot be read back."""
+
+
+class GeoreferenceError(DesignError):
+    """A local origin beyond the coordinate limit or outside its CRS's area of use."""

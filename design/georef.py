@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from embank.design.errors import ExportError
+from embank.design.errors import ExportError, GeoreferenceError
 from embank.terrain.frame import MapFrame
 
 WGS84 = "EPSG:4326"
@@ -44,17 +44,19 @@ AREA_MARGIN_DEG = 0.1  # the area of use's bounds are rounded to hundredths of a
 
 def checked_local_origin(origin_m: Sequence[float], crs: str | None) -> tuple[float, float, float]:
     """A local origin to store: 2 or 3 finite numbers within MAX_COORDINATE_M, in the CRS's
-    area of use (pyproj's bounds) when the CRS has one; ValueError naming the limit."""
+    area of use (pyproj's bounds) when the CRS has one; GeoreferenceError naming the limit."""
     origin = _xyz(origin_m)
     if not all(abs(v) <= MAX_COORDINATE_M for v in origin):
-        raise ValueError(f"local_origin {list(origin)} lies beyond ±{MAX_COORDINATE_M:.0e} m")
+        raise GeoreferenceError(
+            f"local_origin {list(origin)} lies beyond ±{MAX_COORDINATE_M:.0e} m"
+        )
     if crs:
         _check_in_area_of_use(origin, crs)
     return origin
 
 
 def _check_in_area_of_use(origin: tuple[float, float, float], crs: str) -> None:
-    """ValueError when pyproj places the origin outside the CRS's area of use; a CRS with no
+    """GeoreferenceError when pyproj places the origin outside the CRS's area of use; a CRS with no
     area of use, or one pyproj cannot take to WGS 84, is not checked."""
     from pyproj import CRS
     from pyproj.exceptions import ProjError
@@ -67,7 +69,7 @@ def _check_in_area_of_use(origin: tuple[float, float, float], crs: str) -> None:
     except ProjError:
         return
     except ExportError as exc:
-        raise ValueError(f"local_origin: {exc}") from None
+        raise GeoreferenceError(f"local_origin: {exc}") from None
     west, south, east, north = area.west, area.south, area.east, area.north
     m = AREA_MARGIN_DEG
     inside_lon = (
@@ -76,7 +78,7 @@ def _check_in_area_of_use(origin: tuple[float, float, float], crs: str) -> None:
         else longitude >= west - m or longitude <= east + m
     )
     if not (inside_lon and south - m <= latitude <= north + m):
-        raise ValueError(
+        raise GeoreferenceError(
             f"local_origin (E {origin[0]!r}, N {origin[1]!r}) lies at latitude "
             f"{latitude:.4f}, longitude {longitude:.4f}: outside the area of use of {crs} "
             f"(longitude {west}..{east}, latitude {south}..{north})"

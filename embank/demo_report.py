@@ -185,11 +185,12 @@ def _station_share(frame, line_xy):
 
 
 # the parts outside the overall figure: the back face is out of the arm's reach (Sect. 3,
-# Fig. 9); the crest is placed by dumping and worked only where the arm reaches it from the
-# driving path (fabrication/reach.py), which the demo, knowing no path, cannot tell apart
+# Fig. 9), so the machine never dumps there (fabrication/reach.py, the paper's work zone); the
+# crest is placed by dumping and worked only where the arm reaches it from the driving path,
+# which the demo, knowing no path, cannot tell apart
 NOT_WORKED_NOTES = {
     "crest": "(dumped; worked where in reach)",
-    "back_face": "(dumped, out of reach)",
+    "back_face": "(not built: out of reach)",
 }
 
 
@@ -240,10 +241,10 @@ def _notes(errors: PartErrors) -> tuple[str, ...]:
         " simulator's true ground, over the parts its arm reaches from its driving path (swale,"
         " front face and the crest where in reach: fabrication/reach.py), as `embank simulate`"
         " reports it beside the error on the machine's own map.",
-        "crest and back face: placed by dumping. The back face is out of the arm's reach (paper"
-        " Sect. 3, Fig. 9); the crest is worked only where the arm reaches it from the driving"
-        " path, so it is in the true-ground row, not in the overall error on the map. Both"
-        " count in the volumes.",
+        "crest: placed by dumping from the driving path and worked only where the arm reaches"
+        " it, so it is in the true-ground row, not in the overall error on the map. back face:"
+        " out of the arm's reach (paper Sect. 3, Fig. 9), so the machine neither dumps nor"
+        " works there; it counts in the design's volumes only.",
         "paper: the S-curve of Sect. 4.1 (cut, fill, mean error per cell, 6 h of machine time).",
     )
     return tuple(textwrap.fill(text, width=90, subsequent_indent="  ") for text in paragraphs)

@@ -7,6 +7,7 @@ Error tree::
           +-- MapDecodeError       the heights of a map document do not decode to its cells
           +-- NotStorableError     a NUL character or a non-finite number in a field
           +-- HopsInputError       a Hops solve request misses an input or mistypes one
+          +-- AbsentKeyError       a key a typed document was not given (also a KeyError)
 
 pydantic turns a ValueError raised inside a validator into a ValidationError naming the
 field, so NotStorableError reaches callers of ``model_validate`` as a ValidationError.
@@ -30,3 +31,7 @@ class NotStorableError(SchemaError):
 
 class HopsInputError(SchemaError):
     """A Hops solve request that misses an input or holds a value of the wrong kind."""
+
+
+class AbsentKeyError(SchemaError, KeyError):
+    """A key a typed document (schemas.service's dict-like models) was not given."""

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_serializer, model_validator
 
+from embank.schemas.errors import AbsentKeyError
 from embank.schemas.maps import FramePayload, MapPayload, NoNulModel
 from embank.schemas.roles import Role
 
@@ -218,7 +219,7 @@ class _GivenOnly(BaseModel):
 
     def __getitem__(self, key: str) -> Any:
         if key not in self.model_fields_set:
-            raise KeyError(key)
+            raise AbsentKeyError(key)
         return getattr(self, key)
 
     def get(self, key: str, default: Any = None) -> Any:

@@ -9,6 +9,7 @@ Error tree::
           +-- HoleFillError           a hole-filling parameter is invalid
           +-- HydrologyError          a flow or pond parameter is invalid (terrain.hydrology)
           +-- MetricError             maps or arrays a metric cannot compare
+          +-- PlausibilityError       a parameter of a plausibility rule is invalid
           +-- SoilError               an unknown soil or a slope the soil model cannot take
           +-- SyntheticSurveyError    a parameter of a synthetic survey is invalid
           +-- TerrainIOError          a terrain file or its bytes (tree in terrain.io.errors)
@@ -49,6 +50,10 @@ class SyntheticSurveyError(TerrainError):
 
 class HydrologyError(TerrainError):
     """A flow, pond or outlet parameter is invalid."""
+
+
+class PlausibilityError(TerrainError):
+    """A parameter of a survey plausibility rule is invalid (terrain.plausibility)."""
 
 
 class SoilError(TerrainError):

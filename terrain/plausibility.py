@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from embank.terrain.errors import PlausibilityError
+
 # Beyond any height on Earth: Mount Everest is 8,848.86 m above sea level (China and Nepal's
 # survey of 2020), the Challenger Deep about 10,935 m below it (Greenaway et al., 2021).
 EARTH_LIMIT_M = 12_000.0
@@ -89,7 +91,7 @@ def height_bounds_m(state_z_m: np.ndarray | None, *, margin_m: float) -> tuple[f
         The site's fused heights [m], NaN unknown.
     """
     if margin_m < 0:
-        raise ValueError(f"margin_m must be >= 0, got {margin_m!r}")
+        raise PlausibilityError(f"margin_m must be >= 0, got {margin_m!r}")
     known = None if state_z_m is None else _known_range_m(state_z_m)
     if known is None:
         return -EARTH_LIMIT_M, EARTH_LIMIT_M
@@ -140,7 +142,7 @@ def worst_spike(z_m: np.ndarray, *, floor_m: float) -> Spike | None:
         BLOCK_ROWS rows at a time, in float32 (the worst cell's figures in float64).
     """
     if floor_m <= 0:
-        raise ValueError(f"floor_m must be > 0, got {floor_m!r}")
+        raise PlausibilityError(f"floor_m must be > 0, got {floor_m!r}")
     step_m = median_step_m(z_m)
     limit_m = max(floor_m, SPIKE_STEPS * step_m)
     rows, cols = z_m.shape
@@ -180,7 +182,7 @@ def reference_coverage(z_m: np.ndarray, *, min_share: float) -> Refusal | None:
     """The refusal of a map that would become the site's reference knowing fewer than
     min_share of the site's cells (or none at all), or None."""
     if not 0 <= min_share <= 1:
-        raise ValueError(f"min_share must lie in 0..1, got {min_share!r}")
+        raise PlausibilityError(f"min_share must lie in 0..1, got {min_share!r}")
     known = int(np.count_nonzero(np.isfinite(z_m)))
     share = known / z_m.size if z_m.size else 0.0
     if known > 0 and share >= min_share:

@@ -242,7 +242,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
 
 
 def _include_routes(app: FastAPI) -> None:
-    from embank.service.http.openapi import add_file_twins
+    from embank.service.http.file_twins import add_file_twins
     from embank.service.http.routes import (
         compare,
         designs,

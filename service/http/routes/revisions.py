@@ -31,6 +31,7 @@ from embank.service.http.export_budget import (
 )
 from embank.service.http.export_cache import chunks
 from embank.service.http.export_child import exporter
+from embank.service.http.file_twins import file_content
 from embank.service.http.maps_out import (
     DESIRED_FORMATS,
     MAP_FORMATS,
@@ -43,7 +44,6 @@ from embank.service.http.maps_out import (
     encode_parts,
     negotiate,
 )
-from embank.service.http.openapi import file_content
 from embank.service.http.routes.params import DesignId, RevisionNumber, SiteName
 from embank.service.http.views import design_line_public, etag_of, revision_public
 from embank.service.pipeline import revision_checks

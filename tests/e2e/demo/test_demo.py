@@ -161,7 +161,7 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
         "  swale [m]",
         "  front face [m]",
         "  crest [m] (dumped; worked where in reach)",
-        "  back face [m] (dumped, out of reach)",
+        "  back face [m] (not built: out of reach)",
         "  first half of the line [m]",
         "dig cycles",
         "machine hours",
@@ -172,7 +172,7 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
     overall = table_value(printed, "mean |error| overall [m]")
     worked = [table_value(printed, f"  {part} [m]") for part in ("swale", "front face")]
     assert min(worked) <= overall <= max(worked)
-    assert "crest and back face: placed by dumping." in printed
+    assert "back face: out of the arm's reach (paper Sect. 3, Fig. 9)" in " ".join(printed.split())
     # the machine's poses came over ROS and were stored: the site page draws this track
     track = re.search(
         r"track    heap1: (\d+) poses over ROS, last at x ([\d.]+) m, y ([\d.]+) m", printed
