@@ -21,8 +21,9 @@ import time
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
-from hostile_files import cloud, las_bytes, tif_slow
+from hostile_files import las_bytes, tif_slow
 from svc_helpers import child_pids, free_socket, make_site, process_alive, start_server, wait_served
 
 from embank.service.errors import PayloadTooLarge
@@ -52,8 +53,14 @@ def slow_tif(tmp_path_factory) -> bytes:
 
 @pytest.fixture(scope="module")
 def laz(tmp_path_factory) -> bytes:
-    """2000 points over a 15 x 14 m patch inside the site, z = 0.02 x."""
-    return las_bytes(tmp_path_factory.mktemp("laz"), cloud(2000), suffix=".laz", point_format=6)
+    """A drone survey of the whole 20 x 20 m site, z = 0.02 x: 16,000 points, 10 a cell, so
+    about 99 % of the cells reach the gridding's 4 points and the site's first survey is a
+    reference that knows the site (terrain.plausibility.reference_coverage)."""
+    rng = np.random.default_rng(0)
+    side_m = SITE_FRAME["resolution_m"] * SITE_FRAME["cols"]
+    xy = rng.uniform(0.0, side_m, size=(16_000, 2))
+    points = np.column_stack([xy, 0.02 * xy[:, 0]])
+    return las_bytes(tmp_path_factory.mktemp("laz"), points, suffix=".laz", point_format=6)
 
 
 @pytest.fixture()
