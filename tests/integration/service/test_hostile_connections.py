@@ -127,27 +127,41 @@ def test_slow_loris_heads_get_408_within_the_header_timeout_while_healthz_answer
 
 
 def test_unfinished_heads_filling_the_cap_give_their_place_to_a_whole_request(served):
+    """The whole request is retried until the server, by its own clock (its accept times,
+    which lag the client's connects on a loaded machine), has held socks[0] EVICT_AFTER_S:
+    until then it is refused 503, then it evicts socks[0] (408) and answers 200."""
     socks = []
+    refusals: list[bytes] = []
+
+    def whole_request_answered() -> bool:
+        with _connect(served) as whole:
+            whole.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            answer = _read_all(whole)
+        if answer.startswith(b"HTTP/1.1 200 OK"):
+            return True
+        refusals.append(answer)
+        return False
+
     try:
         for _ in range(MAX_CONNECTIONS):
             s = _connect(served)
             s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ")
             socks.append(s)
-        first_at = time.monotonic() - 0.05  # socks[0] was accepted before this
-        assert wait_until(lambda: time.monotonic() - first_at > EVICT_AFTER_S, deadline_s=5)
-        with _connect(served) as whole:
-            whole.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
-            answered_s = time.monotonic() - first_at
-            healthz = _read_all(whole)
+        answered = wait_until(whole_request_answered, deadline_s=HEADER_TIMEOUT_S + SLACK_S)
         socks[0].settimeout(5)
         status, _, problem = _status_and_body(_read_all(socks[0]))  # the longest waiting
     finally:
         for s in socks:
             s.close()
-    assert answered_s < HEADER_TIMEOUT_S, "the heads timed out first: the test proves nothing"
-    assert healthz.startswith(b"HTTP/1.1 200 OK"), healthz[:80]
+    assert answered, refusals[-1][:200]
+    assert {_status_and_body(r)[0] for r in refusals} <= {503}, refusals
     assert status == 408
-    assert problem["detail"].startswith("no whole request head came in ")
+    assert problem["detail"].startswith("no whole request head came in "), (
+        "the heads timed out before the eviction: the test proves nothing",
+        problem["detail"],
+    )
+    waited_s = float(problem["detail"].removeprefix("no whole request head came in ").split()[0])
+    assert EVICT_AFTER_S <= waited_s <= HEADER_TIMEOUT_S, waited_s
     assert problem["detail"].endswith(
         f"s while the service held its limit of {MAX_CONNECTIONS} open connections "
         "(max_connections)"
