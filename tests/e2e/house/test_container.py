@@ -258,7 +258,7 @@ def test_demo_small(ahead):
 
 def test_simulate_corner(ahead, corner_out):
     printed = ahead["corner"].finished()
-    assert "corner (paper, seed 0): mean error" in printed
+    assert "corner (paper, seed 0, work zone paper): mean error" in printed
     report = json.loads((corner_out / "corner" / "report.json").read_text())
     assert report["experiment"] == "corner" and report["cycles"] > 50
     assert 0.0 < report["mean_error_m"] < 0.05, report["mean_error_m"]

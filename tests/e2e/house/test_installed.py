@@ -262,7 +262,7 @@ def test_demo_small_builds_the_embankment(ahead):
 
 def test_simulate_corner_finishes_both_plans(ahead):
     here, corner = ahead["corner"]
-    assert "corner (paper, seed 0): mean error" in corner.finished()
+    assert "corner (paper, seed 0, work zone paper): mean error" in corner.finished()
     report = json.loads((here / "corner" / "report.json").read_text())
     assert report["experiment"] == "corner" and report["cycles"] > 50
     assert 0.0 < report["mean_error_m"] < 0.05, report["mean_error_m"]
