@@ -257,12 +257,13 @@ def _include_routes(app: FastAPI) -> None:
         spec_history,
         state,
         surveys,
+        timeline,
     )
     from embank.service.http.web import router as web_router
 
     for module in (
         ops, sites, compare, surveys, state, designs, preview, spec_history, revisions, events,
-        hops, machines, driving,
+        hops, machines, driving, timeline,
     ):  # fmt: skip  (compare before surveys: /surveys/compare is no survey id)
         add_file_twins(module.router)  # <download>/file: the same reply declared as bytes
         app.include_router(module.router)

@@ -22,6 +22,9 @@ MEDIA = {
     "3dm": "model/vnd.3dm",
     "compas": "application/vnd.compas+json",
     "png": "image/png",
+    "csv": "text/csv",
+    "pdf": "application/pdf",
+    "html": "text/html",
 }
 # file name extension of each format, for Content-Disposition
 SUFFIX = {"landxml": ".xml", "compas": ".compas.json"}
