@@ -8,7 +8,8 @@ excavator, and publishes what its sensors see on ``/excavator/elevation_map`` (l
 at ``publish_hz``) plus a std_msgs/String JSON progress message on ``/excavator/progress``
 and, once it has a mission, where it stands as geometry_msgs/PoseStamped on
 ``/excavator/pose`` (the maps' frame; the service stores it as the machine's pose) at up to
-``pose_hz``, only when it moved. A machine
+``pose_hz``, only when it moved, latched: a subscriber that comes late (the service's link
+after a restart, a viewer) gets where an idle machine stands. A machine
 of the service (``POST /machines``) has these topics under its namespace (``--namespace``,
 bridge/topics.py).
 A map and the line published for it share a header stamp; the worker adopts a map once its
@@ -241,7 +242,8 @@ class RosWorker:
         msg = pose_msg(
             pose, ros_version=version, frame_id=self.frame_id, stamp_ns=self.client.next_stamp_ns()
         )
-        if not self.client.publish(self.pose_topic, POSE_TYPE[version], msg):
+        # latched: an idle machine sends no more poses, so a late subscriber gets the last
+        if not self.client.publish(self.pose_topic, POSE_TYPE[version], msg, latch=True):
             return False
         self._pose_sent = pose
         self.poses_sent += 1

@@ -67,7 +67,7 @@ def test_the_worker_publishes_its_pose_and_the_service_stores_it_as_the_machines
         publisher.communicate(timeout=20)
         publisher = None
 
-        echo = subprocess.Popen(  # before the worker: the pose is not latched
+        echo = subprocess.Popen(  # subscribed before the worker publishes
             ["rostopic", "echo", "-n", "1", f"{topics['pose']}/header/frame_id"],
             env=real_ros1.node_env(),
             stdout=subprocess.PIPE,

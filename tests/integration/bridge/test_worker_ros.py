@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import threading
 
 import numpy as np
+import pytest
 
+from embank.bridge.pose import POSE_TYPE, pose_from_msg
 from embank.bridge.ros_client import STRING_TYPE, RosClient
 from embank.bridge.service_link import ServiceRosLink
 from embank.worker.ros import RosWorker
@@ -26,7 +29,7 @@ def test_worker_builds_the_revision_and_reports_back(relay, small_design):
     link = ServiceRosLink(relay.url, site="demo", submit_survey=submit, throttle_ms=200).start()
     client = RosClient(relay.url).start()
     watcher = RosClient(relay.url).start()
-    progress = []
+    progress, opened = [], []
     watcher.subscribe(
         "/excavator/progress", STRING_TYPE[1], lambda m: progress.append(json.loads(m["data"]))
     )
@@ -46,9 +49,20 @@ def test_worker_builds_the_revision_and_reports_back(relay, small_design):
         assert progress[-1]["revision"] == 1 and progress[-1]["mean_error_m"] < 0.1
         moved = np.nansum(np.abs(final.z_m - original.z_m))
         assert moved > 0 and link.status().received == len(surveys)
+        # the machine stands still now: a subscriber that comes late still gets its pose
+        # (latched), the newest the worker sent
+        assert wait_until(lambda: worker.poses_sent and worker._pose_sent == worker.machine.pose())
+        late = RosClient(relay.url).start()
+        opened.append(late)
+        poses = []
+        late.subscribe("/excavator/pose", POSE_TYPE[1], lambda m: poses.append(pose_from_msg(m)))
+        assert wait_until(lambda: poses, deadline_s=10), "the late subscriber got no pose"
+        stands = worker.machine.pose()
+        assert (poses[-1].x_m, poses[-1].y_m) == (stands.x_m, stands.y_m)
+        assert math.cos(poses[-1].heading_rad - stands.heading_rad) == pytest.approx(1.0)
     finally:
         stop.set()
         thread.join(10)
-        for c in (client, watcher):
+        for c in (client, watcher, *opened):
             c.stop()
         link.stop()
