@@ -252,6 +252,7 @@ def _include_routes(app: FastAPI) -> None:
         machines,
         ops,
         preview,
+        report,
         revisions,
         sites,
         spec_history,
@@ -263,7 +264,7 @@ def _include_routes(app: FastAPI) -> None:
 
     for module in (
         ops, sites, compare, surveys, state, designs, preview, spec_history, revisions, events,
-        hops, machines, driving, timeline,
+        hops, machines, driving, timeline, report,
     ):  # fmt: skip  (compare before surveys: /surveys/compare is no survey id)
         add_file_twins(module.router)  # <download>/file: the same reply declared as bytes
         app.include_router(module.router)
