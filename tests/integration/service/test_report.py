@@ -1,7 +1,7 @@
 """GET .../revisions/{n}/report with the real design package in process: the PDF's text read
 back with pypdf and the HTML page parsed give the same rows, and their figures equal the
 API's (the revision's volumes and errors by part, its checks, the machine's poses) and
-volumes computed here with numpy from the API's maps; the site's timeline holds the checks."""
+volumes computed here with numpy from the API's maps; the site's timeline holds the machine's survey and the checks."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ import pytest
 from svc_helpers import start_server
 from test_checks_route import checked_summary
 
+from embank.terrain.elevation_map import ElevationMap
+from embank.terrain.frame import MapFrame
 from tests.support.swale_specs import swale_spec
 
 pypdf = pytest.importorskip("pypdf")
@@ -74,7 +76,7 @@ def built(served):
             assert r.status_code == 201, r.text
         dug = _plane()
         dug[DUG] -= 0.1
-        c.post(surveys, content=_npy(dug), params={"format": "npy"}).raise_for_status()
+        _from_machine(served, "heap1", dug)
         for _ in range(600):
             if c.get(base).json()["latest_revision"] == 2:
                 break
@@ -83,6 +85,19 @@ def built(served):
         assert summary["checks"]["state"] == "done", summary
         viewer = c.post("/v1/tokens", json={"role": "viewer", "sites": [SITE]}).json()["token"]
     return {"design": design, "base": base, "viewer": viewer}
+
+
+def _from_machine(served, name: str, z: np.ndarray) -> None:
+    """z as the machine's map over ROS: the one way in for them (service.ros.links)."""
+    from embank.service.ros import machines
+    from embank.service.ros.links import survey_submitter
+    from embank.service.storage import store
+
+    ctx = served.app.state.ctx
+    with ctx.db.read() as session:
+        machine_id = machines.get_machine(session, store.get_site(session, SITE), name).id
+    frame = MapFrame(**FRAME, crs="EPSG:2056")
+    survey_submitter(ctx, SITE, machine_id=machine_id)(ElevationMap(frame, z.astype(np.float32)))
 
 
 @pytest.fixture(scope="module")
@@ -255,7 +270,11 @@ def test_the_html_page_holds_the_pdfs_rows_and_embeds_its_pictures(viewer, built
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_the_timeline_holds_the_finished_checks(viewer, built):
+def test_the_timeline_holds_the_machines_survey_and_the_finished_checks(viewer, built):
+    surveys = viewer.get(f"/v1/sites/{SITE}/timeline", params={"source": "machine"}).json()
+    [survey] = [e for e in surveys["entries"] if e["kind"] == "survey"]
+    assert (survey["survey"], survey["source"], survey["machine"]) == (2, "machine", "heap1")
+    assert survey["sentence"] == "survey 2 from machine heap1 stored, 100 % of the site"
     r = viewer.get(f"/v1/sites/{SITE}/timeline", params={"kind": "checks"})
     entries = r.json()["entries"]
     assert [(e["revision"], e["state"]) for e in entries] == [(1, "done"), (2, "done")]
