@@ -128,7 +128,7 @@ def _hour_rows(report: ProgressReport) -> Rows:
         f"from the times of the machine's poses up to the revision: gaps over "
         f"{MAX_POSE_GAP_S:g} s count as pauses",
     )
-    if not report.machine_hours:
+    if not report.facts.machine_hours:
         return (("machines", "none builds this design"), how)
     rows = tuple(
         (
@@ -136,7 +136,7 @@ def _hour_rows(report: ProgressReport) -> Rows:
             f"{m.hours:.2f} h ({3600 * m.hours:.0f} s) from {m.poses} poses, "
             f"{when(m.first_at)} to {when(m.last_at)}",
         )
-        for m in report.machine_hours
+        for m in report.facts.machine_hours
     )
     return (*rows, how)
 

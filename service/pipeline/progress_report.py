@@ -23,7 +23,7 @@ silence is a pause, a break or the machine switched off).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
 from types import MappingProxyType
@@ -84,7 +84,7 @@ class ReportFacts:
     original_survey_id: int | None
     original_taken_at: datetime | None
     checks: Mapping[str, Any] | None  # the stored headline (schemas.service.RevisionChecksPublic)
-    poses: Mapping[str, tuple[datetime, ...]]  # each machine of the design: its pose times
+    machine_hours: tuple[MachineHours, ...]  # of each machine of the design, by name
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,6 @@ class ProgressReport:
     mean_error_m: float | None
     p95_abs_error_m: float | None
     error_by_part_m: Mapping[str, float]
-    machine_hours: tuple[MachineHours, ...]
     current: ElevationMap
     desired: ElevationMap
     error: ElevationMap  # signed normal error of current against desired [m]
@@ -115,16 +114,6 @@ def progress_report(facts: ReportFacts, maps: Mapping[str, Any]) -> ProgressRepo
     moved_share = moved_share_of(
         original.z_m, current.z_m, desired.z_m, footprint, noise_floor_m=MOVED_NOISE_FLOOR_M
     )
-    hours = tuple(
-        MachineHours(
-            name,
-            working_s(stamps) / 3600.0,
-            len(stamps),
-            min(stamps, default=None),
-            max(stamps, default=None),
-        )
-        for name, stamps in sorted(facts.poses.items())
-    )
     return ProgressReport(
         facts=facts,
         designed=state_volumes(original, desired, mask=footprint),
@@ -134,7 +123,6 @@ def progress_report(facts: ReportFacts, maps: Mapping[str, Any]) -> ProgressRepo
         mean_error_m=error.mean_error_m,
         p95_abs_error_m=error.p95_abs_error_m,
         error_by_part_m=MappingProxyType(dict(error.mean_error_by_part_m)),
-        machine_hours=hours,
         current=current,
         desired=desired,
         error=desired.with_z(error_map_m(current, desired)),
@@ -154,10 +142,20 @@ def state_volumes(
     return StateVolumes(cut + 0.0, fill, int(np.count_nonzero(known)))  # -0.0 reads 0
 
 
-def working_s(stamps: Sequence[datetime], *, max_gap_s: float = MAX_POSE_GAP_S) -> float:
-    """Seconds of work in a machine's pose times: the sum of the gaps between consecutive
-    poses (in time order) of at most max_gap_s."""
+def machine_hours(
+    machine: str, stamps: Iterable[datetime], *, max_gap_s: float = MAX_POSE_GAP_S
+) -> MachineHours:
+    """A machine's working time from its pose times in time order, read once (a stream of
+    stored poses): the sum of the gaps between consecutive poses of at most max_gap_s (a
+    gap backwards in time counts nothing)."""
     if not max_gap_s > 0:
         raise ValueError(f"max_gap_s must be > 0, got {max_gap_s}")
-    seconds = np.diff(np.sort(np.array([t.timestamp() for t in stamps], dtype=np.float64)))
-    return float(seconds[seconds <= max_gap_s].sum())
+    seconds, count = 0.0, 0
+    first: datetime | None = None
+    last: datetime | None = None
+    for moment in stamps:
+        if last is not None and 0.0 <= (gap := (moment - last).total_seconds()) <= max_gap_s:
+            seconds += gap
+        first = moment if first is None else first
+        last, count = moment, count + 1
+    return MachineHours(machine, seconds / 3600.0, count, first, last)

@@ -7,9 +7,11 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from embank.service.pipeline.progress_report import ReportFacts
+from embank.service.pipeline.progress_report import MachineHours, ReportFacts, machine_hours
 from embank.service.storage import models, queries
 from embank.service.storage.queries import RevisionMaps, StateCaches
+
+POSES_AT_ONCE = 10_000  # rows of poses read at a time
 
 
 def report_basis(
@@ -39,7 +41,7 @@ def report_basis(
         original_survey_id=design.original_survey_id,
         original_taken_at=original.taken_at if original else None,
         checks=checks if isinstance(checks, dict) else None,
-        poses=_pose_times(session, design, revision),
+        machine_hours=_machine_hours(session, design, revision),
     )
     return facts, maps
 
@@ -48,23 +50,26 @@ def _survey(session: Session, survey_id: int | None) -> models.Survey | None:
     return None if survey_id is None else session.get(models.Survey, survey_id)
 
 
-def _pose_times(
+def _machine_hours(
     session: Session, design: models.Design, revision: models.Revision
-) -> dict[str, tuple]:
-    """{machine name: its pose times up to the revision, in order} of every machine of the
-    site that builds the design."""
+) -> tuple[MachineHours, ...]:
+    """The hours of every machine that builds the design, from its poses up to the
+    revision, streamed in time order (a machine stores about one a second)."""
     machines = session.execute(
-        select(models.Machine.id, models.Machine.name).where(models.Machine.design_id == design.id)
+        select(models.Machine.id, models.Machine.name)
+        .where(models.Machine.design_id == design.id)
+        .order_by(models.Machine.name)
     ).all()
-    times: dict[str, tuple] = {}
+    hours = []
     for machine_id, name in machines:
-        rows = session.execute(
+        stamps = session.execute(
             select(models.MachinePose.created_at)
             .where(
                 models.MachinePose.machine_id == machine_id,
                 models.MachinePose.created_at <= revision.created_at,
             )
-            .order_by(models.MachinePose.id)
+            .order_by(models.MachinePose.created_at, models.MachinePose.id)
+            .execution_options(yield_per=POSES_AT_ONCE)
         ).scalars()
-        times[name] = tuple(rows)
-    return times
+        hours.append(machine_hours(name, stamps))
+    return tuple(hours)

@@ -11,10 +11,11 @@ import pytest
 from embank.design.plan_maps import scale_bar_m
 from embank.service.http.report_out import report_rows
 from embank.service.pipeline.progress_report import (
+    MachineHours,
     ReportFacts,
+    machine_hours,
     progress_report,
     state_volumes,
-    working_s,
 )
 from embank.terrain.elevation_map import ElevationMap
 from embank.terrain.frame import MapFrame
@@ -28,7 +29,7 @@ def _map(z: np.ndarray) -> ElevationMap:
     return ElevationMap(FRAME, np.asarray(z, dtype=np.float32))
 
 
-def _facts(**poses: tuple[datetime, ...]) -> ReportFacts:
+def _facts(*hours: MachineHours) -> ReportFacts:
     return ReportFacts(
         site="s",
         crs=None,
@@ -42,18 +43,29 @@ def _facts(**poses: tuple[datetime, ...]) -> ReportFacts:
         original_survey_id=5,
         original_taken_at=T0 - timedelta(days=1),
         checks={"state": "done", "drains": True, "ponds": 2},
-        poses=poses,
+        machine_hours=hours,
     )
 
 
-def test_working_time_sums_the_gaps_of_at_most_the_limit_in_time_order():
+def _seconds(at, **how) -> float:
+    return 3600 * machine_hours("m", at, **how).hours
+
+
+def test_working_time_sums_the_gaps_of_at_most_the_limit():
     at = [T0 + timedelta(seconds=s) for s in (0, 1, 3, 1000, 1001.5)]
-    assert working_s(at) == 1 + 2 + 1.5  # the 997 s silence is a pause
-    assert working_s(list(reversed(at))) == 4.5
-    assert working_s(at, max_gap_s=1000) == 1001.5
-    assert working_s([]) == 0.0 and working_s(at[:1]) == 0.0
+    assert _seconds(at) == pytest.approx(1 + 2 + 1.5)  # the 997 s silence is a pause
+    assert _seconds(at, max_gap_s=1000) == pytest.approx(1001.5)
+    hours = machine_hours("heap1", iter(at))  # read once, as a stream of rows
+    assert (hours.machine, hours.poses, hours.first_at, hours.last_at) == (
+        "heap1",
+        5,
+        at[0],
+        at[-1],
+    )
+    assert _seconds(list(reversed(at))) == 0.0  # backwards in time: nothing
+    assert machine_hours("m", []) == MachineHours("m", 0.0, 0, None, None)
     with pytest.raises(ValueError, match="max_gap_s"):
-        working_s(at, max_gap_s=0)
+        machine_hours("m", at, max_gap_s=0)
 
 
 def test_state_volumes_of_a_prism_count_its_cells_and_the_mask():
@@ -78,12 +90,13 @@ def test_designed_moved_and_left_of_a_half_built_pad():
     part = np.where(desired > 0, Part.FRONT_FACE, Part.OUTSIDE).astype(np.uint8)
     maps = {"original": _map(original), "current": _map(current), "desired": _map(desired)}
     stamps = (T0, T0 + timedelta(seconds=30), T0 + timedelta(seconds=60))
-    report = progress_report(_facts(heap1=stamps, heap2=()), {**maps, "part": part})
+    hours = (machine_hours("heap1", stamps), machine_hours("heap2", ()))
+    report = progress_report(_facts(*hours), {**maps, "part": part})
     assert (report.designed.fill_m3, report.designed.cells) == (2.0, 8)
     assert report.moved.fill_m3 == pytest.approx(1.0 + 0.05) and report.moved.cells == 24
     assert (report.left.fill_m3, report.left.cut_m3, report.left.cells) == (1.0, 0.0, 8)
     assert report.moved_share == pytest.approx(0.5)
-    assert [(m.machine, m.hours, m.poses) for m in report.machine_hours] == [
+    assert [(m.machine, m.hours, m.poses) for m in hours] == [
         ("heap1", 60 / 3600, 3),
         ("heap2", 0.0, 0),
     ]
