@@ -2,12 +2,17 @@
 
 The coverage is read from pyproject's ``[tool.mypy]``, and the modules mypy reads are
 compared with every module of the package; a type error in a copy of the checkout fails.
+Both ask mypy itself: its own option parser lists the sources a plain run checks, and the
+copy is checked from a copy of the checkout's cache (``make test`` runs mypy first), so
+only what the broken file touches is checked again.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -42,15 +47,17 @@ def every_module() -> set[str]:
 
 def test_the_check_covers_the_whole_package():
     assert mypy_config()["packages"] == ["embank"]
-    done = subprocess.run(
-        [*MYPY, "--no-incremental", "--verbose", "--no-error-summary", "-p", "embank.worker"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    # the files a plain `mypy` from the root checks, as its own option parser finds them (a
+    # folder without __init__.py is listed too, as a namespace package: its files count)
+    listing = (
+        "import json; from mypy.main import process_options; print(json.dumps(sorted("
+        "s.module for s in process_options([])[0] if (s.path or '').endswith('.py'))))"
     )
-    read = set(re.findall(r"Parsing \S+ \((embank\.worker[\w.]*)\)", done.stderr))
-    assert read == {m for m in every_module() if m.startswith("embank.worker")}
+    done = subprocess.run(
+        [sys.executable, "-c", listing], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert set(json.loads(done.stdout)) == every_module()
     assert len(every_module()) > 150
 
 
@@ -60,8 +67,12 @@ def test_no_module_has_its_errors_ignored():
 
 
 def test_a_type_error_in_a_copy_of_the_checkout_fails_the_check(tmp_path):
-    tree = copy_checkout(tmp_path)
-    command = [*MYPY, "--no-incremental", "-p", "embank.terrain"]
+    (tmp_path / "tree").mkdir()
+    tree = copy_checkout(tmp_path / "tree")
+    cache = tmp_path / "cache"
+    if (ROOT / ".mypy_cache").is_dir():
+        shutil.copytree(ROOT / ".mypy_cache", cache)
+    command = [*MYPY, "--cache-dir", str(cache), "-p", "embank.terrain"]
     clean = subprocess.run(command, cwd=tree, capture_output=True, text=True, timeout=300)
     assert clean.returncode == 0, clean.stdout + clean.stderr
     frame = tree / "terrain" / "frame.py"
