@@ -200,7 +200,20 @@ def _single(args) -> int:
         f"{report['cycles']} cycles, {hours:.2f} machine hours, cut {report['cut_m3']:.1f} m3, "
         f"fill {report['fill_m3']:.1f} m3, lost {report['lost_m3']:.2f} m3 -> {out}"
     )
+    print(_sign_line(report))
     return 0
+
+
+def _sign_line(report: dict[str, Any]) -> str:
+    """Fig. 16's sign pattern as one line: cut cells left high, fill cells left low."""
+    truth, seen = (report["sign_pattern"][k] for k in ("true_ground", "machine_map"))
+    return (
+        f"sign pattern (Fig. 16; error causes {report['error_causes']}): "
+        f"{truth['cut_positive_share']:.0%} of {truth['cut_cells']} cut cells above the design, "
+        f"{truth['fill_negative_share']:.0%} of {truth['fill_cells']} fill cells below it on the "
+        f"true ground ({seen['cut_positive_share']:.0%} and {seen['fill_negative_share']:.0%} "
+        "on the machine's map)"
+    )
 
 
 def _compare(args) -> int:

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from embank.examples import example_spec, examples_dir
+from embank.fabrication.causes import ErrorCauses
 from embank.fabrication.errors import FabricationError
 from embank.fabrication.mission import CycleReport, Mission, MissionConfig
 from embank.fabrication.policies import Policy, make_policy
@@ -38,6 +39,8 @@ if TYPE_CHECKING:
 EXAMPLES = examples_dir()
 EXPERIMENTS = ("s-curve", "s-curve-symmetric", "corner", "repair")
 SNAPSHOT_EVERY = 10
+# Every error cause on (causes.py); None runs the earlier model.
+DEFAULT_CAUSES = ErrorCauses()
 
 
 class ExperimentError(FabricationError):
@@ -122,6 +125,7 @@ def s_curve(
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
     work_zone: str = "paper",
+    causes: ErrorCauses | None = DEFAULT_CAUSES,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The paper's S-curve (examples/s-curve-paper.json) on a sloping site, soil loss on,
@@ -135,6 +139,7 @@ def s_curve(
         max_cycles=max_cycles,
         rebalance_share=rebalance_share,
         work_zone=work_zone,
+        causes=causes,
         **policy_options,
     )
 
@@ -147,6 +152,7 @@ def s_curve_symmetric(
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
     work_zone: str = "paper",
+    causes: ErrorCauses | None = DEFAULT_CAUSES,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The earlier symmetric S-curve (examples/s-curve.json, 3.6 m radius in both halves)."""
@@ -159,6 +165,7 @@ def s_curve_symmetric(
         max_cycles=max_cycles,
         rebalance_share=rebalance_share,
         work_zone=work_zone,
+        causes=causes,
         **policy_options,
     )
 
@@ -173,6 +180,7 @@ def _s_curve_run(
     max_cycles: int | None = None,
     rebalance_share: float = 2 / 3,
     work_zone: str = "paper",
+    causes: ErrorCauses | None = DEFAULT_CAUSES,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """An S-curve embankment on the sloping site, soil loss on, one re-balance."""
@@ -183,7 +191,7 @@ def _s_curve_run(
     original = sloping_site()
     revision = compute_revision(spec, original, original)
     # The drone survey's noise is the run's own (the corner's is too).
-    site = SimSite(original, soil=site_soil(spec), survey_seed=seed)
+    site = SimSite(original, soil=site_soil(spec), survey_seed=seed, causes=causes)
     mission = Mission(
         site,
         revision.desired,
@@ -228,6 +236,7 @@ def corner(
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     work_zone: str = "paper",
+    causes: ErrorCauses | None = DEFAULT_CAUSES,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """Two-faced corner from two mesh plans in sequence, grading loose truck-dumped soil
@@ -244,7 +253,7 @@ def corner(
     ground = truck_piles(original, heights[0], seed=seed, soil=soil)
     revision = compute_revision(doc, original, ground, base_dir=EXAMPLES)
     # All of the soil above the original ground is loose, dumped from a truck.
-    site = SimSite(ground, bank_top=original, survey_seed=seed, soil=soil)
+    site = SimSite(ground, bank_top=original, survey_seed=seed, soil=soil, causes=causes)
     config = MissionConfig(
         stroke_mode="grade",
         work_zone=work_zone,
@@ -391,6 +400,7 @@ def repair(
     on_cycle: OnCycle | None = None,
     max_cycles: int | None = None,
     work_zone: str = "paper",
+    causes: ErrorCauses | None = DEFAULT_CAUSES,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The corner built by the machine, a 3 m stretch of its northern leg torn down by
@@ -406,6 +416,7 @@ def repair(
         on_cycle=None,
         max_cycles=max_cycles,
         work_zone=work_zone,
+        causes=causes,
         **policy_options,
     )
     site0, frame = built.mission.site, built.mission.site.frame
@@ -429,6 +440,7 @@ def repair(
         bank_top=original.with_z(torn.bank_top_m),
         survey_seed=seed + 500,
         soil=site0.soil,
+        causes=causes,
     )
     x_m, y_m = frame.cell_centers()
     y0, y1 = REPAIR_STRETCH_Y_M

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from embank.fabrication.causes import PoseError, draw_pose_error, draw_tracking_error
 from embank.fabrication.clock import MachineClock
 from embank.fabrication.driving_path import (
     design_driving_path,
@@ -133,7 +134,9 @@ class Mission:
         self._best_cycle = 0
         self.set_design(desired, part, design_line_xy, extra_work_mask=extra_work_mask)
         self.site.pose = self.path.pose_at(0.0)
-        self.site.scan(self.rng)
+        # The base's localisation error, one per stand (causes.py).
+        self.pose_error = self._draw_pose_error()
+        self.site.scan(self.rng, pose_error=self.pose_error)
 
     # --- design ---------------------------------------------------------------------------
     def set_design(
@@ -298,7 +301,7 @@ class Mission:
         if self.site.bucket_bank_m3 > 1e-9:
             placed, dump_xy, fallback, more = self._dump(attack)
             drive_m += more
-        self.site.scan(self.rng)
+        self.site.scan(self.rng, pose_error=self.pose_error)
         self.cycles += 1
         self.volume_moved_m3 += dug
         err = self.mean_error_m()
@@ -352,6 +355,7 @@ class Mission:
         s_goal = self.path.arc_length_of(goal.x_m, goal.y_m)
         if abs(s_goal - s_now) < 0.1:
             self.site.pose = goal
+            self.pose_error = self._draw_pose_error()
             return 0.0
         section = self.path.section(s_now, s_goal)
         result = follow_path(
@@ -365,6 +369,7 @@ class Mission:
         # The machine stands where pure pursuit brought it: its tracking error and goal
         # tolerance move the stand, and the strokes start from there.
         self.site.pose = result.end_pose
+        self.pose_error = self._draw_pose_error()
         self.clock.add("drive", result.time_s + spec.reposition_time_s)
         self.driving_m += result.distance_m
         return result.distance_m
@@ -387,15 +392,7 @@ class Mission:
         while target is not None:
             r = site.pose.distance_to(target.x_m, target.y_m)
             length = min(spec.stroke_length_m, max(r - spec.reach_min_m, 0.3))
-            stroke = Stroke(
-                (target.x_m, target.y_m),
-                (site.pose.x_m, site.pose.y_m),
-                spec.bucket_width_m,
-                length,
-                spec.max_cut_depth_m,
-                spec.bucket_volume_m3,
-                *stroke_error_draw(self.rng, spec.tool_sigma_m, spec.tool_within_share),
-            )
+            stroke = self._stroke(target, length)
             # A grading-only experiment grades; otherwise the policy may ask for a pass.
             mode = self.config.stroke_mode
             if mode == "dig" and target.mode is not None:
@@ -423,6 +420,48 @@ class Mission:
                 break
             target = self.policy.excavation_target(self._context(), from_here=True)
         return dug, lost, strokes
+
+    def _draw_pose_error(self) -> PoseError:
+        causes = self.site.causes
+        return PoseError() if causes is None else draw_pose_error(self.rng, causes)
+
+    def _stroke(self, target: PlanPoint, length_m: float) -> Stroke:
+        """The stroke at the target from the current stand, with its error: the earlier
+        model's tool noise (site.causes None) or the causes' (causes.py)."""
+        spec, site = self.site.spec, self.site
+        geometry = (
+            (target.x_m, target.y_m),
+            (site.pose.x_m, site.pose.y_m),
+            spec.bucket_width_m,
+            length_m,
+            spec.max_cut_depth_m,
+            spec.bucket_volume_m3,
+        )
+        causes = site.causes
+        if causes is None:
+            return Stroke(
+                *geometry, *stroke_error_draw(self.rng, spec.tool_sigma_m, spec.tool_within_share)
+            )
+        bias, boom = draw_tracking_error(self.rng, causes)
+        r, c = site.frame.index_of(site.pose.x_m, site.pose.y_m)
+        ground = float(
+            site.z_m[
+                min(max(int(r), 0), site.frame.rows - 1), min(max(int(c), 0), site.frame.cols - 1)
+            ]
+        )
+        # The planner's own margin (Eq. 2): a dig stops inside the band no plan takes.
+        theta = float(getattr(self.policy, "theta_plus_m", 0.0))
+        margin = causes.params.cut_margin_share * theta if causes.cut_margin else 0.0
+        return Stroke(
+            *geometry,
+            floor_offset_m=bias,
+            margin_m=max(margin, 0.0),
+            boom_angle_rad=boom,
+            pivot_z_m=ground + causes.params.boom_pivot_height_m,
+            pose_dx_m=self.pose_error.dx_m,
+            pose_dy_m=self.pose_error.dy_m,
+            pose_dz_m=self.pose_error.dz_m,
+        )
 
     def _dump(self, bucket_xy) -> tuple[float, tuple[float, float], bool, float]:
         site, spec = self.site, self.site.spec

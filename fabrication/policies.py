@@ -69,9 +69,12 @@ class PlanContext:
         return reach & (off_normal <= math.radians(self.spec.max_approach_deg))
 
 
-def _stop_volume_ok(ctx: PlanContext, selected: np.ndarray, min_volume_m3: float) -> bool:
-    """True when some blob of ``selected`` holds at least min_volume_m3 of excess."""
-    err = error_map_m(ctx.observed, ctx.desired)
+def _stop_volume_ok(
+    ctx: PlanContext, selected: np.ndarray, min_volume_m3: float, *, above_m: float = 0.0
+) -> bool:
+    """True when some blob of ``selected`` holds at least min_volume_m3 of excess over
+    above_m (the planner's theta+: a dig stops there, so only that much is left to take)."""
+    err = error_map_m(ctx.observed, ctx.desired) - above_m
     _, volumes = blob_volumes_m3(selected, err, ctx.observed.frame.cell_area_m2)
     return bool(volumes.size > 1 and volumes[1:].max() >= min_volume_m3)
 
@@ -126,7 +129,10 @@ class PaperPolicy:
         err = error_map_m(ctx.observed, ctx.desired)
         with np.errstate(invalid="ignore"):
             if not _stop_volume_ok(
-                ctx, candidates & (err > self.theta_plus_m), self.stop_volume_m3
+                ctx,
+                candidates & (err > self.theta_plus_m),
+                self.stop_volume_m3,
+                above_m=self.theta_plus_m,
             ):
                 return None
         return excavation_point(

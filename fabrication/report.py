@@ -90,6 +90,43 @@ def error_summary(
     return out
 
 
+# The plan cuts (fills) a cell where the start ground lies this far above (below) the design.
+SIGN_PLAN_TOLERANCE_M = 0.01
+
+
+def sign_pattern(
+    err_m: np.ndarray, plan_m: np.ndarray, mask: np.ndarray, *, tol_m: float = SIGN_PLAN_TOLERANCE_M
+) -> dict:
+    """Fig. 16's pattern: the share of cut cells left with positive error and of fill cells
+    left with negative error.
+
+    err_m : signed final error; plan_m : start ground - desired (> tol_m: the plan cuts
+    there, < -tol_m: it fills); mask : the measured cells. NaN errors are left out.
+    """
+    known = mask & np.isfinite(err_m) & np.isfinite(plan_m)
+    cut, fill = known & (plan_m > tol_m), known & (plan_m < -tol_m)
+    return {
+        "cut_cells": int(cut.sum()),
+        "cut_positive_share": float((err_m[cut] > 0).mean()) if cut.any() else float("nan"),
+        "fill_cells": int(fill.sum()),
+        "fill_negative_share": float((err_m[fill] < 0).mean()) if fill.any() else float("nan"),
+        "cut_mean_signed_m": float(err_m[cut].mean()) if cut.any() else float("nan"),
+        "fill_mean_signed_m": float(err_m[fill].mean()) if fill.any() else float("nan"),
+    }
+
+
+def sign_patterns(result: Any) -> dict:
+    """sign_pattern on the true ground and on the machine's map, against the start ground."""
+    mission = result.mission
+    plan = result.start_ground.z_m.astype(np.float64) - mission.desired.z_m.astype(np.float64)
+    mask = measured_mask(result)
+    return {
+        "true_ground": sign_pattern(final_errors_m(result), plan, mask),
+        "machine_map": sign_pattern(final_map_errors_m(result), plan, mask),
+        "plan_tolerance_m": SIGN_PLAN_TOLERANCE_M,
+    }
+
+
 def policy_parameters(policy: Any) -> dict:
     """The policy's parameters by name (its dataclass fields), as the run used them."""
     if not dataclasses.is_dataclass(policy) or isinstance(policy, type):
@@ -134,6 +171,8 @@ def build_report(result: Any) -> dict:
         "mean_signed_error_m": truth["mean_signed_m"],
         "error_cells": truth["cells"],
         "errors": {"true_ground": truth, "machine_map": seen},
+        "sign_pattern": sign_patterns(result),
+        "error_causes": "earlier model" if site.causes is None else site.causes.label(),
         "cut_m3": float(led.cut_bank_m3),
         "fill_m3": float(led.fill_placed_m3),
         "lost_m3": float(led.lost_bank_m3),

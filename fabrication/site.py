@@ -9,9 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from embank.fabrication.causes import ErrorCauses, PoseError
 from embank.fabrication.errors import SiteError
 from embank.fabrication.machine import MachineSpec, Pose2
-from embank.fabrication.mapping import LidarParams, fuse_dump, scan, trace_bucket
+from embank.fabrication.mapping import LidarParams, fuse_dump, scan, scan_fused, trace_bucket
 from embank.fabrication.relax import relax_around
 from embank.fabrication.soil import SoilParams, Stroke, StrokeResult, dig, dump, grade
 from embank.terrain.elevation_map import ElevationMap
@@ -38,7 +39,11 @@ class Ledger:
 
 
 class SimSite:
-    """Ground truth and the machine's view of one site."""
+    """Ground truth and the machine's view of one site.
+
+    causes : the error causes (causes.py) acting on this site and machine; None keeps the
+        earlier model (tool noise N(0, tool_sigma_m), LiDAR fused with a fixed gain).
+    """
 
     def __init__(
         self,
@@ -50,11 +55,13 @@ class SimSite:
         pose: Pose2 | None = None,
         bank_top: ElevationMap | None = None,
         survey_seed: int = 0,
+        causes: ErrorCauses | None = ErrorCauses(),
     ) -> None:
         if not ground.valid_mask.all():
             raise SiteError("the site's ground must be known in every cell (fill holes first)")
         self.frame = ground.frame
         self.spec, self.soil, self.lidar = spec, soil, lidar
+        self.causes = causes
         self.z_m = ground.z_m.astype(np.float64)
         self.bank_top_m = (
             self.z_m.copy()
@@ -64,6 +71,9 @@ class SimSite:
         # The machine starts from the drone survey (Sect. 2.1): the ground with LiDAR noise.
         rng = np.random.default_rng(survey_seed)
         self.observed_m = self.z_m + rng.normal(0.0, lidar.sigma_m, size=self.frame.shape)
+        # The map's per-cell height variance (used by the causes' inverse-variance fusion).
+        survey_sigma = lidar.sigma_m if causes is None else causes.params.survey_sigma_m
+        self.observed_var_m2 = np.full(self.frame.shape, survey_sigma**2)
         cx, cy = self.frame.center_m
         self.pose = pose or Pose2(cx, cy, 0.0)
         self.bucket_bank_m3 = 0.0
@@ -112,6 +122,8 @@ class SimSite:
         self.observed_m = trace_bucket(
             self.observed_m, self.z_m, result.window, result.touched, params=self.lidar, rng=rng
         )
+        block = self.observed_var_m2[result.window]
+        block[result.touched] = self.lidar.bucket_trace_sigma_m**2
         return result
 
     def dump(
@@ -123,6 +135,7 @@ class SimSite:
         (``mapping.fuse_dump``, relaxed on relax_radius_m) until a scan replaces it.
         """
         bank = self.bucket_bank_m3
+        before = self.observed_m
         self.z_m, _ = dump(
             self.z_m, self.frame, x_m=x_m, y_m=y_m, bucket_bank_m3=bank, params=self.soil
         )
@@ -134,7 +147,11 @@ class SimSite:
             bucket_bank_m3=bank,
             soil=self.soil,
             relax_radius_m=relax_radius_m,
+            relax=self.slides,
         )
+        if self.causes is not None:
+            changed = self.observed_m != before
+            self.observed_var_m2[changed] = self.causes.params.dump_prediction_sigma_m**2
         placed = bank * self.soil.swell_factor
         if spoil:
             self.ledger.spoil_bank_m3 += bank
@@ -157,13 +174,36 @@ class SimSite:
         self.ledger.delivered_m3 += volume
         return volume
 
+    @property
+    def slides(self) -> bool:
+        """True when soil steeper than the angle of repose slides (the slide cause)."""
+        return self.causes is None or self.causes.slide
+
     def relax(self, x_m: float, y_m: float, radius_m: float) -> None:
+        """Soil steeper than the angle of repose around (x, y) slides (relax.py)."""
+        if not self.slides:
+            return
         self.z_m = relax_around(
             self.z_m, self.frame, x_m=x_m, y_m=y_m, radius_m=radius_m, params=self.soil
         )
         self.bank_top_m = np.minimum(self.bank_top_m, self.z_m)
 
-    def scan(self, rng: np.random.Generator) -> None:
+    def scan(self, rng: np.random.Generator, *, pose_error: PoseError = PoseError()) -> None:
+        """One LiDAR scan from the machine's pose fused into its map."""
+        if self.causes is not None:
+            self.observed_m, self.observed_var_m2 = scan_fused(
+                self.observed_m,
+                self.observed_var_m2,
+                self.z_m,
+                self.frame,
+                x_m=self.pose.x_m,
+                y_m=self.pose.y_m,
+                params=self.lidar,
+                causes=self.causes,
+                pose_error=pose_error,
+                rng=rng,
+            )
+            return
         self.observed_m = scan(
             self.observed_m,
             self.z_m,

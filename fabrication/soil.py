@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from embank.fabrication.causes import PoseError, localisation_error_m, tracking_error_m
 from embank.fabrication.errors import SoilError
 from embank.fabrication.tool import edge_floor_m, tool_offset_m
 from embank.terrain.frame import MapFrame
@@ -67,6 +68,15 @@ class Stroke:
     # surface + floor_offset_m + floor_trend_m * (2 s / length - 1) at station s.
     floor_offset_m: float = 0.0
     floor_trend_m: float = 0.0
+    # Error causes (causes.py), all zero by default: a dig stops margin_m above the design
+    # (cut_margin); the boom-angle error rotates the edge about the pivot at pivot_z_m
+    # over the stand (toward_xy_m; tracking); the base's position error (localisation).
+    margin_m: float = 0.0
+    boom_angle_rad: float = 0.0
+    pivot_z_m: float = 0.0
+    pose_dx_m: float = 0.0
+    pose_dy_m: float = 0.0
+    pose_dz_m: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: == is identity
@@ -108,14 +118,36 @@ def _strip(frame: MapFrame, stroke: Stroke):
     l_m = -(x_m - ax) * uy + (y_m - ay) * ux
     half = 0.5 * max(stroke.width_m, frame.resolution_m)
     inside = (s_m >= -0.5 * frame.resolution_m) & (s_m <= stroke.length_m) & (np.abs(l_m) <= half)
-    return win, s_m, l_m, inside
+    return win, s_m, l_m, inside, x_m, y_m
 
 
-def _floor_target_m(desired_win: np.ndarray, s_m, l_m, inside, stroke: Stroke, res: float):
-    """Where the edge goes: the straight edge fitted to the design plus the tool's error;
-    +inf (no cut) outside the strip or where the design says no cut (NaN)."""
+def _floor_target_m(
+    desired_win: np.ndarray, s_m, l_m, inside, stroke: Stroke, res: float, x_m, y_m, *, dig: bool
+):
+    """Where the edge goes: the straight edge fitted to the design plus the tool's error
+    and the error causes (a dig's margin, tracking, localisation); +inf (no cut) outside
+    the strip or where the design says no cut (NaN)."""
     edge = edge_floor_m(desired_win, s_m, l_m, inside, bin_m=res)
     offset = tool_offset_m(s_m, stroke.length_m, stroke.floor_offset_m, stroke.floor_trend_m)
+    if dig:
+        offset = offset + stroke.margin_m
+    located = stroke.pose_dx_m or stroke.pose_dy_m or stroke.pose_dz_m
+    if stroke.boom_angle_rad or located:
+        gy, gx = (np.nan_to_num(g) for g in np.gradient(desired_win, res))
+        if located:
+            pose = PoseError(stroke.pose_dx_m, stroke.pose_dy_m, stroke.pose_dz_m)
+            offset = offset + localisation_error_m(gx, gy, pose)
+        if stroke.boom_angle_rad:
+            sx, sy = stroke.toward_xy_m
+            reach = np.maximum(np.hypot(x_m - sx, y_m - sy), 1e-9)
+            along = (gx * (x_m - sx) + gy * (y_m - sy)) / reach
+            offset = offset + tracking_error_m(
+                reach,
+                along,
+                stroke.pivot_z_m - np.nan_to_num(edge),
+                bias_m=0.0,
+                boom_angle_rad=stroke.boom_angle_rad,
+            )
     return np.nan_to_num(edge + offset, nan=np.inf)
 
 
@@ -139,10 +171,12 @@ def dig(z_m, bank_top_m, desired_m, frame: MapFrame, stroke: Stroke, params: Soi
     StrokeResult; loose-equivalent dug = capacity when enough excess soil lies in the strip.
     """
     _check_stroke(stroke)
-    win, s_m, l_m, inside = _strip(frame, stroke)
+    win, s_m, l_m, inside, x_m, y_m = _strip(frame, stroke)
     z = z_m[win]
     bank = bank_top_m[win]
-    target = _floor_target_m(desired_m[win], s_m, l_m, inside, stroke, frame.resolution_m)
+    target = _floor_target_m(
+        desired_m[win], s_m, l_m, inside, stroke, frame.resolution_m, x_m, y_m, dig=True
+    )
     floor = np.maximum(target, z - stroke.max_depth_m)
     cut = np.where(inside, np.maximum(z - floor, 0.0), 0.0)
     loose = np.maximum(z - bank, 0.0)
@@ -184,10 +218,12 @@ def grade(z_m, bank_top_m, desired_m, frame: MapFrame, stroke: Stroke, params: S
     pushes loose soil). Ground volume is conserved exactly: its change = -bucket x swell.
     """
     _check_stroke(stroke)
-    win, s_m, l_m, inside = _strip(frame, stroke)
+    win, s_m, l_m, inside, x_m, y_m = _strip(frame, stroke)
     z = z_m[win].copy()
     bank = bank_top_m[win]
-    target = _floor_target_m(desired_m[win], s_m, l_m, inside, stroke, frame.resolution_m)
+    target = _floor_target_m(
+        desired_m[win], s_m, l_m, inside, stroke, frame.resolution_m, x_m, y_m, dig=False
+    )
     area = frame.cell_area_m2
     swell = params.swell_factor
     res = frame.resolution_m

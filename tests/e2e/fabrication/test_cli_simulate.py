@@ -51,7 +51,17 @@ def test_simulate_writes_report_and_pictures(tmp_path, capsys):
     )
     for name in ("error_map.png", "error_histogram.png", "snapshots.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "mean error" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "mean error" in printed
+    # Fig. 16's sign pattern: shares of cut cells left high and fill cells left low
+    sign = report["sign_pattern"]["true_ground"]
+    assert sign["cut_cells"] > 0 and sign["fill_cells"] > 0
+    assert 0.0 <= sign["cut_positive_share"] <= 1.0
+    assert report["error_causes"] == "all"
+    assert (
+        f"sign pattern (Fig. 16; error causes all): {sign['cut_positive_share']:.0%} of "
+        f"{sign['cut_cells']} cut cells above the design"
+    ) in printed
 
 
 @pytest.mark.parametrize(

@@ -35,7 +35,9 @@ def test_small_mission_converges_and_conserves_mass(small, policy):
     mission, site, start_error, start_volume, reports = _run(small, policy)
     progress = mission.progress
     assert start_error > 0.1
-    assert progress.mean_error_m < 0.05
+    # A dig stops the planner's theta+ above the design (causes.py, cut_margin): the mean
+    # error ends near that margin, not below it.
+    assert progress.mean_error_m < mission.policy.theta_plus_m + 0.02
     assert progress.cycles == len([r for r in reports if r.attack_xy_m is not None])
     led = site.ledger
     # the bucket's account: every bank m3 dug is lost, dumped, or still in the bucket

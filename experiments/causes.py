@@ -1,0 +1,114 @@
+"""Each error cause's share of the final error (issue 31.2): the S-curve run with every
+cause on, with each switched off in turn, with none, and with the earlier model.
+
+    .venv/bin/python -m embank.experiments.causes [--first-seed 10] [--seeds 10] -o OUT
+
+Writes OUT/runs/<setting>-seedN.json (the run's report.json; a run already there is read,
+not repeated) and OUT/causes.md, the table. A cause's share is the error it adds over the
+others, E(all) - E(all but it), over the sum of those differences; the remainder, E(none),
+is what no cause makes (the straight edge's fit, the stand, the grid).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+from typing import Any
+
+from embank.fabrication.causes import CAUSES, ErrorCauses
+
+SETTINGS: dict[str, ErrorCauses | None] = {
+    "all": ErrorCauses(),
+    **{f"-{c}": ErrorCauses().without(c) for c in CAUSES},
+    "none": ErrorCauses.none(),
+    "earlier": None,
+}
+
+
+def run_setting(name: str, seed: int, *, experiment: str = "s-curve", policy: str = "paper"):
+    """report.json of one run of the experiment under the named setting."""
+    from embank.experiments.run import run_experiment
+    from embank.fabrication.report import build_report
+
+    result = run_experiment(experiment, policy, seed, causes=SETTINGS[name])
+    return build_report(result)
+
+
+def _figures(report: dict[str, Any]) -> dict[str, float]:
+    sign = report["sign_pattern"]["true_ground"]
+    return {
+        "mean": report["mean_error_m"],
+        "map": report["mean_error_map_m"],
+        "p95": report["p95_abs_error_m"],
+        "hours": report["machine_hours"]["total"],
+        "cut_pos": sign["cut_positive_share"],
+        "fill_neg": sign["fill_negative_share"],
+    }
+
+
+def table_markdown(rows: dict[str, list[dict[str, float]]], *, command: str) -> str:
+    """The table: per setting the mean over seeds of each figure, and each cause's share."""
+    mean = {k: {f: statistics.fmean(r[f] for r in v) for f in v[0]} for k, v in rows.items()}
+    adds = {c: mean["all"]["mean"] - mean[f"-{c}"]["mean"] for c in CAUSES if f"-{c}" in mean}
+    total = sum(max(a, 0.0) for a in adds.values())
+    seeds = len(rows["all"])
+    lines = [
+        f"S-curve, paper policy, {seeds} seeds; `{command}`",
+        "",
+        "| setting | mean error, true ground [m] | on the map [m] | p95 [m] | machine hours "
+        "| cut cells > 0 | fill cells < 0 | error it adds [m] | share |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, m in mean.items():
+        cause = name[1:] if name.startswith("-") else None
+        add = share = ""
+        if cause is not None:
+            add = f"{adds[cause]:+.4f}"
+            share = f"{max(adds[cause], 0.0) / total:.0%}" if total > 0 else "-"
+        label = f"all but {cause}" if cause else name
+        lines.append(
+            f"| {label} | {m['mean']:.4f} | {m['map']:.4f} | {m['p95']:.3f} | {m['hours']:.2f} "
+            f"| {m['cut_pos']:.0%} | {m['fill_neg']:.0%} | {add} | {share} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--first-seed", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--settings", default=",".join(SETTINGS))
+    parser.add_argument("-o", "--out", required=True)
+    args = parser.parse_args(argv)
+    from embank.fabrication.report import write_json_atomic
+
+    names = args.settings.split(",")
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown or "all" not in names:
+        parser.error(f"--settings: need 'all', one of {', '.join(SETTINGS)}; got {unknown}")
+    runs = Path(args.out) / "runs"
+    rows: dict[str, list[dict[str, float]]] = {}
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        for name in names:
+            path = runs / f"{name}-seed{seed}.json"
+            if path.exists():
+                report = json.loads(path.read_text())
+            else:
+                report = run_setting(name, seed)
+                write_json_atomic(report, path)
+            rows.setdefault(name, []).append(_figures(report))
+            print(f"{name} seed {seed}: {_figures(report)}", flush=True)
+    command = (
+        f"python -m embank.experiments.causes --first-seed {args.first_seed} "
+        f"--seeds {args.seeds} -o OUT"
+    )
+    text = table_markdown(rows, command=command)
+    (Path(args.out) / "causes.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
