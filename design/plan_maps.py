@@ -43,7 +43,11 @@ def draw_plan(
     image = ax.imshow(
         shown, cmap=cmap, vmin=limits[0], vmax=limits[1], extent=extent, origin="lower"
     )
-    ax.figure.colorbar(image, ax=ax, shrink=0.8, label=label)
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+    bar = make_axes_locatable(ax).append_axes("right", size="3%", pad=0.08)  # as tall as the map
+    ax.figure.colorbar(image, cax=bar, label=label)
+    bar.tick_params(labelsize=7)
     ax.set_xlabel("x (east) [m]")
     ax.set_ylabel("y (north) [m]")
     ax.set_title(title, fontsize=10)

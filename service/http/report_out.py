@@ -156,14 +156,14 @@ def map_layers(report: ProgressReport) -> tuple[MapLayer, ...]:
     to_move = np.subtract(desired, current, dtype=np.float64)
     error = report.error.z_m
     return (
-        MapLayer("current (survey the revision was made on)", "height [m]", "terrain", coarse(current), heights),
+        MapLayer("current (the revision's survey)", "height [m]", "terrain", coarse(current), heights),
         MapLayer("desired surface", "height [m]", "terrain", coarse(desired), heights),
         MapLayer(
             "still to move: cut (red), fill (blue)", "desired - current [m]", "RdBu",
             coarse(to_move), symmetric_limits(to_move),
         ),
         MapLayer(
-            "error: current - desired along the normal", "error [m]", "PuOr_r",
+            "error along the normal (current - desired)", "error [m]", "PuOr_r",
             coarse(error), symmetric_limits(error),
         ),
     )  # fmt: skip
@@ -202,46 +202,56 @@ def _lines(report: ProgressReport) -> list[tuple[str, bool]]:
 
 
 def report_pdf(report: ProgressReport, section_png: bytes | None) -> bytes:
-    """The report as PDF: its text (text a reader can extract: TrueType fonts embedded),
+    """The report as PDF: its text (text a reader can extract: matplotlib's Type 3 fonts
+    carry their characters' names),
     the four maps on one page, the section on the next."""
-    import matplotlib
     from matplotlib.backends.backend_pdf import PdfPages
 
     out = io.BytesIO()
-    lines = _lines(report)
-    with (
-        matplotlib.rc_context({"pdf.fonttype": 42}),
-        PdfPages(out, metadata={"Title": report_title(report), "CreationDate": None}) as pdf,
-    ):
-        for start in range(0, len(lines), LINES_PER_PAGE):
-            fig = _figure(A4_IN)
-            for i, (text, heading) in enumerate(lines[start : start + LINES_PER_PAGE]):
-                fig.text(
-                    0.07,
-                    0.95 - i * 0.017,
-                    text,
-                    fontsize=11 if heading else 8.5,
-                    fontweight="bold" if heading else "normal",
-                )
-            pdf.savefig(fig)
-        fig = _figure(A4_IN)
-        for i, layer in enumerate(map_layers(report)):
-            _draw(fig.add_subplot(2, 2, i + 1), layer)
-        fig.suptitle(report_title(report), fontsize=10)
-        fig.tight_layout(rect=(0, 0, 1, 0.97))
-        pdf.savefig(fig)
-        fig = _figure(A4_IN)
-        ax = fig.add_axes((0.05, 0.3, 0.9, 0.6))
-        ax.set_axis_off()
-        if section_png is None:
-            ax.text(0.5, 0.5, "the section is not available in this installation", ha="center")
-        else:
-            from matplotlib.image import imread
-
-            ax.imshow(imread(io.BytesIO(section_png), format="png"))
-        fig.text(0.07, 0.95, "Section across the design line", fontsize=11, fontweight="bold")
-        pdf.savefig(fig)
+    with PdfPages(out, metadata={"Title": report_title(report), "CreationDate": None}) as pdf:
+        for page in (*text_pages(report), maps_page(report), section_page(section_png)):
+            pdf.savefig(page)
     return out.getvalue()
+
+
+def text_pages(report: ProgressReport) -> list:
+    """A4 figures of the title and the rows, LINES_PER_PAGE lines each."""
+    lines = _lines(report)
+    pages = []
+    for start in range(0, len(lines), LINES_PER_PAGE):
+        fig = _figure(A4_IN)
+        for i, (text, heading) in enumerate(lines[start : start + LINES_PER_PAGE]):
+            size, weight = (11, "bold") if heading else (8.5, "normal")
+            fig.text(0.07, 0.95 - i * 0.017, text, fontsize=size, fontweight=weight)
+        pages.append(fig)
+    return pages
+
+
+def maps_page(report: ProgressReport):
+    """An A4 figure of the four maps."""
+    fig = _figure(A4_IN)
+    frame = report.desired.frame
+    rows, cols = (4, 1) if frame.length_x_m >= 1.5 * frame.length_y_m else (2, 2)  # wide: stacked
+    for i, layer in enumerate(map_layers(report)):
+        _draw(fig.add_subplot(rows, cols, i + 1), layer)
+    fig.suptitle(report_title(report), fontsize=10)
+    fig.subplots_adjust(left=0.12, right=0.88, bottom=0.08, top=0.93, hspace=0.55, wspace=0.6)
+    return fig
+
+
+def section_page(section_png: bytes | None):
+    """An A4 figure of the section picture (or a line saying there is none)."""
+    fig = _figure(A4_IN)
+    ax = fig.add_axes((0.05, 0.5, 0.9, 0.43))
+    ax.set_axis_off()
+    if section_png is None:
+        ax.text(0.5, 0.5, "the section is not available in this installation", ha="center")
+    else:
+        from matplotlib.image import imread
+
+        ax.imshow(imread(io.BytesIO(section_png), format="png"))
+    fig.text(0.07, 0.95, "Section across the design line", fontsize=11, fontweight="bold")
+    return fig
 
 
 def _map_png(layer: MapLayer) -> bytes:
