@@ -255,10 +255,12 @@ def section_page(section_png: bytes | None):
 
 
 def _map_png(layer: MapLayer) -> bytes:
-    fig = _figure((6.4, 5.2))
+    frame = layer.layer.frame
+    fig = _figure((6.4, 1.6 + 4.4 * min(frame.length_y_m / frame.length_x_m, 1.5)))
     _draw(fig.add_subplot(1, 1, 1), layer)
+    fig.subplots_adjust(left=0.16, right=0.86, bottom=0.2, top=0.9)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
+    fig.savefig(buf, format="png")  # no bbox_inches="tight": it draws the figure twice
     return buf.getvalue()
 
 
