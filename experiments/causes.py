@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,18 @@ def run_setting(name: str, seed: int, *, experiment: str = "s-curve", policy: st
     return build_report(result)
 
 
+def cached_report(path: Path, make: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """The report.json at path, or make() written there first (a run is never repeated)."""
+    from embank.fabrication.report import write_json_atomic
+
+    if path.exists():
+        report: dict[str, Any] = json.loads(path.read_text())
+        return report
+    report = make()
+    write_json_atomic(report, path)
+    return report
+
+
 def _figures(report: dict[str, Any]) -> dict[str, float]:
     sign = report["sign_pattern"]["true_ground"]
     return {
@@ -52,20 +65,32 @@ def table_markdown(rows: dict[str, list[dict[str, float]]], *, command: str) -> 
     """The table: per setting the mean over seeds of each figure, and each cause's share."""
     mean = {k: {f: statistics.fmean(r[f] for r in v) for f in v[0]} for k, v in rows.items()}
     adds = {c: mean["all"]["mean"] - mean[f"-{c}"]["mean"] for c in CAUSES if f"-{c}" in mean}
+    # the standard error of the paired (same seed) differences
+    spread = {
+        c: statistics.stdev(
+            a["mean"] - b["mean"] for a, b in zip(rows["all"], rows[f"-{c}"], strict=True)
+        )
+        / len(rows["all"]) ** 0.5
+        if len(rows["all"]) > 1
+        else float("nan")
+        for c in adds
+    }
     total = sum(max(a, 0.0) for a in adds.values())
     seeds = len(rows["all"])
     lines = [
         f"S-curve, paper policy, {seeds} seeds; `{command}`",
         "",
         "| setting | mean error, true ground [m] | on the map [m] | p95 [m] | machine hours "
-        "| cut cells > 0 | fill cells < 0 | error it adds [m] | share |",
+        "| cut cells > 0 | fill cells < 0 | error it adds (± s.e.) [m] | share |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in mean.items():
+        if len(rows[name]) != seeds:
+            raise ValueError(f"setting {name} has {len(rows[name])} runs, 'all' has {seeds}")
         cause = name[1:] if name.startswith("-") else None
         add = share = ""
         if cause is not None:
-            add = f"{adds[cause]:+.4f}"
+            add = f"{adds[cause]:+.4f} ± {spread[cause]:.4f}"
             share = f"{max(adds[cause], 0.0) / total:.0%}" if total > 0 else "-"
         label = f"all but {cause}" if cause else name
         lines.append(
@@ -82,8 +107,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--settings", default=",".join(SETTINGS))
     parser.add_argument("-o", "--out", required=True)
     args = parser.parse_args(argv)
-    from embank.fabrication.report import write_json_atomic
-
     names = args.settings.split(",")
     unknown = [n for n in names if n not in SETTINGS]
     if unknown or "all" not in names:
@@ -93,11 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         for name in names:
             path = runs / f"{name}-seed{seed}.json"
-            if path.exists():
-                report = json.loads(path.read_text())
-            else:
-                report = run_setting(name, seed)
-                write_json_atomic(report, path)
+            report = cached_report(path, lambda: run_setting(name, seed))  # noqa: B023
             rows.setdefault(name, []).append(_figures(report))
             print(f"{name} seed {seed}: {_figures(report)}", flush=True)
     command = (

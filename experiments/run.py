@@ -26,6 +26,7 @@ import numpy as np
 from embank.examples import example_spec, examples_dir
 from embank.fabrication.causes import ErrorCauses
 from embank.fabrication.errors import FabricationError
+from embank.fabrication.machine import MachineSpec
 from embank.fabrication.mission import CycleReport, Mission, MissionConfig
 from embank.fabrication.policies import Policy, make_policy
 from embank.fabrication.site import SimSite
@@ -126,10 +127,13 @@ def s_curve(
     rebalance_share: float = 2 / 3,
     work_zone: str = "paper",
     causes: ErrorCauses | None = DEFAULT_CAUSES,
+    spec: MachineSpec | None = None,
+    soil: SoilParams | None = None,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """The paper's S-curve (examples/s-curve-paper.json) on a sloping site, soil loss on,
-    one re-balance at about two thirds of the cut (Sect. 4.1, Fig. 17)."""
+    one re-balance at about two thirds of the cut (Sect. 4.1, Fig. 17). spec and soil
+    replace the machine's and the spec's soil (the sensitivity study)."""
     return _s_curve_run(
         "s-curve",
         example_spec("s-curve-paper.json"),
@@ -140,6 +144,8 @@ def s_curve(
         rebalance_share=rebalance_share,
         work_zone=work_zone,
         causes=causes,
+        spec_machine=spec,
+        soil=soil,
         **policy_options,
     )
 
@@ -166,6 +172,8 @@ def s_curve_symmetric(
         rebalance_share=rebalance_share,
         work_zone=work_zone,
         causes=causes,
+        spec_machine=None,
+        soil=None,
         **policy_options,
     )
 
@@ -181,6 +189,8 @@ def _s_curve_run(
     rebalance_share: float = 2 / 3,
     work_zone: str = "paper",
     causes: ErrorCauses | None = DEFAULT_CAUSES,
+    spec_machine: MachineSpec | None = None,
+    soil: SoilParams | None = None,
     **policy_options: PolicyOption,
 ) -> ExperimentResult:
     """An S-curve embankment on the sloping site, soil loss on, one re-balance."""
@@ -191,7 +201,13 @@ def _s_curve_run(
     original = sloping_site()
     revision = compute_revision(spec, original, original)
     # The drone survey's noise is the run's own (the corner's is too).
-    site = SimSite(original, soil=site_soil(spec), survey_seed=seed, causes=causes)
+    site = SimSite(
+        original,
+        spec=spec_machine or MachineSpec(),
+        soil=soil or site_soil(spec),
+        survey_seed=seed,
+        causes=causes,
+    )
     mission = Mission(
         site,
         revision.desired,
@@ -505,7 +521,7 @@ def _repair_errors(mission: Mission, whole: np.ndarray, stretch: np.ndarray) -> 
     }
 
 
-RUNNERS = {
+RUNNERS: dict[str, Callable[..., ExperimentResult]] = {
     "s-curve": s_curve,
     "s-curve-symmetric": s_curve_symmetric,
     "corner": corner,

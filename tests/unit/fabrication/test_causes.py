@@ -166,3 +166,27 @@ def test_causes_switch_one_by_one_and_name_themselves():
         ErrorCauses().without("wind")
     with pytest.raises(MachineError, match="gnss_sigma_xy_m"):
         CauseParams(gnss_sigma_xy_m=-1.0)
+
+
+def test_the_share_table_gives_each_cause_what_it_adds_over_the_sum():
+    from embank.experiments.causes import table_markdown
+
+    def run(mean):
+        return {
+            "mean": mean,
+            "map": mean,
+            "p95": 0.1,
+            "hours": 6.0,
+            "cut_pos": 0.5,
+            "fill_neg": 0.5,
+        }
+
+    rows = {
+        "all": [run(0.030), run(0.032)],
+        "-tracking": [run(0.020), run(0.022)],  # adds 0.010
+        "-lidar": [run(0.027), run(0.027)],  # adds 0.003 and 0.005: 0.004 +- 0.001
+        "none": [run(0.008), run(0.008)],
+    }
+    text = table_markdown(rows, command="cmd")
+    assert "| all but tracking | 0.0210 |" in text and "| +0.0100 ± 0.0000 | 71% |" in text
+    assert "| +0.0040 ± 0.0010 | 29% |" in text
