@@ -32,6 +32,7 @@ RESULT_TYPES = {
     "Point": "Rhino.Geometry.Point3d",
     "Mesh": "Rhino.Geometry.Mesh",
     "Curve": "Rhino.Geometry.Curve",
+    "Geometry": "Rhino.Geometry.GeometryBase",  # Grasshopper's Param_Geometry: a mesh, a cloud...
 }
 MANY = 2147483647  # AtMost of a list access parameter
 
@@ -98,6 +99,15 @@ class HopsComponent:
             "Inputs": [p.metadata() for p in self.inputs],
             "Outputs": [p.metadata() for p in self.outputs],
         }
+
+
+def pointer_path(pointer: str) -> str:
+    """The component path of a solve's pointer: a uri (http://host/hops/x?a) or a path, with
+    or without its leading slash (Hops sends "hops/x" for a server's component)."""
+    path = pointer.split("://", 1)[-1]
+    path = "/" + path.split("/", 1)[1] if "://" in pointer and "/" in path else path
+    path = path if path.startswith("/") else "/" + path
+    return path.split("?")[0].rstrip("/") or "/"
 
 
 def item(param_type: str, value: Any) -> dict:
@@ -190,6 +200,8 @@ def _value(param: HopsParam, entry: Any):
         raw = entry["data"]
         if param.param_type == "Text" and isinstance(raw, str) and not raw.startswith('"'):
             return raw  # a bare string, as some senders give text
+        if param.param_type == "Geometry":  # kept as its JSON text: the decode workers read it
+            return raw if isinstance(raw, str) else json.dumps(raw)
         data = json.loads(raw) if isinstance(raw, str) else raw
         if param.param_type == "Point":
             return (float(data["X"]), float(data["Y"]), float(data["Z"]))

@@ -60,6 +60,13 @@ class Settings(BaseSettings):
         ge=1024,
         description="the body of a Hops solve (413 above); its parse holds the GIL throughout",
     )
+    hops_survey_max_bytes: int = Field(
+        default=128 * 1024 * 1024,
+        ge=1024,
+        description="the body of a Hops survey solve (/hops/survey, or /solve with its pointer "
+        "in the first hops_token_window_bytes): meshes and point clouds, decoded in the decode "
+        "workers (413 above; max_upload_bytes caps it)",
+    )
     hops_token_window_bytes: int = Field(
         default=64 * 1024,
         ge=1024,

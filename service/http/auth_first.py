@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import re
 
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from embank.service.auth import TOKEN_PREFIX
 from embank.service.errors import ServiceError, Unauthorized
 from embank.service.http.context import principal_of
-from embank.service.http.limits import header, is_hops, send_problem
+from embank.service.http.limits import header, is_hops, read_head, replayed, send_problem
 
 BODILESS = frozenset({"GET", "HEAD", "OPTIONS"})  # a body on these is never read
 TOKEN_TEXT = re.compile(re.escape(TOKEN_PREFIX).encode() + rb"[A-Za-z0-9_-]{16,128}")
@@ -81,45 +81,15 @@ async def _hops_token(ctx, scope: Scope, receive: Receive) -> Receive:
     if ctx.verifier.cached(None) is not None:
         return receive
     window = ctx.settings.hops_token_window_bytes
-    messages, head = await _read_window(receive, window)
+    messages, head = await read_head(receive, window)
     for token in list(dict.fromkeys(TOKEN_TEXT.findall(head)))[:MAX_CANDIDATES]:
         try:
             await principal_of(ctx, f"Bearer {token.decode('ascii')}")
         except Unauthorized:
             continue
-        return _replay(messages, receive)
+        return replayed(messages, receive)
     raise Unauthorized(
         "no valid token: a Hops solve carries it in its 'token' input within the first "
         f"{window:,} bytes of the body (hops_token_window_bytes; Hops sends it first), or "
         "in an 'Authorization: Bearer <token>' header"
     )
-
-
-async def _read_window(receive: Receive, window: int) -> tuple[list[Message], bytes]:
-    """The body's messages until window bytes (or the whole body) came, and their bytes."""
-    messages: list[Message] = []
-    size = 0
-    chunks = []
-    while size < window:
-        message = await receive()
-        messages.append(message)
-        if message["type"] != "http.request":
-            break
-        chunk = message.get("body", b"")
-        chunks.append(chunk[: window - size + 64])  # a token (47 bytes) across the edge
-        size += len(chunk)
-        if not message.get("more_body", False):
-            break
-    return messages, b"".join(chunks)
-
-
-def _replay(messages: list[Message], receive: Receive) -> Receive:
-    """receive() that gives messages first, then the rest from receive."""
-    pending = list(messages)
-
-    async def replayed() -> Message:
-        if pending:
-            return pending.pop(0)
-        return await receive()
-
-    return replayed

@@ -1,12 +1,17 @@
 """Limits in front of every route and for every upload (docs/service.md, "Limits").
 
 * ``BodySizeLimitMiddleware`` (pure ASGI): a declared body over its route's limit
-  (``body_limit``: survey uploads ``max_upload_bytes``, Hops solves ``hops_max_bytes``, any
-  other route ``max_json_bytes``, whatever the Content-Type, or none) gets 413 at once; a
+  (``body_limit``: survey uploads ``max_upload_bytes``, Hops solves ``hops_max_bytes``, the
+  Hops survey ``hops_survey_max_bytes``, any other route ``max_json_bytes``, whatever the
+  Content-Type, or none) gets 413 at once; a
   ``Content-Encoding`` other than identity gets 415 (bodies are never inflated, so a gzip
   bomb is never decoded); a body whose next bytes do not arrive within
   ``body_read_timeout_s`` ends the request with 408 and the connection is closed; a body
-  sent without a Content-Length is counted as it streams in, 413 past the limit.
+  sent without a Content-Length is counted as it streams in, 413 past the limit. Hops
+  solves every component by ``POST /solve`` with the component in the body's ``pointer``
+  (which Hops writes before the inputs): a JSON /solve body has the survey's limit when
+  the pointer in its first ``hops_token_window_bytes`` names the survey component (its
+  head is read for it only when the body is over the solve's limit).
 * ``upload_limits(settings, role)``: the terrain readers' limits (cells, points, header
   bytes) for a role; ``Deadline``: decoding and gridding stop at ``decode_timeout_s`` or when
   the server begins to shut down.
@@ -23,18 +28,21 @@ from dataclasses import dataclass
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from embank.schemas.hops import reply
+from embank.schemas.hops import pointer_path, reply
 from embank.service.errors import (
     PROBLEM_BASE,
     MapRejected,
     NotReady,
     PayloadTooLarge,
     RequestTimeout,
+    ServiceError,
 )
 from embank.service.settings import Settings
 from embank.terrain.io.limits import ReadLimits
 
 SURVEY_UPLOAD = re.compile(r"/v1/sites/[^/]+/surveys/?")
+HOPS_SURVEY = "/hops/survey"  # the Hops component of big surveys (routes/hops.py)
+POINTER = re.compile(rb'"pointer"\s*:\s*"([^"\\]{0,300})"')
 
 
 @dataclass(frozen=True)
@@ -50,14 +58,23 @@ def is_hops(path: str) -> bool:
     return path.rstrip("/") == "/solve" or path.startswith("/hops/")
 
 
-def body_limit(settings: Settings, method: str, path: str) -> BodyLimit:
-    """The body limit of a request by its route; the media type never raises it (a route
-    parses what it takes, and a body without a Content-Type is held to the same limit).
-    max_upload_bytes caps every route's limit."""
+def is_solve(path: str) -> bool:
+    return path.rstrip("/") == "/solve"
+
+
+def body_limit(settings: Settings, method: str, path: str, pointer: str | None = None) -> BodyLimit:
+    """The body limit of a request by its route (a /solve: by its pointer); the media type
+    never raises it (a route parses what it takes, and a body without a Content-Type is held
+    to the same limit). max_upload_bytes caps every route's limit."""
     upload = BodyLimit(settings.max_upload_bytes, " for a survey upload (max_upload_bytes)")
     if method == "POST" and SURVEY_UPLOAD.fullmatch(path):
         return upload
-    if is_hops(path):
+    solves = pointer_path(pointer) if pointer and is_solve(path) else path.rstrip("/")
+    if is_hops(path) and solves == HOPS_SURVEY:
+        limit = BodyLimit(
+            settings.hops_survey_max_bytes, " for a Hops survey (hops_survey_max_bytes)"
+        )
+    elif is_hops(path):
         limit = BodyLimit(settings.hops_max_bytes, " for a Hops solve (hops_max_bytes)")
     else:
         limit = BodyLimit(settings.max_json_bytes, " for a JSON document (max_json_bytes)")
@@ -80,6 +97,14 @@ class BodySizeLimitMiddleware:
             length = header(scope, b"content-length")
             declared = int(length) if length and length.isdigit() else None
             limit = body_limit(self.settings, scope.get("method", ""), path)
+            if is_solve(path) and self._may_be_survey(scope, declared):
+                try:
+                    receive, limit = await self._solve_limit(scope, receive)
+                except ServiceError as exc:  # 408, 413 while the head was read
+                    await send_problem(
+                        send, exc.status, exc.slug, exc.title, exc.detail, path, exc.headers
+                    )
+                    return
             if declared is not None and declared > limit.max_bytes:
                 detail = (
                     f"the request body of {declared:,} bytes exceeds the limit of "
@@ -103,6 +128,60 @@ class BodySizeLimitMiddleware:
                 receive, self.settings.body_read_timeout_s, limit.max_bytes, limit.what
             )
         await self.app(scope, receive, send)
+
+    def _may_be_survey(self, scope: Scope, declared: int | None) -> bool:
+        """Whether a /solve body may take the survey's limit, a larger one: only a JSON body
+        (Hops sends application/json) over the solve's limit has its head read for the
+        pointer; any other gets the solve's 413 before a byte is read."""
+        settings = self.settings
+        media = (header(scope, b"content-type") or "").split(";")[0].strip().lower()
+        larger = settings.hops_survey_max_bytes > settings.hops_max_bytes
+        over = declared is None or declared > settings.hops_max_bytes
+        return larger and over and media == "application/json"
+
+    async def _solve_limit(self, scope: Scope, receive: Receive) -> tuple[Receive, BodyLimit]:
+        """(the receive of the whole body, its limit) of a /solve whose head names its
+        component in "pointer"; the head is read under the survey's limit and timeout."""
+        settings = self.settings
+        survey = body_limit(settings, "POST", HOPS_SURVEY)
+        guarded = _guarded_receive(
+            receive, settings.body_read_timeout_s, survey.max_bytes, survey.what
+        )
+        messages, head = await read_head(guarded, settings.hops_token_window_bytes)
+        found = POINTER.search(head)
+        pointer = found.group(1).decode("latin-1") if found else None
+        limit = body_limit(settings, "POST", scope.get("path", ""), pointer)
+        return replayed(messages, receive), limit  # counted again, head and all, by the caller
+
+
+async def read_head(receive: Receive, window: int) -> tuple[list[Message], bytes]:
+    """The body's messages until window bytes (or the whole body) came, and their bytes."""
+    messages: list[Message] = []
+    size = 0
+    chunks = []
+    while size < window:
+        message = await receive()
+        messages.append(message)
+        if message["type"] != "http.request":
+            break
+        chunk = message.get("body", b"")
+        chunks.append(chunk[: window - size + 64])  # a token (47 bytes) across the edge
+        size += len(chunk)
+        if not message.get("more_body", False):
+            break
+    return messages, b"".join(chunks)
+
+
+def replayed(messages: list[Message], receive: Receive) -> Receive:
+    """receive() that gives messages first, then the rest from receive."""
+    pending = list(messages)
+
+    async def replay() -> Message:
+        if pending:
+            return pending.pop(0)
+        return await receive()
+
+    return replay
 
 
 def _guarded_receive(receive: Receive, timeout_s: float | None, limit: int, what: str) -> Receive:

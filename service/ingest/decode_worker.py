@@ -57,7 +57,14 @@ def main(argv: list[str]) -> int:
             _release_memory()
 
 
-READER_MODULES = ("embank.service.ingest.maps_in", "laspy", "lazrs", "rasterio", "pyproj")
+READER_MODULES = (
+    "embank.service.ingest.maps_in",
+    "laspy",
+    "lazrs",
+    "rasterio",
+    "pyproj",
+    "rhino3dm",  # Rhino surveys from Hops (service.ingest.rhino_points)
+)
 
 
 def _import_readers() -> None:

@@ -37,6 +37,7 @@ MEDIA_TYPES = {
 }
 FORMATS = ("json", "tif", "npy", "las", "laz", "ply")
 POINT_FORMATS = ("las", "laz", "ply")
+RHINO_FORMAT = "rhino"  # meshes and point clouds from the Hops survey component (rhino_points)
 
 
 @dataclass(frozen=True)
@@ -208,7 +209,7 @@ def _decode(
 ) -> ElevationMap:
     if fmt == "json":
         return _decode_json(body, max_cells=limits.max_cells)
-    if fmt in POINT_FORMATS:
+    if fmt in (*POINT_FORMATS, RHINO_FORMAT):
         return _grid_point_cloud(body, fmt, site_frame, limits, deadline)
     from embank.terrain.io import TerrainIOError, map_from_bytes
 
@@ -254,17 +255,26 @@ def _check_cells(frame, max_cells: int) -> None:
 def _grid_point_cloud(
     body: bytes, fmt: str, site_frame: MapFrame, limits: ReadLimits, deadline
 ) -> ElevationMap:
-    """Grid a LAS/LAZ/PLY upload on the site frame in chunks (memory: the gridder's 8 bytes
-    a point inside the site plus one chunk), checking the deadline between chunks.
+    """Grid a LAS/LAZ/PLY upload (or a Rhino survey: service.ingest.rhino_points) on the site
+    frame in chunks (memory: the gridder's 8 bytes a point inside the site plus one chunk),
+    checking the deadline between chunks.
     The bytes are read in memory: no temporary file, so no server path in any message."""
-    from embank.terrain.gridding import GriddingError, PointGridder
+    from embank.service.ingest.rhino_points import rhino_survey
+    from embank.terrain.gridding import DEFAULT_MIN_POINTS, GriddingError, PointGridder
     from embank.terrain.io import TerrainIOError, open_points_bytes
 
     name = f"the {fmt} upload"
     try:
-        source = open_points_bytes(body, fmt, name=name, limits=limits)
-        gridder = PointGridder(site_frame, points_crs=source.crs)
-        for chunk in source.chunks(CHUNK_POINTS):
+        if fmt == RHINO_FORMAT:  # site coordinates; a mesh vertex is a surface point
+            survey = rhino_survey(body, max_points=limits.max_points)
+            least = 1 if survey.has_mesh else DEFAULT_MIN_POINTS
+            gridder = PointGridder(site_frame, points_crs=site_frame.crs, min_points=least)
+            chunks = survey.chunks(CHUNK_POINTS)
+        else:
+            source = open_points_bytes(body, fmt, name=name, limits=limits)
+            gridder = PointGridder(site_frame, points_crs=source.crs)
+            chunks = source.chunks(CHUNK_POINTS)
+        for chunk in chunks:
             if deadline is not None:
                 deadline.check(f"gridding {name}")
             gridder.add(chunk)
