@@ -19,8 +19,11 @@ DENSE_PER_SPAN = 256  # parameter samples per span to measure a curve's length
 MAX_DENSE = 200_000
 
 
-def curve_vertices(name: str, data: object, spacing_m: float) -> np.ndarray:
-    """(n, 2) x, y of the curve in data (Encode() JSON) sampled at spacing_m."""
+def curve_vertices(
+    name: str, data: object, spacing_m: float, *, metres_per_unit: float = 1.0
+) -> np.ndarray:
+    """(n, 2) x, y [m] of the curve in data (Encode() JSON, in document units of
+    metres_per_unit) sampled at spacing_m."""
     import rhino3dm
 
     try:
@@ -29,6 +32,8 @@ def curve_vertices(name: str, data: object, spacing_m: float) -> np.ndarray:
         curve = None
     if not isinstance(curve, rhino3dm.Curve) or not curve.IsValid:
         raise HopsInputError(f"input {name!r} holds no valid Rhino curve")
+    if metres_per_unit != 1.0:
+        curve.Scale(metres_per_unit)  # about the origin: site coordinates in metres
     polyline = curve.TryGetPolyline()
     if isinstance(polyline, rhino3dm.Polyline) and polyline.Count >= 2:
         xy = np.array([(polyline[i].X, polyline[i].Y) for i in range(polyline.Count)])

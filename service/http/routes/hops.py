@@ -1,18 +1,22 @@
-"""Grasshopper Hops components served by the service (schemas/hops.py has the protocol).
+"""Grasshopper Hops components served by the service (schemas/hops.py has the protocol,
+service/http/hops_components.py the components, docs/hops.md examples of each).
 
 In Grasshopper, a Hops component with the path ``http://HOST:8000/hops/embankment`` (or
-``/hops/upload_survey``, ``/hops/latest_revision``) reads its inputs and outputs from ``GET``
-and solves by ``POST``. Auth is the API's: the ``token`` input (a Panel holding
-``emb_...``), an ``Authorization: Bearer`` header, or the ``RhinoComputeKey`` header (Hops'
-API key setting), with the same roles as the REST routes.
+``/hops/site``, ``/hops/survey``, ...) reads its inputs and outputs from ``GET`` and solves
+by ``POST /solve`` with the component in ``pointer`` (or ``POST`` to its own path). Auth is
+the API's: the ``token`` input (a Panel holding ``emb_...``), an ``Authorization: Bearer``
+header, or the ``RhinoComputeKey`` header (Hops' API key setting), with the same roles as
+the REST routes.
 Metadata needs no token (like /openapi.json). A solve without a valid token is refused
-before its body is read (service.http.auth_first); the body, at most ``hops_max_bytes``, is
-parsed in a parse thread (service.http.bodies) and nests at most 64 levels. Errors come
-back as Hops errors (HTTP 200 with ``errors``) for inputs a solver refuses, and as
-problem+json for auth, limits, a missing component, a body that is no solve, and an id,
-step or source out of range (422 naming the input); every problem on a Hops path carries
-Hops' ``values`` and ``errors`` too (service.http.limits.problem_body), so the
-component shows it. An embankment that does not balance is a Hops warning.
+before its body is read (service.http.auth_first); the body, at most ``hops_max_bytes``
+(the Survey component's ``hops_survey_max_bytes``), is parsed in a parse thread
+(service.http.bodies) and nests at most 64 levels. Geometry is in the document's
+``modelunits`` both ways (service.http.hops_units). Errors come back as Hops errors (HTTP
+200 with ``errors``) for inputs a solver refuses, and as problem+json for auth, limits, a
+missing component, a body that is no solve, and an id, step or source out of range (422
+naming the input); every problem on a Hops path carries Hops' ``values`` and ``errors``
+too (service.http.limits.problem_body), so the component shows it. An embankment that does
+not balance is a Hops warning.
 """
 
 from __future__ import annotations
@@ -25,185 +29,49 @@ import numpy as np
 from fastapi import APIRouter, Depends, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from embank.design.spec_fields import PARAMETERS
 from embank.schemas.hops import (
     HopsComponent,
     HopsInputError,
-    HopsParam,
     item,
     outputs,
+    pointer_path,
     read_inputs,
     reply,
 )
 from embank.schemas.maps import MAX_JSON_DEPTH
 from embank.schemas.service import MAX_ID, MAX_NUMBER, SurveySource
 from embank.service.errors import DOMAIN_ERRORS, NotFound, ServiceError
+from embank.service.http import hops_design
 from embank.service.http.auth_first import authorization
 from embank.service.http.bodies import BodyTooDeep, json_document, off_loop
 from embank.service.http.context import Context, get_context, principal_of
-from embank.service.http.export_budget import (
-    REFUSALS,
-    Deadline,
-    check_cost,
-    child_memory_bytes,
-    export_cost,
+from embank.service.http.export_budget import REFUSALS, Deadline, check_cost, export_cost
+from embank.service.http.hops_components import COMPONENTS
+from embank.service.http.hops_geometry import (
+    line_on_surface,
+    meshes,
+    point_item,
+    polyline_item,
 )
-from embank.service.http.export_child import hops_meshes, run_in_child
-from embank.service.http.hops_curve import curve_vertices
-from embank.service.http.routes.preview import previewed
+from embank.service.http.hops_units import metres_per_unit
 from embank.service.http.views import revision_public, survey_public
+from embank.service.ingest.maps_in import RHINO_FORMAT
+from embank.service.ingest.rhino_points import rhino_body
 from embank.service.ingest.upload import SurveyUpload, handle_upload
 from embank.service.storage import queries, store
 
 router = APIRouter(tags=["hops"])
 SOURCES = get_args(SurveySource)
-INTEGER_RANGES = {"design": (0, MAX_ID), "survey": (0, MAX_ID), "step": (0, MAX_NUMBER)}
+INTEGER_RANGES = {
+    "design": (0, MAX_ID),
+    "survey": (0, MAX_ID),
+    "step": (0, MAX_NUMBER),
+    "revision": (0, MAX_NUMBER),
+}
 
 
 class HopsBodyError(ServiceError):
     status, slug, title = 422, "hops-body", "Bad Hops request"
-
-
-TOKEN = HopsParam("token", "Text", "an embank API token (emb_...)", optional=True, default="")
-SITE = HopsParam("site", "Text", "the site's name")
-STEP = HopsParam(
-    "step", "Integer", "keep every step-th cell (thins large maps)", optional=True, default=1
-)
-SECTION = {  # Hops input -> dotted spec path (design/spec.py)
-    "swale_depth": "swale.depth_m",
-    "swale_width": "swale.bottom_width_m",
-    "side_slope": "swale.side_slope_deg",
-    "front_slope": "front_face.slope_deg",
-    "crest_height": "crest.height_m",
-    "crest_width": "crest.width_m",
-    "back_slope": "back_face.slope_deg",
-}
-SECTION_DOC = {
-    "swale_depth": "swale depth below the terrain [m]",
-    "swale_width": "swale bottom width dxB [m]",
-    "side_slope": "swale side slope [deg]",
-    "front_slope": "front face slope [deg]",
-    "crest_height": "crest height above the terrain [m] (the free parameter's start)",
-    "crest_width": "crest width dxC [m]",
-    "back_slope": "back face slope [deg]",
-}
-
-
-def _section_input(name: str) -> HopsParam:
-    """A section parameter as a slider: its spec default and range (design.spec_fields)."""
-    spec = PARAMETERS[SECTION[name]]
-    return HopsParam(
-        name,
-        "Number",
-        SECTION_DOC[name],
-        optional=True,
-        default=spec.default,
-        minimum=spec.range.low,
-        maximum=spec.range.high,
-        default_is_hint=True,
-    )
-
-
-MESH_OUT = HopsParam("mesh", "Mesh", "the desired surface (site coordinates, m)")
-VOLUME_OUTS = (
-    HopsParam("cut", "Number", "cut volume [m3] (bank)"),
-    HopsParam("fill", "Number", "fill volume [m3] (placed)"),
-    HopsParam("free_value", "Number", "the balanced value of the free parameter"),
-)
-COMPONENTS = {
-    c.uri: c
-    for c in (
-        HopsComponent(
-            uri="/hops/embankment",
-            name="Embankment",
-            nickname="Embank",
-            description="A balanced embankment on the site's survey: the design line and the "
-            "section parameters in, the desired mesh, cut, fill, free value and parts out. "
-            "Computed and not stored (the design's preview).",
-            inputs=(
-                TOKEN,
-                SITE,
-                HopsParam(
-                    "points",
-                    "Point",
-                    "the design line's vertices (or a curve)",
-                    list=True,
-                    optional=True,
-                ),
-                HopsParam(
-                    "curve",
-                    "Curve",
-                    "the design line as a curve (or points): a polyline gives its vertices, "
-                    "another curve is sampled every cell",
-                    optional=True,
-                ),
-                HopsParam(
-                    "design",
-                    "Integer",
-                    "a design whose spec to start from (0: the example spec)",
-                    optional=True,
-                    default=0,
-                ),
-                HopsParam(
-                    "survey",
-                    "Integer",
-                    "survey id (0: the site's latest)",
-                    optional=True,
-                    default=0,
-                ),
-                *(_section_input(name) for name in SECTION),
-                STEP,
-            ),
-            outputs=(
-                MESH_OUT,
-                *VOLUME_OUTS,
-                HopsParam(
-                    "parts", "Mesh", "one mesh per part, in the order of part_names", list=True
-                ),
-                HopsParam("part_names", "Text", "swale, front_face, crest, back_face", list=True),
-            ),
-        ),
-        HopsComponent(
-            uri="/hops/upload_survey",
-            name="Upload survey",
-            nickname="Survey",
-            description="Points (a scan, a drone cloud) gridded on the site's frame and stored "
-            "as a survey; every active design gets a new revision.",
-            inputs=(
-                TOKEN,
-                SITE,
-                HopsParam("points", "Point", "surveyed points, site coordinates [m]", list=True),
-                HopsParam(
-                    "source", "Text", "drone, excavator or manual", optional=True, default="manual"
-                ),
-            ),
-            outputs=(
-                HopsParam("survey", "Integer", "the new survey's id"),
-                HopsParam("valid_share", "Number", "share of the site's cells with a height"),
-                HopsParam("jobs", "Integer", "the revision jobs it queued", list=True),
-            ),
-        ),
-        HopsComponent(
-            uri="/hops/latest_revision",
-            name="Latest revision",
-            nickname="Revision",
-            description="The newest revision of a design: desired mesh, design line, volumes.",
-            inputs=(
-                TOKEN,
-                SITE,
-                HopsParam("design", "Integer", "the design's id"),
-                STEP,
-            ),
-            outputs=(
-                HopsParam("number", "Integer", "the revision's number"),
-                MESH_OUT,
-                HopsParam("line", "Curve", "the design line (a polyline on the surface)"),
-                *VOLUME_OUTS,
-                HopsParam("balanced", "Boolean", "whether cut and fill balance"),
-            ),
-        ),
-    )
-}
 
 
 @router.get("/hops", include_in_schema=False)
@@ -233,18 +101,11 @@ def _component(uri: str) -> HopsComponent:
     return COMPONENTS[uri]
 
 
-def _pointer_path(pointer: str) -> str:
-    """The component path of a pointer: a uri (http://host/hops/x?a) or a path."""
-    path = pointer.split("://", 1)[-1]
-    path = "/" + path.split("/", 1)[1] if "://" in pointer and "/" in path else path
-    path = path if path.startswith("/") else "/" + path
-    return path.split("?")[0].rstrip("/") or "/"
-
-
-def _read_solve(component: HopsComponent | None, body: bytes) -> tuple[HopsComponent, dict]:
-    """(component, inputs) of a solve body, for a parse thread: the body's document is
-    dropped here, only the inputs' values are kept. Raises HopsBodyError, BodyTooDeep,
-    NotFound (an unknown pointer) or HopsInputError (a Hops answer with errors)."""
+def _read_solve(component: HopsComponent | None, body: bytes) -> tuple[HopsComponent, dict, float]:
+    """(component, inputs, metres per document unit) of a solve body, for a parse thread:
+    the body's document is dropped here, only the inputs' values are kept. Raises
+    HopsBodyError, BodyTooDeep, NotFound (an unknown pointer) or HopsInputError (a Hops
+    answer with errors: an input, or modelunits, the service cannot take)."""
     try:
         document = json_document(body)
     except ValueError:
@@ -252,9 +113,10 @@ def _read_solve(component: HopsComponent | None, body: bytes) -> tuple[HopsCompo
     if not isinstance(document, dict):
         raise HopsBodyError("the solve body must be a JSON object with 'values'")
     if component is None:
-        component = _component(_pointer_path(str(document.get("pointer") or "")))
+        component = _component(pointer_path(str(document.get("pointer") or "")))
+    unit_m = metres_per_unit(document.get("modelunits"))
     try:
-        return component, read_inputs(component, document)
+        return component, read_inputs(component, document), unit_m
     except RecursionError:  # an input's data is JSON text of its own
         raise BodyTooDeep(
             f"an input's data nests too deeply for the parser (at most {MAX_JSON_DEPTH} levels)"
@@ -264,7 +126,7 @@ def _read_solve(component: HopsComponent | None, body: bytes) -> tuple[HopsCompo
 async def _solve(component: HopsComponent | None, request: Request, ctx: Context):
     body = await request.body()
     try:
-        component, inputs = await off_loop(request.scope, _read_solve, component, body)
+        component, inputs, unit_m = await off_loop(request.scope, _read_solve, component, body)
     except HopsInputError as exc:
         return _errors(str(exc))
     finally:
@@ -273,13 +135,9 @@ async def _solve(component: HopsComponent | None, request: Request, ctx: Context
     token = inputs.get("token") or ""
     who = await principal_of(ctx, header if header or not token else f"Bearer {token}")
     _check_inputs(inputs)
-    solver = {
-        "/hops/embankment": _embankment,
-        "/hops/upload_survey": _upload_survey,
-        "/hops/latest_revision": _latest_revision,
-    }[component.uri]
+    solver = SOLVERS[component.uri]
     try:
-        values = await run_in_threadpool(solver, ctx, who, inputs)
+        values = await run_in_threadpool(solver, ctx, who, inputs, unit_m)
     except ServiceError as exc:
         if exc.status in (401, 403) or isinstance(exc, REFUSALS):  # 413, 429, 503 as HTTP
             raise
@@ -308,83 +166,65 @@ def _errors(message: str) -> Response:
     return Response(json.dumps(reply(errors=[message])), media_type="application/json")
 
 
-def _embankment(ctx: Context, who, inputs: dict) -> dict[str, Any]:
+def _site(ctx: Context, who, inputs: dict, unit_m: float) -> dict[str, Any]:
     site = inputs["site"]
     who.require("read", site)
-    from importlib.resources import files
-
-    design_id = inputs["design"] or None
-    spec = None
-    if design_id is None:
-        spec = json.loads(files("embank.examples").joinpath("s-curve.json").read_text())
-    overrides: dict[str, Any] = {"design_line": _design_line(ctx, site, inputs)}
-    overrides |= {SECTION[k]: inputs[k] for k in SECTION if inputs.get(k) is not None}
     step = inputs["step"] or 1
-    with previewed(
-        ctx,
-        who,
-        site,
-        "hops",
-        step,
-        design_id=design_id,
-        spec=spec,
-        overrides=overrides,
-        survey_id=inputs["survey"] or None,
-    ) as done:
-        result = done.result
-        meshes = _meshes(ctx, who, result.desired, result.part, step, done.deadline)
-    names = [n for n in ("swale", "front_face", "crest", "back_face") if n in meshes]
+    deadline = Deadline(ctx.settings.export_timeout_s)
+    with ctx.db.read() as session:
+        site_row = store.get_site(session, site)
+        frame = store.site_frame(site_row)
+        designs = queries.designs_of(session, site_row, state="active")
+        listed = [(d.id, d.name) for d in designs]
+    check_cost(ctx.settings, who.role, export_cost("hops", frame, step=step))
+    with ctx.budget.admit(ctx.settings, who.token_id, export_cost("hops", frame, step=step)):
+        with ctx.db.read() as session:
+            basis = queries.preview_basis(session, site, None, None, ctx.db.state_caches())
+        ground = meshes(ctx, who, basis.current, None, step, deadline, unit_m)
+    x0, y0 = frame.origin_x_m, frame.origin_y_m
+    x1, y1 = x0 + frame.cols * frame.resolution_m, y0 + frame.rows * frame.resolution_m
+    corners = np.array([(x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0), (x0, y1, 0.0)])
     return {
-        "warnings": _balance_warnings(result),
-        "mesh": meshes.get("desired"),
-        **_volumes(result.volumes.cut_m3, result.volumes.fill_m3, result.free_value),
-        "parts": [meshes[n] for n in names],
-        "part_names": [item("Text", n) for n in names],
+        "origin": point_item((x0, y0, 0.0), unit_m),
+        "resolution": item("Number", float(frame.resolution_m)),
+        "rows": item("Integer", frame.rows),
+        "cols": item("Integer", frame.cols),
+        "boundary": polyline_item(corners, unit_m, closed=True),
+        "ground": ground.get("desired"),
+        "designs": [item("Integer", i) for i, _ in listed],
+        "design_names": [item("Text", n) for _, n in listed],
     }
 
 
-def _design_line(ctx: Context, site: str, inputs: dict) -> list[list[float]]:
-    """The design line's x, y vertices from the points input or the curve input (one of the
-    two), a curve sampled at the site's cell size (service.http.hops_curve)."""
-    points, curve = inputs["points"], inputs["curve"]
-    if bool(points) == (curve is not None):
-        raise HopsInputError(
-            "give the design line as input 'points' or as input 'curve' of Embankment, "
-            f"not {'both' if points else 'neither'}"
-        )
-    if points:
-        return [list(p[:2]) for p in points]
-    with ctx.db.read() as session:
-        frame = store.site_frame(store.get_site(session, site))
-    return curve_vertices("curve", curve, frame.resolution_m).tolist()
+def _survey(ctx: Context, who, inputs: dict, unit_m: float) -> dict[str, Any]:
+    """Meshes and point clouds, decoded and gridded in a decode worker (service.ingest.
+    rhino_points)."""
+    site = inputs["site"]
+    who.require("upload_survey", site)
+    body = rhino_body(inputs["geometry"], unit_m)
+    inputs["geometry"] = None  # the texts: not held while the worker decodes
+    upload = SurveyUpload(site, body, RHINO_FORMAT, inputs["source"] or "drone", role=who.role)
+    del body
+    return _stored(handle_upload(ctx.uploads, upload, survey_public).answer)
 
 
-def _balance_warnings(result) -> list[str]:
-    """The warning Hops shows (orange) when the free parameter found no balance."""
-    if result.balanced:
-        return []
-    return [
-        f"the design does not balance: {abs(result.imbalance_m3):,.1f} m3 of soil "
-        f"{'missing' if result.imbalance_m3 > 0 else 'left over'} at {result.free_parameter} "
-        f"= {result.free_value:g} (cut {result.volumes.cut_m3:,.1f} m3, fill "
-        f"{result.volumes.fill_m3:,.1f} m3)"
-    ]
-
-
-def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
+def _upload_survey(ctx: Context, who, inputs: dict, unit_m: float) -> dict[str, Any]:
     from embank.terrain.gridding import grid_points
 
     site = inputs["site"]
     who.require("upload_survey", site)
     source = inputs["source"] or "manual"
-    points = np.asarray(inputs["points"], dtype=np.float64).reshape(-1, 3)
+    points = np.asarray(inputs["points"], dtype=np.float64).reshape(-1, 3) * unit_m
     with ctx.db.read() as session:
         frame = store.site_frame(store.get_site(session, site))
     elevation = grid_points(points, frame=frame, min_points=1)
     out = io.BytesIO()
     np.save(out, np.asarray(elevation.z_m, dtype=np.float32), allow_pickle=False)
     upload = SurveyUpload(site, out.getvalue(), "npy", source, role=who.role)  # taken now
-    survey = handle_upload(ctx.uploads, upload, survey_public).answer
+    return _stored(handle_upload(ctx.uploads, upload, survey_public).answer)
+
+
+def _stored(survey) -> dict[str, Any]:
     return {
         "survey": item("Integer", survey.id),
         "valid_share": item("Number", survey.valid_share),
@@ -392,7 +232,7 @@ def _upload_survey(ctx: Context, who, inputs: dict) -> dict[str, Any]:
     }
 
 
-def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
+def _latest_revision(ctx: Context, who, inputs: dict, unit_m: float) -> dict[str, Any]:
     site = inputs["site"]
     who.require("read", site)
     step = inputs["step"] or 1
@@ -410,51 +250,26 @@ def _latest_revision(ctx: Context, who, inputs: dict) -> dict[str, Any]:
             part = store.part_array(revision, frame)
             line = store.design_line_xy(revision)
             public = revision_public(revision)
-        meshes = _meshes(ctx, who, desired, part, step, deadline)
+        found = meshes(ctx, who, desired, part, step, deadline, unit_m)
     volumes = public.volumes
     return {
         "number": item("Integer", public.number),
-        "mesh": meshes.get("desired"),
-        "line": _geometry("Curve", _polyline(desired, line)),
-        **_volumes(volumes.get("cut_m3", 0.0), volumes.get("fill_m3", 0.0), public.free_value),
+        "mesh": found.get("desired"),
+        "line": polyline_item(line_on_surface(desired, line), unit_m),
+        **hops_design.volume_items(
+            volumes.get("cut_m3", 0.0), volumes.get("fill_m3", 0.0), public.free_value
+        ),
         "balanced": item("Boolean", bool(public.balanced)),
     }
 
 
-def _volumes(cut_m3: float, fill_m3: float, free_value: float) -> dict:
-    return {
-        "cut": item("Number", float(cut_m3)),
-        "fill": item("Number", float(fill_m3)),
-        "free_value": item("Number", float(free_value)),
-    }
-
-
-def _meshes(ctx: Context, who, desired, part, step: int, deadline: Deadline) -> dict:
-    """The tree items of the rhino3dm meshes of every step-th cell, made in a child process
-    (service.http.export_child: rhino3dm's Encode holds the GIL) inside the caller's budget
-    (service.http.export_budget: counted as format "hops")."""
-    encoded = run_in_child(
-        hops_meshes,
-        desired,
-        part,
-        step,
-        memory_bytes=child_memory_bytes(ctx.settings, who.role, "hops"),
-        timeout_s=deadline.remaining_s(),
-        what="the Hops meshes",
-    )
-    return {name: item("Mesh", data) for name, data in encoded.items()}
-
-
-def _polyline(desired, line_xy: np.ndarray):
-    import rhino3dm
-
-    z = np.nan_to_num(desired.sample_bilinear(line_xy[:, 0], line_xy[:, 1]), nan=0.0)
-    polyline = rhino3dm.Polyline(len(line_xy))
-    for (x, y), height in zip(line_xy.tolist(), np.asarray(z, float).tolist(), strict=True):
-        polyline.Add(x, y, height)
-    return polyline.ToPolylineCurve()
-
-
-def _geometry(param_type: str, obj) -> dict | None:
-    """The tree item of a rhino3dm object (its Encode() JSON); None (no item) for None."""
-    return None if obj is None else item(param_type, obj.Encode())
+SOLVERS = {
+    "/hops/site": _site,
+    "/hops/survey": _survey,
+    "/hops/upload_survey": _upload_survey,
+    "/hops/embankment": hops_design.embankment,
+    "/hops/preview": hops_design.preview,
+    "/hops/save_spec": hops_design.save_spec,
+    "/hops/latest_revision": _latest_revision,
+    "/hops/checks": hops_design.checks,
+}

@@ -13,7 +13,7 @@ from svc_helpers import start_server
 
 from embank.design.spec_fields import PARAMETERS
 from embank.schemas.hops import MANY, read_outputs, solve_request
-from embank.service.http.routes.hops import SECTION
+from embank.service.http.hops_components import SECTION
 from embank.terrain.io import map_from_bytes
 
 # one pytest-xdist worker runs the module (--dist loadgroup): its module fixtures are made once
@@ -84,10 +84,14 @@ def test_the_metadata_hops_reads(hops):
         2147483647,
     )
     assert [p["Name"] for p in meta["Outputs"]] == [
-        "mesh", "cut", "fill", "free_value", "parts", "part_names",
+        "mesh", "cut", "fill", "free_value", "balanced", "imbalance", "checks", "parts",
+        "part_names",
     ]  # fmt: skip
     names = [c["Name"] for c in hops["plain"].get("/hops").json()]
-    assert names == ["Embankment", "Upload survey", "Latest revision"]
+    assert names == [
+        "Site", "Survey", "Upload survey", "Embankment", "Preview", "Save as spec revision",
+        "Latest revision", "Checks",
+    ]  # fmt: skip
 
 
 def test_embankment_solve_gives_the_previews_design_as_rhino_meshes(hops):
