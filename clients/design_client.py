@@ -430,12 +430,13 @@ class DesignClient:
         after: int | None = None,
         timeout_s: float | None = None,
         reconnects: int = 5,
+        reconnect_wait_s: float = 0.5,
     ) -> Iterator[Event]:
         """The site's Server-Sent Events as they come (from ``after``, else from now on).
 
         A stream that drops or ends is opened again after the last event received (the
-        route's ``after``), waiting 0.5 s, 1 s, 2 s ... up to ``reconnects`` times in a row;
-        then ServiceUnreachableError. A refusal (401 once the token is revoked, 404) raises
+        route's ``after``), waiting reconnect_wait_s, twice that, four times ... (at most 8 s)
+        up to ``reconnects`` times in a row; then ServiceUnreachableError. A refusal (401 once the token is revoked, 404) raises
         ApiError. With timeout_s the iteration ends after that many seconds.
         """
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -459,7 +460,7 @@ class DesignClient:
                 if failures > reconnects:
                     url = f"{self._http.base_url}/v1/sites/{site}/events"
                     raise ServiceUnreachableError("GET", url, "the event stream kept ending")
-            time.sleep(min(0.5 * 2 ** (failures - 1), 8.0))
+            time.sleep(min(reconnect_wait_s * 2 ** (failures - 1), 8.0))
 
     def _stream_once(self, site: str, after: int | None, deadline: float | None) -> Iterator[Event]:
         """The events of one connection to the stream, until it ends or the deadline."""

@@ -51,8 +51,8 @@ def test_the_long_poll_and_the_event_stream_wrap_transport_errors_too(closed_por
     with DesignClient(url, timeout_s=5.0) as client:
         with pytest.raises(ServiceUnreachableError) as poll:
             client.latest_revision("s", 1)
-        with pytest.raises(ServiceUnreachableError) as stream:
-            next(client.events("s"))
+        with pytest.raises(ServiceUnreachableError) as stream:  # after its 3 reconnects
+            next(client.events("s", reconnects=3, reconnect_wait_s=0.01))
     assert poll.value.url == f"{url}/v1/sites/s/designs/1/revisions/latest"
     assert stream.value.url == f"{url}/v1/sites/s/events"
     assert isinstance(stream.value.__cause__, httpx.ConnectError)
