@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from embank.design.errors import DesignError
 from embank.terrain.frame import MapFrame
 
 NICE_STEPS = (1.0, 2.0, 5.0)
@@ -20,7 +21,7 @@ NICE_STEPS = (1.0, 2.0, 5.0)
 def scale_bar_m(span_m: float) -> float:
     """A round length (1, 2 or 5 times a power of ten) of at most a fifth of span_m [m]."""
     if not (span_m > 0 and math.isfinite(span_m)):
-        raise ValueError(f"span_m must be a finite length > 0, got {span_m}")
+        raise DesignError(f"span_m must be a finite length > 0, got {span_m}")
     target = span_m / 5.0
     power = 10.0 ** math.floor(math.log10(target))
     return max(step * power for step in NICE_STEPS if step * power <= target * (1 + 1e-12))

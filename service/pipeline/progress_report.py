@@ -87,7 +87,7 @@ class ReportFacts:
     machine_hours: tuple[MachineHours, ...]  # of each machine of the design, by name
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays: == compares identity
 class ProgressReport:
     """Every figure of the report, and the maps it draws (all on the site's grid)."""
 

@@ -298,3 +298,30 @@ def test_bad_report_requests_are_problems(viewer, built, path, params, status):
     assert other.status_code == 404
     refused = viewer.get(f"{built['base']}/revisions/2/report", headers={"Accept": "image/png"})
     assert refused.status_code == 406
+
+
+def test_a_report_of_the_first_revision_by_an_engine_without_pictures_says_what_it_lacks(
+    server, site_name
+):
+    """The stand-in engine draws no section and makes no checks; revision 1 moved nothing."""
+    from svc_helpers import PAD, make_site, ramp_map, upload, wait_revision
+
+    with server.client(server.admin_token) as c:
+        make_site(c, site_name)
+        assert upload(c, site_name, ramp_map()).status_code == 201
+        r = c.post(f"/v1/sites/{site_name}/designs", json={"name": "pad", "spec": {"pad": PAD}})
+        design = r.json()["id"]
+        wait_revision(c, site_name, design, 1)
+        base = f"/v1/sites/{site_name}/designs/{design}/revisions/1/report"
+        page = _Page()
+        page.feed(c.get(base, params={"format": "html"}).text)
+        reader = pypdf.PdfReader(io.BytesIO(c.get(base).content))
+    assert _pdf_rows(reader) == page.rows
+    assert (
+        page.rows["moved (current vs first survey)"] == "cut 0.00, fill 0.00, net 0.00 (20 cells)"
+    )
+    assert page.rows["state"] == "not made for this revision"
+    assert page.rows["machines"] == "none builds this design"
+    assert page.rows["CRS"] == "none (local metres)"
+    assert len(page.images) == 4  # the maps; no section
+    assert "the section is not available" in reader.pages[-1].extract_text()
