@@ -5,8 +5,9 @@ cause on, with each switched off in turn, with none, and with the earlier model.
 
 Writes OUT/runs/<setting>-seedN.json (the run's report.json; a run already there is read,
 not repeated) and OUT/causes.md, the table. A cause's share is the error it adds over the
-others, E(all) - E(all but it), over the sum of those differences; the remainder, E(none),
-is what no cause makes (the straight edge's fit, the stand, the grid).
+others, E(all) - E(all but it), over the sum of those differences; alone ("+cause"
+settings), E(it alone) - E(none) over their sum; E(none) is what no cause makes (the
+straight edge's fit, the stand, the grid).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ SETTINGS: dict[str, ErrorCauses | None] = {
     "all": ErrorCauses(),
     **{f"-{c}": ErrorCauses().without(c) for c in CAUSES},
     "none": ErrorCauses.none(),
+    **{f"+{c}": ErrorCauses().only(c) for c in CAUSES},
     "earlier": None,
 }
 
@@ -64,18 +66,19 @@ def _figures(report: dict[str, Any]) -> dict[str, float]:
 def table_markdown(rows: dict[str, list[dict[str, float]]], *, command: str) -> str:
     """The table: per setting the mean over seeds of each figure, and each cause's share."""
     mean = {k: {f: statistics.fmean(r[f] for r in v) for f in v[0]} for k, v in rows.items()}
-    adds = {c: mean["all"]["mean"] - mean[f"-{c}"]["mean"] for c in CAUSES if f"-{c}" in mean}
-    # the standard error of the paired (same seed) differences
-    spread = {
-        c: statistics.stdev(
-            a["mean"] - b["mean"] for a, b in zip(rows["all"], rows[f"-{c}"], strict=True)
-        )
-        / len(rows["all"]) ** 0.5
-        if len(rows["all"]) > 1
-        else float("nan")
-        for c in adds
-    }
-    total = sum(max(a, 0.0) for a in adds.values())
+    # what a cause adds: over the others (all - all but it), and alone (it alone - none),
+    # with the standard error of the paired (same seed) differences
+    adds, spread, totals = {}, {}, {}
+    for sign, base, sub in (("-", "all", True), ("+", "none", False)):
+        named = [n for n in rows if n.startswith(sign) and base in rows]
+        for name in named:
+            pairs = zip(rows[base], rows[name], strict=True)
+            diffs = [(a["mean"] - b["mean"]) if sub else (b["mean"] - a["mean"]) for a, b in pairs]
+            adds[name] = statistics.fmean(diffs)
+            spread[name] = (
+                statistics.stdev(diffs) / len(diffs) ** 0.5 if len(diffs) > 1 else float("nan")
+            )
+        totals[sign] = sum(max(adds[n], 0.0) for n in named)
     seeds = len(rows["all"])
     lines = [
         f"S-curve, paper policy, {seeds} seeds; `{command}`",
@@ -87,12 +90,12 @@ def table_markdown(rows: dict[str, list[dict[str, float]]], *, command: str) -> 
     for name, m in mean.items():
         if len(rows[name]) != seeds:
             raise ValueError(f"setting {name} has {len(rows[name])} runs, 'all' has {seeds}")
-        cause = name[1:] if name.startswith("-") else None
         add = share = ""
-        if cause is not None:
-            add = f"{adds[cause]:+.4f} ± {spread[cause]:.4f}"
-            share = f"{max(adds[cause], 0.0) / total:.0%}" if total > 0 else "-"
-        label = f"all but {cause}" if cause else name
+        if name in adds:
+            total = totals[name[0]]
+            add = f"{adds[name]:+.4f} ± {spread[name]:.4f}"
+            share = f"{max(adds[name], 0.0) / total:.0%}" if total > 0 else "-"
+        label = {"-": "all but ", "+": "only "}.get(name[0], "") + name.lstrip("+-")
         lines.append(
             f"| {label} | {m['mean']:.4f} | {m['map']:.4f} | {m['p95']:.3f} | {m['hours']:.2f} "
             f"| {m['cut_pos']:.0%} | {m['fill_neg']:.0%} | {add} | {share} |"

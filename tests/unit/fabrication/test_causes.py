@@ -186,7 +186,9 @@ def test_the_share_table_gives_each_cause_what_it_adds_over_the_sum():
         "-tracking": [run(0.020), run(0.022)],  # adds 0.010
         "-lidar": [run(0.027), run(0.027)],  # adds 0.003 and 0.005: 0.004 +- 0.001
         "none": [run(0.008), run(0.008)],
+        "+lidar": [run(0.010), run(0.012)],  # alone over none: 0.003 +- 0.001, all of it
     }
     text = table_markdown(rows, command="cmd")
     assert "| all but tracking | 0.0210 |" in text and "| +0.0100 ± 0.0000 | 71% |" in text
     assert "| +0.0040 ± 0.0010 | 29% |" in text
+    assert "| only lidar | 0.0110 |" in text and "| +0.0030 ± 0.0010 | 100% |" in text
