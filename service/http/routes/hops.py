@@ -176,15 +176,20 @@ def _site(ctx: Context, who, inputs: dict, unit_m: float) -> dict[str, Any]:
         frame = store.site_frame(site_row)
         designs = queries.designs_of(session, site_row, state="active")
         listed = [(d.id, d.name) for d in designs]
-    check_cost(ctx.settings, who.role, export_cost("hops", frame, step=step))
-    with ctx.budget.admit(ctx.settings, who.token_id, export_cost("hops", frame, step=step)):
-        with ctx.db.read() as session:
-            basis = queries.preview_basis(session, site, None, None, ctx.db.state_caches())
-        ground = meshes(ctx, who, basis.current, None, step, deadline, unit_m)
+        surveyed = store.latest_survey(session, site_row.id) is not None
+    ground: dict[str, dict] = {}
+    cost = export_cost("hops", frame, step=step)
+    check_cost(ctx.settings, who.role, cost)
+    with ctx.budget.admit(ctx.settings, who.token_id, cost):
+        if surveyed:
+            with ctx.db.read() as session:
+                basis = queries.preview_basis(session, site, None, None, ctx.db.state_caches())
+            ground = meshes(ctx, who, basis.current, None, step, deadline, unit_m)
     x0, y0 = frame.origin_x_m, frame.origin_y_m
     x1, y1 = x0 + frame.cols * frame.resolution_m, y0 + frame.rows * frame.resolution_m
     corners = np.array([(x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0), (x0, y1, 0.0)])
     return {
+        "warnings": [] if surveyed else [f"site {site!r} has no survey yet: no ground mesh"],
         "origin": point_item((x0, y0, 0.0), unit_m),
         "resolution": item("Number", float(frame.resolution_m)),
         "rows": item("Integer", frame.rows),

@@ -69,7 +69,7 @@ def _cloud() -> dict:
     return cloud.Encode()
 
 
-def _requests(design: int, other: int) -> list[tuple[str, dict]]:
+def _requests(design: int) -> list[tuple[str, dict]]:
     token = ("Text", ["emb_..."])
     site = ("Text", ["demo"])
     line = [(x, y, 0.0) for x, y in SPEC["design_line"]["points"]]
@@ -116,15 +116,6 @@ def _requests(design: int, other: int) -> list[tuple[str, dict]]:
             },
         ),
         (
-            "save_spec",
-            {
-                "token": token,
-                "site": site,
-                "design": ("Integer", [other]),
-                "crest_width": ("Number", [0.7]),
-            },
-        ),
-        (
             "latest_revision",
             {
                 "token": token,
@@ -134,6 +125,15 @@ def _requests(design: int, other: int) -> list[tuple[str, dict]]:
             },
         ),
         ("checks", {"token": token, "site": site, "design": ("Integer", [design])}),
+        (  # last: it makes the design's next revision
+            "save_spec",
+            {
+                "token": token,
+                "site": site,
+                "design": ("Integer", [design]),
+                "crest_width": ("Number", [0.7]),
+            },
+        ),
     ]
 
 
@@ -150,15 +150,12 @@ def _page(server) -> str:
         == 201
     )
     design = admin.post("/v1/sites/demo/designs", json=SPEC).json()["id"]
-    other = admin.post("/v1/sites/demo/designs", json=SPEC | {"name": "variant"}).json()["id"]
-    for made in (design, other):  # the revisions and their checks are made by the workers
-        url = f"/v1/sites/demo/designs/{made}/revisions/latest"
-        assert wait_until(
-            lambda u=url: (admin.get(u).json().get("checks") or {}).get("state") == "done",
-            deadline_s=60,
-        )
+    url = f"/v1/sites/demo/designs/{design}/revisions/latest"
+    assert wait_until(  # the revision's checks are made by the workers
+        lambda: (admin.get(url).json().get("checks") or {}).get("state") == "done", deadline_s=60
+    )
     parts = []
-    for name, inputs in _requests(design, other):
+    for name, inputs in _requests(design):
         meta = admin.get(f"/hops/{name}").json()
         real = {k: (t, [server.admin_token] if k == "token" else v) for k, (t, v) in inputs.items()}
         body = solve_request(f"hops/{name}", real) | UNITS
@@ -196,8 +193,7 @@ def _section(meta: dict, request: dict, answer: dict) -> str:
 
 def test_docs_hops_md_holds_each_components_true_example(tmp_path):
     server = start_server(
-        f"sqlite:///{tmp_path / 'docs.db'}",
-        decode_workers=True,
+        f"sqlite:///{tmp_path / 'docs.db'}",  # uploads decoded in the request thread: the same code
         design_engine="embank.service.pipeline.engine:DesignPackageEngine",
     )
     try:

@@ -59,6 +59,7 @@ def _map(admin, site: str, survey: int) -> np.ndarray:
     return np.load(io.BytesIO(r.content))
 
 
+@pytest.mark.slow  # about 10 s (a 64 MB body, a 2 M-point LAZ): in the suite all the same
 def test_a_2m_point_rhino_cloud_grids_to_the_map_of_the_same_laz(hops, tmp_path):
     admin = hops["admin"]
     block = _block()

@@ -214,3 +214,13 @@ def test_save_as_spec_revision_is_a_patch_with_overrides_and_checks_follow(hops)
     assert out["number"] == [latest["number"]]
     assert out["drains"] == [rest["counts"]["drains"]] and out["ponds"] == [rest["counts"]["ponds"]]
     assert out["messages"] == rest["messages"]
+
+
+def test_a_site_without_a_survey_gives_its_grid_and_warns_of_no_ground(hops):
+    admin = hops["admin"]
+    assert admin.post("/v1/sites", json={"name": "bare", "frame": FRAME}).status_code == 201
+    body = solve_request("hops/site", {"site": ("Text", ["bare"])})
+    answer = admin.post("/solve", json=body).json()
+    assert answer["warnings"] == ["site 'bare' has no survey yet: no ground mesh"]
+    out = read_outputs(answer)
+    assert (out["rows"], out["cols"], out["ground"]) == ([150], [180], [])
