@@ -7,6 +7,8 @@ from __future__ import annotations
 import io
 import json
 import uuid
+from datetime import datetime
+from zoneinfo import ZoneInfo
 
 import httpx
 import numpy as np
@@ -277,6 +279,101 @@ def test_downloads_of_the_desired_surface_in_every_format_under_the_apis_name(
         assert status.get_attribute("data-type") == api.headers["content-type"].split(";")[0]
 
 
+def _dated(at: str, zone: str) -> str:
+    """An ISO time as the page dates it: "Fri 25 Dec 2026 14:05 CET" in zone."""
+    local = datetime.fromisoformat(at).astimezone(ZoneInfo(zone))
+    return f"{local:%a} {local.day} {local:%b} {local.year} {local:%H:%M} {local.tzname()}"
+
+
+def _api_name(answer: httpx.Response) -> str:
+    return answer.headers["content-disposition"].split('filename="')[1].rstrip('"')
+
+
+def test_dated_timeline_in_local_time_filtered_with_its_csv_and_the_report(
+    open_service, browser, worked_site, tmp_path
+):
+    name, design_id, _ = worked_site
+    zone = "Europe/Zurich"  # CET in December: the page's zone, not the service's UTC
+    browser.execute_cdp_cmd("Emulation.setTimezoneOverride", {"timezoneId": zone})
+    allow_downloads(browser, tmp_path)
+    try:
+        open_page(browser, f"{open_service}/?site={name}")
+        wait_for_revision(browser, 2)
+        timeline = f"{open_service}/v1/sites/{name}/timeline"
+        rows_js = (
+            "return [...document.querySelectorAll('#site-timeline tbody tr')]"
+            ".map((tr) => [+tr.dataset.event, tr.cells[0].textContent, tr.dataset.kind,"
+            " tr.dataset.source, tr.cells[4].textContent]);"
+        )
+
+        def shown(params: dict) -> list:
+            """The page's rows once they are the API's entries for params, newest first."""
+            entries = httpx.get(timeline, params=params, timeout=30).json()["entries"]
+            want = [
+                [e["event_id"], _dated(e["at"], zone), e["kind"], e["source"] or "", e["sentence"]]
+                for e in reversed(entries)
+            ]
+            wait_until(browser, f"{rows_js[:-1]}.length === arguments[0];", len(want))
+            assert browser.execute_script(rows_js) == want
+            return want
+
+        every = shown({})
+        kinds = {row[2] for row in every}
+        assert {"survey", "revision", "checks"} <= kinds, kinds
+        assert every[0][1].endswith(" CET") and every[0][1][:3] in ("Thu", "Fri", "Sat")
+        assert "Europe/Zurich, CET" in browser.find_element("id", "site-timeline-zone").text
+        # the revision table is dated the same way
+        revision_time = browser.find_element(
+            "css selector", '#timeline tbody tr[data-number="2"] td:nth-child(2)'
+        )
+        assert revision_time.text == _dated(revision_time.get_attribute("title"), zone)
+        from selenium.webdriver.support.ui import Select
+
+        # by source: only the drone's surveys (revisions and checks stay), then by design
+        Select(browser.find_element("id", "site-timeline-source")).select_by_value("drone")
+        drone = shown({"source": "drone"})
+        assert {r[3] for r in drone if r[2] == "survey"} == {"drone"}
+        assert len(drone) == len(every) - 1  # the excavator's survey left out
+        Select(browser.find_element("id", "site-timeline-source")).select_by_value("")
+        Select(browser.find_element("id", "site-timeline-design")).select_by_value(str(design_id))
+        shown({"design": design_id})
+        # the CSV of the timeline as filtered, under the API's name
+        csv = httpx.get(timeline, params={"design": design_id, "format": "csv"}, timeout=30)
+        browser.find_element("id", "site-timeline-csv").click()
+        assert downloaded(tmp_path, _api_name(csv)) == csv.content
+        # the report of the shown revision: the PDF button and the HTML link, under the
+        # API's names (the API asked once: a report takes seconds to make)
+        report = f"{open_service}/v1/sites/{name}/designs/{design_id}/revisions/2/report"
+        pdf = httpx.get(report, params={"format": "pdf"}, timeout=120)
+        assert pdf.status_code == 200, pdf.text
+        status = browser.find_element("id", "download-status")
+        for control, fmt, start in (
+            ("report-pdf", "pdf", b"%pdf-"),
+            ("report-html", "html", b"<!doctype html"),
+        ):
+            browser.find_element("id", control).click()
+            file = _api_name(pdf).removesuffix(".pdf") + f".{fmt}"
+            assert downloaded(tmp_path, file).lstrip().lower().startswith(start), file
+            wait_until(
+                browser,
+                "return arguments[0].dataset.format === arguments[1];",
+                status,
+                f"report-{fmt}",
+            )
+            assert status.get_attribute("data-name") == file
+        assert status.get_attribute("data-type").startswith("text/html")
+        # and a report button on each revision's row
+        row = browser.find_element("css selector", '#timeline tbody tr[data-number="1"]')
+        assert row.find_element("css selector", "button.report-pdf").text == "PDF"
+        assert (
+            row.find_element("css selector", "a.report-html")
+            .get_attribute("href")
+            .endswith(f"/designs/{design_id}/revisions/1/report?format=html")
+        )
+    finally:
+        browser.execute_cdp_cmd("Emulation.setTimezoneOverride", {"timezoneId": ""})
+
+
 def test_survey_upload_from_the_page_shows_progress_and_a_new_revision(
     open_service, browser, tmp_path
 ):
@@ -429,18 +526,89 @@ def test_readability_check_finds_small_text_and_shrunk_canvases(open_service, br
     assert any('"tiny"' in b for b in bad) and any(b.startswith("shrunk") for b in bad), bad
 
 
+# the page's height before issue 30 (one column of panels, maps below the actions): px
+HEIGHT_BEFORE_PX = {"desktop-1400x900": 4635, "phone-390x844": 7740}
+BOX_JS = (
+    "const r = arguments[0].getBoundingClientRect(); return [r.left, r.top, r.width, r.height];"
+)
+
+
+def tap(browser, element, fx: float = 0.5, fy: float = 0.5) -> None:
+    """A finger's tap at (fx, fy) of the element's box (CDP touch events, as a touch screen
+    sends them: pointerdown, pointerup and pointerleave of pointerType touch)."""
+    element.location_once_scrolled_into_view  # noqa: B018
+    left, top, width, height = browser.execute_script(BOX_JS, element)
+    point = {"x": left + fx * width, "y": top + fy * height}
+    browser.execute_cdp_cmd(
+        "Input.dispatchTouchEvent", {"type": "touchStart", "touchPoints": [point]}
+    )
+    browser.execute_cdp_cmd("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
+
+
+def check_layout(browser, label: str, worked: np.ndarray) -> None:
+    """A map in the first screen, tap readouts on the map and the section, a panel folding
+    away; the page shorter than before."""
+    wait_for(browser, "#site-timeline tbody tr")
+    height = browser.execute_script("return document.documentElement.scrollHeight;")
+    print(f"page height {label}: {height} px (before: {HEIGHT_BEFORE_PX[label]} px)")
+    assert height < HEIGHT_BEFORE_PX[label]
+    inner = browser.execute_script("return window.innerHeight;")
+    assert browser.execute_script(BOX_JS, browser.find_element("id", "current-map"))[1] < inner
+    # a tap on the map reads the cell out, and the readout stays once the finger is lifted
+    browser.execute_cdp_cmd("Emulation.setTouchEmulationEnabled", {"enabled": True})
+    try:
+        tap(browser, browser.find_element("id", "current-map"), 0.55, 0.45)
+        readout = browser.find_element("id", "hover")
+        wait_until(browser, "return arguments[0].dataset.row !== undefined;", readout)
+        row, col = int(readout.get_attribute("data-row")), int(readout.get_attribute("data-col"))
+        assert f"current {worked[row, col]:.3f} m" in readout.text, readout.text
+        assert f"(row {row}, col {col})" in readout.text
+        # a tap on the last map, screens below the readout: the readout stays in sight
+        tap(browser, browser.find_element("id", "error-map"), 0.5, 0.5)
+        wait_until(browser, "return arguments[0].textContent.includes(' error ');", readout)
+        top = browser.execute_script(BOX_JS, readout)[1]
+        assert 0 <= top < inner, top
+        section = browser.find_element("id", "section")
+        tap(browser, section, 0.5, 0.5)
+        said = browser.find_element("id", "section-readout")
+        wait_until(browser, "return arguments[0].dataset.distance !== undefined;", said)
+        assert " m from A \u00b7 original " in said.text and " \u00b7 current " in said.text, (
+            said.text
+        )
+        assert section.find_elements("css selector", "line.probe")
+    finally:
+        browser.execute_cdp_cmd("Emulation.setTouchEmulationEnabled", {"enabled": False})
+    # the section panel folds away by its heading and back; the page remembers it
+    summary = browser.find_element("css selector", "#section-panel summary")
+    browser.execute_script("arguments[0].scrollIntoView({block: 'center'});", summary)
+    below = browser.find_element("id", "timeline-panel")  # the panel under it moves up
+    top = browser.execute_script(BOX_JS, below)[1]
+    summary.click()
+    assert not section.is_displayed()
+    assert browser.execute_script(BOX_JS, below)[1] < top - 200
+    kept = "return localStorage.getItem('embank-fold:section-panel');"
+    assert browser.execute_script(kept) == "closed"
+    summary.click()
+    assert section.is_displayed() and browser.execute_script(kept) == "open"
+    browser.execute_script("localStorage.clear();")
+
+
 @pytest.mark.parametrize(
     ("label", "width", "height", "scale", "mobile"),
-    [("desktop-1400x1000", 1400, 1000, 1, False), ("phone-390x844", 390, 844, 2, True)],
+    [("desktop-1400x900", 1400, 900, 1, False), ("phone-390x844", 390, 844, 2, True)],
 )
 def test_screenshots_are_readable(
     open_service, browser, worked_site, label, width, height, scale, mobile
 ):
-    name, _, _ = worked_site
+    name, _, worked = worked_site
     viewport(browser, width, height, scale=scale, mobile=mobile)
     open_page(browser, f"{open_service}/?site={name}")
     wait_for_revision(browser, 2)
-    hover(browser, browser.find_element("id", "desired-map"), 10, 10)
+    check_layout(browser, label, worked)
+    browser.execute_script("window.scrollTo(0, 0);")
+    desired = browser.find_element("id", "desired-map")
+    browser.execute_script("arguments[0].scrollIntoView({block: 'center'});", desired)
+    hover(browser, desired, 10, 10)
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     shot = SCREENSHOTS / f"site-page-{label}.png"
     browser.save_screenshot(str(shot))

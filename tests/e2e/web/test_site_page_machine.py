@@ -106,11 +106,46 @@ def test_page_draws_the_driving_path_and_the_machines_poses_live(open_service, b
         f"at x {end[0]:.2f} m, y {end[1]:.2f} m, heading -57°"
         in browser.find_element("id", "machine-note").text
     )
+    check_track_gaps(browser)
+
+
+# a track drawn from poses [x, y, heading, t_ms]: 1 s, then 10 s between poses (the page's
+# gap is TRACK_GAP_S = 3 s); then the RGB at each segment's middle with and without the track
+TRACK_JS = """
+const poses = arguments[0], mids = arguments[1], pixels = (pts) => pts.map(([x, y]) => {
+  const view = state.views.current, [sx, sy] = view.screen(x, y), dpr = window.devicePixelRatio || 1;
+  const out = [];
+  for (const dx of [-1, 0, 1]) for (const dy of [-1, 0, 1])
+    out.push(Array.from(view.canvas.getContext('2d').getImageData(Math.round(sx * dpr) + dx, Math.round(sy * dpr) + dy, 1, 1).data.slice(0, 3)));
+  return out;
+});
+const kept = state.tracks;
+state.tracks = {}; showMachines();
+const without = pixels(mids);
+state.tracks = { t: { name: "t", poses, lastId: 0 } }; showMachines();
+const drawn = pixels(mids), runs = Maps.trackRuns(poses, 3).map((r) => r.length);
+const note = document.getElementById('machine-note').textContent;
+state.tracks = kept; showMachines();
+return { without, drawn, runs, note };
+"""
+TRACK_RGB = (0x0F, 0x76, 0x6E)
+
+
+def check_track_gaps(browser) -> None:
+    """The track is a polyline in time order, broken where no pose came for over 3 s."""
+    poses = [[3.0, 6.0, 0.0, 0], [7.0, 6.0, 0.0, 1000], [31.0, 4.0, 0.0, 11000]]
+    mids = [[5.0, 6.0], [19.0, 5.0]]  # of the joined segment and of the one across the gap
+    got = browser.execute_script(TRACK_JS, poses, mids)
+    assert got["runs"] == [2, 1]
+    assert "3 poses in 2 runs (1 gap of over 3 s)" in got["note"], got["note"]
+    near = lambda rgb: sum(abs(a - b) for a, b in zip(rgb, TRACK_RGB, strict=True)) < 30  # noqa: E731
+    assert any(near(p) for p in got["drawn"][0]), got["drawn"][0]  # joined: drawn
+    assert got["drawn"][1] == got["without"][1]  # across the gap: nothing drawn
 
 
 @pytest.mark.parametrize(
     ("label", "width", "height", "scale", "mobile"),
-    [("desktop-1400x1000", 1400, 1000, 1, False), ("phone-390x844", 390, 844, 2, True)],
+    [("desktop-1400x900", 1400, 900, 1, False), ("phone-390x844", 390, 844, 2, True)],
 )
 def test_a_running_worker_moves_the_machine_on_the_page(
     secured_service, browser, label, width, height, scale, mobile

@@ -15,6 +15,10 @@ const state = {
 const $ = (id) => document.getElementById(id);
 const EVENT_KINDS = ["revision", "progress", "checks", "survey", "survey_failed", "job_failed", "spec", "pose", "unauthorized", "forbidden"];
 const TRACK_POSES = 2000; // poses per machine kept on the map
+// a machine's track breaks where more than this passed between two of its poses: three
+// periods of the slowest default pose rate (1 Hz, the HTTP worker's publish_hz; the ROS
+// worker sends 2 Hz), so a missed pose or two still join, a lost stretch does not
+const TRACK_GAP_S = 3;
 const MAP_IDS = ["current", "desired", "cutfill", "error"];
 // the desired surface in every format GET .../revisions/{n}/desired offers (docs/service.md)
 // every format GET .../revisions/{n}/desired offers (service/http/routes/revisions.py)
@@ -100,6 +104,7 @@ async function loadSites() {
 async function loadDesigns() {
   state.designs = await api(`${sitePath()}/designs`);
   fillSelect($("design-select"), state.designs.map((d) => [d.id, `${d.id}: ${d.name}${d.state === "archived" ? " (archived)" : ""}`]), state.design);
+  fillTimelineDesigns();
   const tbody = $("designs").tBodies[0];
   tbody.innerHTML = "";
   for (const d of state.designs) {
@@ -135,6 +140,7 @@ async function selectSite(name) {
   const pick = designs.find((d) => d.id === wanted) || designs[designs.length - 1];
   await loadCurrent();
   if (pick) await selectDesign(pick.id); else clearDesign();
+  await loadSiteTimeline();
 }
 
 async function selectDesign(id) {
@@ -177,6 +183,7 @@ async function refreshDesign() {
   $("maps-revision").textContent = `design ${state.design}, revision ${n}`;
   $("downloads-revision").textContent = `design ${state.design}, revision ${n}`;
   showDownloads(n);
+  showReport(n);
   await Promise.all([loadRevisionMaps(n), loadProgress(), loadChecks(n), loadPath(n)]);
 }
 
@@ -217,15 +224,30 @@ function addRevision(r, fresh) {
   const tr = $("timeline").tBodies[0].insertRow(0);
   const parts = Object.entries(r.mean_error_by_part_m || {}).map(([k, e]) => `${k.replace("_", " ")} ${mm(e)}`).join(", ");
   const cells = [
-    r.number, new Date(r.created_at).toLocaleTimeString(), r.cause, r.survey_id ?? "",
+    r.number, dated(r.created_at), r.cause, r.survey_id ?? "",
     fixed(v.cut_m3, 2), fixed(v.fill_m3, 2), `${r.free_parameter} = ${fixed(r.free_value, 3)}`,
     r.balanced ? "yes" : `no (${fixed(r.imbalance_m3, 2)} m\u00b3)`, mm(r.mean_error_m), parts,
     r.moved_share === null || r.moved_share === undefined ? "" : `${(100 * r.moved_share).toFixed(0)} %`,
   ];
   for (const c of cells) tr.insertCell().textContent = c;
+  tr.cells[1].title = r.created_at;
+  tr.insertCell().append(...reportControls(r.number));
   tr.dataset.number = r.number;
   if (fresh) tr.classList.add("fresh");
 }
+
+// a time in the browser's zone with its date and zone: "Fri 25 Dec 2026 14:05 CET"
+const DATED = new Intl.DateTimeFormat("en-GB", {
+  weekday: "short", day: "numeric", month: "short", year: "numeric", hour: "2-digit", minute: "2-digit",
+  hourCycle: "h23", timeZoneName: "short",
+});
+function dated(iso) {
+  const at = new Date(iso);
+  if (Number.isNaN(at.getTime())) return "";
+  const p = Object.fromEntries(DATED.formatToParts(at).map((x) => [x.type, x.value]));
+  return `${p.weekday} ${p.day} ${p.month} ${p.year} ${p.hour}:${p.minute} ${p.timeZoneName}`;
+}
+const localZone = () => `${Intl.DateTimeFormat().resolvedOptions().timeZone}, ${dated(new Date().toISOString()).split(" ").pop()}`;
 
 function fixed(value, digits) { return typeof value === "number" ? value.toFixed(digits) : ""; }
 function mm(m) { return typeof m === "number" ? `${(1000 * m).toFixed(1)} mm` : ""; }
@@ -274,14 +296,15 @@ function machineNote() {
   else if (p) parts.push(`Planned driving path (revision ${p.revision}): ${fixed(p.length_m, 1)} m, ${fixed(Math.abs(p.offset_m), 2)} m ${p.offset_m >= 0 ? "left" : "right"} of the ${p.base.replace("_", " ")}, ${fixed(p.clearance_m, 1)} m clear of the design, every worked cell within ${fixed(p.reach_max_m, 1)} m.`);
   const tracks = Object.values(state.tracks).filter((t) => t.poses.length);
   for (const t of tracks) {
-    const [x, y, h] = t.poses[t.poses.length - 1];
-    parts.push(`Machine ${t.name}: at x ${x.toFixed(2)} m, y ${y.toFixed(2)} m, heading ${Math.round((h * 180) / Math.PI) + 0}\u00b0 (0 = east), ${t.poses.length} poses.`);
+    const [x, y, h, at] = t.poses[t.poses.length - 1], runs = Maps.trackRuns(t.poses, TRACK_GAP_S).length;
+    parts.push(`Machine ${t.name}: at x ${x.toFixed(2)} m, y ${y.toFixed(2)} m, heading ${Math.round((h * 180) / Math.PI) + 0}\u00b0 (0 = east) at ${dated(new Date(at).toISOString())}, ${t.poses.length} poses${runs > 1 ? ` in ${runs} runs (${runs - 1} gap${runs > 2 ? "s" : ""} of over ${TRACK_GAP_S} s)` : ""}.`);
   }
   if (!tracks.length && state.design) parts.push("No machine has reported a pose for this design yet (a worker with --machine NAME reports it).");
   parts.push(state.changed ? `Magenta: ${state.changed.length} cells changed by at least 5 cm since survey #${state.changedFrom}.` : "Changed cells appear once a second survey arrives.");
   const el = $("machine-note");
   el.textContent = parts.join(" ");
   el.dataset.poses = tracks.reduce((n, t) => n + t.poses.length, 0);
+  el.dataset.runs = tracks.reduce((n, t) => n + Maps.trackRuns(t.poses, TRACK_GAP_S).length, 0);
 }
 
 async function loadOriginal() {
@@ -453,7 +476,9 @@ function sizeCanvases() {
   for (const id of MAP_IDS) {
     const c = $(`${id}-map`), w = c.clientWidth;
     const aspect = f ? (f.rows / f.cols) : 0.6;
-    c.style.height = `${Math.round(Math.min(560, Math.max(200, (w - 62) * aspect + 42)))}px`;
+    // at most half the window's height: a whole map fits in the first screen below the notes
+    const top = Math.max(200, Math.min(560, window.innerHeight / 2));
+    c.style.height = `${Math.round(Math.min(top, Math.max(200, (w - 62) * aspect + 42)))}px`;
   }
 }
 
@@ -540,11 +565,12 @@ function drawSection(sect) {
   }
   const series = [["original", state.original], ["current", state.current], ["desired", shownDesired()]]
     .filter(([, m]) => m).map(([name, m]) => ({ name, values: Charts.sample(m, points) }));
-  const pick = $("exaggeration").value;
+  const pick = $("exaggeration").value, parts = shownParts() ? Charts.sample(shownParts(), points) : null;
   const used = Charts.section(svg, {
-    distances, series, parts: shownParts() ? Charts.sample(shownParts(), points) : null,
-    exaggeration: pick === "auto" ? "auto" : Number(pick), marker: sect.marker,
+    distances, series, parts, exaggeration: pick === "auto" ? "auto" : Number(pick), marker: sect.marker,
   });
+  state.sectionShown = used && { distances, series, parts, used };
+  if (state.sectionProbe !== undefined) sectionReadout(state.sectionProbe);
   $("exaggeration-used").textContent = used
     ? `drawn at vertical exaggeration ${used.exaggeration}:1${used.exaggeration === 1 ? " (true to scale)" : ""}${used.clipped ? "; heights beyond the plot are cut off" : ""}`
     : "";
@@ -588,7 +614,7 @@ function onHover(at) {
   state.cursor = cell ? at : null;
   for (const id of MAP_IDS) state.views[id].overlays.cursor = state.cursor;
   redraw();
-  if (!cell) { el.textContent = "hover a map for its position and the cell's values"; delete el.dataset.row; delete el.dataset.col; delete el.dataset.x; delete el.dataset.y; return; }
+  if (!cell) { el.textContent = "hover or tap a map for its position and the cell's values"; delete el.dataset.row; delete el.dataset.col; delete el.dataset.x; delete el.dataset.y; return; }
   const i = cell.row * f.cols + cell.col, val = (m) => (m ? m.z[i] : NaN);
   const num = (v, unit, sign) => (Number.isNaN(v) ? "unknown" : `${sign && v >= 0 ? "+" : ""}${v.toFixed(3)} ${unit}`);
   const desired = shownDesired();
@@ -601,6 +627,65 @@ function onHover(at) {
     `cut/fill ${num(cut, "m", true)}`, `error ${num(val(state.error), "m", true)}`,
     part ? `part ${part}` : "",
   ].filter(Boolean).join(" \u00b7 ");
+}
+
+// --- the section's readout: the heights at a distance, under a mouse or a finger ----------
+function setUpSectionReadout() {
+  const svg = $("section");
+  const at = (e) => {
+    const box = svg.getBoundingClientRect(), w = svg.viewBox.baseVal.width || box.width;
+    return ((e.clientX - box.left) * w) / box.width;
+  };
+  svg.addEventListener("pointermove", (e) => { if (e.pointerType === "mouse") sectionReadout(at(e)); });
+  svg.addEventListener("pointerdown", (e) => sectionReadout(at(e)));
+  svg.addEventListener("pointerleave", (e) => { if (e.pointerType === "mouse") sectionReadout(undefined); });
+}
+
+// the readout at x px of the section's plot (undefined: none), a probe line drawn there
+function sectionReadout(px) {
+  const el = $("section-readout"), shown = state.sectionShown, svg = $("section");
+  state.sectionProbe = px;
+  svg.querySelector(".probe")?.remove();
+  const u = shown && px !== undefined ? (px - shown.used.x0) / (shown.used.x1 - shown.used.x0) : NaN;
+  if (!(u >= 0 && u <= 1)) {
+    el.textContent = "hover or tap the section for the heights there"; delete el.dataset.distance; return;
+  }
+  const { distances, series, parts, used } = shown;
+  const d = used.d0 + u * (used.d1 - used.d0);
+  let i = 0;
+  distances.forEach((x, k) => { if (Math.abs(x - d) < Math.abs(distances[i] - d)) i = k; });
+  const line = document.createElementNS("http://www.w3.org/2000/svg", "line");
+  const x = used.x0 + ((distances[i] - used.d0) / (used.d1 - used.d0)) * (used.x1 - used.x0);
+  for (const [k, v] of Object.entries({ class: "probe", x1: x, x2: x, y1: used.top, y2: used.bottom })) line.setAttribute(k, v);
+  svg.appendChild(line);
+  const heights = series.map((s) => `${s.name} ${Number.isNaN(s.values[i]) ? "unknown" : `${s.values[i].toFixed(3)} m`}`);
+  const part = parts && !Number.isNaN(parts[i]) ? `part ${Charts.PART_NAMES[parts[i]]}` : "";
+  el.dataset.distance = distances[i];
+  el.textContent = [`${distances[i].toFixed(2)} m from A`, ...heights, part].filter(Boolean).join(" \u00b7 ");
+}
+
+// --- panels that fold away, each remembered in this browser ---------------------------------
+// folded on a first visit from a phone (the page would be several screens of them)
+const FOLDED_ON_A_PHONE = ["actions-panel", "checks-panel", "overview", "events-panel"];
+
+function setUpFolds() {
+  const phone = window.matchMedia("(max-width: 600px)").matches;
+  for (const fold of document.querySelectorAll("details.fold")) {
+    const key = `embank-fold:${fold.dataset.fold}`, kept = localStorage.getItem(key);
+    fold.open = kept !== null ? kept === "open" : !(phone && FOLDED_ON_A_PHONE.includes(fold.dataset.fold));
+    // the reader's choice is kept (a click or a key on the heading), never a default
+    fold.querySelector("summary").addEventListener("click", () => localStorage.setItem(key, fold.open ? "closed" : "open"));
+    fold.addEventListener("toggle", () => {
+      // drawn while folded at no width: draw again at the panel's size
+      if (fold.open) { if (fold.dataset.fold === "maps") fitViews(); drawAll(); drawTimeline(); }
+    });
+  }
+}
+
+// the height of the header where it stays on top (desktop), which a sticky readout sits under
+function headerHeight() {
+  const h = document.querySelector("header"), sticky = getComputedStyle(h).position === "sticky";
+  document.documentElement.style.setProperty("--header-h", `${sticky ? h.offsetHeight : 0}px`);
 }
 
 // a click (or a tap, where there is no hover) places the section and shows the cell
@@ -827,17 +912,20 @@ async function loadTracks() {
   const machines = await api(`${sitePath()}/machines`).catch(() => []);
   for (const m of machines.filter((x) => x.design_id === design)) {
     const poses = await api(`${sitePath()}/machines/${encodeURIComponent(m.name)}/poses?limit=${TRACK_POSES}`).catch(() => []);
-    tracks[m.name] = { name: m.name, poses: poses.map((p) => [p.x_m, p.y_m, p.heading_rad]), lastId: poses.length ? poses[poses.length - 1].id : 0 };
+    tracks[m.name] = { name: m.name, poses: poses.map(poseOf), lastId: poses.length ? poses[poses.length - 1].id : 0 };
   }
   if (design === state.design) state.tracks = tracks;
   showMachines();
 }
 
+// [x, y, heading, time in ms since the epoch] of a stored pose (PosePublic)
+const poseOf = (p) => [p.x_m, p.y_m, p.heading_rad, Date.parse(p.created_at)];
+
 function onPose(p) {
   if (p.design_id !== state.design) return;
   const track = state.tracks[p.machine] || (state.tracks[p.machine] = { name: p.machine, poses: [], lastId: 0 });
   if (p.id <= track.lastId) return; // already drawn (the stream resumed)
-  track.poses.push([p.x_m, p.y_m, p.heading_rad]);
+  track.poses.push(poseOf(p));
   track.lastId = p.id;
   if (track.poses.length > TRACK_POSES) track.poses.shift();
   showMachines();
@@ -854,24 +942,94 @@ function showDownloads(n) {
   }
 }
 
-// the file name the API gives (Content-Disposition: attachment; filename="..."), else its rule
-function fileName(disposition, n, ext) {
+// the file name the API gives (Content-Disposition: attachment; filename="..."), else fallback
+function fileName(disposition, fallback) {
   const m = /filename="([^"]+)"/.exec(disposition || "");
-  return m ? m[1] : `${state.site}-d${state.design}-r${n}-desired.${ext}`;
+  return m ? m[1] : fallback;
 }
 
-async function download(n, fmt, ext) {
-  const status = $("download-status");
+// GET path (with the token) and save its body under the API's file name; said in status
+async function saveFrom(path, fallback, status, what) {
   try {
-    const res = await request(`${designPath()}/revisions/${n}/desired?format=${fmt}`, { kind: "response" });
-    const name = fileName(res.headers.get("content-disposition"), n, ext);
+    const res = await request(path, { kind: "response" });
+    const name = fileName(res.headers.get("content-disposition"), fallback);
     const blob = await res.blob();
     const a = document.createElement("a"), url = URL.createObjectURL(blob);
     a.href = url; a.download = name; document.body.appendChild(a); a.click(); a.remove();
     setTimeout(() => URL.revokeObjectURL(url), 10000);
     status.textContent = `${name}: ${blob.type}, ${blob.size} bytes`;
-    Object.assign(status.dataset, { type: blob.type, name, format: fmt });
-  } catch (e) { status.textContent = `${fmt}: ${e.message}`; }
+    Object.assign(status.dataset, { type: blob.type, name, format: what });
+  } catch (e) { status.textContent = `${what}: ${e.message}`; }
+}
+
+function download(n, fmt, ext) {
+  const path = `${designPath()}/revisions/${n}/desired?format=${fmt}`;
+  return saveFrom(path, `${state.site}-d${state.design}-r${n}-desired.${ext}`, $("download-status"), fmt);
+}
+
+// --- the progress report of a revision (GET .../revisions/{n}/report?format=pdf|html) ----
+const reportPath = (n, fmt) => `${designPath()}/revisions/${n}/report?format=${fmt}`;
+
+function saveReport(n, fmt) {
+  return saveFrom(reportPath(n, fmt), `${state.site}-d${state.design}-r${n}-report.${fmt}`, $("download-status"), `report-${fmt}`);
+}
+
+// a link that saves its file with the token (a plain link cannot send the header)
+function savingLink(a, path, fallback, what) {
+  a.href = path;
+  a.onclick = (e) => { e.preventDefault(); saveFrom(path, fallback, $("download-status"), what); };
+}
+
+// a "report" button (the PDF) and an HTML link for revision n (a row of the revision table)
+function reportControls(n) {
+  const b = document.createElement("button"), a = document.createElement("a");
+  b.type = "button"; b.className = "report-pdf"; b.textContent = "PDF"; b.dataset.number = n;
+  b.onclick = () => saveReport(n, "pdf");
+  a.textContent = "HTML"; a.className = "report-html";
+  savingLink(a, reportPath(n, "html"), `${state.site}-d${state.design}-r${n}-report.html`, "report-html");
+  return [b, a];
+}
+
+function showReport(n) {
+  $("report-pdf").onclick = () => saveReport(n, "pdf");
+  $("report-pdf").dataset.number = n;
+  savingLink($("report-html"), reportPath(n, "html"), `${state.site}-d${state.design}-r${n}-report.html`, "report-html");
+}
+
+// --- the site's dated timeline (GET /v1/sites/{site}/timeline?source=&design=) ------------
+// TimelinePublic (schemas/timeline.py): entries oldest first, shown newest first
+const TIMELINE_KINDS = { survey: "survey", revision: "revision", spec: "spec change", checks: "checks" };
+
+function timelineQuery(format) {
+  const q = new URLSearchParams({ format });
+  if ($("site-timeline-source").value) q.set("source", $("site-timeline-source").value);
+  if ($("site-timeline-design").value) q.set("design", $("site-timeline-design").value);
+  return `${sitePath()}/timeline?${q}`;
+}
+
+function fillTimelineDesigns() {
+  const select = $("site-timeline-design"), was = select.value;
+  fillSelect(select, [["", "all designs"], ...state.designs.map((d) => [d.id, `${d.id}: ${d.name}`])], was);
+}
+
+async function loadSiteTimeline() {
+  if (!state.site) return;
+  const tbody = $("site-timeline").tBodies[0], label = $("site-timeline-label"), path = timelineQuery("json");
+  $("site-timeline-zone").textContent = localZone();
+  savingLink($("site-timeline-csv"), timelineQuery("csv"), `${state.site}-timeline.csv`, "timeline-csv");
+  try {
+    const doc = await api(path), entries = doc.entries;
+    if (path !== timelineQuery("json")) return; // a filter changed meanwhile: its answer draws
+    tbody.replaceChildren();
+    for (const e of [...entries].reverse()) {
+      const design = e.design === null || e.design === undefined ? "" : `design ${e.design}${e.revision ? `, rev ${e.revision}` : ""}`;
+      const source = e.source ? `${e.source}${e.machine ? ` (${e.machine})` : ""}` : "";
+      const tr = row(tbody, [dated(e.at), TIMELINE_KINDS[e.kind] || e.kind, source, design, e.sentence]);
+      tr.cells[0].title = e.at; tr.cells[1].className = "kind";
+      Object.assign(tr.dataset, { event: e.event_id, kind: e.kind, at: e.at, source: e.source || "", design: e.design ?? "" });
+    }
+    label.textContent = `${entries.length} entries${doc.next_after !== null && doc.next_after !== undefined ? ", the oldest first page of them (the CSV has the same)" : ""}`;
+  } catch (e) { tbody.replaceChildren(); label.textContent = `not available: ${e.message}`; }
 }
 
 // --- compare two revisions (GET .../designs/{d}/compare?from=&to=) ------------------------
@@ -1007,6 +1165,7 @@ async function onEvent(kind, data, id) {
     if (kind === "progress" && data.design_id === state.design) await loadProgress();
     if (kind === "checks" && data.design_id === state.design) await onChecks(data);
     if (kind === "pose") onPose(data);
+    if (["survey", "revision", "spec", "checks"].includes(kind)) await loadSiteTimeline();
     if (kind === "job_failed") say(`a revision job failed: ${data.error || JSON.stringify(data)}`);
   } catch (e) { say(e.message); }
 }
@@ -1022,8 +1181,9 @@ async function start() {
     view: { cx: 0, cy: 0, mPerPx: 1 }, frame: null, fitted: false,
     setView(v) { this.view = v; redraw(); },
     resetView() { fitViews(); redraw(); },
-    hover: onHover, pick: onPick,
+    hover: onHover, pick: onPick, trackGapS: TRACK_GAP_S,
   };
+  $("track-gap-s").textContent = TRACK_GAP_S;
   for (const id of MAP_IDS) state.views[id] = new Maps.MapView($(`${id}-map`), state.shared);
   // a map whose box changes size without a window resize (a scrollbar coming or going) is
   // drawn again at its new size, never shown scaled
@@ -1048,11 +1208,16 @@ async function start() {
   $("tune-save").onclick = saveTune;
   $("tune-reset").onclick = resetTune;
   $("compare-form").onsubmit = compareRevisions;
+  $("site-timeline-source").onchange = loadSiteTimeline;
+  $("site-timeline-design").onchange = loadSiteTimeline;
+  setUpFolds();
+  setUpSectionReadout();
   $("zoom-in").onclick = () => zoom(1 / 1.5);
   $("zoom-out").onclick = () => zoom(1.5);
   $("zoom-reset").onclick = () => state.shared.resetView();
   let resizeTimer = null;
-  window.addEventListener("resize", () => { clearTimeout(resizeTimer); resizeTimer = setTimeout(() => { fitViews(); drawAll(); drawTimeline(); }, 150); });
+  headerHeight();
+  window.addEventListener("resize", () => { clearTimeout(resizeTimer); resizeTimer = setTimeout(() => { headerHeight(); fitViews(); drawAll(); drawTimeline(); }, 150); });
   // close the stream when the page goes (also into the back-forward cache), reopen on return
   window.addEventListener("pagehide", () => { if (state.stream) state.stream.close(); state.stream = null; });
   window.addEventListener("pageshow", (e) => { if (e.persisted && state.site) openEvents(); });

@@ -113,7 +113,8 @@ const Charts = (() => {
     }
     svg.dataset.exaggeration = ve;
     svg.dataset.clipped = clipped;
-    return { exaggeration: ve, clipped };
+    // the plot's x extent [px] and the distances it spans, for a readout under a pointer
+    return { exaggeration: ve, clipped, x0: L, x1: W - R, d0, d1, top: T, bottom: T + ph };
   }
 
   // one small chart of values per revision; y from the values' own range (not from 0)

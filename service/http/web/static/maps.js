@@ -315,7 +315,8 @@ const Maps = (() => {
         if (drag && !drag.moved) shared.pick(this.world(e.offsetX, e.offsetY));
         drag = null;
       });
-      canvas.addEventListener("pointerleave", () => shared.hover(null));
+      // a finger lifted also leaves the canvas: the readout of a tap stays (only a mouse hovers)
+      canvas.addEventListener("pointerleave", (e) => { if (e.pointerType === "mouse") shared.hover(null); });
       canvas.addEventListener("dblclick", () => shared.resetView());
     }
 
@@ -408,12 +409,16 @@ const Maps = (() => {
       }
     }
 
-    // where a machine has been (its poses, oldest first) and where it stands: a chassis of
-    // MACHINE_SIZE_M drawn to scale (at least 14 px long) pointing along its heading
+    // where a machine has been (its poses in time order, one polyline per run without a gap:
+    // trackRuns) and where it stands: a chassis of MACHINE_SIZE_M drawn to scale (at least
+    // 14 px long) pointing along its heading
     drawMachine(ctx, m) {
       if (!m.poses.length) return;
       ctx.beginPath();
-      m.poses.forEach(([x, y], i) => { const [a, b] = this.screen(x, y); if (i) ctx.lineTo(a, b); else ctx.moveTo(a, b); });
+      for (const run of trackRuns(m.poses, this.shared.trackGapS)) {
+        run.forEach(([x, y], i) => { const [a, b] = this.screen(x, y); if (i) ctx.lineTo(a, b); else ctx.moveTo(a, b); });
+        if (run.length === 1) { const [a, b] = this.screen(run[0][0], run[0][1]); ctx.moveTo(a + 2, b); ctx.arc(a, b, 2, 0, 2 * Math.PI); }
+      }
       ctx.strokeStyle = "#0f766e"; ctx.lineWidth = 2; ctx.stroke();
       const [x, y, heading] = m.poses[m.poses.length - 1], [sx, sy] = this.screen(x, y);
       const k = Math.max(1 / this.shared.view.mPerPx, 14 / MACHINE_SIZE_M.length);
@@ -491,6 +496,18 @@ const Maps = (() => {
     }
   }
 
+  // a track's runs: poses ([x, y, heading, t_ms], in time order) split where more than gapS
+  // seconds passed from one to the next (or a time is unknown), so a gap is drawn as a gap,
+  // not as a straight line across it; without gapS one run
+  function trackRuns(poses, gapS) {
+    const runs = [];
+    poses.forEach((p, i) => {
+      const dt = i ? (p[3] - poses[i - 1][3]) / 1000 : 0;
+      if (!i || (gapS !== undefined && !(dt <= gapS))) runs.push([p]); else runs[runs.length - 1].push(p);
+    });
+    return runs;
+  }
+
   // the view that shows the whole frame in a canvas of w x h CSS pixels
   function fitView(frame, w, h) {
     const pw = w - MARGIN.left - MARGIN.right, ph = h - MARGIN.top - MARGIN.bottom;
@@ -500,7 +517,7 @@ const Maps = (() => {
 
   return {
     decode, sameGrid, sameValues, difference, range, roundedOut, absMax, heightScale, cutFillScale, errorScale,
-    legend, hillshade, hillshadeChanged, picture, pictureChanged, partEdges, cellAt, MapView, fitView,
+    legend, hillshade, hillshadeChanged, picture, pictureChanged, partEdges, cellAt, MapView, fitView, trackRuns,
     ticks, label, niceStep, FONT_PX, axisLabels, axisNames, positionText, grouped,
   };
 })();
