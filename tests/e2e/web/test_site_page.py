@@ -576,6 +576,20 @@ def check_layout(browser, label: str, worked: np.ndarray) -> None:
             said.text
         )
         assert section.find_elements("css selector", "line.probe")
+        # a tap beside a chart's point reads its value out (its tooltip, which a finger cannot hover)
+        chart = browser.find_element("id", "volumes")
+        point = chart.find_elements("css selector", "circle.fill")[-1]
+        x, y, w, h = browser.execute_script(BOX_JS, point)
+        left, top, width, height = browser.execute_script(BOX_JS, chart)
+        tap(browser, chart, (x + w / 2 - 8 - left) / width, (y + h / 2 + 6 - top) / height)
+        title = point.find_element("css selector", "title").get_attribute("textContent")
+        assert title.startswith("revision 2: fill ")
+        wait_until(
+            browser,
+            "return arguments[0].dataset.point === arguments[1];",
+            browser.find_element("id", "chart-readout"),
+            title,
+        )
     finally:
         browser.execute_cdp_cmd("Emulation.setTouchEmulationEnabled", {"enabled": False})
     # the section panel folds away by its heading and back; the page remembers it

@@ -629,6 +629,26 @@ function onHover(at) {
   ].filter(Boolean).join(" \u00b7 ");
 }
 
+// --- the charts' readout: the value of the point nearest a tap or the mouse, within 30 px
+// (a point's title is a tooltip that a finger cannot reach, and a 7 px dot is hard to hit)
+function setUpChartReadout() {
+  const el = $("chart-readout");
+  const show = (svg, e) => {
+    let best = null, bestPx = 30;
+    for (const c of svg.querySelectorAll("circle")) {
+      const b = c.getBoundingClientRect(), px = Math.hypot(b.x + b.width / 2 - e.clientX, b.y + b.height / 2 - e.clientY);
+      if (px < bestPx) { best = c; bestPx = px; }
+    }
+    const title = best && best.querySelector("title");
+    if (title) { el.textContent = title.textContent; el.dataset.point = title.textContent; }
+  };
+  for (const id of ["volumes", "free-chart", "error-chart"]) {
+    const svg = $(id);
+    svg.addEventListener("pointerdown", (e) => show(svg, e));
+    svg.addEventListener("pointermove", (e) => { if (e.pointerType === "mouse") show(svg, e); });
+  }
+}
+
 // --- the section's readout: the heights at a distance, under a mouse or a finger ----------
 function setUpSectionReadout() {
   const svg = $("section");
@@ -1212,6 +1232,7 @@ async function start() {
   $("site-timeline-design").onchange = loadSiteTimeline;
   setUpFolds();
   setUpSectionReadout();
+  setUpChartReadout();
   $("zoom-in").onclick = () => zoom(1 / 1.5);
   $("zoom-out").onclick = () => zoom(1.5);
   $("zoom-reset").onclick = () => state.shared.resetView();
