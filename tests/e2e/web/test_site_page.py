@@ -545,6 +545,19 @@ def tap(browser, element, fx: float = 0.5, fy: float = 0.5) -> None:
     browser.execute_cdp_cmd("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
 
 
+def swipe(browser, element, up_px: int) -> None:
+    """A finger moving up_px CSS px up from the middle of the element's box, in 10 px steps."""
+    left, top, width, height = browser.execute_script(BOX_JS, element)
+    x, y = left + width / 2, top + height / 2
+    touch = lambda kind, points: browser.execute_cdp_cmd(  # noqa: E731
+        "Input.dispatchTouchEvent", {"type": kind, "touchPoints": points}
+    )
+    touch("touchStart", [{"x": x, "y": y}])
+    for step in range(1, up_px // 10 + 1):
+        touch("touchMove", [{"x": x, "y": y - 10 * step}])
+    touch("touchEnd", [])
+
+
 def check_layout(browser, label: str, worked: np.ndarray) -> None:
     """A map in the first screen, tap readouts on the map and the section, a panel folding
     away; the page shorter than before."""
@@ -557,6 +570,12 @@ def check_layout(browser, label: str, worked: np.ndarray) -> None:
     # a tap on the map reads the cell out, and the readout stays once the finger is lifted
     browser.execute_cdp_cmd("Emulation.setTouchEmulationEnabled", {"enabled": True})
     try:
+        # a finger swiping up over a map scrolls the page and leaves the map as it was
+        view = "return [window.scrollY, state.shared.view.cx, state.shared.view.cy];"
+        before = browser.execute_script(view)
+        swipe(browser, browser.find_element("id", "current-map"), 200)
+        after = browser.execute_script(view)
+        assert after[0] >= before[0] + 150 and after[1:] == before[1:], (before, after)
         tap(browser, browser.find_element("id", "current-map"), 0.55, 0.45)
         readout = browser.find_element("id", "hover")
         wait_until(browser, "return arguments[0].dataset.row !== undefined;", readout)

@@ -303,6 +303,8 @@ const Maps = (() => {
       }, { passive: false });
       canvas.addEventListener("pointerdown", (e) => { drag = { x: e.clientX, y: e.clientY, moved: false, view: { ...shared.view } }; canvas.setPointerCapture(e.pointerId); });
       canvas.addEventListener("pointermove", (e) => {
+        // a finger moving more up or down than sideways scrolls the page (touch-action: pan-y)
+        if (drag && !drag.moved && e.pointerType !== "mouse" && Math.abs(e.clientY - drag.y) > Math.abs(e.clientX - drag.x)) return;
         if (drag && (Math.abs(e.clientX - drag.x) + Math.abs(e.clientY - drag.y) > 3 || drag.moved)) {
           drag.moved = true;
           const m = drag.view.mPerPx;
@@ -315,6 +317,8 @@ const Maps = (() => {
         if (drag && !drag.moved) shared.pick(this.world(e.offsetX, e.offsetY));
         drag = null;
       });
+      // a finger that scrolls the page (touch-action: pan-y) is the browser's: no drag, no pick
+      canvas.addEventListener("pointercancel", () => { drag = null; });
       // a finger lifted also leaves the canvas: the readout of a tap stays (only a mouse hovers)
       canvas.addEventListener("pointerleave", (e) => { if (e.pointerType === "mouse") shared.hover(null); });
       canvas.addEventListener("dblclick", () => shared.resetView());
