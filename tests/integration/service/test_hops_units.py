@@ -14,6 +14,7 @@ import rhino3dm
 from svc_helpers import start_server
 
 from embank.schemas.hops import read_outputs, solve_request
+from tests.support.polling import wait_until
 
 pytestmark = pytest.mark.xdist_group("hops-units")
 SITE_TIF = files("embank.examples").joinpath("site.tif").read_bytes()
@@ -34,10 +35,26 @@ def hops(tmp_path_factory):
     up = admin.post("/v1/sites/u/surveys", content=SITE_TIF, headers={"Content-Type": "image/tiff"})
     assert up.status_code == 201, up.text
     design = admin.post("/v1/sites/u/designs", json=SPEC).json()
-    admin.get(f"/v1/sites/u/designs/{design['id']}/revisions/latest?wait=1")
+    _revised(admin, design["id"], 1)
     yield {"server": server, "admin": admin, "design": design}
     admin.close()
     server.stop()
+
+
+def _revised(admin, design: int, number: int) -> dict:
+    """The design's latest revision once it is number and its checks are made (the workers
+    make both)."""
+    url = f"/v1/sites/u/designs/{design}/revisions/latest"
+
+    def made() -> bool:
+        r = admin.get(url)
+        latest = r.json() if r.status_code == 200 else {}
+        return (
+            latest.get("number") == number and (latest.get("checks") or {}).get("state") == "done"
+        )
+
+    assert wait_until(made, deadline_s=60)
+    return admin.get(url).json()
 
 
 def _solve(client, pointer: str, inputs: dict, units: str = "Meters") -> dict:
@@ -193,7 +210,7 @@ def test_preview_is_the_rest_preview_and_stores_nothing(hops):
 def test_save_as_spec_revision_is_a_patch_with_overrides_and_checks_follow(hops):
     admin = hops["admin"]
     made = admin.post("/v1/sites/u/designs", json=SPEC | {"name": "saved"}).json()
-    admin.get(f"/v1/sites/u/designs/{made['id']}/revisions/latest?wait=1")
+    _revised(admin, made["id"], 1)
     inputs = {
         "site": ("Text", ["u"]),
         "design": ("Integer", [made["id"]]),
@@ -202,8 +219,8 @@ def test_save_as_spec_revision_is_a_patch_with_overrides_and_checks_follow(hops)
     out = _solve(admin, "hops/save_spec", inputs)
     assert out["design"] == [made["id"]] and out["state"] == ["active"]
     assert admin.get(f"/v1/sites/u/designs/{made['id']}").json()["spec"]["crest"]["width_m"] == 0.7
-    latest = admin.get(f"/v1/sites/u/designs/{made['id']}/revisions/latest?wait=5").json()
-    assert latest["number"] == 2 and latest["cause"] == "spec"
+    latest = _revised(admin, made["id"], 2)
+    assert latest["cause"] == "spec"
     nothing = solve_request(
         "hops/save_spec", {"site": ("Text", ["u"]), "design": ("Integer", [made["id"]])}
     )
