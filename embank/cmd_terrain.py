@@ -14,7 +14,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="grid a point cloud (LAS/LAZ/PLY/XYZ/CSV/NPY) into an elevation map",
         description="Grid a survey point cloud into a 2.5D elevation map (grid_map_pcl style).",
     )
-    grid.add_argument("input", help="point cloud: .las .laz .ply .xyz .csv .txt .npy")
+    grid.add_argument(
+        "input",
+        nargs="+",
+        help="point cloud: .las .laz .ply .xyz .csv .txt .npy; several files are the tiles of "
+        "one survey (one CRS), gridded as one cloud in the order given",
+    )
     grid.add_argument("-o", "--output", required=True, help="elevation map: .tif .npz .asc")
     grid.add_argument("--resolution", type=float, required=True, help="cell size in metres")
     grid.add_argument(
@@ -32,6 +37,21 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     grid.add_argument("--crs", help="CRS of the map (default: the cloud's); reprojects the points")
     grid.add_argument(
         "--max-cells", type=int, default=50_000_000, help="refuse larger grids (default 50 M)"
+    )
+    grid.add_argument(
+        "--dask",
+        nargs="?",
+        const="local",
+        metavar="SCHEDULER",
+        help="grid on a dask.distributed cluster into a Cloud-Optimized GeoTIFF (.tif), tile by "
+        "tile and chunk by chunk: the scheduler's address, or a LocalCluster when none is given "
+        "(the same bits as in one process; needs the extra embank[dask])",
+    )
+    grid.add_argument(
+        "--dask-workers", type=int, help="worker processes of the LocalCluster (default: cores)"
+    )
+    grid.add_argument(
+        "--chunk-cells", type=int, default=512, help="map chunk and COG tile side (--dask; 512)"
     )
     grid.add_argument("--chunk-points", type=int, default=2_000_000, help=argparse.SUPPRESS)
     grid.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -51,7 +71,7 @@ def run_grid(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from embank.cli import UsageError
-    from embank.terrain.io import open_points, raster_format, write_map
+    from embank.terrain.io import raster_format, write_map
 
     started = time.perf_counter()
     _check_grid_args(args)
@@ -59,12 +79,10 @@ def run_grid(args: argparse.Namespace) -> int:
         raise UsageError("the output must be .tif, .npz or .asc (an .npy map would lose its frame)")
     if not Path(args.output).resolve().parent.is_dir():
         raise UsageError(f"the output folder of {args.output} does not exist")
-    with _usage_errors(args.input):
-        source = open_points(args.input)
-        gridder = _gridder(source, args)
-        _feed(gridder, source, args)
-        elevation = gridder.finish()
-        summary = gridder.summary()
+    if args.dask is not None:
+        return _run_grid_on_dask(args, started)
+    with _usage_errors(_inputs_name(args)):
+        elevation, summary = _grid_in_process(args)
     filled = 0
     if args.fill_holes:
         from embank.terrain.holes import fill_holes
@@ -72,7 +90,59 @@ def run_grid(args: argparse.Namespace) -> int:
         elevation, filled = fill_holes(elevation, max_hole_m=args.max_hole_m)
     with _usage_errors(args.output):
         write_map(elevation, args.output)
-    _print_summary(args, summary, elevation, filled, time.perf_counter() - started)
+    _print_summary(args, summary, elevation.frame, filled, time.perf_counter() - started)
+    return 0
+
+
+def _inputs_name(args: argparse.Namespace) -> str:
+    return args.input[0] if len(args.input) == 1 else f"the {len(args.input)} tiles"
+
+
+def _grid_in_process(args: argparse.Namespace):
+    from embank.terrain.io.tiles import grid_tiles, open_tiles
+
+    survey = open_tiles(args.input)
+    frame = survey.frame(resolution_m=args.resolution, crs=args.crs, max_cells=args.max_cells)
+    with _progress_bar(args, survey.point_count) as bar:
+        return grid_tiles(
+            survey, frame, _grid_options(args), chunk_points=args.chunk_points, progress=bar.update
+        )
+
+
+def _run_grid_on_dask(args: argparse.Namespace, started: float) -> int:
+    import time
+
+    from embank.cli import UsageError
+    from embank.terrain.io import raster_format
+    from embank.terrain.io.gridding_dask import dask_client, grid_tiles_on_dask
+    from embank.terrain.io.tiles import open_tiles
+
+    if raster_format(args.output) != "tif":
+        raise UsageError(f"with --dask the output is a COG (.tif), got {args.output}")
+    if args.fill_holes:
+        raise UsageError("--fill-holes needs the whole map; grid with --dask, then fill the COG")
+    if args.dask_workers is not None and (args.dask_workers < 1 or args.dask != "local"):
+        raise UsageError("--dask-workers (>= 1) sizes the LocalCluster of --dask alone")
+    with _usage_errors(_inputs_name(args)):
+        points = open_tiles(args.input).point_count
+        scheduler = None if args.dask == "local" else args.dask
+        with (
+            dask_client(scheduler, n_workers=args.dask_workers) as client,
+            _progress_bar(args, points) as bar,
+        ):
+            frame, summary = grid_tiles_on_dask(
+                client,
+                args.input,
+                args.output,
+                resolution_m=args.resolution,
+                options=_grid_options(args),
+                crs=args.crs,
+                max_cells=args.max_cells,
+                chunk_cells=args.chunk_cells,
+                chunk_points=args.chunk_points,
+                progress=bar.update,
+            )
+    _print_summary(args, summary, frame, 0, time.perf_counter() - started)
     return 0
 
 
@@ -116,56 +186,26 @@ def _usage_errors(name: str):
         raise UsageError(message if name in message else f"{name}: {message}") from exc
 
 
-def _gridder(source, args: argparse.Namespace):
-    from embank.terrain.gridding import PointGridder, frame_for_bounds
-    from embank.terrain.reproject import Reprojection
+def _grid_options(args: argparse.Namespace):
+    from embank.terrain.gridding_tiles import GridOptions
 
-    target_crs = args.crs if args.crs is not None else source.crs
-    bounds = source.bounds if source.bounds is not None else _scan_bounds(source)
-    bounds = Reprojection(source.crs, target_crs).bounds(bounds)
-    frame = frame_for_bounds(
-        bounds, resolution_m=args.resolution, crs=target_crs, max_cells=args.max_cells
-    )
-    return PointGridder(
-        frame,
-        stat=args.stat,
-        min_points=args.min_points,
-        cluster_tolerance_m=args.cluster_tolerance_m,
-        points_crs=source.crs,
-    )
+    return GridOptions(args.stat, args.min_points, args.cluster_tolerance_m)
 
 
-def _scan_bounds(source) -> tuple[float, float, float, float]:
-    """Bounds of an in-memory cloud (a LAS header gives them without reading the points)."""
-    from embank.terrain.gridding import bounds_of_points
-
-    boxes = [bounds_of_points(chunk) for chunk in source.chunks(8_000_000)]
-    return (
-        min(b[0] for b in boxes),
-        min(b[1] for b in boxes),
-        max(b[2] for b in boxes),
-        max(b[3] for b in boxes),
-    )
-
-
-def _feed(gridder, source, args: argparse.Namespace) -> None:
+def _progress_bar(args: argparse.Namespace, total: int | None):
     from tqdm import tqdm
 
-    with tqdm(
-        total=source.point_count,
+    return tqdm(
+        total=total,
         unit="pt",
         unit_scale=True,
         desc="gridding",
         disable=args.quiet or not sys.stderr.isatty(),
         file=sys.stderr,
-    ) as bar:
-        for chunk in source.chunks(args.chunk_points):
-            gridder.add(chunk)
-            bar.update(chunk.shape[0])
+    )
 
 
-def _print_summary(args, summary, elevation, filled: int, seconds: float) -> None:
-    frame = elevation.frame
+def _print_summary(args, summary, frame, filled: int, seconds: float) -> None:
     print(f"wrote {args.output}: {frame.rows} x {frame.cols} cells at {frame.resolution_m} m")
     print(
         f"points read:      {summary.points_read:,} ({summary.points_outside:,} outside the frame)"

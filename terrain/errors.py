@@ -14,7 +14,7 @@ Error tree::
           +-- SyntheticSurveyError    a parameter of a synthetic survey is invalid
           +-- TerrainIOError          a terrain file or its bytes (tree in terrain.io.errors)
                +-- UnsupportedFormatError, MissingFileError, CorruptFileError,
-                   EmptyPointCloudError, LimitExceededError
+                   EmptyPointCloudError, LimitExceededError, MissingExtraError
 
 Each class stays importable where it was first defined (``embank.terrain.frame.FrameError``,
 ``embank.terrain.gridding.GriddingError``, ...). All are ValueErrors: bad input, named in the

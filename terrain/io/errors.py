@@ -8,8 +8,9 @@ Error tree::
         ├── MissingFileError        the path does not exist (also a FileNotFoundError)
         ├── CorruptFileError        empty, truncated, or not the format it claims
         ├── EmptyPointCloudError    a valid point file that holds zero points
-        └── LimitExceededError      the header claims more (cells, points, header bytes)
-                                    than the reader's limits allow; refused before any work
+        ├── LimitExceededError      the header claims more (cells, points, header bytes)
+        │                           than the reader's limits allow; refused before any work
+        └── MissingExtraError       an optional dependency is not installed (names the extra)
 
 Every message is one sentence naming the file (or format) and what is wrong with it, so
 the CLI prints it as is and the service maps it to a 4xx response.
@@ -42,3 +43,7 @@ class EmptyPointCloudError(TerrainIOError):
 
 class LimitExceededError(TerrainIOError):
     """The file's header claims more cells, points or header bytes than the limits allow."""
+
+
+class MissingExtraError(TerrainIOError):
+    """An optional dependency is not installed; the message names the extra that brings it."""

@@ -39,11 +39,17 @@ def write_geotiff(elevation: ElevationMap, path: str) -> None:
 
 
 def _write(elevation: ElevationMap, opener) -> None:
+    with opener(**geotiff_profile(elevation.frame)) as dst:
+        dst.write(np.ascontiguousarray(elevation.z_m[::-1]), 1)
+        dst.update_tags(**frame_tags(elevation.frame))
+
+
+def geotiff_profile(frame: MapFrame) -> dict:
+    """rasterio's profile of a map on frame: one float32 band, NaN nodata, lossless deflate."""
     from affine import Affine
 
-    frame = elevation.frame
     res = frame.resolution_m
-    profile = {
+    return {
         "driver": "GTiff",
         "width": frame.cols,
         "height": frame.rows,
@@ -55,16 +61,18 @@ def _write(elevation: ElevationMap, opener) -> None:
         "compress": "deflate",
         "predictor": 3,  # floating-point predictor: still lossless
     }
+
+
+def frame_tags(frame: MapFrame) -> dict[str, str]:
+    """The EMBANK_* tags that give the frame back exactly on reading."""
     tags = {
         _TAG_ORIGIN_X: repr(frame.origin_x_m),
         _TAG_ORIGIN_Y: repr(frame.origin_y_m),
-        _TAG_RESOLUTION: repr(res),
+        _TAG_RESOLUTION: repr(frame.resolution_m),
     }
     if frame.crs is not None:
         tags[_TAG_CRS] = frame.crs
-    with opener(**profile) as dst:
-        dst.write(np.ascontiguousarray(elevation.z_m[::-1]), 1)
-        dst.update_tags(**tags)
+    return tags
 
 
 def read_geotiff(path: str, *, name: str, limits: ReadLimits = DEFAULT_LIMITS) -> ElevationMap:
