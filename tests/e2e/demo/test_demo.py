@@ -1,5 +1,12 @@
 """`embank demo --small`: the whole loop in real processes, its table, its pictures, its cleanup,
-and what it built: the error bound and the cut/fill balance, recomputed from its maps."""
+and what it built: the error bound and the cut/fill balance, recomputed from its maps.
+
+The whole run is made once, on the georeferenced site (``--site lv95``: the S-curve moved to
+CH1903+ / LV95, EPSG:2056; the machine works in local coordinates, everything stored is in
+LV95 metres), and its database is served again once; the tests read both. The demo on the
+local site, as `make demo` runs it, is run whole by the installed and the container tests
+(tests/e2e/house).
+"""
 
 from __future__ import annotations
 
@@ -112,10 +119,10 @@ def mean_normal_error_m(built, desired, part, cell_m) -> float:
 class StoppedDemo:
     """The demo's database served again (no ROS link) to read its revisions and maps."""
 
-    def __init__(self, out: Path, log_dir: Path):
+    def __init__(self, out: Path, log_dir: Path, site: str):
         log_dir.mkdir(parents=True, exist_ok=True)
-        self.child, url = start_service(f"sqlite:///{out / 'embank.db'}", log_dir=log_dir)
-        self.http = httpx.Client(base_url=url + "/v1/sites/s-curve", timeout=60)
+        self.child, self.url = start_service(f"sqlite:///{out / 'embank.db'}", log_dir=log_dir)
+        self.http = httpx.Client(base_url=f"{self.url}/v1/sites/{site}", timeout=60)
 
     def close(self) -> None:
         self.http.close()
@@ -147,12 +154,32 @@ def demo(out: Path, *extra: str, **popen) -> subprocess.Popen:
     )
 
 
-@pytest.mark.slow
-def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(tmp_path):
-    out = tmp_path / "demo-out"
-    proc = demo(out)
+# where the lv95 site's grid begins in EPSG:2056 [m] (embank/cmd_demo.py, SITES)
+LV95_ORIGIN = (2683100.0, 1247200.0)
+TRACK = r"track    heap1: (\d+) poses over ROS, last at x ([\d.]+) m, y ([\d.]+) m"
+
+
+@pytest.fixture(scope="module")
+def lv95_demo(tmp_path_factory) -> tuple[Path, str]:
+    """`embank demo --small --site lv95`, run to its end: (its --out folder, what it printed)."""
+    out = tmp_path_factory.mktemp("demo") / "demo-out"
+    proc = demo(out, "--site", "lv95")
     printed, _ = proc.communicate(timeout=280)
     assert proc.returncode == 0, printed
+    return out, printed
+
+
+@pytest.fixture(scope="module")
+def stopped(lv95_demo, tmp_path_factory):
+    """The finished demo's database, served again."""
+    served = StoppedDemo(lv95_demo[0], tmp_path_factory.mktemp("reread-logs"), site="lv95")
+    yield served
+    served.close()
+
+
+@pytest.mark.slow
+def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(lv95_demo, stopped):
+    out, printed = lv95_demo
     for row in (
         "cut (bank) [m3]",
         "fill (placed) [m3]",
@@ -174,11 +201,11 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
     assert min(worked) <= overall <= max(worked)
     assert "back face: out of the arm's reach (paper Sect. 3, Fig. 9)" in " ".join(printed.split())
     # the machine's poses came over ROS and were stored: the site page draws this track
-    track = re.search(
-        r"track    heap1: (\d+) poses over ROS, last at x ([\d.]+) m, y ([\d.]+) m", printed
-    )
+    track = re.search(TRACK, printed)
     assert track is not None, printed
-    assert int(track[1]) >= 2 and 0 < float(track[2]) < 36 and 0 < float(track[3]) < 30
+    x0, y0 = LV95_ORIGIN
+    assert int(track[1]) >= 2
+    assert x0 < float(track[2]) < x0 + 36 and y0 < float(track[3]) < y0 + 30
     for name in PICTURES:
         assert f"picture  {out / name}" in printed
         assert (out / name).read_bytes()[:8] == PNG
@@ -186,47 +213,62 @@ def test_small_demo_builds_the_embankment_prints_the_table_and_stops_everything(
     assert "stopped relay, service, worker" in printed
     pids = child_pids(printed)
     assert len(pids) == 3 and not any(alive(pid) for pid in pids)
-    built_within_the_papers_error_and_balanced(out, printed, tmp_path / "reread-logs")
+    built_within_the_papers_error_and_balanced(out, printed, stopped)
 
 
-def built_within_the_papers_error_and_balanced(out: Path, printed: str, log_dir: Path) -> None:
+@pytest.mark.slow
+def test_the_small_demo_on_the_lv95_site_stores_lv95_coordinates(lv95_demo, stopped):
+    _, printed = lv95_demo
+    track = re.search(TRACK, printed)
+    assert track is not None, printed
+    x0, y0 = LV95_ORIGIN
+    frame = httpx.get(stopped.url + "/v1/sites/lv95").raise_for_status().json()["frame"]
+    assert (frame["crs"], frame["origin_x_m"], frame["origin_y_m"]) == ("EPSG:2056", x0, y0)
+    http = stopped.http
+    machine = http.get("/machines").raise_for_status().json()[0]
+    assert (machine["frame_id"], machine["coordinates"]) == ("map", "local")
+    poses = http.get("/machines/heap1/poses").raise_for_status().json()
+    assert len(poses) == int(track[1])
+    assert all(x0 - 10 < p["x_m"] < x0 + 46 for p in poses)
+    assert all(y0 - 10 < p["y_m"] < y0 + 40 for p in poses)
+    sent = http.get("/machines/heap1/surveys").raise_for_status().json()
+    assert len(sent) >= 1  # the machine's local maps landed on the LV95 grid
+
+
+def built_within_the_papers_error_and_balanced(out: Path, printed: str, demo: StoppedDemo) -> None:
     """What the demo built, from its maps: its reported error recomputed and within the paper's,
     and revision 1 and the final revision balanced within the design's tolerance."""
     original, cell_m = geotiff_m((out / "survey.tif").read_bytes())  # what the demo wrote
-    demo = StoppedDemo(out, log_dir)
-    try:
-        revisions = demo.revisions()
-        first, final = revisions[0], revisions[-1]
-        assert first["number"] == 1 and first["survey_id"] == 1
-        np.testing.assert_array_equal(demo.survey_m(1), original)
-        # revision 1, on the first survey: placed fill = swell x bank cut (design/balance.py)
-        cut, fill = cut_fill_m3(original, demo.desired_m(1), cell_m)
-        assert (cut, fill) == pytest.approx(
-            (first["volumes"]["cut_m3"], first["volumes"]["fill_m3"]), abs=1e-6
-        )
-        assert abs(fill - SWELL * cut) <= max(REL_TOL * fill, ABS_TOL_M3)
-        for label, value in (("cut (bank) [m3]", cut), ("fill (placed) [m3]", fill)):
-            assert table_value(printed, label, 0) == pytest.approx(value, abs=0.005)
-        # the final revision, on the excavator's last map: soil lost on the way leaves less
-        # to place than swell x cut, and the free parameter balanced what the site holds now
-        desired, part = demo.desired_m(final["number"]), demo.part(final["number"])
-        current = demo.survey_m(final["survey_id"])
-        needed, available = soil_budget_m3(original, current, desired, part, cell_m)
-        volumes = final["volumes"]
-        assert (needed, available) == pytest.approx(
-            (volumes["needed_m3"], volumes["available_m3"]), abs=1e-5
-        )
-        assert final["balanced"] and abs(needed - available) <= max(REL_TOL * needed, ABS_TOL_M3)
-        cut, fill = cut_fill_m3(original, desired, cell_m)
-        assert fill < SWELL * cut
-        for label, value in (("cut (bank) [m3]", cut), ("fill (placed) [m3]", fill)):
-            assert table_value(printed, label, 1) == pytest.approx(value, abs=0.005)
-        # the built surface: the excavator's last map over the drone survey (demo_report.py)
-        latest = demo.survey_m(demo.latest_survey_id())
-        built = np.where(np.isfinite(latest), latest, original)
-        error = mean_normal_error_m(built, desired, part, cell_m)
-    finally:
-        demo.close()
+    revisions = demo.revisions()
+    first, final = revisions[0], revisions[-1]
+    assert first["number"] == 1 and first["survey_id"] == 1
+    np.testing.assert_array_equal(demo.survey_m(1), original)
+    # revision 1, on the first survey: placed fill = swell x bank cut (design/balance.py)
+    cut, fill = cut_fill_m3(original, demo.desired_m(1), cell_m)
+    assert (cut, fill) == pytest.approx(
+        (first["volumes"]["cut_m3"], first["volumes"]["fill_m3"]), abs=1e-6
+    )
+    assert abs(fill - SWELL * cut) <= max(REL_TOL * fill, ABS_TOL_M3)
+    for label, value in (("cut (bank) [m3]", cut), ("fill (placed) [m3]", fill)):
+        assert table_value(printed, label, 0) == pytest.approx(value, abs=0.005)
+    # the final revision, on the excavator's last map: soil lost on the way leaves less
+    # to place than swell x cut, and the free parameter balanced what the site holds now
+    desired, part = demo.desired_m(final["number"]), demo.part(final["number"])
+    current = demo.survey_m(final["survey_id"])
+    needed, available = soil_budget_m3(original, current, desired, part, cell_m)
+    volumes = final["volumes"]
+    assert (needed, available) == pytest.approx(
+        (volumes["needed_m3"], volumes["available_m3"]), abs=1e-5
+    )
+    assert final["balanced"] and abs(needed - available) <= max(REL_TOL * needed, ABS_TOL_M3)
+    cut, fill = cut_fill_m3(original, desired, cell_m)
+    assert fill < SWELL * cut
+    for label, value in (("cut (bank) [m3]", cut), ("fill (placed) [m3]", fill)):
+        assert table_value(printed, label, 1) == pytest.approx(value, abs=0.005)
+    # the built surface: the excavator's last map over the drone survey (demo_report.py)
+    latest = demo.survey_m(demo.latest_survey_id())
+    built = np.where(np.isfinite(latest), latest, original)
+    error = mean_normal_error_m(built, desired, part, cell_m)
     assert table_value(printed, "mean |error| overall [m]") == pytest.approx(error, abs=5e-4)
     assert error <= PAPER_ERROR_M
     assert table_value(printed, "  first half of the line [m]") <= PAPER_FIRST_PART_ERROR_M
