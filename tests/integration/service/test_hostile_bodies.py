@@ -1,4 +1,4 @@
-"""Hostile bodies (issue 27, items 1, 2 and 7): limits before work, on both databases.
+"""Hostile bodies (issue 27, items 1, 2 and 7): limits before work.
 
 A real `embank serve` under RLIMIT_AS (hostile_server) gets Hops bodies nested 100 k deep,
 out-of-range ids, a bogus source, bodies declared far over their route's limit, bodies
@@ -6,7 +6,9 @@ without a valid token (Hops' token window included) and a multipart of a million
 Each must get its exact 4xx problem+json naming the limit, in bounded time, while a
 HealthPoller sees /healthz never slower than 0.5 s and the peak RSS (VmHWM, reset per
 case) stays under 300 MiB above what it was; nothing of them is stored. Routing that needs
-no real process is tested on the in-process `server` below.
+no real process is tested on the in-process `server` below. The real process runs on SQLite:
+the limits act before any row is read, the same on either database (PostgreSQL under the
+memory limit: test_hostile_corpus.py).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ MAX_RSS_GROWTH_MIB = 300
 MAX_HEALTH_S = 0.5
 
 
-@pytest.fixture(params=["sqlite", "postgres"])
+@pytest.fixture(params=["sqlite"])
 def served(request, tmp_path):
     yield from serve_hostile(request, tmp_path)
 

@@ -1,5 +1,8 @@
-"""Previews and exports a viewer may ask for, against a real `embank serve` under RLIMIT_AS,
-on both databases (issue 27, items 3 and 4): each request alone, then 16 at once.
+"""Previews and exports a viewer may ask for, against a real `embank serve` under RLIMIT_AS
+(issue 27, items 3 and 4): each request alone, then 16 at once. On SQLite: the budget, the
+children and the memory are the HTTP layer's, the same on either database; PostgreSQL runs
+where SQL behaves differently (leases, LISTEN/NOTIFY, migrations, concurrency) and under the
+memory limit in the hostile corpus (test_hostile_corpus.py).
 
 Every one is counted before it starts (service.http.export_budget): a mesh format over the
 viewer's cells, a mesh-plan preview over its cell-triangle pairs get 413; what is admitted
@@ -39,7 +42,7 @@ VIEWER_CELLS = "over the limit of 50,000 cells for role 'viewer' (export_max_cel
 pytestmark = pytest.mark.timeout(900)
 
 
-@pytest.fixture(params=["sqlite", "postgres"])
+@pytest.fixture(params=["sqlite"])
 def served(request, tmp_path):
     yield from serve_hostile(request, tmp_path)
 
