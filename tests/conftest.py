@@ -11,6 +11,9 @@ import pytest
 
 from tests.support.services import open_service, secured_service  # noqa: F401 (fixtures)
 
+# EMBANK_TEST_CPU_REPORT=path sums the CPU seconds by test file (tests/support/cpu_report.py)
+pytest_plugins = ["tests.support.cpu_report"]
+
 
 @pytest.fixture(scope="session")
 def real_ros1(tmp_path_factory):

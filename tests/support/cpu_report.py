@@ -1,6 +1,6 @@
 """Where the suite's CPU goes: a pytest plugin that sums CPU seconds by test file.
 
-Enabled with ``EMBANK_TEST_CPU_REPORT=path`` (``-p tests.support.cpu_report``). Each test's
+Enabled with ``EMBANK_TEST_CPU_REPORT=path`` (tests/conftest.py loads the plugin). Each test's
 setup, call and teardown is charged the CPU of the pytest worker and of the processes it
 reaped meanwhile (RUSAGE_CHILDREN: a served process counts where its fixture stops it, so
 per file the figures add up; a grandchild its parent never waits for is not seen). Each
