@@ -263,8 +263,21 @@ def _include_routes(app: FastAPI) -> None:
     from embank.service.http.web import router as web_router
 
     for module in (
-        ops, sites, compare, surveys, state, designs, preview, spec_history, revisions, events,
-        hops, machines, driving, timeline, report,
+        ops,
+        sites,
+        compare,
+        surveys,
+        state,
+        designs,
+        preview,
+        spec_history,
+        revisions,
+        events,
+        hops,
+        machines,
+        driving,
+        timeline,
+        report,
     ):  # fmt: skip  (compare before surveys: /surveys/compare is no survey id)
         add_file_twins(module.router)  # <download>/file: the same reply declared as bytes
         app.include_router(module.router)
