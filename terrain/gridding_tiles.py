@@ -13,7 +13,7 @@ every tile touching one chunk into that chunk's heights. The result equals
 * "min", "max": exact in any order; counts are integers.
 * "lowest-cluster", "median": the statistic of a cell depends only on its sorted float32
   heights relative to the first point of the survey (z_ref, ``first_inside_height``); a tile
-  keeps per chunk its sorted (cell, height) keys and the chunk sorts them all together.
+  keeps per chunk its (cell, height) keys and the chunk sorts them all together.
 
 Memory: a tile holds its own partials only (8 bytes a point for the keyed statistics, about
 16 bytes a touched cell per block for "mean"); a chunk holds the partials of its cells.
@@ -250,8 +250,8 @@ class _TileBinner:
 
     def partials(self) -> TilePartials:
         parts = self.parts
-        if self.options.keyed:  # one sorted key array per chunk: the chunk merges sorted runs
-            parts = {c: [(np.sort(np.concatenate([p[0] for p in ps])),)] for c, ps in parts.items()}
+        if self.options.keyed:  # one key array per chunk (the chunk sorts them all, once)
+            parts = {c: [(np.concatenate([p[0] for p in ps]),)] for c, ps in parts.items()}
         for chunk, (count, extreme) in self.extremes.items():
             touched = np.flatnonzero(count).astype(np.uint32)
             parts[chunk] = [(touched, extreme[touched], count[touched])]
@@ -274,7 +274,7 @@ def chunk_values(
     if options.keyed:
         runs = [p[0] for parts in tile_parts for p in parts]
         keys = np.concatenate(runs) if runs else np.zeros(0, np.uint64)
-        keys.sort(kind="stable")  # merges the tiles' sorted runs
+        keys.sort()  # integer values: the order of the tiles' keys does not matter
         cell, z = split_keys(keys)
         if cell.size:
             count = np.bincount(cell, minlength=n)

@@ -2,9 +2,10 @@
 
 Each tile is read and binned by one task on a worker (terrain.gridding_tiles.tile_partials);
 each map chunk's heights are one task over the partials of the tiles touching it
-(chunk_values), so a worker holds a tile's partials and a chunk's points at a time, never
-the survey. This process reads the tiles' headers (the frame), schedules, and writes each
-chunk into the COG as it arrives (terrain.io.cog). The heights equal terrain.io.tiles.
+(chunk_values), so the cluster holds the partials of the tiles whose chunks still wait
+for a later tile (about a row of tiles when they come in row order), never the survey.
+This process reads the tiles' headers (the frame), schedules, and writes each chunk into
+the COG as it arrives (terrain.io.cog). The heights equal terrain.io.tiles.
 grid_tiles on the same tiles, bit for bit (see terrain.gridding_tiles for why).
 
 Tasks are submitted tile by tile, each chunk's task right after the last tile it needs, so
