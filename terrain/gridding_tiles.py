@@ -68,7 +68,8 @@ class GridOptions:
 
 @dataclass(frozen=True)
 class MapChunks:
-    """A frame cut into square chunks of chunk_cells x chunk_cells cells, numbered row-major
+    """A frame cut into square chunks of chunk_cells x chunk_cells cells (a power of two),
+    numbered row-major
     from the south-west chunk; the last row and column of chunks may be smaller."""
 
     frame: MapFrame
@@ -76,8 +77,8 @@ class MapChunks:
 
     def __post_init__(self) -> None:
         size = self.chunk_cells
-        if isinstance(size, bool) or int(size) != size or size < 16 or size % 16:
-            raise GriddingError(f"chunk_cells must be a multiple of 16, >= 16, got {size!r}")
+        if isinstance(size, bool) or int(size) != size or size < 16 or size & (size - 1):
+            raise GriddingError(f"chunk_cells must be a power of two >= 16, got {size!r}")
         if self.chunk_count * size * size > 1 << 32:
             raise GriddingError(f"{self.frame.shape} cells in chunks of {size} need > 2^32 keys")
 
@@ -128,12 +129,16 @@ class MapChunks:
 
     def split(self, cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Chunk and cell within the chunk (row-major, chunk_cells wide) of flat frame cells."""
-        size, cols = self.chunk_cells, self.frame.cols
-        row, col = np.divmod(cell, cols)
-        chunk_row, local_row = np.divmod(row, size)
-        chunk_col, local_col = np.divmod(col, size)
-        chunk = chunk_row * self.chunk_cols + chunk_col
-        return chunk, local_row * size + local_col
+        shift, mask = self.chunk_cells.bit_length() - 1, self.chunk_cells - 1
+        row, col = np.divmod(cell, self.frame.cols)
+        chunk = row >> shift
+        chunk *= self.chunk_cols
+        chunk += col >> shift
+        row &= mask
+        row <<= shift
+        col &= mask
+        row |= col
+        return chunk, row
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,13 +225,17 @@ class _TileBinner:
         if self.options.keyed:
             z = (z - self.z_ref_m).astype(np.float32)  # as PointGridder, on the whole block
         chunk, local = self.layout.split(cell)
+        counts = np.bincount(chunk, minlength=self.layout.chunk_count)
+        ids = np.flatnonzero(counts)
+        if ids.size == 1:  # the block lies in one chunk
+            self._add(int(ids[0]), local, z)
+            return
         # a stable sort keeps the point order within each chunk (mean's sums depend on it)
         small = chunk.astype(np.uint16) if self.layout.chunk_count <= 1 << 16 else chunk
         order = np.argsort(small, kind="stable")
-        chunk, local, z = chunk[order], local[order], z[order]
-        ids, starts = np.unique(chunk, return_index=True)
-        stops = np.append(starts[1:], chunk.size)
-        for chunk_id, start, stop in zip(ids.tolist(), starts, stops, strict=True):
+        local, z = local[order], z[order]
+        stops = np.cumsum(counts[ids])
+        for chunk_id, start, stop in zip(ids.tolist(), stops - counts[ids], stops, strict=True):
             self._add(chunk_id, local[start:stop], z[start:stop])
 
     def _add(self, chunk: int, local: np.ndarray, z: np.ndarray) -> None:

@@ -81,8 +81,8 @@ def test_a_box_touches_its_chunks_with_one_cell_of_margin():
 
 
 def test_bad_chunk_sizes_and_keyed_stats_without_a_reference_are_refused():
-    with pytest.raises(GriddingError, match="multiple of 16"):
-        MapChunks(FRAME, 24)
+    with pytest.raises(GriddingError, match="power of two"):
+        MapChunks(FRAME, 48)
     with pytest.raises(GriddingError, match="z_ref_m"):
         tile_partials([np.zeros((1, 3))], MapChunks(FRAME, 16), GridOptions("median"))
     with pytest.raises(GriddingError, match="stat must be one of"):
