@@ -7,12 +7,14 @@ same run, on the same tiles:
 
 * the bare decode rate: laspy + lazrs reading the tiles' x, y, z alone (terrain.io's
   reader, in a fresh process), the ceiling of one worker;
+* the machine's own speed-up from 1 to 2 processes decoding the tiles (a shared machine
+  under load gives less than 2x to anyone);
 * the one-process gridding of the same tiles (terrain.io.tiles.grid_tiles), whose map the
   Dask COG must equal bit for bit (checked, unless --no-check).
 
 Printed: the median seconds of --repeats runs, the speed-up from 1 to 2 workers, points/s
-per worker against the bare decode rate, and the peak RSS of each worker (getrusage in the
-worker, over its runs) and of this process. LAZ decoding is held to one thread per process
+per worker against the bare decode rate, and the peak RSS of each worker (its VmHWM, over
+its runs) and of this process. LAZ decoding is held to one thread per process
 (RAYON_NUM_THREADS=1, lazrs' thread pool) so that a worker is one core, as the bare decode.
 
 Targets (issue 33): >= 1.7x from 1 to 2 workers, >= 0.8x the bare decode rate per worker,
@@ -111,7 +113,7 @@ def on_dask(paths: list[str], workers: int, stat: str, repeats: int, folder: Pat
             seconds.append(time.perf_counter() - started)
             cpu_after = client.run(_cpu_seconds)
             cpu.append(sum(cpu_after[w] - cpu_before[w] for w in cpu_after))
-        rss = client.run(_peak_rss_mb)
+        rss = client.run(_high_water_mb)
     return {
         "seconds": statistics.median(seconds),
         "runs": seconds,
@@ -125,6 +127,14 @@ def _peak_rss_mb() -> float:
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def _high_water_mb() -> float:
+    """Peak RSS of this process's own memory (VmHWM). getrusage's ru_maxrss would not do in
+    a worker: Linux keeps it across fork and exec, so it starts at the parent's RSS."""
+    with open("/proc/self/status") as status:
+        line = next(line for line in status if line.startswith("VmHWM:"))
+    return int(line.split()[1]) / 1024.0
 
 
 def _cpu_seconds() -> float:
@@ -146,6 +156,24 @@ def _decode_in_fresh_process(paths: list[str], repeats: int) -> list[float]:
     import json
 
     return json.loads(out.strip().splitlines()[-1])
+
+
+def machine_ratio(paths: list[str]) -> float:
+    """The machine's own speed-up for this work: two processes decoding half the tiles each
+    against one process decoding them all (wall time, same run)."""
+    code = "import sys; sys.path.insert(0, 'bench'); import grid_dask as g; "
+
+    def run(*halves: list[str]) -> float:
+        started = time.perf_counter()
+        procs = [
+            subprocess.Popen([sys.executable, "-c", code + f"g.bare_decode_seconds({h!r})"])
+            for h in halves
+        ]
+        for proc in procs:
+            proc.wait()
+        return time.perf_counter() - started
+
+    return run(paths) / run(paths[0::2], paths[1::2])
 
 
 def main() -> int:
@@ -192,7 +220,10 @@ def main() -> int:
                 f"workers' CPU {run['cpu_seconds']:.2f} s, {cpu_rate / 1e6:.2f} M pt per CPU s "
                 f"= {cpu_rate / decode_cpu_rate:.2f}x bare decode's; peak RSS per worker {rss} MB"
             )
-        print(f"speed-up 1 -> 2 workers: {runs[1]['seconds'] / runs[2]['seconds']:.2f}x")
+        print(
+            f"speed-up 1 -> 2 workers: {runs[1]['seconds'] / runs[2]['seconds']:.2f}x "
+            f"(the machine's own for 1 -> 2 decoding processes: {machine_ratio(paths):.2f}x)"
+        )
         if not args.no_check:
             import numpy as np
 

@@ -51,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--dask-workers", type=int, help="worker processes of the LocalCluster (default: cores)"
     )
     grid.add_argument(
-        "--chunk-cells", type=int, default=512, help="map chunk and COG tile side (--dask; 512)"
+        "--chunk-cells", type=int, default=512, help="map chunk side, a power of two (--dask; 512)"
     )
     grid.add_argument("--chunk-points", type=int, default=2_000_000, help=argparse.SUPPRESS)
     grid.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
