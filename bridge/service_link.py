@@ -54,7 +54,7 @@ from embank.bridge.frames import (
     StaticTransforms,
     tf_message,
 )
-from embank.bridge.gridmap import DEFAULT_FRAME_ID
+from embank.bridge.gridmap import DEFAULT_FRAME_ID, stamp_ns_of
 from embank.bridge.path import PATH_TYPE, path_msg
 from embank.bridge.pose import POSE_TYPE, pose_from_msg
 from embank.bridge.ros_client import Refusal, RosClient
@@ -195,6 +195,7 @@ class ServiceRosLink:
         self.published_revision: int | None = None
         self.published_design: int | None = None
         self.received = 0
+        self._pose_stamp_ns = 0  # the stamp of the last pose taken (a latched one comes again)
         self.poses = 0
         self.wrong_frame = 0
         # what the machine may send in the link's frame as it is now; by default its frame id
@@ -493,12 +494,17 @@ class ServiceRosLink:
     def _on_pose(self, msg: dict[str, Any]) -> None:
         if self.submit_pose is None:
             return
+        header = msg.get("header")
+        stamp_ns = stamp_ns_of(header) if isinstance(header, dict) else 0
+        if stamp_ns and stamp_ns == self._pose_stamp_ns:
+            return  # the latched pose again, at a new subscription: stored already
         try:
             pose = self._pose_of(msg)
         except InputRefused as exc:
             self._refuse(exc)
             return
         self._passed()
+        self._pose_stamp_ns = stamp_ns
         try:
             self.submit_pose(pose)
         except InputRefused as exc:

@@ -133,3 +133,13 @@ def test_a_map_in_another_frame_is_refused_and_one_in_the_frame_lands_on_the_sit
         link._on_excavator_map(ReceivedMap(gridmap_from_msg(msg), None, 0))
     assert link.status().wrong_frame == 1
     assert len(maps) == 1 and maps[0].frame == LV95
+
+
+def test_a_latched_pose_delivered_again_is_taken_once_and_a_new_stamp_again():
+    """A latched pose reaches every new subscription (a reconnect, a restart): the stamp it
+    had is taken once; an unstamped pose (stamp 0) is taken each time."""
+    poses: list[Pose2] = []
+    link = _link(poses, [])
+    for stamp_ns in (5, 5, 6, 0, 0):
+        link._on_pose(pose_msg(Pose2(18.0, 15.0, 0.0), stamp_ns=stamp_ns))
+    assert len(poses) == 4  # 5, 6 and both unstamped
