@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("embank.service")
 PROBLEM_MEDIA = "application/problem+json"
 DATABASE_RETRY_AFTER_S = 2  # whole seconds: a reconnect, or a lock's holder finishing
+IDLE_LOOK_S = 5.0  # the longest an idle job worker waits before it looks for lapsed leases
 # operationId of each route (a verb and its object), for generated clients; a route not
 # listed keeps its function's name
 OPERATION_IDS = {
@@ -114,7 +115,9 @@ def create_app(settings: Settings | None = None, *, engine: DesignEngine | None 
             metrics.machine_input_refused, pose_hz=settings.machine_pose_hz
         ),
     )
-    worker = JobWorkers(pipeline, hub, idle_wait_s=min(1.0, settings.poll_interval_s * 5))
+    # the hub wakes the workers when a commit brings a pending job; between wakes they look
+    # only for a lease that lapsed (its worker died), which takes a lease to happen
+    worker = JobWorkers(pipeline, hub, idle_wait_s=min(settings.job_lease_s / 3, IDLE_LOOK_S))
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -8,12 +8,13 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
 
-from sqlalchemy import Connection, Engine, create_engine, event, text
+from sqlalchemy import Connection, Engine, create_engine, event, make_url, text
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import ConnectionPoolEntry
 
@@ -84,6 +85,27 @@ class Database:
                 if self.is_postgres:
                     conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": MIGRATION_LOCK_ID})
                     conn.commit()
+
+    def commit_counter(self) -> Callable[[], int]:
+        """A function whose value changes whenever a commit to the database may have happened.
+
+        SQLite: ``PRAGMA data_version`` on a connection of the counter's own, opened at its
+        first call (in the thread that polls): it changes when any other connection commits
+        (https://sqlite.org/pragma.html#pragma_data_version), a few microseconds a call. An
+        in-memory database, and PostgreSQL (which notifies instead), count every call.
+        """
+        database = make_url(self.url).database if self.is_sqlite else None
+        if not database or database == ":memory:":
+            calls = itertools.count()
+            return lambda: next(calls)
+        conn: list[sqlite3.Connection] = []
+
+        def data_version() -> int:
+            if not conn:
+                conn.append(sqlite3.connect(database, timeout=SQLITE_BUSY_TIMEOUT_MS / 1000))
+            return int(conn[0].execute("PRAGMA data_version").fetchone()[0])
+
+        return data_version
 
     def dispose(self) -> None:
         self.write_engine.dispose()

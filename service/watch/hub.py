@@ -2,7 +2,9 @@
 
 Rows are the truth (service.storage.events). A process learns that new rows exist from
 PostgreSQL LISTEN/NOTIFY (channel ``embank_events``; jobs on ``embank_jobs``) or, on SQLite,
-from a short poll of ``max(events.id)``; its one listener thread then reads the new rows of
+from a short poll of the database's commit counter (``PRAGMA data_version``: a few
+microseconds; ``max(events.id)`` and the pending jobs are read only after a commit, so an
+idle server costs next to nothing); its one listener thread then reads the new rows of
 the watched sites into the process's EventFeed (service.watch.feed) and wakes the waiters,
 which read there: one database read per wake-up and process, not one per SSE stream or
 long-poll. So several processes against one database cooperate.
@@ -166,16 +168,23 @@ class EventHub:
 
     def _poll_sqlite(self) -> None:
         seen = -1
+        committed = self._db.commit_counter()
+        last_count: int | None = None
         while not self._stop.is_set():
             self._kick.wait(self._poll_s)
             self._kick.clear()
             try:
+                count = committed()
+                if count == last_count:
+                    continue  # no connection committed since the last look: nothing to read
+                last_count = count
                 latest = self._max_event_id()
                 pending = self._pending_jobs()
                 if latest != seen:
                     self.feed.refresh()
             except Exception as exc:  # keep polling through a transient database error
                 log.warning("event poll failed: %s", exc)
+                last_count = None  # read again at the next look
                 self._stop.wait(self._poll_s)
                 continue
             self.listening = True
