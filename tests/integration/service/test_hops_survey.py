@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import rhino3dm
 from hostile_files import las_bytes
-from svc_helpers import start_server
+from svc_helpers import PAD, start_server, wait_revision
 
 from embank.schemas.hops import read_outputs, solve_request
 from embank.service.http.limits import body_limit
@@ -90,6 +90,11 @@ def test_a_2m_point_rhino_cloud_grids_to_the_map_of_the_same_laz(hops, tmp_path)
     np.testing.assert_allclose(rhino_map, laz_map, rtol=0, atol=1e-6)
     assert out["valid_share"] == [1.0]
     print(f"encode {encoded:.1f} s, solve {time.perf_counter() - started - encoded:.1f} s")
+    # a design on the site makes its revision 1 on that survey, as on any other
+    made = admin.post("/v1/sites/rhino/designs", json={"name": "on-rhino", "spec": {"pad": PAD}})
+    assert made.status_code == 201, made.text
+    first = wait_revision(admin, "rhino", made.json()["id"], 1)
+    assert first["survey_id"] == out["survey"][0]
 
 
 def test_a_mesh_in_feet_grids_as_its_vertices_in_metres(hops):
