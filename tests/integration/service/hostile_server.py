@@ -12,7 +12,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import httpx
@@ -117,8 +116,31 @@ def admin_token(db_url: str) -> str:
     return secret
 
 
+# the poller's process: GET /healthz every 0.2 s until its stdin closes, a line per answer
+POLL_SCRIPT = """
+import http.client, sys, threading, time
+from urllib.parse import urlsplit
+where = urlsplit(sys.argv[1])
+done = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+while not done.wait(0.2):
+    start = time.monotonic()
+    try:
+        conn = http.client.HTTPConnection(where.hostname, where.port, timeout=10)
+        conn.request("GET", "/healthz")
+        status = conn.getresponse().status
+        conn.close()
+        line = f"{'ok' if status == 200 else 'status'} {time.monotonic() - start} {status}"
+    except Exception as exc:
+        line = f"fail {time.monotonic() - start} {exc!r}"
+    print(line, flush=True)
+"""
+
+
 class HealthPoller(threading.Thread):
-    """GET /healthz every 0.2 s; keeps the slowest answer and any failure."""
+    """GET /healthz every 0.2 s from a process of its own, as an outside client sees it (the
+    test's own process, busy sending a hostile body, would time its own GIL too); keeps the
+    slowest answer and any failure."""
 
     def __init__(self, url: str):
         super().__init__(daemon=True)
@@ -126,18 +148,25 @@ class HealthPoller(threading.Thread):
         self.slowest_s, self.failures, self.answers = 0.0, [], 0
 
     def run(self) -> None:
-        with httpx.Client(base_url=self.url, timeout=10) as c:
-            while not self.stop_event.wait(0.2):
-                start = time.monotonic()
-                try:
-                    ok = c.get("/healthz").status_code == 200
-                except httpx.HTTPError as exc:
-                    ok = False
-                    self.failures.append(repr(exc))
-                self.slowest_s = max(self.slowest_s, time.monotonic() - start)
-                self.answers += ok
-                if not ok and not self.failures:
-                    self.failures.append("non-200")
+        proc = subprocess.Popen(
+            [sys.executable, "-I", "-c", POLL_SCRIPT, self.url],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert proc.stdin is not None and proc.stdout is not None
+        stdin = proc.stdin
+        threading.Thread(
+            target=lambda: (self.stop_event.wait(), stdin.close()), daemon=True
+        ).start()
+        for line in proc.stdout:
+            kind, seconds, said = line.rstrip("\n").split(" ", 2)
+            self.slowest_s = max(self.slowest_s, float(seconds))
+            if kind == "ok":
+                self.answers += 1
+            else:
+                self.failures.append(said if kind == "fail" else f"status {said}")
+        proc.wait(timeout=10)
 
 
 def serve_hostile(request, tmp_path, env: dict | None = None):
