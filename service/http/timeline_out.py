@@ -1,9 +1,9 @@
 """A site's timeline as the API sends it: one entry per stored event of a timeline kind, in
 words, filtered, and as CSV.
 
-The sentences say what the site page's live event lines say (service/http/web/static/app.js,
-EVENT_LINES), in the same words, so an entry reads alike in the timeline and in the stream;
-a survey's adds the machine that sent it and its share of the site.
+The sentences are the live events' (service.storage.event_sentences), so an entry reads alike
+in the timeline and in the stream; a survey's adds the machine that sent it and its share of
+the site.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from embank.schemas.timeline import TimelineEntry, TimelineSource
+from embank.service.storage.event_sentences import percent_words, sentence_of
 from embank.service.storage.timeline import TimelineEvent
 
 # a survey's stored source (schemas.service.SurveySource) as the timeline names it
@@ -22,7 +23,6 @@ SOURCE_OF: dict[str, TimelineSource] = {
     "excavator": "machine",
     "manual": "upload",
 }
-CAUSES = {"survey": "a new survey", "design": "a new design", "spec": "a spec change"}
 CSV_COLUMNS = (
     "event_id",
     "at",
@@ -56,11 +56,6 @@ class TimelineFilter:
         return self.design is None or entry.design is None or entry.design == self.design
 
 
-def percent_words(share: float | None) -> str:
-    """A share as whole percent, halves up (as the page's Math.round)."""
-    return "?" if share is None else f"{int(100 * share + 0.5)} %"
-
-
 def entry_of(site: str, event: TimelineEvent) -> TimelineEntry:
     """The timeline entry of one stored event."""
     said = _FIELDS[event.kind](f"/v1/sites/{site}", event)
@@ -86,11 +81,8 @@ def _survey(base: str, event: TimelineEvent) -> dict[str, object]:
 
 
 def _spec(base: str, event: TimelineEvent) -> dict[str, object]:
-    p, design = event.payload, int(event.payload["design_id"])
-    sentence = f"spec of design {design} changed: {', '.join(p['changed']) or 'nothing'}"
-    if p.get("locked_changed"):
-        confirmed = " (confirmed)" if p.get("confirmed") else ""
-        sentence += f"; locked parts changed: {', '.join(p['locked_changed'])}{confirmed}"
+    design = int(event.payload["design_id"])
+    sentence = sentence_of("spec", event.payload)
     return {"design": design, "sentence": sentence, "href": f"{base}/designs/{design}"}
 
 
@@ -109,14 +101,11 @@ def _checks(base: str, event: TimelineEvent) -> dict[str, object]:
 
 def _revision(base: str, event: TimelineEvent) -> dict[str, object]:
     p, design, number = event.payload, int(event.payload["design_id"]), int(event.payload["number"])
-    cause = CAUSES.get(str(p.get("cause")), str(p.get("cause")))
-    balanced = "balanced" if p.get("balanced") else "not balanced"
     return {
         "design": design,
         "revision": number,
         "survey": p.get("survey_id"),
-        "sentence": f"revision {number} of design {design} from survey {p.get('survey_id')} "
-        f"after {cause}, {balanced}",
+        "sentence": sentence_of("revision", p),
         "href": f"{base}/designs/{design}/revisions/{number}",
     }
 

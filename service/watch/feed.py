@@ -24,6 +24,7 @@ from sqlalchemy import and_, func, or_, select
 
 from embank.service.storage import models
 from embank.service.storage.db import Database
+from embank.service.storage.event_sentences import sentence_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,8 +38,10 @@ class FeedEvent:
 
 
 def feed_event(event_id: int, kind: str, payload: dict) -> FeedEvent:
-    """The event with its SSE frame: ``id``, ``event`` and one ``data`` line of JSON."""
-    frame = f"id: {event_id}\nevent: {kind}\ndata: {json.dumps(payload)}\n\n".encode()
+    """The event with its SSE frame: ``id``, ``event`` and one ``data`` line of JSON, the
+    payload's fields and the event's line in words (``sentence``, the site page shows it)."""
+    data = json.dumps({**payload, "sentence": sentence_of(kind, payload)})
+    frame = f"id: {event_id}\nevent: {kind}\ndata: {data}\n\n".encode()
     return FeedEvent(int(event_id), kind, payload, frame)
 
 

@@ -13,6 +13,7 @@ from embank.service.auth import Principal
 from embank.service.errors import PROBLEM_BASE, ServiceError
 from embank.service.http.context import Context, get_context, get_principal
 from embank.service.http.routes.params import SiteName
+from embank.service.storage.event_sentences import sentence_of
 from embank.service.storage.queries import event_rows
 from embank.service.watch.access import StreamAccess
 from embank.service.watch.feed import FeedEvent, feed_event
@@ -119,6 +120,7 @@ def access_ended_frame(exc: ServiceError) -> bytes:
         "status": exc.status,
         "detail": exc.detail,
     }
+    problem["sentence"] = sentence_of(exc.slug, problem)
     return f"event: {exc.slug}\ndata: {json.dumps(problem)}\n\n".encode()
 
 

@@ -1142,28 +1142,10 @@ async function readBlocks(reader) {
   }
 }
 
-// one event in words (the payloads of service/storage/event_payloads.py)
-const pctWords = (share) => (share == null ? "?" : `${Math.round(100 * share)} %`);
-const mmWords = (m) => (m == null ? "?" : `${Math.round(1000 * m)} mm`);
-const CAUSES = { survey: "a new survey", design: "a new design", spec: "a spec change" };
-const EVENT_LINES = {
-  survey: (d) => `survey ${d.survey_id} from ${d.source} stored`,
-  survey_failed: (d) => `a survey from ${d.source} was refused: ${d.error}` +
-    (d.overlap_share == null ? "" : ` (overlap ${pctWords(d.overlap_share)}, median |dz| ${mmWords(d.median_abs_dz_m)})`),
-  revision: (d) => `revision ${d.number} of design ${d.design_id} from survey ${d.survey_id} after ${CAUSES[d.cause] || d.cause}, ${d.balanced ? "balanced" : "not balanced"}`,
-  progress: (d) => `progress of design ${d.design_id} revision ${d.number} after survey ${d.survey_id}: ${pctWords(d.moved_share)} moved, mean error ${mmWords(d.mean_error_m)}` +
-    (d.p95_abs_error_m == null ? "" : `, 95 % within ${mmWords(d.p95_abs_error_m)}`),
-  checks: (d) => `checks of design ${d.design_id} revision ${d.number} ${d.state === "failed" ? `failed: ${d.error}` : d.state}`,
-  job_failed: (d) => `a revision job of design ${d.design_id} failed: ${d.error}` + (d.design_state ? `; the design is ${d.design_state}` : ""),
-  spec: (d) => `spec of design ${d.design_id} changed: ${d.changed.join(", ") || "nothing"}` +
-    (d.locked_changed.length ? `; locked parts changed: ${d.locked_changed.join(", ")}${d.confirmed ? " (confirmed)" : ""}` : ""),
-  pose: (d) => `${d.machine} at x ${d.x_m.toFixed(2)} m, y ${d.y_m.toFixed(2)} m, heading ${Math.round((d.heading_rad * 180) / Math.PI)}°`,
-  unauthorized: (d) => `the stream ended: ${d.detail || d.title}`,
-  forbidden: (d) => `the stream ended: ${d.detail || d.title}`,
-};
-
+// one event in words: the service sends each event's line with it (data.sentence, made in
+// service/storage/event_sentences.py); an event without one reads as its kind and fields
 function eventLine(kind, data) {
-  try { if (EVENT_LINES[kind]) return EVENT_LINES[kind](data); } catch (_) { /* a field is missing: the short form */ }
+  if (data && typeof data.sentence === "string") return data.sentence;
   const short = Object.entries(data || {}).filter(([, v]) => v === null || typeof v !== "object").map(([k, v]) => `${k} ${v}`).join(", ");
   return `${kind.replace(/_/g, " ")}${short ? `: ${short}` : ""}`.slice(0, 160);
 }
