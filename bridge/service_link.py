@@ -494,16 +494,16 @@ class ServiceRosLink:
     def _on_pose(self, msg: dict[str, Any]) -> None:
         if self.submit_pose is None:
             return
-        header = msg.get("header")
-        stamp_ns = stamp_ns_of(header) if isinstance(header, dict) else 0
-        if stamp_ns and stamp_ns == self._pose_stamp_ns:
-            return  # the latched pose again, at a new subscription: stored already
         try:
             pose = self._pose_of(msg)
         except InputRefused as exc:
             self._refuse(exc)
             return
         self._passed()
+        header = msg.get("header")
+        stamp_ns = stamp_ns_of(header) if isinstance(header, dict) else 0
+        if stamp_ns and stamp_ns == self._pose_stamp_ns:
+            return  # the latched pose again, at a new subscription: stored already
         self._pose_stamp_ns = stamp_ns
         try:
             self.submit_pose(pose)

@@ -282,7 +282,11 @@ def test_a_map_the_service_refuses_to_store_is_counted_as_survey_and_leaves_the_
     _, _, c, excavator = ros
     msg = _map_msg(stamp_ns=_stamp())
     msg["data"][0]["data"][7] = 3.0e38  # a lone absurd cell (the plausible heights' rule)
-    assert _wait(lambda: _link(c)["ok"]), _link(c)  # the poses before passed their checks
+    # a pose that passes its checks first: the link is ok whichever test ran before on this
+    # worker (pytest-xdist spreads the module's tests; one of them ends on a refused pose)
+    good = pose_msg(Pose2(1.0, 2.0, 0.0), stamp_ns=_stamp())
+    assert excavator.publish(POSES, POSE_TYPE[1], good)
+    assert _wait(lambda: _link(c)["ok"]), _link(c)
     _refused_then(c, "survey", lambda: _publish_map(excavator, msg), "3.0e+38")
     assert _link(c)["ok"] and "3.0e+38" in _link(c)["last_error"]
 

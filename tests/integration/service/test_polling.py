@@ -133,6 +133,8 @@ def test_sse_streams_survey_revision_and_progress_events(admin, site_name, serve
         "survey_id": revision["survey_id"],
         "balanced": True,
         "cause": "survey",
+        "sentence": f"revision 2 of design {design_id} from survey {revision['survey_id']} "
+        "after a new survey, balanced",
     }
     progress = json.loads(events[2]["data"])
     assert progress["number"] == 2 and 0.0 <= progress["moved_share"] <= 1.0
